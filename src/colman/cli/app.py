@@ -1,0 +1,91 @@
+"""The ``colman`` command: a thin typer layer over the library.
+
+Each subcommand lives in its own module, parses its options into typed configs and calls one library
+function. Errors a user can fix (:class:`~colman.errors.ColmanError`) print as one line and exit 2;
+``--debug`` (or ``COLMAN_DEBUG=1``) shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+import typer
+
+import colman
+from colman.errors import ColmanError
+
+app = typer.Typer(
+    name="colman",
+    help="Collaborative multi-agent visual navigation (FurnLift): collect, finetune-clip, train, eval, emissions, "
+    "hpc-pack.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"colman {colman.__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+    debug: bool = typer.Option(False, "--debug", help="Show full tracebacks instead of one-line errors."),
+) -> None:
+    """colman: two agents find a television and lift it together."""
+
+
+def _register() -> None:
+    from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, train
+
+    for module in (collect, finetune, train, evaluate, emissions, hpc, scene):
+        module.register(app)
+
+
+_register()
+
+
+def _debug_requested(argv: list[str]) -> bool:
+    return "--debug" in argv or os.environ.get("COLMAN_DEBUG", "") not in ("", "0")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point; returns (and exits with) the status code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = _debug_requested(args)
+    try:
+        app(args=args, prog_name="colman", standalone_mode=False)
+        code = 0
+    except ColmanError as e:
+        if debug:
+            raise
+        typer.echo(f"error: {e}", err=True)
+        code = e.exit_code
+    except click.exceptions.Exit as e:
+        code = e.exit_code
+    except click.ClickException as e:
+        e.show()
+        code = e.exit_code
+    except (KeyboardInterrupt, click.exceptions.Abort):
+        typer.echo("interrupted: what was written so far is kept (resume with --resume where the command has it)",
+                   err=True)
+        code = 130
+    except Exception as e:  # an internal error: still one line unless --debug
+        if debug:
+            raise
+        typer.echo(f"internal error: {type(e).__name__}: {e} (run again with --debug for the traceback and "
+                   "report it)", err=True)
+        code = 1
+    if argv is None:
+        sys.exit(code)
+    return code
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,223 @@
+"""Typed configuration: one frozen dataclass per concern, each field documented once.
+
+A field is declared with :func:`option`, which records its help text, CLI name, allowed choices and range.
+That one help text is what ``colman <cmd> --help`` shows, so the documentation lives in exactly one place.
+
+Values are checked when a config is built (``__post_init__``): wrong types, values outside their range,
+unknown choices and unknown keys in a config file raise :class:`~colman.errors.ConfigError` at once, with a
+message that names the field and what would be accepted, never deep inside a training loop.
+
+Config files are TOML (or JSON) with one table per concern, named by the class's ``section``::
+
+    [sim]
+    size = 84
+    [task]
+    scene_type = "dynamic"
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+from colman.errors import ConfigError
+
+T = TypeVar("T", bound="ConfigBase")
+
+_MISSING = dataclasses.MISSING
+
+
+def option(
+    default: Any = _MISSING,
+    help: str = "",
+    *,
+    choices: typing.Sequence[Any] | None = None,
+    min: float | None = None,
+    max: float | None = None,
+    cli: str | None = None,
+    cli_hidden: bool = False,
+    short: str | None = None,
+) -> Any:
+    """Declare a config field.
+
+    default: the default value (lists and dicts are copied per instance).
+    help: the one sentence that documents the field; it becomes the ``--help`` text.
+    choices: allowed values. min / max: inclusive numeric bounds (for lists: bounds on each element).
+    cli: the option name on the command line (default: the field name with dashes); ``cli=""`` keeps it off the CLI.
+    short: an optional one-letter alias such as ``-o``.
+    """
+    meta = {"help": help, "choices": tuple(choices) if choices else None, "min": min, "max": max, "cli": cli}
+    meta["cli_hidden"] = cli_hidden
+    meta["short"] = short
+    if isinstance(default, list | dict | set):
+        value = default
+        return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _strip_optional(tp: Any) -> tuple[Any, bool]:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0], True
+    return tp, False
+
+
+def field_types(cls: type) -> dict[str, Any]:
+    """Resolved annotations of a config class (handles ``from __future__ import annotations``)."""
+    return typing.get_type_hints(cls)
+
+
+def _coerce(name: str, tp: Any, value: Any, section: str) -> Any:
+    """Check (and gently coerce) one value against its annotation; raise ConfigError naming the field."""
+    where = f"{section}.{name}" if section else name
+    base, optional = _strip_optional(tp)
+    if value is None:
+        if optional:
+            return None
+        raise ConfigError(f"config value {where} must not be empty; give a {getattr(base, '__name__', base)}")
+    origin = typing.get_origin(base)
+    if origin in (list, tuple):
+        (elem,) = typing.get_args(base)[:1] or (Any,)
+        if isinstance(value, str):
+            value = [v for v in (s.strip() for s in value.split(",")) if v]
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"config value {where} must be a list, got {value!r}")
+        out = [_coerce(name, elem, v, section) for v in value]
+        return tuple(out) if origin is tuple else out
+    if base is Any:
+        return value
+    if base is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"config value {where} must be true or false, got {value!r}")
+    if base is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"config value {where} must be a whole number, got {value!r}")
+        return value
+    if base is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"config value {where} must be a number, got {value!r}")
+        return float(value)
+    if base is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"config value {where} must be a string, got {value!r}")
+        return value
+    return value
+
+
+class ConfigBase:
+    """Mixin for config dataclasses: validation on construction, dict/TOML round trips, overrides."""
+
+    section: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        hints = field_types(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = _coerce(f.name, hints[f.name], getattr(self, f.name), self.section)
+            object.__setattr__(self, f.name, value)
+            self._check_bounds(f, value)
+        self.validate()
+
+    def _check_bounds(self, f: dataclasses.Field, value: Any) -> None:
+        where = f"{self.section}.{f.name}" if self.section else f.name
+        flag = "--" + (f.metadata.get("cli") or f.name).replace("_", "-")
+        values = value if isinstance(value, list | tuple) else [value]
+        choices = f.metadata.get("choices")
+        lo, hi = f.metadata.get("min"), f.metadata.get("max")
+        for v in values:
+            if v is None:
+                continue
+            if choices and v not in choices:
+                allowed = ", ".join(map(str, choices))
+                raise ConfigError(f"{where} = {v!r} is not one of {allowed}; pass {flag} with one of those")
+            if lo is not None and v < lo:
+                raise ConfigError(f"{where} = {v!r} is below its minimum {lo}; pass {flag} >= {lo}")
+            if hi is not None and v > hi:
+                raise ConfigError(f"{where} = {v!r} is above its maximum {hi}; pass {flag} <= {hi}")
+
+    def validate(self) -> None:
+        """Cross-field checks; override in subclasses and raise ConfigError."""
+
+    # ---- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls: type[T], data: Mapping[str, Any] | None = None, **overrides: Any) -> T:
+        """Build from a mapping (e.g. one TOML table) plus overrides; unknown keys are an error."""
+        merged = dict(data or {})
+        merged.update({k: v for k, v in overrides.items()})
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(merged) - names)
+        if unknown:
+            where = f"[{cls.section}]" if cls.section else cls.__name__
+            raise ConfigError(
+                f"unknown config key {where} {', '.join(unknown)}; known keys: {', '.join(sorted(names))}"
+            )
+        return cls(**merged)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def replace(self: T, **changes: Any) -> T:
+        return self.from_dict(self.to_dict(), **changes)
+
+
+def load_config_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Read a TOML or JSON config file into {section: {key: value}}; errors name the file and the fix."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {p} does not exist; check the path given to --config")
+    text = p.read_text(encoding="utf-8")
+    try:
+        data = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise ConfigError(f"config file {p} is not valid {'JSON' if p.suffix == '.json' else 'TOML'}: {e}") from None
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            raise ConfigError(f"config file {p}: top-level key {key!r} must be a table such as [{key}]")
+    return data
+
+
+def build_configs(
+    classes: typing.Sequence[type[ConfigBase]],
+    file_data: Mapping[str, Mapping[str, Any]] | None = None,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    *,
+    source: str = "config file",
+) -> dict[str, ConfigBase]:
+    """Build one config per class: defaults <- file tables <- overrides (CLI). Returns {section: config}."""
+    file_data = dict(file_data or {})
+    overrides = overrides or {}
+    sections = {c.section for c in classes}
+    extra = sorted(set(file_data) - sections)
+    if extra:
+        raise ConfigError(
+            f"{source} has table(s) {', '.join('[' + e + ']' for e in extra)} that this command does not use; "
+            f"it reads {', '.join('[' + s + ']' for s in sorted(sections))}"
+        )
+    return {c.section: c.from_dict(file_data.get(c.section), **(overrides.get(c.section) or {})) for c in classes}
+
+
+def dump_toml(configs: Mapping[str, ConfigBase]) -> str:
+    """Write configs as TOML tables (for ``config.toml`` in run directories and docs)."""
+    lines: list[str] = []
+    for section, cfg in configs.items():
+        lines.append(f"[{section}]")
+        for k, v in cfg.to_dict().items():
+            if v is None:
+                continue
+            lines.append(f"{k} = {json.dumps(v)}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,37 @@
+"""One error family for everything a user can get wrong.
+
+The CLI prints a ColmanError as one line (what is wrong and how to fix it) and exits with status 2;
+a traceback appears only with ``--debug``. Library users can catch ``ColmanError`` as a whole.
+"""
+
+from __future__ import annotations
+
+
+class ColmanError(Exception):
+    """Base class: a problem the user can fix. The message names the problem and the fix."""
+
+    exit_code = 2
+
+
+class ConfigError(ColmanError):
+    """A configuration value or file is invalid (unknown key, wrong type, out of range)."""
+
+
+class RunExistsError(ColmanError):
+    """A run directory already exists and would be overwritten."""
+
+
+class NotBuiltError(ColmanError):
+    """A capability that colman does not provide yet."""
+
+
+class DataError(ColmanError):
+    """An input file or dataset is missing, corrupt or of the wrong kind."""
+
+
+class BackendError(ColmanError):
+    """A simulator backend could not start or failed."""
+
+
+class CheckpointError(ColmanError):
+    """A checkpoint is missing, corrupt or does not match the requested model."""

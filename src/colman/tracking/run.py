@@ -1,0 +1,208 @@
+"""The run context every long job (collect, finetune-clip, train, eval) runs in.
+
+``runs/<name>/`` holds:
+
+- ``config.json``: what the job was, the resolved config of every concern, colman's version, the command line;
+- ``git.txt``: the revision of the checkout colman runs from and its uncommitted diff (when it is a checkout);
+- ``metrics.jsonl`` and ``tb/``: the metric log (JSONL) and the TensorBoard event files;
+- ``emissions.csv``: CodeCarbon's measurement of the job (see :mod:`colman.tracking.emissions`);
+- whatever the job writes itself (checkpoints, tables, datasets), always through :mod:`colman.tracking.atomic`.
+
+An existing run is never overwritten: re-using a name is an error unless the job is resumed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import re
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import colman
+from colman.config.core import ConfigBase
+from colman.errors import ColmanError, RunExistsError
+from colman.tracking.atomic import atomic_write_json, atomic_write_text
+from colman.tracking.logger import MetricLogger
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main process on SIGTERM so that ``finally`` blocks (checkpoints, emissions) run."""
+
+
+@dataclass
+class Run:
+    """An open run directory. Use :func:`open_run` to create one."""
+
+    dir: Path
+    kind: str
+    configs: Mapping[str, ConfigBase]
+    resumed: bool = False
+    logger: MetricLogger | None = None
+    _closers: list[Any] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.dir.name
+
+    def path(self, *parts: str) -> Path:
+        return self.dir.joinpath(*parts)
+
+    def log(self, step: int, metrics: Mapping[str, float], **extra: Any) -> None:
+        if self.logger is not None:
+            self.logger.log(step, metrics, **extra)
+
+    def write_json(self, relpath: str, obj: Any) -> Path:
+        p = self.path(relpath)
+        atomic_write_json(p, obj)
+        return p
+
+
+def git_description(start: Path | None = None) -> str | None:
+    """Revision, status and diff of the git checkout that holds colman's source, or None outside one."""
+    here = start or Path(colman.__file__).resolve().parent
+    try:
+        top = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel"], capture_output=True, text=True,
+                             timeout=10)
+        if top.returncode != 0:
+            return None
+        root = top.stdout.strip()
+
+        def git(*args: str) -> str:
+            return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=30).stdout
+
+        rev = git("rev-parse", "HEAD").strip() or "(no commits yet)"
+        status = git("status", "--porcelain")
+        diff = git("diff", "HEAD") if rev != "(no commits yet)" else ""
+    except (OSError, subprocess.SubprocessError):
+        return None
+    dirty = "dirty" if status.strip() else "clean"
+    return f"revision: {rev}\nstate: {dirty}\nroot: {root}\n\n# git status --porcelain\n{status}\n# git diff HEAD\n{diff}"
+
+
+def generated_name(prefix: str, runs_dir: Path) -> str:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = f"{prefix}-{stamp}"
+    name, k = base, 1
+    while (runs_dir / name).exists():
+        k += 1
+        name = f"{base}-{k}"
+    return name
+
+
+def check_run_name(name: str) -> str:
+    if not _NAME_RE.match(name) or name in (".", ".."):
+        raise ColmanError(
+            f"run name {name!r} is not usable as a folder name; use letters, digits and . _ + - (at most 128)"
+        )
+    return name
+
+
+def _describe(kind: str, configs: Mapping[str, ConfigBase], extra: Mapping[str, Any] | None) -> dict[str, Any]:
+    return {
+        "kind": kind,
+        "colman_version": colman.__version__,
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "argv": sys.argv,
+        "python": sys.version.split()[0],
+        **(dict(extra) if extra else {}),
+        "configs": {section: cfg.to_dict() for section, cfg in configs.items()},
+    }
+
+
+def read_run_config(run_dir: str | Path) -> dict[str, Any]:
+    """The ``config.json`` of a run directory, with a clear error when it is missing or unreadable."""
+    p = Path(run_dir) / "config.json"
+    if not p.is_file():
+        raise ColmanError(f"{run_dir} is not a colman run (no config.json); give a folder made by a colman command")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ColmanError(f"{p} is not valid JSON ({e}); the run directory is damaged") from None
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM (SLURM preemption, kill) into :class:`Interrupted` in the main thread."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Interrupted(f"received signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def open_run(
+    kind: str,
+    configs: Mapping[str, ConfigBase],
+    *,
+    name: str | None = None,
+    runs_dir: str | Path | None = None,
+    resume: bool = False,
+    default_name: str | None = None,
+    tensorboard: bool = True,
+    describe: Mapping[str, Any] | None = None,
+) -> Iterator[Run]:
+    """Create (or, with ``resume``, reopen) a run directory and keep it open for the job.
+
+    ``name``/``runs_dir`` default to the ``run`` config; ``default_name`` is the prefix of a generated name.
+    Emissions are tracked when ``configs`` holds an ``emissions`` section with tracking enabled.
+    """
+    run_cfg = configs.get("run")
+    name = name or (getattr(run_cfg, "name", None) if run_cfg else None)
+    root = Path(runs_dir or (getattr(run_cfg, "runs_dir", None) if run_cfg else None) or "runs")
+    if name is not None:
+        check_run_name(name)
+    if resume:
+        if name is None:
+            raise ColmanError("--resume needs the run to continue; pass --resume NAME or --name NAME")
+        run_dir = root / name
+        if not (run_dir / "config.json").is_file():
+            raise ColmanError(f"cannot resume {run_dir}: no such run; check the name or --runs-dir")
+    else:
+        if name is None:
+            name = generated_name(default_name or kind, root)
+        run_dir = root / name
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise RunExistsError(
+                f"run {run_dir} already exists; pass --resume to continue it, or choose another --name"
+            )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if resume:
+        history = run_dir / "resumes.jsonl"
+        with open(history, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps({"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv})
+                     + "\n")
+    else:
+        atomic_write_json(run_dir / "config.json", _describe(kind, configs, describe))
+        git = git_description()
+        if git is not None:
+            atomic_write_text(run_dir / "git.txt", git)
+    run = Run(dir=run_dir, kind=kind, configs=configs, resumed=resume)
+    run.logger = MetricLogger(run_dir, tensorboard=tensorboard)
+    with contextlib.ExitStack() as stack:
+        stack.callback(run.logger.close)
+        stack.enter_context(_sigterm_as_interrupt())
+        em_cfg = configs.get("emissions")
+        if em_cfg is not None and getattr(em_cfg, "emissions", False):
+            from colman.tracking.emissions import track_emissions
+
+            stack.enter_context(track_emissions(run_dir, em_cfg, project_name=kind))
+        yield run
