@@ -1,0 +1,34 @@
+"""The 50 object classes of COLMAN's CLIP experiments, with names that match AI2-THOR object types.
+
+The order is the order of the 50-d CLIP text feature and of the fine-tuning targets; do not reorder.
+"""
+
+from __future__ import annotations
+
+CLASSES: tuple[str, ...] = (
+    "Floor", "Painting", "Book", "Box", "Curtains", "Statue", "Laptop", "Television", "HousePlant", "TissueBox",
+    "CreditCard", "Plate", "KeyChain", "GarbageCan", "FloorLamp", "Vase", "DeskLamp", "Pencil", "Pillow", "Bowl",
+    "RemoteControl", "Watch", "Pen", "Newspaper", "Window", "LightSwitch", "SideTable", "Drawer", "ArmChair",
+    "DiningTable", "CoffeeTable", "Shelf", "TVStand", "Sofa", "Chair", "WateringCan", "Boots", "CellPhone", "Ottoman",
+    "Desk", "Safe", "Dresser", "Cabinet", "ShelvingUnit", "Mirror", "DogBed", "Candle", "RoomDecor", "Stool", "Blinds",
+)  # fmt: skip
+
+CLASS_INDEX: dict[str, int] = {name: i for i, name in enumerate(CLASSES)}
+
+
+def prompt_name(cls: str) -> str:
+    """Human words for a class: 'TVStand' -> 'tv stand', 'HousePlant' -> 'house plant'."""
+    special = {"TVStand": "tv stand", "CellPhone": "cell phone", "KeyChain": "key chain"}
+    if cls in special:
+        return special[cls]
+    out = []
+    for i, ch in enumerate(cls):
+        if ch.isupper() and i and not cls[i - 1].isupper():
+            out.append(" ")
+        out.append(ch.lower())
+    return "".join(out)
+
+
+def prompts(template: str = "a photo of a {}") -> list[str]:
+    """The 50 class prompts in class order, e.g. 'a photo of a tv stand' (the paper's wording)."""
+    return [template.format(prompt_name(c)) for c in CLASSES]
