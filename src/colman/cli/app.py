@@ -73,14 +73,17 @@ def main(argv: list[str] | None = None) -> int:
         e.show()
         code = e.exit_code
     except (KeyboardInterrupt, click.exceptions.Abort):
-        typer.echo("interrupted: what was written so far is kept (resume with --resume where the command has it)",
-                   err=True)
+        typer.echo(
+            "interrupted: what was written so far is kept (resume with --resume where the command has it)", err=True
+        )
         code = 130
     except Exception as e:  # an internal error: still one line unless --debug
         if debug:
             raise
-        typer.echo(f"internal error: {type(e).__name__}: {e} (run again with --debug for the traceback and "
-                   "report it)", err=True)
+        typer.echo(
+            f"internal error: {type(e).__name__}: {e} (run again with --debug for the traceback and report it)",
+            err=True,
+        )
         code = 1
     if argv is None:
         sys.exit(code)

@@ -50,10 +50,20 @@ def _option_for(f: dataclasses.Field, tp: Any, panel: str | None = None) -> tupl
         annotation = base | None
     if meta.get("short"):
         decls.append(meta["short"])
-    shown = "none" if default is None else (", ".join(map(str, default)) if isinstance(default, list | tuple)
-                                            else str(default).lower() if isinstance(default, bool) else str(default))
-    opt = typer.Option(None, *decls, help=help_text, show_default=shown, hidden=meta.get("cli_hidden", False),
-                       rich_help_panel=panel)
+    shown = (
+        "none"
+        if default is None
+        else (
+            ", ".join(map(str, default))
+            if isinstance(default, list | tuple)
+            else str(default).lower()
+            if isinstance(default, bool)
+            else str(default)
+        )
+    )
+    opt = typer.Option(
+        None, *decls, help=help_text, show_default=shown, hidden=meta.get("cli_hidden", False), rich_help_panel=panel
+    )
     return cli_name, annotation, opt
 
 
@@ -90,14 +100,18 @@ def config_command(
             inspect.Parameter(
                 "config_file",
                 inspect.Parameter.KEYWORD_ONLY,
-                default=typer.Option(None, "--config", help="TOML or JSON config file; command-line options override it."),
+                default=typer.Option(
+                    None, "--config", help="TOML or JSON config file; command-line options override it."
+                ),
                 annotation=Path | None,
             )
         )
         extra_names = [p.name for p in extra]
-        params = [p for p in extra if p.kind != inspect.Parameter.KEYWORD_ONLY] + params + [
-            p for p in extra if p.kind == inspect.Parameter.KEYWORD_ONLY
-        ]
+        params = (
+            [p for p in extra if p.kind != inspect.Parameter.KEYWORD_ONLY]
+            + params
+            + [p for p in extra if p.kind == inspect.Parameter.KEYWORD_ONLY]
+        )
         params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in params]
 
         def command(**kwargs: Any) -> Any:

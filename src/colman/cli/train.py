@@ -12,6 +12,8 @@ SECTIONS = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConf
 
 
 def register(app: typer.Typer) -> None:
-    @config_command(app, "train", SECTIONS, help="Train a FurnLift policy with A3C and a DAgger warm start. Not built yet.")
+    @config_command(
+        app, "train", SECTIONS, help="Train a FurnLift policy with A3C and a DAgger warm start. Not built yet."
+    )
     def train(configs: Configs) -> None:
         raise NotBuiltError("colman train is not built yet (see the training issue); nothing was written")

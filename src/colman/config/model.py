@@ -12,21 +12,33 @@ from colman.errors import ConfigError
 class ModelConfig(ConfigBase):
     section = "model"
 
-    encoder: str = option("cnn", "Visual encoder: the 4-layer CNN on 84x84, or a frozen CLIP image encoder at 224x224.",
-                          choices=("cnn", "clip"))
-    text: bool = option(False, "CLIP only: feed the 50-d softmax over class-prompt similarities instead of the image "
-                        "embedding (the paper's WT).")
-    head: str = option("sync", "Joint-policy head: independent marginals, SYNC mixture of marginals, or one central "
-                       "25-way policy.", choices=("marginal", "sync", "central"))
+    encoder: str = option(
+        "cnn",
+        "Visual encoder: the 4-layer CNN on 84x84, or a frozen CLIP image encoder at 224x224.",
+        choices=("cnn", "clip"),
+    )
+    text: bool = option(
+        False,
+        "CLIP only: feed the 50-d softmax over class-prompt similarities instead of the image "
+        "embedding (the paper's WT).",
+    )
+    head: str = option(
+        "sync",
+        "Joint-policy head: independent marginals, SYNC mixture of marginals, or one central 25-way policy.",
+        choices=("marginal", "sync", "central"),
+    )
     mixture: int = option(2, "SYNC: number of mixture components m.", min=1, max=64)
     comm: bool = option(True, "TBONE talk/reply communication between the agents (--no-comm: each hears itself).")
     clip_model: str = option("ViT-B-32", "CLIP: open_clip model name.")
-    clip_pretrained: str = option("none", "CLIP: none (random init), an open_clip tag such as openai (downloads), or a "
-                                  "local weights file.")
-    clip_checkpoint: str | None = option(None, "CLIP: a checkpoint written by colman finetune-clip (overrides "
-                                         "--clip-model/--clip-pretrained).")
-    cache_size: int = option(65536, "Frozen-encoder cache: most frame embeddings kept in memory (0 disables).",
-                             min=0, max=10_000_000)
+    clip_pretrained: str = option(
+        "none", "CLIP: none (random init), an open_clip tag such as openai (downloads), or a local weights file."
+    )
+    clip_checkpoint: str | None = option(
+        None, "CLIP: a checkpoint written by colman finetune-clip (overrides --clip-model/--clip-pretrained)."
+    )
+    cache_size: int = option(
+        65536, "Frozen-encoder cache: most frame embeddings kept in memory (0 disables).", min=0, max=10_000_000
+    )
 
     def validate(self) -> None:
         if self.text and self.encoder != "clip":

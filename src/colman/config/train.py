@@ -14,7 +14,9 @@ class A3CConfig(ConfigBase):
     episodes: int = option(100_000, "Training episodes in total, over all workers.", min=1)
     workers: int = option(0, "Worker processes (0 = one per CPU core).", min=0, max=512)
     serial: bool = option(False, "Run one worker in this process (same code; for tests and debugging).")
-    rollout: int = option(50, "Joint steps per rollout; gradients are truncated at rollout boundaries.", min=1, max=1000)
+    rollout: int = option(
+        50, "Joint steps per rollout; gradients are truncated at rollout boundaries.", min=1, max=1000
+    )
     gamma: float = option(0.99, "Discount factor.", min=0.0, max=1.0)
     gae_lambda: float = option(1.0, "GAE lambda (1.0 = plain n-step advantages, as the anchors use).", min=0.0, max=1.0)
     entropy_coef: float = option(0.01, "Weight of the entropy bonus.", min=0.0)
@@ -23,8 +25,9 @@ class A3CConfig(ConfigBase):
     grad_clip: float = option(3.0, "Clip gradients to this infinity norm (0 disables).", min=0.0)
     checkpoint_every: int = option(5000, "Write a checkpoint every this many episodes.", min=1)
     log_every: int = option(100, "Log train/* means every this many episodes.", min=1)
-    val_every: int = option(1000, "Score the live model on validation episodes every this many episodes (0: never).",
-                            min=0)
+    val_every: int = option(
+        1000, "Score the live model on validation episodes every this many episodes (0: never).", min=0
+    )
     val_episodes: int = option(25, "Validation episodes per validation round.", min=1)
     distributed: bool = option(False, "Synchronous data-parallel training over torch.distributed (torchrun or srun).")
 
@@ -34,8 +37,11 @@ class DaggerConfig(ConfigBase):
     section = "dagger"
 
     warm_episodes: int = option(10_000, "Episodes over which the expert's action probability decays to 0.", min=0)
-    expert_prob: float = option(0.9, "Probability of taking the expert's action at episode 0 (decays linearly).",
-                                min=0.0, max=1.0)
-    imitation_coef: float = option(1.0, "Weight of the imitation loss -log P_joint(expert pair), on every step.", min=0.0)
+    expert_prob: float = option(
+        0.9, "Probability of taking the expert's action at episode 0 (decays linearly).", min=0.0, max=1.0
+    )
+    imitation_coef: float = option(
+        1.0, "Weight of the imitation loss -log P_joint(expert pair), on every step.", min=0.0
+    )
     imitation_whole_run: bool = option(True, "Keep the imitation loss after the warm start (as the anchors do).")
     a3c_on_expert_rollouts: bool = option(False, "Also apply the A3C loss to rollouts that contain expert steps.")

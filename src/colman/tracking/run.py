@@ -70,8 +70,9 @@ def git_description(start: Path | None = None) -> str | None:
     """Revision, status and diff of the git checkout that holds colman's source, or None outside one."""
     here = start or Path(colman.__file__).resolve().parent
     try:
-        top = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel"], capture_output=True, text=True,
-                             timeout=10)
+        top = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "--show-toplevel"], capture_output=True, text=True, timeout=10
+        )
         if top.returncode != 0:
             return None
         root = top.stdout.strip()
@@ -85,7 +86,9 @@ def git_description(start: Path | None = None) -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     dirty = "dirty" if status.strip() else "clean"
-    return f"revision: {rev}\nstate: {dirty}\nroot: {root}\n\n# git status --porcelain\n{status}\n# git diff HEAD\n{diff}"
+    return (
+        f"revision: {rev}\nstate: {dirty}\nroot: {root}\n\n# git status --porcelain\n{status}\n# git diff HEAD\n{diff}"
+    )
 
 
 def generated_name(prefix: str, runs_dir: Path) -> str:
@@ -188,8 +191,9 @@ def open_run(
     if resume:
         history = run_dir / "resumes.jsonl"
         with open(history, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps({"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv})
-                     + "\n")
+            fh.write(
+                json.dumps({"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv}) + "\n"
+            )
     else:
         atomic_write_json(run_dir / "config.json", _describe(kind, configs, describe))
         git = git_description()

@@ -1,0 +1,115 @@
+"""Configs: defaults, files, CLI overrides, and bad values caught when the config is built."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from colman.config import A3CConfig, ModelConfig, SimConfig, TaskConfig, build_configs, dump_toml, load_config_file
+from colman.config.core import option
+from colman.errors import ConfigError
+
+
+def test_defaults_follow_the_anchor_code():
+    sim, task, a3c = SimConfig(), TaskConfig(), A3CConfig()
+    assert sim.grid_size == 0.25 and sim.visibility_distance == 1.25 and sim.fov == 90.0 and sim.horizon == 0.0
+    assert task.max_agent_steps == 500 and task.min_pickup_distance == 8 and task.action_set == "code"
+    assert a3c.rollout == 50 and a3c.gamma == 0.99 and a3c.lr == 1e-4 and a3c.grad_clip == 3.0
+
+
+def test_every_field_is_documented():
+    import dataclasses
+
+    from colman import config as cfgmod
+
+    for cls in (
+        cfgmod.SimConfig,
+        cfgmod.TaskConfig,
+        cfgmod.ModelConfig,
+        cfgmod.A3CConfig,
+        cfgmod.DaggerConfig,
+        cfgmod.RunConfig,
+        cfgmod.EmissionsConfig,
+    ):
+        for f in dataclasses.fields(cls):
+            assert f.metadata.get("help"), f"{cls.__name__}.{f.name} has no help text"
+
+
+def test_file_then_overrides(tmp_path):
+    p = tmp_path / "exp.toml"
+    p.write_text('[sim]\nsize = 64\nfov = 60.0\n[model]\nencoder = "clip"\ntext = true\n')
+    cfgs = build_configs([SimConfig, ModelConfig], load_config_file(p), {"sim": {"size": 96}})
+    assert cfgs["sim"].size == 96  # CLI beats file
+    assert cfgs["sim"].fov == 60.0  # file beats default
+    assert cfgs["model"].encoder == "clip" and cfgs["model"].text is True
+    assert cfgs["sim"].grid_size == 0.25  # default kept
+
+
+def test_json_config_file(tmp_path):
+    p = tmp_path / "exp.json"
+    p.write_text(json.dumps({"task": {"scene_type": "static"}}))
+    assert build_configs([TaskConfig], load_config_file(p))["task"].scene_type == "static"
+
+
+def test_toml_round_trip(tmp_path):
+    cfgs = build_configs([SimConfig, TaskConfig], None, {"sim": {"size": 224}, "task": {"scenes": "FloorPlan201"}})
+    p = tmp_path / "round.toml"
+    p.write_text(dump_toml(cfgs))
+    again = build_configs([SimConfig, TaskConfig], load_config_file(p))
+    assert again == cfgs
+
+
+@pytest.mark.parametrize(
+    "section, values, fragment",
+    [
+        ("sim", {"size": "big"}, "must be a whole number"),
+        ("sim", {"size": 8}, "below its minimum 16"),
+        ("sim", {"agents": 9}, "above its maximum 4"),
+        ("sim", {"backend": "unity"}, "is not one of embedded, ai2thor"),
+        ("sim", {"fov": True}, "must be a number"),
+        ("model", {"text": "yes"}, "must be true or false"),
+        ("model", {"text": True}, "needs the CLIP encoder"),
+        ("sim", {"colour": 1}, "unknown config key [sim] colour"),
+    ],
+)
+def test_bad_values_are_rejected_at_build_time(section, values, fragment):
+    classes = {"sim": SimConfig, "model": ModelConfig}
+    with pytest.raises(ConfigError) as e:
+        build_configs([classes[section]], None, {section: values})
+    assert fragment in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_unknown_table_and_bad_file(tmp_path):
+    p = tmp_path / "x.toml"
+    p.write_text("[simulator]\nsize = 3\n")
+    with pytest.raises(ConfigError, match=r"\[simulator\] that this command does not use"):
+        build_configs([SimConfig], load_config_file(p))
+    p.write_text("[sim\nsize=")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config_file(p)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config_file(tmp_path / "missing.toml")
+    p.write_text("size = 3\n")
+    with pytest.raises(ConfigError, match="must be a table"):
+        load_config_file(p)
+
+
+def test_list_fields_and_replace():
+    import dataclasses
+
+    from colman.config.core import ConfigBase
+
+    @dataclasses.dataclass(frozen=True)
+    class Demo(ConfigBase):
+        section = "demo"
+        modules: list[str] = option([], "Modules.")
+        gpus: list[int] = option([1], "GPUs.", min=0)
+
+    d = Demo.from_dict({"modules": "a, b"})
+    assert d.modules == ["a", "b"] and d.gpus == [1]
+    assert Demo().modules == [] and Demo().modules is not Demo().modules
+    with pytest.raises(ConfigError, match="below its minimum"):
+        Demo(gpus=[2, -1])
+    assert d.replace(gpus=[3]).gpus == [3] and d.gpus == [1]
