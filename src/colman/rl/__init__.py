@@ -1,0 +1,1 @@
+"""Training: returns and losses (pure), DAgger, the hogwild A3C pool, checkpoints."""

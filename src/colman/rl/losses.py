@@ -1,0 +1,105 @@
+"""A3C actor-critic loss, SYNC log-probabilities and the imitation cross-entropy: pure functions on tensors.
+
+Conventions (as the anchors' code, Cordial Sync's ``A3CAgent.a3c_loss`` and ``MultiAgent.loss``):
+
+- per agent: policy = -sum_t log pi(a_t) * A_t (A_t is GAE, detached), value = value_coef * sum_t 0.5 * (R_t - V_t)^2
+  (with value_coef 0.5 that is 0.25 * adv^2 per step), entropy = -entropy_coef * sum_t H_t;
+- summed over agents, then divided by the number of steps T of the rollout (losses averaged over steps);
+- imitation: -mean_t log P_joint(expert pair at t) over the steps that have an expert pair.
+
+Shapes: time first, ``[T, A]`` for per-agent quantities (A agents), ``[A]`` for the bootstrap value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from colman.rl.returns import discounted_returns, gae_advantages
+
+
+@dataclass
+class A3CLoss:
+    """The three A3C terms (already averaged over steps) and their sum."""
+
+    policy: Tensor
+    value: Tensor
+    entropy: Tensor
+
+    @property
+    def total(self) -> Tensor:
+        return self.policy + self.value + self.entropy
+
+
+def a3c_loss(
+    log_probs: Tensor,
+    entropies: Tensor,
+    values: Tensor,
+    rewards: Tensor,
+    bootstrap: Tensor,
+    *,
+    gamma: float = 0.99,
+    gae_lambda: float = 1.0,
+    entropy_coef: float = 0.01,
+    value_coef: float = 0.5,
+    dones: Tensor | None = None,
+) -> A3CLoss:
+    """A3C loss of one rollout for A agents.
+
+    log_probs [T, A]: log-probability each agent's policy gave its action (SYNC: log alpha_j + log pi_j^i(a_i)).
+    entropies [T, A]: entropy of each agent's (marginal) policy. values [T, A]: the critic, with its graph.
+    rewards [T, A]: per-agent rewards. bootstrap [A]: V after the last step (0 where the episode ended).
+    """
+    steps = rewards.shape[0]
+    boot = bootstrap.detach()
+    returns = discounted_returns(rewards, boot, gamma, dones)
+    advantage = returns - values  # the critic's error, with gradient into the critic
+    value = value_coef * (0.5 * advantage.pow(2)).sum() / steps
+    gae = gae_advantages(rewards, values.detach(), boot, gamma, gae_lambda, dones)
+    policy = -(log_probs * gae).sum() / steps
+    entropy = -entropy_coef * entropies.sum() / steps
+    return A3CLoss(policy=policy, value=value, entropy=entropy)
+
+
+def sync_log_prob(log_alpha: Tensor, log_pi: Tensor, component: Tensor, actions: Tensor) -> Tensor:
+    """Per-agent SYNC log-probability log alpha_j + log pi_j^i(a_i) of the sampled component j.
+
+    log_alpha [B, m] (log mixture weights), log_pi [B, A, m, n] (per-agent, per-component log-policies),
+    component [B] (the shared j), actions [B, A]. Returns [B, A].
+    """
+    b, a = actions.shape
+    rows = torch.arange(b)
+    la = log_alpha[rows, component]  # [B]
+    lp = log_pi[rows, :, component]  # [B, A, n]
+    return la.unsqueeze(1) + lp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+
+def sync_joint_log_probs(log_alpha: Tensor, log_pi: Tensor) -> Tensor:
+    """log P_joint(a_1, a_2) = logsumexp_j (log alpha_j + log pi_j^1(a_1) + log pi_j^2(a_2)); [B, n, n] for 2 agents."""
+    if log_pi.shape[1] != 2:
+        raise ValueError("sync_joint_log_probs is written for two agents")
+    terms = log_alpha[:, :, None, None] + log_pi[:, 0, :, :, None] + log_pi[:, 1, :, None, :]  # [B, m, n, n]
+    return torch.logsumexp(terms, dim=1)
+
+
+def sync_marginal_entropy(log_alpha: Tensor, log_pi: Tensor) -> Tensor:
+    """Entropy of each agent's marginal sum_j alpha_j pi_j^i (Cordial Sync's coordination_use_marginal_entropy); [B, A]."""
+    log_marginal = torch.logsumexp(log_alpha[:, None, :, None] + log_pi, dim=2)  # [B, A, n]
+    return -(log_marginal.exp() * log_marginal).sum(-1)
+
+
+def imitation_loss(joint_log_probs: Tensor, expert_actions: Tensor, mask: Tensor | None = None) -> Tensor:
+    """Cross-entropy -mean_t log P_joint(expert pair at t).
+
+    joint_log_probs [T, n, n]; expert_actions [T, 2] (long); mask [T] (bool): steps that have an expert pair
+    (default all). Returns 0 (a tensor, no graph) when no step has one.
+    """
+    t = torch.arange(joint_log_probs.shape[0])
+    picked = joint_log_probs[t, expert_actions[:, 0], expert_actions[:, 1]]
+    if mask is not None:
+        picked = picked[mask]
+    if picked.numel() == 0:
+        return joint_log_probs.new_zeros(())
+    return -picked.mean()

@@ -1,0 +1,53 @@
+"""The DAgger schedule and how a rollout's losses combine."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+import torch
+
+from colman.config import DaggerConfig
+from colman.rl.dagger import combine, expert_probability, imitation_active, take_expert
+
+
+@pytest.mark.parametrize(
+    "episode, p", [(0, 0.9), (2500, 0.675), (5000, 0.45), (9000, 0.09), (10_000, 0.0), (10_001, 0.0), (99_999, 0.0)]
+)
+def test_expert_probability_schedule(episode, p):
+    assert expert_probability(episode, DaggerConfig()) == pytest.approx(p)
+
+
+def test_expert_probability_configurable():
+    cfg = DaggerConfig(warm_episodes=100, expert_prob=1.0)
+    assert expert_probability(25, cfg) == pytest.approx(0.75)
+    assert expert_probability(5, DaggerConfig(warm_episodes=0)) == 0.0
+
+
+def test_take_expert_is_a_per_step_coin_flip():
+    rng = random.Random(0)
+    flips = [take_expert(0.45, rng) for _ in range(20_000)]
+    assert abs(sum(flips) / len(flips) - 0.45) < 0.02
+    state = rng.getstate()
+    assert not take_expert(0.0, rng) and rng.getstate() == state  # p = 0 draws nothing
+
+
+def test_imitation_whole_run_or_warm_only():
+    assert imitation_active(50_000, DaggerConfig())
+    assert not imitation_active(50_000, DaggerConfig(imitation_whole_run=False))
+    assert imitation_active(10, DaggerConfig(imitation_whole_run=False))
+    assert not imitation_active(10, DaggerConfig(imitation_coef=0.0))
+
+
+def test_a3c_only_on_rollouts_without_expert_steps():
+    a3c, imit = torch.tensor(2.0), torch.tensor(0.5)
+    parts = {"policy": torch.tensor(1.5)}
+    free = combine(a3c, parts, imit, took_expert=False, cfg=DaggerConfig(imitation_coef=2.0))
+    assert free.a3c_applied and float(free.total) == pytest.approx(3.0)  # 2 + 2 * 0.5
+    assert free.parts == {"policy": 1.5, "imitation": 0.5, "total": 3.0}
+    forced = combine(a3c, parts, imit, took_expert=True, cfg=DaggerConfig())
+    assert not forced.a3c_applied and float(forced.total) == pytest.approx(0.5)
+    allowed = combine(a3c, parts, imit, took_expert=True, cfg=DaggerConfig(a3c_on_expert_rollouts=True))
+    assert allowed.a3c_applied and float(allowed.total) == pytest.approx(2.5)
+    nothing = combine(a3c, parts, None, took_expert=True, cfg=DaggerConfig())
+    assert nothing.total is None and nothing.parts == {}

@@ -1,0 +1,181 @@
+"""Returns, GAE, the A3C loss, SYNC log-probabilities and the imitation loss against numbers worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from colman.rl.losses import (
+    a3c_loss,
+    imitation_loss,
+    sync_joint_log_probs,
+    sync_log_prob,
+    sync_marginal_entropy,
+)
+from colman.rl.returns import discounted_returns, gae_advantages
+
+T = torch.tensor
+
+
+def close(a, b, tol=1e-6):
+    return torch.allclose(torch.as_tensor(a, dtype=torch.float64), torch.as_tensor(b, dtype=torch.float64), atol=tol)
+
+
+def test_discounted_returns_with_bootstrap():
+    # R2 = 2 + 0.5*4 = 4; R1 = 0 + 0.5*4 = 2; R0 = 1 + 0.5*2 = 2
+    r = discounted_returns(T([1.0, 0.0, 2.0]), T(4.0), gamma=0.5)
+    assert close(r, [2.0, 2.0, 4.0])
+
+
+def test_discounted_returns_done_cuts_the_bootstrap():
+    # done at t=1: R2 = 4 (own episode), R1 = 0, R0 = 1 + 0.5*0 = 1
+    r = discounted_returns(T([1.0, 0.0, 2.0]), T(4.0), gamma=0.5, dones=T([0.0, 1.0, 0.0]))
+    assert close(r, [1.0, 0.0, 4.0])
+
+
+def test_discounted_returns_per_agent_columns():
+    rewards = T([[1.0, 0.0], [1.0, -1.0]])
+    r = discounted_returns(rewards, T([2.0, 0.0]), gamma=0.5)
+    assert close(r, [[2.0, -0.5], [2.0, -1.0]])
+
+
+def test_gae_by_hand():
+    # deltas: 1 + .5*2 - 1 = 1; 0 + .5*3 - 2 = -.5; 2 + .5*4 - 3 = 1 ; gamma*lam = .25
+    # A2 = 1; A1 = -.5 + .25*1 = -.25; A0 = 1 + .25*(-.25) = .9375
+    a = gae_advantages(T([1.0, 0.0, 2.0]), T([1.0, 2.0, 3.0]), T(4.0), gamma=0.5, lam=0.5)
+    assert close(a, [0.9375, -0.25, 1.0])
+
+
+def test_gae_lambda_one_is_return_minus_value():
+    rewards, values = T([1.0, 0.0, 2.0]), T([1.0, 2.0, 3.0])
+    a = gae_advantages(rewards, values, T(4.0), gamma=0.5, lam=1.0)
+    assert close(a, [1.0, 0.0, 1.0])  # [2, 2, 4] - [1, 2, 3]
+    assert close(a, discounted_returns(rewards, T(4.0), 0.5) - values)
+
+
+def test_gae_done_mask():
+    # done at t=0: A0 = r0 - V0 = 1 - 1 = 0; the rest as above with lam .5: A2 = 1, A1 = -.25
+    a = gae_advantages(T([1.0, 0.0, 2.0]), T([1.0, 2.0, 3.0]), T(4.0), 0.5, 0.5, dones=T([1.0, 0.0, 0.0]))
+    assert close(a, [0.0, -0.25, 1.0])
+
+
+def _rollout():
+    rewards = T([[1.0, 0.0], [1.0, -1.0]])  # [T=2, A=2]
+    values = T([[0.5, 0.0], [1.0, 0.0]], requires_grad=True)
+    log_probs = T([[-1.0, -0.5], [-2.0, -0.25]], requires_grad=True)
+    entropies = T([[1.0, 2.0], [3.0, 4.0]])
+    return rewards, values, log_probs, entropies
+
+
+def test_a3c_loss_by_hand():
+    rewards, values, log_probs, entropies = _rollout()
+    loss = a3c_loss(
+        log_probs,
+        entropies,
+        values,
+        rewards,
+        T([2.0, 0.0]),
+        gamma=0.5,
+        gae_lambda=1.0,
+        entropy_coef=0.1,
+        value_coef=0.5,
+    )
+    # agent 0: R = [2, 2], adv = [1.5, 1.0]; agent 1: R = [-.5, -1], adv = [-.5, -1]
+    # value = 0.5 * 0.5 * (2.25 + 1 + .25 + 1) / 2 = 0.5625 (0.25 adv^2 effective, averaged over 2 steps)
+    assert close(loss.value, 0.5625)
+    # policy = -(-1*1.5 - 2*1 + -.5*-.5 + -.25*-1) / 2 = 1.5
+    assert close(loss.policy, 1.5)
+    # entropy = -0.1 * (1 + 2 + 3 + 4) / 2 = -0.5
+    assert close(loss.entropy, -0.5)
+    assert close(loss.total, 1.5625)
+
+
+def test_a3c_gradients_go_where_they_should():
+    rewards, values, log_probs, entropies = _rollout()
+    loss = a3c_loss(log_probs, entropies, values, rewards, T([2.0, 0.0]), gamma=0.5, entropy_coef=0.1)
+    loss.total.backward()
+    # d/dV of 0.25 (R - V)^2 / 2 = -0.25 (R - V); the policy term sends nothing into the critic (GAE detached)
+    assert close(values.grad, [[-0.375, 0.125], [-0.25, 0.25]])
+    # d/dlogp = -adv / T
+    assert close(log_probs.grad, [[-0.75, 0.25], [-0.5, 0.5]])
+
+
+def test_a3c_bootstrap_is_not_trained():
+    rewards, values, log_probs, entropies = _rollout()
+    boot = T([2.0, 0.0], requires_grad=True)
+    a3c_loss(log_probs, entropies, values, rewards, boot, gamma=0.5).total.backward()
+    assert boot.grad is None
+
+
+# SYNC with m = 2 components and n = 3 actions, worked by hand
+ALPHA = [0.25, 0.75]
+PI1 = [[0.5, 0.25, 0.25], [0.1, 0.2, 0.7]]  # agent 1: component 0, component 1
+PI2 = [[0.2, 0.3, 0.5], [0.6, 0.2, 0.2]]  # agent 2
+
+
+def _sync():
+    log_alpha = T([ALPHA]).log()  # [1, 2]
+    log_pi = T([[PI1, PI2]]).log()  # [1, A=2, m=2, n=3]
+    return log_alpha, log_pi
+
+
+def test_sync_log_prob_is_log_alpha_plus_log_pi():
+    log_alpha, log_pi = _sync()
+    lp = sync_log_prob(log_alpha, log_pi, component=T([1]), actions=T([[2, 0]]))
+    assert close(lp, [[math.log(0.75) + math.log(0.7), math.log(0.75) + math.log(0.6)]])
+    lp0 = sync_log_prob(log_alpha, log_pi, component=T([0]), actions=T([[1, 2]]))
+    assert close(lp0, [[math.log(0.25) + math.log(0.25), math.log(0.25) + math.log(0.5)]])
+
+
+def test_sync_joint_by_hand_and_sums_to_one():
+    log_alpha, log_pi = _sync()
+    joint = sync_joint_log_probs(log_alpha, log_pi).exp()[0]
+    # P(2, 0) = .25 * .25 * .2 + .75 * .7 * .6 = .0125 + .315
+    assert close(joint[2, 0], 0.3275)
+    assert close(joint.sum(), 1.0)
+    # with m = 1 the joint is the outer product of the marginals
+    j1 = sync_joint_log_probs(T([[0.0]]), T([[[PI1[0]], [PI2[0]]]]).log()).exp()[0]
+    assert close(j1, torch.outer(T(PI1[0]), T(PI2[0])))
+
+
+def test_sync_marginal_entropy_by_hand():
+    log_alpha, log_pi = _sync()
+    h = sync_marginal_entropy(log_alpha, log_pi)[0]
+    # agent 1's marginal: .25*[.5, .25, .25] + .75*[.1, .2, .7] = [.2, .2125, .5875]
+    m1 = [0.2, 0.2125, 0.5875]
+    m2 = [0.25 * 0.2 + 0.75 * 0.6, 0.25 * 0.3 + 0.75 * 0.2, 0.25 * 0.5 + 0.75 * 0.2]  # [.5, .225, .275]
+    assert close(h[0], -sum(p * math.log(p) for p in m1))
+    assert close(h[1], -sum(p * math.log(p) for p in m2))
+
+
+def test_imitation_loss_by_hand():
+    log_alpha, log_pi = _sync()
+    joint = sync_joint_log_probs(log_alpha, log_pi).repeat(2, 1, 1)  # two steps with the same policy
+    experts = T([[2, 0], [0, 0]])
+    # P(0, 0) = .25 * .5 * .2 + .75 * .1 * .6 = .025 + .045 = .07
+    loss = imitation_loss(joint, experts)
+    assert close(loss, -(math.log(0.3275) + math.log(0.07)) / 2)
+    masked = imitation_loss(joint, experts, mask=T([False, True]))
+    assert close(masked, -math.log(0.07))
+    assert float(imitation_loss(joint, experts, mask=T([False, False]))) == 0.0
+
+
+def test_imitation_gradient_raises_the_expert_pair():
+    logits = torch.zeros(1, 3, 3, requires_grad=True)
+    joint = torch.log_softmax(logits.view(1, -1), -1).view(1, 3, 3)
+    imitation_loss(joint, T([[1, 2]])).backward()
+    g = logits.grad[0]
+    assert g[1, 2] < 0 and (g.sum().abs() < 1e-6)  # gradient descent raises the expert pair's logit
+
+
+@pytest.mark.parametrize("m", [1, 2, 4])
+def test_sync_joint_marginals_match_marginal_entropy(m):
+    g = torch.Generator().manual_seed(m)
+    log_alpha = torch.log_softmax(torch.randn(3, m, generator=g), -1)
+    log_pi = torch.log_softmax(torch.randn(3, 2, m, 5, generator=g), -1)
+    joint = sync_joint_log_probs(log_alpha, log_pi).exp()
+    marg1 = joint.sum(2)
+    h = sync_marginal_entropy(log_alpha, log_pi)
+    assert close(h[:, 0], -(marg1 * marg1.log()).sum(-1), tol=1e-5)
