@@ -1,0 +1,487 @@
+"""``colman emissions report``: the measured energy and CO2eq of runs, laid out like the paper's Table III.
+
+The paper estimated its emissions after the fact with an online calculator (its Table III: hours, kg CO2eq and
+"equivalence in ICE drive (km)" per experiment, grouped by static / dynamic scenes). colman reads what CodeCarbon
+measured during each run (``emissions.csv``, see :mod:`colman.tracking.emissions`), one row per run:
+hours, kWh split into CPU / GPU / RAM, kg CO2eq and km of an average combustion-engine car.
+
+Reading and adding up are pure functions (:func:`session_totals`) tested against hand-computed sums; the
+formats (rich table, CSV, Markdown, JSON) and the bar chart are views of one :class:`EmissionsReport`.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from colman.errors import ColmanError, ConfigError, DataError
+from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
+from colman.tracking.emissions import EMISSIONS_CSV
+
+ICE_CAR_KG_CO2EQ_PER_KM: float = 0.400 / 1.609344
+"""kg CO2 per km driven by an average internal-combustion passenger car: 0.2485.
+
+Source: US EPA, "Greenhouse Gas Emissions from a Typical Passenger Vehicle", EPA-420-F-23-014 (June 2023):
+about 400 g CO2 per mile (8,887 g CO2 per gallon of gasoline at 22.2 mpg), i.e. 0.400 kg / 1.609344 km.
+The paper's Table III implies 0.247-0.248 kg per km (4 kg -> 16.1 km, 4.64 kg -> 18.7 km, 3.35 kg -> 13.5 km);
+with this factor colman's km agree with the paper's to within 1 %. Tailpipe CO2 only, as in the paper's
+calculator; pass ``--car-kg-per-km`` for another reference (e.g. a European fleet average).
+"""
+
+CAR_FACTOR_SOURCE = (
+    "US EPA, Greenhouse Gas Emissions from a Typical Passenger Vehicle (EPA-420-F-23-014, 2023): ~400 g CO2/mile"
+)
+
+FORMATS = ("table", "csv", "markdown", "json")
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+# Columns CodeCarbon writes that the report needs (kg, kWh, seconds).
+_NEEDED = ("duration", "emissions", "energy_consumed", "cpu_energy", "gpu_energy", "ram_energy")
+
+_GROUP_ORDER = ("static", "dynamic", "train", "collect", "finetune-clip", "eval")
+_GROUP_TITLES = {"static": "Static scenes", "dynamic": "Dynamic scenes"}
+
+
+def experiment_name(configs: Mapping[str, Mapping[str, Any]]) -> str:
+    """The paper's name of an experiment, from a run's ``configs`` (``config.json["configs"]``).
+
+    CNN-S, CNN-D, CLIP-S-WOT, CLIP-D-WOT, CLIP-D-WT: encoder, scene type (S/D), and for CLIP with (WT) or without
+    (WOT) text features. Variants the paper did not run get a suffix (``-marginal``, ``-central``, ``-nocomm``),
+    so that they are never confused with its five experiments. Missing sections leave their part out.
+    """
+    model = configs.get("model") or {}
+    task = configs.get("task") or {}
+    encoder = str(model.get("encoder", "")).lower()
+    parts = [encoder.upper()] if encoder else []
+    scene = str(task.get("scene_type", "")).lower()
+    if scene in ("static", "dynamic"):
+        parts.append(scene[0].upper())
+    if encoder == "clip":
+        parts.append("WT" if model.get("text") else "WOT")
+    head = model.get("head")
+    if head and head != "sync":
+        parts.append(str(head))
+    if model.get("comm") is False:
+        parts.append("nocomm")
+    return "-".join(parts)
+
+
+@dataclass(frozen=True)
+class Totals:
+    """Sums over tracking sessions or runs: hours, energy (kWh) by component, kg CO2eq."""
+
+    hours: float = 0.0
+    cpu_kwh: float = 0.0
+    gpu_kwh: float = 0.0
+    ram_kwh: float = 0.0
+    kwh: float = 0.0
+    kg_co2eq: float = 0.0
+
+    def __add__(self, other: Totals) -> Totals:
+        return Totals(*(a + b for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other), strict=True)))
+
+    def as_dict(self, car_kg_per_km: float) -> dict[str, float]:
+        return {**dataclasses.asdict(self), "car_km": self.kg_co2eq / car_kg_per_km}
+
+
+def total_of(items: Iterable[Totals]) -> Totals:
+    out = Totals()
+    for t in items:
+        out = out + t
+    return out
+
+
+def _number(row: Mapping[str, str], column: str, where: str) -> float:
+    raw = (row.get(column) or "").strip()
+    if not raw:
+        return 0.0
+    try:
+        return float(raw)
+    except ValueError:
+        raise DataError(f"{where}: column {column} is {raw!r}, not a number") from None
+
+
+def session_totals(rows: Sequence[Mapping[str, str]], where: str = EMISSIONS_CSV) -> tuple[Totals, int]:
+    """Totals of one run's emissions.csv rows, and the number of tracking sessions.
+
+    Each CodeCarbon row is cumulative for its session (``run_id``); a file may hold several rows of one session
+    (CodeCarbon's own appending writer) and one row per resumed session. So: the latest (longest) row of each
+    session, summed over sessions.
+    """
+    latest: dict[str, tuple[float, Mapping[str, str]]] = {}
+    for i, row in enumerate(rows):
+        key = (row.get("run_id") or "").strip() or f"row-{i}"
+        duration = _number(row, "duration", f"{where} row {i + 1}")
+        if key not in latest or duration >= latest[key][0]:
+            latest[key] = (duration, row)
+    total = Totals()
+    for i, (duration, row) in enumerate(latest.values()):
+        w = f"{where} session {i + 1}"
+        total = total + Totals(
+            hours=duration / 3600.0,
+            cpu_kwh=_number(row, "cpu_energy", w),
+            gpu_kwh=_number(row, "gpu_energy", w),
+            ram_kwh=_number(row, "ram_energy", w),
+            kwh=_number(row, "energy_consumed", w),
+            kg_co2eq=_number(row, "emissions", w),
+        )
+    return total, len(latest)
+
+
+@dataclass(frozen=True)
+class RunEmissions:
+    name: str
+    path: Path
+    kind: str
+    experiment: str
+    group: str
+    sessions: int
+    totals: Totals
+    countries: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Skipped:
+    path: Path
+    reason: str
+
+
+def _group_key(group: str) -> tuple[int, str]:
+    return (_GROUP_ORDER.index(group), "") if group in _GROUP_ORDER else (len(_GROUP_ORDER), group)
+
+
+def _experiment_key(run: RunEmissions) -> tuple[int, str, str]:
+    exp = run.experiment
+    rank = (
+        0
+        if exp.startswith("CNN")
+        else 2
+        if exp.startswith("CLIP") and "-WT" in exp
+        else 1
+        if exp.startswith("CLIP")
+        else 3
+    )
+    return rank, exp, run.name
+
+
+def group_title(group: str) -> str:
+    return _GROUP_TITLES.get(group, f"{group} runs")
+
+
+@dataclass
+class EmissionsReport:
+    runs: list[RunEmissions]
+    skipped: list[Skipped] = field(default_factory=list)
+    car_kg_per_km: float = ICE_CAR_KG_CO2EQ_PER_KM
+
+    @property
+    def total(self) -> Totals:
+        return total_of(r.totals for r in self.runs)
+
+    def groups(self) -> list[tuple[str, list[RunEmissions], Totals]]:
+        """(group, runs in Table III's order, their totals), groups in Table III's order (static, dynamic, others)."""
+        by: dict[str, list[RunEmissions]] = {}
+        for r in self.runs:
+            by.setdefault(r.group, []).append(r)
+        out = []
+        for g in sorted(by, key=_group_key):
+            runs = sorted(by[g], key=_experiment_key)
+            out.append((g, runs, total_of(r.totals for r in runs)))
+        return out
+
+    def notes(self) -> list[str]:
+        return [f"note: skipped {s.path}: {s.reason}" for s in self.skipped]
+
+
+# ---- reading runs ---------------------------------------------------------------------------------------------
+def _why_no_csv(configs: Mapping[str, Any]) -> str:
+    em = configs.get("emissions")
+    if not isinstance(em, Mapping):
+        return "this job does not track emissions (its config has no [emissions] section)"
+    if em.get("emissions") is False:
+        return "tracking was off for this run (--no-emissions)"
+    return (
+        f"no {EMISSIONS_CSV} although tracking was on: CodeCarbon could not start, or the run directory was "
+        "copied without it"
+    )
+
+
+def read_run(run_dir: Path) -> RunEmissions | Skipped:
+    """One run's emissions, or why it has none."""
+    from colman.tracking.run import read_run_config
+
+    try:
+        described = read_run_config(run_dir)
+    except ColmanError as e:
+        return Skipped(run_dir, f"unreadable run description ({e})")
+    configs = described.get("configs") if isinstance(described.get("configs"), Mapping) else {}
+    kind = str(described.get("kind") or "unknown")
+    path = run_dir / EMISSIONS_CSV
+    if not path.is_file():
+        return Skipped(run_dir, _why_no_csv(configs))
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            header = set(reader.fieldnames or [])
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        return Skipped(run_dir, f"{EMISSIONS_CSV} is unreadable ({e})")
+    missing = [c for c in _NEEDED if c not in header]
+    if missing:
+        return Skipped(run_dir, f"{EMISSIONS_CSV} lacks column(s) {', '.join(missing)}; it is not CodeCarbon's")
+    if not rows:
+        return Skipped(run_dir, f"{EMISSIONS_CSV} has no rows (the job stopped before its first measurement)")
+    try:
+        totals, sessions = session_totals(rows, str(path))
+    except DataError as e:
+        return Skipped(run_dir, str(e))
+    scene = (configs.get("task") or {}).get("scene_type") if isinstance(configs.get("task"), Mapping) else None
+    if kind == "train":
+        experiment = experiment_name(configs) or kind
+        group = scene if scene in ("static", "dynamic") else kind
+    else:
+        experiment, group = kind, kind
+    countries = tuple(sorted({r.get("country_iso_code", "") for r in rows} - {""}))
+    return RunEmissions(run_dir.name, run_dir, kind, experiment, group, sessions, totals, countries)
+
+
+def find_runs(paths: Sequence[str | Path]) -> tuple[list[Path], list[Skipped]]:
+    """Run directories named by ``paths``: a run itself, or a folder of runs (such as ``runs/``)."""
+    found: list[Path] = []
+    skipped: list[Skipped] = []
+    for raw in paths:
+        p = Path(raw)
+        if p.is_file() and p.name == EMISSIONS_CSV:
+            p = p.parent
+        if not p.exists():
+            raise DataError(f"{p} does not exist; give run directories or a folder of runs such as runs/")
+        if not p.is_dir():
+            raise DataError(f"{p} is a file; give a run directory or a folder of runs such as runs/")
+        if (p / "config.json").is_file():
+            found.append(p)
+            continue
+        children = sorted(c for c in p.iterdir() if c.is_dir() and not c.name.startswith("."))
+        if not children:
+            skipped.append(Skipped(p, "not a colman run (no config.json) and holds no runs"))
+        for c in children:
+            if (c / "config.json").is_file():
+                found.append(c)
+            else:
+                skipped.append(Skipped(c, "not a colman run (no config.json)"))
+    unique: dict[Path, Path] = {}
+    for f in found:
+        unique.setdefault(f.resolve(), f)
+    return list(unique.values()), skipped
+
+
+def build_report(paths: Sequence[str | Path], *, car_kg_per_km: float = ICE_CAR_KG_CO2EQ_PER_KM) -> EmissionsReport:
+    if not car_kg_per_km > 0:
+        raise ConfigError(f"--car-kg-per-km must be above 0, got {car_kg_per_km}")
+    dirs, skipped = find_runs(paths)
+    runs: list[RunEmissions] = []
+    for d in dirs:
+        got = read_run(d)
+        (runs if isinstance(got, RunEmissions) else skipped).append(got)  # type: ignore[arg-type]
+    return EmissionsReport(runs, skipped, car_kg_per_km)
+
+
+# ---- formats ---------------------------------------------------------------------------------------------------
+_COLUMNS = ("Run", "Experiment", "Hours", "CPU kWh", "GPU kWh", "RAM kWh", "kWh", "kg CO2eq", "Car km")
+
+
+def _num(x: float) -> str:
+    if x == 0:
+        return "0"
+    if abs(x) >= 100:
+        return f"{x:,.0f}"
+    if abs(x) >= 0.01:
+        return f"{x:.3g}"
+    return f"{x:.2e}"
+
+
+def _cells(t: Totals, factor: float) -> list[str]:
+    return [_num(v) for v in (t.hours, t.cpu_kwh, t.gpu_kwh, t.ram_kwh, t.kwh, t.kg_co2eq, t.kg_co2eq / factor)]
+
+
+def factor_note(report: EmissionsReport) -> str:
+    return f"Car km = kg CO2eq / {report.car_kg_per_km:.4g} kg CO2 per km ({CAR_FACTOR_SOURCE})"
+
+
+def to_json(report: EmissionsReport) -> dict[str, Any]:
+    f = report.car_kg_per_km
+
+    def run(r: RunEmissions) -> dict[str, Any]:
+        return {
+            "run": r.name,
+            "path": str(r.path),
+            "kind": r.kind,
+            "experiment": r.experiment,
+            "group": r.group,
+            "sessions": r.sessions,
+            "countries": list(r.countries),
+            **r.totals.as_dict(f),
+        }
+
+    return {
+        "car_kg_co2eq_per_km": f,
+        "car_factor_source": CAR_FACTOR_SOURCE,
+        "runs": [run(r) for _, runs, _ in report.groups() for r in runs],
+        "groups": [
+            {"group": g, "title": group_title(g), "runs": [r.name for r in runs], **t.as_dict(f)}
+            for g, runs, t in report.groups()
+        ],
+        "total": report.total.as_dict(f),
+        "skipped": [{"path": str(s.path), "reason": s.reason} for s in report.skipped],
+    }
+
+
+def to_csv(report: EmissionsReport) -> str:
+    """One row per run (no total row, so that summing a column gives the total)."""
+    buf = io.StringIO()
+    fields = [
+        "group",
+        "run",
+        "experiment",
+        "kind",
+        "sessions",
+        "hours",
+        "cpu_kwh",
+        "gpu_kwh",
+        "ram_kwh",
+        "kwh",
+        "kg_co2eq",
+        "car_km",
+        "countries",
+        "path",
+    ]
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for row in to_json(report)["runs"]:
+        w.writerow({**row, "countries": " ".join(row["countries"])})
+    return buf.getvalue()
+
+
+def to_markdown(report: EmissionsReport) -> str:
+    lines = ["| " + " | ".join(_COLUMNS) + " |", "|" + "|".join([":---"] * 2 + ["---:"] * 7) + "|"]
+    blank = [""] * (len(_COLUMNS) - 1)
+    for g, runs, _ in report.groups():
+        lines.append("| " + " | ".join([f"**{group_title(g)}**", *blank]) + " |")
+        for r in runs:
+            lines.append("| " + " | ".join([r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km)]) + " |")
+    lines.append("| " + " | ".join(["**Total**", "", *_cells(report.total, report.car_kg_per_km)]) + " |")
+    return "\n".join(lines) + f"\n\n{factor_note(report)}\n"
+
+
+def to_table(report: EmissionsReport, width: int = 120) -> str:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="Run time and measured emissions (CodeCarbon)")
+    for i, c in enumerate(_COLUMNS):
+        table.add_column(c, justify="left" if i < 2 else "right", no_wrap=i < 2)
+    for g, runs, _ in report.groups():
+        table.add_row(group_title(g), style="bold")
+        for r in runs:
+            table.add_row(r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km))
+        table.add_section()
+    table.add_row("Total", "", *_cells(report.total, report.car_kg_per_km), style="bold")
+    console = Console(file=io.StringIO(), width=width, color_system=None, legacy_windows=False)
+    console.print(table)
+    console.print(factor_note(report), soft_wrap=True)
+    return console.file.getvalue()  # type: ignore[attr-defined]
+
+
+def format_report(report: EmissionsReport, fmt: str, *, width: int = 120) -> str:
+    if fmt == "json":
+        return json.dumps(to_json(report), indent=2) + "\n"
+    if fmt == "csv":
+        return to_csv(report)
+    if fmt == "markdown":
+        return to_markdown(report)
+    if fmt == "table":
+        return to_table(report, width)
+    raise ConfigError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}; pass one of those")
+
+
+# ---- plot ------------------------------------------------------------------------------------------------------
+def plot_report(report: EmissionsReport, path: str | Path) -> Path:
+    """Bar chart: energy per run split by component (left), kg CO2eq with car km on a second axis (right)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out = Path(path)
+    if out.suffix.lower() not in PLOT_SUFFIXES:
+        raise ConfigError(f"--plot {out} must end in {', '.join(PLOT_SUFFIXES)}")
+    ordered = [(g, r) for g, runs, _ in report.groups() for r in runs]
+    labels = [r.experiment if r.experiment == r.name else f"{r.experiment}\n{r.name}" for _, r in ordered]
+    xs = list(range(len(ordered)))
+    fig = Figure(figsize=(max(6.0, 1.3 * len(ordered) + 3), 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_e, ax_c = fig.subplots(1, 2)
+    bottom = [0.0] * len(ordered)
+    for attr, name in (("cpu_kwh", "CPU"), ("gpu_kwh", "GPU"), ("ram_kwh", "RAM")):
+        vals = [getattr(r.totals, attr) for _, r in ordered]
+        ax_e.bar(xs, vals, bottom=bottom, label=name)
+        bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
+    ax_e.set_ylabel("energy (kWh)")
+    ax_e.set_title("Energy by component")
+    ax_e.legend(fontsize="small")
+    groups = sorted({g for g, _ in ordered}, key=_group_key)
+    colours = {g: f"C{i}" for i, g in enumerate(groups)}
+    for g in groups:
+        idx = [i for i, (gg, _) in enumerate(ordered) if gg == g]
+        ax_c.bar(idx, [ordered[i][1].totals.kg_co2eq for i in idx], color=colours[g], label=group_title(g))
+    ax_c.set_ylabel("kg CO2eq")
+    ax_c.set_title("Emissions")
+    ax_c.legend(fontsize="small")
+    f = report.car_kg_per_km
+    km = ax_c.secondary_yaxis("right", functions=(lambda kg: kg / f, lambda k: k * f))
+    km.set_ylabel("km of an average ICE car")
+    for ax in (ax_e, ax_c):
+        ax.set_xticks(
+            xs,
+            labels,
+            rotation=30 if len(ordered) > 4 else 0,
+            ha="right" if len(ordered) > 4 else "center",
+            fontsize="small",
+        )
+    buf = io.BytesIO()
+    fig.savefig(buf, format=out.suffix.lower().lstrip("."), dpi=150)
+    atomic_write_bytes(out, buf.getvalue())
+    return out
+
+
+def emissions_report(
+    paths: Sequence[str | Path],
+    *,
+    fmt: str = "table",
+    plot: str | Path | None = None,
+    output: str | Path | None = None,
+    car_kg_per_km: float = ICE_CAR_KG_CO2EQ_PER_KM,
+    width: int = 120,
+) -> tuple[str, list[str]]:
+    """Build, render and (optionally) save the report; returns (text, notes on skipped runs).
+
+    Nothing is written unless at least one run has emissions data: a bad call leaves existing files alone.
+    """
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}; pass one of those")
+    if plot is not None and Path(plot).suffix.lower() not in PLOT_SUFFIXES:
+        raise ConfigError(f"--plot {plot} must end in {', '.join(PLOT_SUFFIXES)}")
+    report = build_report(paths, car_kg_per_km=car_kg_per_km)
+    if not report.runs:
+        why = "; ".join(f"{s.path.name or s.path}: {s.reason}" for s in report.skipped[:5]) or "nothing found"
+        more = f" (and {len(report.skipped) - 5} more)" if len(report.skipped) > 5 else ""
+        raise DataError(f"no emissions data in {', '.join(map(str, paths))}: {why}{more}")
+    text = format_report(report, fmt, width=width)
+    if plot is not None:
+        plot_report(report, plot)
+    if output is not None:
+        atomic_write_text(output, text)
+    return text, report.notes()
