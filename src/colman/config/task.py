@@ -1,10 +1,11 @@
-"""FurnLift task settings."""
+"""FurnLift task settings (rules, rewards, episode cap). See docs/task.md for each rule and its source."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from colman.config.core import ConfigBase, option
+from colman.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -34,3 +35,40 @@ class TaskConfig(ConfigBase):
     min_pickup_distance: int = option(
         8, "Agents must be at least this many grid steps apart (Manhattan) to lift the TV.", min=0, max=100
     )
+    success_reward: float = option(
+        1.0, "Reward of each agent on the joint step that lifts the TV (no step penalty then).", min=-100.0, max=100.0
+    )
+    step_penalty: float = option(-0.01, "Reward of each agent on every other joint step.", min=-10.0, max=10.0)
+    failed_action_penalty: float = option(
+        -0.02,
+        "Extra reward when an agent's action fails (a failed Pickup is a failed action too).",
+        min=-10.0,
+        max=10.0,
+    )
+    failed_pickup_penalty: float = option(
+        -0.1,
+        "Extra reward for a Pickup on a step that does not lift the TV "
+        "(in the anchors' code, not in the paper; 0 turns it off).",
+        min=-10.0,
+        max=10.0,
+    )
+    pickup_height: float = option(
+        1.0, "Metres the TV is raised on success (the anchors' PICK_UP_HEIGHT).", min=0.0, max=5.0, cli_hidden=True
+    )
+    sample_tries: int = option(
+        10,
+        "Start-pose draws per TV placement before a new scene / placement is tried.",
+        min=1,
+        max=1000,
+        cli_hidden=True,
+    )
+
+    def validate(self) -> None:
+        from colman.tasks.scenes import resolve_scenes  # light module; checks names when the config is built
+
+        resolve_scenes(self.scenes)
+        if self.max_agent_steps % 2:
+            raise ConfigError(
+                f"task.max_agent_steps = {self.max_agent_steps} must be even (two agents act on each "
+                "joint step); pass --max-agent-steps with an even number"
+            )

@@ -1,0 +1,1 @@
+"""Evaluation: metrics (pure functions), tables, and the evaluator behind ``colman eval``."""

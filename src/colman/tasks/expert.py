@@ -1,0 +1,135 @@
+"""The shortest-path expert: both agents walk shortest pose-graph paths to the best valid goal pose pair, then Pickup.
+
+Rules (DESIGN.md section 4; Cordial Sync's ``FurnLiftNApartStateEpisode.next_expert_action`` read as facts):
+
+- when the pickup conditions hold now (TV visible to both, agents far enough apart), both agents Pickup;
+- otherwise a goal pose pair is chosen: goal poses are the poses from which the TV is visible, a pair is valid
+  when its cells are at least ``min_pickup_distance`` grid steps apart. colman picks the ordered pair with the
+  fewest joint steps, max(d0, d1), breaking ties by d0 + d1 and then by pose order (deterministic). Cordial Sync
+  minimised d0 + d1 alone; minimising the larger of the two is what makes the expert's episodes as short as
+  possible (a walk along such paths can never pass through an earlier valid pair, so the expert lifts exactly
+  on arrival: joint steps = min over pairs of max(d0, d1), plus the Pickup step);
+- each agent takes the first action of a shortest path to its goal pose, or Pass once there;
+- a pair both agents stand on whose conditions fail in the simulator (for instance one agent's body hides the
+  TV from the other) is dropped and the agents re-plan, as in the anchors' expert.
+
+Agents block each other in the simulator, and the pose graph ignores the other agent (as Cordial Sync's expert
+does). colman adds one thing: among the shortest-path first moves it prefers one that does not walk into the other
+agent (agent 0 against agent 1's cell, agent 1 against agent 0's cell after agent 0's move, as the simulator runs
+them in that order); when every shortest move is blocked it takes a shortest detour around the other agent's cell,
+or waits (Pass) when there is none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from colman.tasks.posegraph import UNREACHABLE, Cell, PoseGraph, step_cell
+from colman.tasks.rules import PASS, PICKUP
+
+_BIG = np.int64(1 << 20)
+
+
+class ExpertPlanner:
+    """Expert actions for one episode of two agents (graph, goal poses and caches live as long as the episode)."""
+
+    def __init__(self, graph: PoseGraph, goal_nodes: Sequence[int], min_distance: int, actions: Sequence[str]) -> None:
+        self.graph = graph
+        self.actions = tuple(actions)
+        self.goals = np.asarray(sorted(set(int(g) for g in goal_nodes)), dtype=np.int64)
+        cells = np.asarray([graph.cell_of(int(g)) for g in self.goals], dtype=np.int64).reshape(-1, 2)
+        manhattan = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2)
+        self.valid = manhattan >= min_distance  # valid[i, j]: (goal i for agent 0, goal j for agent 1)
+        self._goal_pos = {int(g): i for i, g in enumerate(self.goals)}
+        self._from: dict[int, np.ndarray] = {}  # node -> steps to each goal
+        self._to: dict[tuple[int, Cell | None], np.ndarray] = {}  # (target, blocked cell) -> steps to target
+
+    # ---- distances --------------------------------------------------------------------------------
+    def to_goals(self, node: int) -> np.ndarray:
+        """Steps from ``node`` to each goal pose (UNREACHABLE where none)."""
+        if node not in self._from:
+            self._from[node] = self.graph.distances_from(node)[self.goals].astype(np.int64)
+        return self._from[node]
+
+    def _to_target(self, target: int, blocked: Cell | None = None) -> np.ndarray:
+        key = (target, blocked)
+        if key not in self._to:
+            self._to[key] = self.graph.distances_to([target], [blocked] if blocked is not None else [])
+        return self._to[key]
+
+    def pair_costs(self, nodes: Sequence[int]) -> np.ndarray:
+        """Joint-step cost of each ordered goal pair from ``nodes``: max(d0, d1) * BIG + d0 + d1 (invalid: huge)."""
+        d0, d1 = self.to_goals(nodes[0]), self.to_goals(nodes[1])
+        ok = self.valid & (d0[:, None] < UNREACHABLE) & (d1[None, :] < UNREACHABLE)
+        cost = np.maximum(d0[:, None], d1[None, :]) * _BIG + d0[:, None] + d1[None, :]
+        return np.where(ok, cost, np.iinfo(np.int64).max)
+
+    def best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
+        """The goal pose pair (agent 0's, agent 1's) the expert heads for; None when no valid pair is reachable."""
+        if self.goals.size == 0:
+            return None
+        cost = self.pair_costs(nodes)
+        flat = int(np.argmin(cost))  # first minimum: ties broken by pose order
+        if cost.flat[flat] == np.iinfo(np.int64).max:
+            return None
+        i, j = divmod(flat, cost.shape[1])
+        return int(self.goals[i]), int(self.goals[j])
+
+    def optimal_joint_steps(self, nodes: Sequence[int]) -> int | None:
+        """Fewest joint steps until both agents stand on a valid goal pair (None: unreachable)."""
+        pair = self.best_pair(nodes)
+        if pair is None:
+            return None
+        return int(
+            max(self.to_goals(nodes[0])[self._goal_pos[pair[0]]], self.to_goals(nodes[1])[self._goal_pos[pair[1]]])
+        )
+
+    def drop_pair(self, nodes: Sequence[int]) -> bool:
+        """Mark the pair the agents stand on as failing; True if it was a valid pair."""
+        i, j = self._goal_pos.get(int(nodes[0])), self._goal_pos.get(int(nodes[1]))
+        if i is None or j is None or not self.valid[i, j]:
+            return False
+        self.valid[i, j] = False
+        return True
+
+    # ---- actions ----------------------------------------------------------------------------------
+    def _first_move(self, node: int, target: int, occupied: Cell | None) -> str:
+        """First action of a shortest path from node to target that does not walk into ``occupied``."""
+        here = self.graph.cell_of(node)
+        rot = node % 4
+        for blocked in (None, occupied) if occupied is not None else (None,):
+            dist = self._to_target(target, blocked)
+            if dist[node] >= UNREACHABLE:
+                continue
+            for a in self.actions:
+                nxt = self.graph.successor(node, a)
+                if nxt is None or dist[nxt] != dist[node] - 1:
+                    continue
+                if occupied is not None and step_cell(here, rot, a) == occupied:
+                    continue
+                return a
+        return PASS
+
+    def actions_for(self, nodes: Sequence[int], conditions_hold: bool) -> tuple[str, str]:
+        """The expert's joint action in the state where the agents stand on ``nodes``."""
+        if conditions_hold:
+            return PICKUP, PICKUP
+        self.drop_pair(nodes)  # standing on a valid pair without the conditions: that pair fails here
+        pair = self.best_pair(nodes)
+        if pair is None:
+            return PASS, PASS
+        cells = [self.graph.cell_of(n) for n in nodes]
+        out: list[str] = []
+        for i in (0, 1):
+            if nodes[i] == pair[i]:
+                out.append(PASS)
+                continue
+            if i == 0:
+                occupied = cells[1]
+            else:  # agent 0 has moved already when agent 1's action runs
+                moved = step_cell(cells[0], nodes[0] % 4, out[0])
+                occupied = moved if moved is not None and self.graph.has_cell(moved) and moved != cells[1] else cells[0]
+            out.append(self._first_move(nodes[i], pair[i], occupied))
+        return out[0], out[1]

@@ -1,0 +1,122 @@
+"""The pose graph of one episode: nodes (grid cell, rotation), edges the navigation actions.
+
+A node is ``cell_index * 4 + rotation_index`` for rotations 0, 90, 180, 270 degrees (AI2-THOR yaw: 0 faces +z,
+90 faces +x). Edges: MoveAhead (and, with the paper's action set, MoveLeft / MoveRight) to the neighbouring
+reachable cell, RotateLeft / RotateRight to the neighbouring rotation, *including* 270 -> 0 and 0 -> 270 (the
+anchors' graph tested ``abs(a - b) % 360 == 90`` and so missed that edge, making their expert turn three times
+where once would do). Shortest paths are breadth-first searches on numpy arrays: one search touches each node
+once, about a millisecond for a living room's ~1,500 poses.
+
+The graph is built from the reachable cells alone: the other agent is not an obstacle here (the expert steers
+around it separately, see :mod:`colman.tasks.expert`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+ROTATIONS = (0, 90, 180, 270)
+#: Grid direction (dx, dz) an agent faces at each rotation index.
+_DIRS = ((0, 1), (1, 0), (0, -1), (-1, 0))
+UNREACHABLE = np.iinfo(np.int32).max
+Cell = tuple[int, int]
+
+
+def rotation_index(degrees: float) -> int:
+    """0..3 for a yaw of 0 / 90 / 180 / 270 degrees (rounded to the nearest quarter turn)."""
+    return int(round(float(degrees) / 90.0)) % 4
+
+
+def step_cell(cell: Cell, rot: int, action: str) -> Cell | None:
+    """The cell an agent at ``cell`` facing rotation index ``rot`` moves to with ``action`` (None: not a move)."""
+    offset = {"MoveAhead": 0, "MoveRight": 1, "MoveBack": 2, "MoveLeft": 3}.get(action)
+    if offset is None:
+        return None
+    dx, dz = _DIRS[(rot + offset) % 4]
+    return (cell[0] + dx, cell[1] + dz)
+
+
+def step_rotation(rot: int, action: str) -> int:
+    if action == "RotateRight":
+        return (rot + 1) % 4
+    if action == "RotateLeft":
+        return (rot - 1) % 4
+    return rot
+
+
+class PoseGraph:
+    """Directed graph over (cell, rotation) for the given navigation actions."""
+
+    def __init__(self, cells: Iterable[Cell], actions: Sequence[str]) -> None:
+        self.cells: list[Cell] = sorted({(int(x), int(z)) for x, z in cells})
+        self.index: dict[Cell, int] = {c: i for i, c in enumerate(self.cells)}
+        self.actions: tuple[str, ...] = tuple(
+            a for a in actions if a in ("MoveAhead", "MoveLeft", "MoveRight", "MoveBack", "RotateLeft", "RotateRight")
+        )
+        self.n = 4 * len(self.cells)
+        sink = self.n  # unreachable successors point at a sink node with a self loop
+        succ = np.full((len(self.actions), self.n + 1), sink, dtype=np.int32)
+        for c, ci in self.index.items():
+            for r in range(4):
+                node = ci * 4 + r
+                for ai, a in enumerate(self.actions):
+                    dest = step_cell(c, r, a)
+                    if dest is None:
+                        succ[ai, node] = ci * 4 + step_rotation(r, a)
+                    elif dest in self.index:
+                        succ[ai, node] = self.index[dest] * 4 + r
+        self.succ = succ
+        pred = np.full_like(succ, sink)
+        for ai in range(len(self.actions)):
+            src = np.nonzero(succ[ai, : self.n] != sink)[0]
+            pred[ai, succ[ai, src]] = src  # each edge kind has at most one predecessor per node
+        self.pred = pred
+
+    # ---- nodes ------------------------------------------------------------------------------------
+    def node(self, cell: Cell, rot: int) -> int:
+        return self.index[(int(cell[0]), int(cell[1]))] * 4 + rot
+
+    def has_cell(self, cell: Cell) -> bool:
+        return (int(cell[0]), int(cell[1])) in self.index
+
+    def cell_of(self, node: int) -> Cell:
+        return self.cells[node // 4]
+
+    def successor(self, node: int, action: str) -> int | None:
+        """The node ``action`` leads to from ``node`` (None when the action is not a graph edge or is blocked)."""
+        if action not in self.actions:
+            return None
+        s = int(self.succ[self.actions.index(action), node])
+        return None if s == self.n else s
+
+    # ---- searches ---------------------------------------------------------------------------------
+    def _bfs(self, adj: np.ndarray, sources: Sequence[int], blocked_cells: Sequence[Cell] = ()) -> np.ndarray:
+        dist = np.full(self.n + 1, UNREACHABLE, dtype=np.int32)
+        dist[self.n] = -1  # the sink is never expanded
+        for c in blocked_cells:
+            if self.has_cell(c):
+                base = self.index[(int(c[0]), int(c[1]))] * 4
+                dist[base : base + 4] = -1
+        frontier = np.unique(np.asarray(sources, dtype=np.int32))
+        frontier = frontier[dist[frontier] == UNREACHABLE]
+        dist[frontier] = 0
+        d = 0
+        while frontier.size:
+            d += 1
+            nxt = np.unique(adj[:, frontier].ravel())
+            nxt = nxt[dist[nxt] == UNREACHABLE]
+            dist[nxt] = d
+            frontier = nxt
+        out = dist[: self.n].copy()
+        out[out < 0] = UNREACHABLE
+        return out
+
+    def distances_from(self, node: int) -> np.ndarray:
+        """Steps from ``node`` to every node (UNREACHABLE where there is no path)."""
+        return self._bfs(self.succ, [node])
+
+    def distances_to(self, targets: Sequence[int], blocked_cells: Sequence[Cell] = ()) -> np.ndarray:
+        """Steps from every node to the nearest of ``targets``, optionally treating some cells as walls."""
+        return self._bfs(self.pred, targets, blocked_cells)
