@@ -425,15 +425,17 @@ def plot_report(report: EmissionsReport, path: str | Path) -> Path:
     FigureCanvasAgg(fig)
     ax_e, ax_c = fig.subplots(1, 2)
     bottom = [0.0] * len(ordered)
-    for attr, name in (("cpu_kwh", "CPU"), ("gpu_kwh", "GPU"), ("ram_kwh", "RAM")):
+    for i, (attr, name) in enumerate((("cpu_kwh", "CPU"), ("gpu_kwh", "GPU"), ("ram_kwh", "RAM"))):
         vals = [getattr(r.totals, attr) for _, r in ordered]
-        ax_e.bar(xs, vals, bottom=bottom, label=name)
+        if not any(vals):  # no such meter (no GPU): no empty bars, which would also pin the axis top
+            continue
+        ax_e.bar(xs, vals, bottom=bottom, label=name, color=f"C{i}")
         bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
     ax_e.set_ylabel("energy (kWh)")
     ax_e.set_title("Energy by component")
     ax_e.legend(fontsize="small")
     groups = sorted({g for g, _ in ordered}, key=_group_key)
-    colours = {g: f"C{i}" for i, g in enumerate(groups)}
+    colours = {g: f"C{i + 3}" for i, g in enumerate(groups)}  # C0-C2 are the energy components
     for g in groups:
         idx = [i for i, (gg, _) in enumerate(ordered) if gg == g]
         ax_c.bar(idx, [ordered[i][1].totals.kg_co2eq for i in idx], color=colours[g], label=group_title(g))
