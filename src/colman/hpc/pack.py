@@ -1,0 +1,182 @@
+"""``colman hpc-pack``: write the cluster bundle (a folder and the same folder as .tar.gz).
+
+The bundle is assembled in a hidden staging folder next to ``--out`` and renamed into place when complete, so
+an interrupted or failed pack leaves nothing behind and an existing bundle is never overwritten.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import colman
+from colman.config.hpc import HpcConfig
+from colman.errors import ConfigError, RunExistsError
+from colman.hpc import render, wheel
+from colman.hpc.validate import clip_spec
+from colman.tracking.atomic import atomic_open, atomic_write_text
+
+JOBS = ("collect", "finetune-clip", "train", "eval", "train-multinode")
+
+
+@dataclass(frozen=True)
+class Bundle:
+    dir: Path
+    tarball: Path
+    files: tuple[str, ...]
+
+
+def ai2thor_commit() -> str:
+    """The AI2-THOR build commit the installed ai2thor package pins (what Controller() would download)."""
+    import ai2thor._builds
+
+    return str(ai2thor._builds.COMMIT_ID)
+
+
+def _git_revision(checkout: Path | None) -> str:
+    if checkout is None:
+        return "unknown"
+    try:
+        rev = subprocess.run(
+            ["git", "-C", str(checkout), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=30
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(checkout), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    if not rev or not all(c in "0123456789abcdef" for c in rev):
+        return "unknown"
+    return rev + ("-dirty" if dirty else "")
+
+
+def _values(cfg: HpcConfig, *, wheel_name: str, revision: str, commit: str) -> dict[str, str]:
+    """Every placeholder value of the non-job templates."""
+    bootstrap, _, ref = cfg.base_image.partition("://")
+    if not ref:  # a local .sif base image
+        bootstrap, ref = "localimage", cfg.base_image
+    clip_args = [w for c in cfg.clip for w in ("--clip", c)]
+    return {
+        "VERSION": colman.__version__,
+        "GIT_REVISION": revision,
+        "DATE": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
+        "BOOTSTRAP": bootstrap,
+        "FROM": ref,
+        "WHEEL": wheel_name,
+        "AI2THOR_COMMIT": commit,
+        "AI2THOR_COMMIT_Q": shlex.quote(commit),
+        "AI2THOR_PLATFORM": cfg.ai2thor_platform,
+        "AI2THOR_PLATFORM_Q": shlex.quote(cfg.ai2thor_platform),
+        "CLIP_ARGS": render.quote_words(clip_args),
+        "CLIP_LIST": ", ".join(cfg.clip),
+        "REMOTE_Q": shlex.quote(cfg.remote or ""),
+        "REMOTE_SHOWN": cfg.remote or "user@host:path",
+        "PARTITION": cfg.partition or "(cluster default)",
+        "ACCOUNT": cfg.account or "(your default)",
+        "GPUS": str(cfg.gpus),
+        "CPUS": str(cfg.cpus),
+        "MEM": cfg.mem or "(partition default)",
+        "TIME": cfg.time,
+        "SIGNAL_SECS": str(cfg.signal_secs),
+        "NODES": str(cfg.nodes),
+        "RANKS_PER_NODE": str(cfg.ranks_per_node),
+        "COLLECT_TASKS": str(cfg.collect_tasks),
+        "MODULE_LIST": ", ".join(cfg.modules) or "(none)",
+        "BIND_LIST": ", ".join(cfg.binds) or "(none)",
+        "BASE_IMAGE": cfg.base_image,
+    }
+
+
+def _contents(cfg: HpcConfig, values: dict[str, str]) -> dict[str, str]:
+    """Relative path -> text of every generated file."""
+    files = {
+        "colman.def": render.fill(render.template("colman.def"), values),
+        "prefetch.sh": render.fill(render.template("prefetch.sh"), values),
+        "copy.sh": render.fill(render.template("copy.sh"), values),
+        "README.md": render.fill(render.template("README.md"), values),
+    }
+    for job in ("train", "eval", "finetune-clip"):
+        files[f"jobs/{job}.sbatch"] = render.job_script(cfg, job, f"{job}.sbatch", values)
+    files["jobs/collect.sbatch"] = render.job_script(cfg, "collect", "collect.sbatch", values, array=cfg.collect_tasks)
+    files["jobs/train-multinode.sbatch"] = render.job_script(
+        cfg, "train-mn", "train-multinode.sbatch", values, nodes=cfg.nodes, tasks_per_node=cfg.ranks_per_node
+    )
+    return files
+
+
+def _write(path: Path, text: str, mode: int) -> None:
+    atomic_write_text(path, text)
+    os.chmod(path, mode)
+
+
+def write_bundle(cfg: HpcConfig, *, python: str = sys.executable) -> Bundle:
+    """Write the bundle described by ``cfg``; see docs/hpc-pack.md for what it holds."""
+    out = Path(cfg.out).expanduser().absolute()
+    tarball = out.with_name(out.name + ".tar.gz")
+    for p in (out, tarball):
+        if p.exists():
+            raise RunExistsError(f"{p} already exists; choose another --out or remove it first; nothing was written")
+    for c in cfg.clip:
+        clip_spec(c)
+    checkout = wheel.find_checkout()
+    given = wheel.check_wheel(Path(cfg.wheel).expanduser()) if cfg.wheel else None
+    if given is None and checkout is None:
+        raise ConfigError(
+            "colman is not running from a source checkout, so there is no wheel to build; pass --wheel "
+            "FILE.whl; nothing was written"
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        if given is not None:
+            whl = staging / "wheels" / given.name
+            whl.parent.mkdir()
+            shutil.copy2(given, whl)
+        else:
+            assert checkout is not None
+            whl = wheel.build_wheel(checkout, staging / "wheels", python=python)
+        revision = _git_revision(checkout) if given is None else "prebuilt-wheel"
+        commit = ai2thor_commit()
+        values = _values(cfg, wheel_name=whl.name, revision=revision, commit=commit)
+        files = _contents(cfg, values)
+        files["constraints.txt"] = wheel.pinned_constraints(checkout)
+        for rel, text in files.items():
+            executable = rel.endswith((".sh", ".sbatch"))
+            _write(staging / rel, text, 0o755 if executable else 0o644)
+        for folder in ("logs", "runs", "cache"):
+            (staging / folder).mkdir()
+        manifest = {
+            "colman_version": colman.__version__,
+            "git_revision": revision,
+            "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "wheel": f"wheels/{whl.name}",
+            "ai2thor_commit": commit,
+            "jobs": [f"jobs/{j}.sbatch" for j in JOBS],
+            "options": cfg.to_dict(),
+        }
+        _write(staging / "colman-bundle.json", json.dumps(manifest, indent=2) + "\n", 0o644)
+        staging.chmod(0o755)
+        os.rename(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    try:
+        with atomic_open(tarball, "wb") as fh, tarfile.open(fileobj=fh, mode="w:gz") as tar:
+            tar.add(out, arcname=out.name)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    listing = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    return Bundle(dir=out, tarball=tarball, files=tuple(listing))

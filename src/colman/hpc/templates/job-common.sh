@@ -1,0 +1,123 @@
+set -euo pipefail
+
+# ---- settings baked in by `colman hpc-pack` (every value was validated, then shell-quoted) ----------------
+MODULES=(@@MODULES@@)
+EXTRA_BINDS=(@@BINDS@@)
+USE_GPU=@@USE_GPU@@
+
+die() { echo "colman-job: error: $*" >&2; exit 2; }
+say() { echo "colman-job: $(date '+%F %T') $*" >&2; }
+
+# ---- where things are: the bundle (submit from it), its runs/ and cache/, the container image -------------
+BUNDLE=${COLMAN_BUNDLE:-${SLURM_SUBMIT_DIR:-$PWD}}
+[ -f "$BUNDLE/colman-bundle.json" ] || die "$BUNDLE is not a colman bundle (no colman-bundle.json); submit from the bundle folder (cd BUNDLE && sbatch jobs/NAME.sbatch) or set COLMAN_BUNDLE"
+cd "$BUNDLE"
+RUNS_DIR=${COLMAN_RUNS_DIR:-$BUNDLE/runs}
+CACHE=${COLMAN_CACHE:-$BUNDLE/cache}
+SIF=${COLMAN_SIF:-$BUNDLE/colman.sif}
+mkdir -p "$RUNS_DIR" "$CACHE/ai2thor" "$CACHE/hf" "$CACHE/clip"
+
+# ---- environment modules --------------------------------------------------------------------------------------
+if [ "${#MODULES[@]}" -gt 0 ]; then
+  if ! command -v module >/dev/null 2>&1; then
+    set +u
+    for init in /etc/profile.d/lmod.sh /etc/profile.d/modules.sh /usr/share/lmod/lmod/init/bash; do
+      # shellcheck disable=SC1090
+      [ -f "$init" ] && . "$init" && break
+    done
+    set -u
+  fi
+  command -v module >/dev/null 2>&1 || die "cannot load modules ${MODULES[*]}: no 'module' command on this node"
+  set +u
+  module load "${MODULES[@]}" || die "module load ${MODULES[*]} failed"
+  set -u
+fi
+
+# ---- nothing downloads on the cluster: weights and the AI2-THOR build come from the prefetched cache --------
+export HF_HOME="$CACHE/hf" HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 PYTHONUNBUFFERED=1
+export OMP_NUM_THREADS=${SLURM_CPUS_PER_TASK:-1}
+
+# ---- how colman is started: inside the container, or from PATH with COLMAN_NO_CONTAINER=1 --------------------
+if [ "${COLMAN_NO_CONTAINER:-0}" = 1 ]; then
+  COLMAN=("${COLMAN_BIN:-colman}")
+  command -v "${COLMAN[0]}" >/dev/null 2>&1 || die "COLMAN_NO_CONTAINER=1 but ${COLMAN[0]} is not on PATH; activate colman's environment or set COLMAN_BIN"
+  # ai2thor looks for its build in ~/.ai2thor/releases only: link the prefetched one there when it is missing.
+  for build in "$CACHE"/ai2thor/releases/thor-*; do
+    [ -d "$build" ] || continue
+    mkdir -p "$HOME/.ai2thor/releases"
+    [ -e "$HOME/.ai2thor/releases/${build##*/}" ] || ln -s "$build" "$HOME/.ai2thor/releases/${build##*/}"
+  done
+  # open_clip keeps URL (non-Hugging-Face) weights in ~/.cache/clip: link the prefetched ones there.
+  for f in "$CACHE"/clip/*; do
+    [ -f "$f" ] || continue
+    mkdir -p "$HOME/.cache/clip"
+    [ -e "$HOME/.cache/clip/${f##*/}" ] || ln -s "$f" "$HOME/.cache/clip/${f##*/}"
+  done
+else
+  RUNTIME=$(command -v apptainer || command -v singularity || true)
+  [ -n "$RUNTIME" ] || die "neither apptainer nor singularity is on PATH; load it with hpc-pack --module, or set COLMAN_NO_CONTAINER=1 to run colman from PATH"
+  [ -f "$SIF" ] || die "container image $SIF not found; build it in the bundle with: apptainer build colman.sif colman.def"
+  BIND_ARGS=(--bind "$BUNDLE" --bind "$CACHE/ai2thor:$HOME/.ai2thor" --bind "$CACHE/clip:$HOME/.cache/clip")
+  case "$CACHE/" in "$BUNDLE"/*) ;; *) BIND_ARGS+=(--bind "$CACHE") ;; esac
+  case "$RUNS_DIR/" in "$BUNDLE"/*) ;; *) BIND_ARGS+=(--bind "$RUNS_DIR") ;; esac
+  for b in ${EXTRA_BINDS[@]+"${EXTRA_BINDS[@]}"}; do BIND_ARGS+=(--bind "$b"); done
+  GPU_ARGS=()
+  [ "$USE_GPU" = 1 ] && GPU_ARGS=(--nv)
+  COLMAN=("$RUNTIME" exec ${GPU_ARGS[@]+"${GPU_ARGS[@]}"} "${BIND_ARGS[@]}" --pwd "$BUNDLE" "$SIF" colman)
+fi
+
+# ---- the run: one name per job, kept across requeues, so a requeued job resumes the same run -----------------
+# run_args NAME: --name NAME for a new run, --resume NAME when the run already exists (a requeued job).
+run_args() {
+  if [ -f "$RUNS_DIR/$1/config.json" ]; then
+    say "run $1 exists: resuming it (restart ${SLURM_RESTART_COUNT:-0})"
+    RUN_ARGS=(--runs-dir "$RUNS_DIR" --resume "$1")
+  else
+    RUN_ARGS=(--runs-dir "$RUNS_DIR" --name "$1")
+  fi
+}
+
+# ---- preemption: SLURM sends USR1 (--signal) before the time limit, or TERM when it preempts or cancels --------
+# colman turns SIGTERM into a clean interrupt that writes a checkpoint, so both are forwarded as TERM to it.
+# After USR1 the job requeues itself (same job id, same run name) and the next start resumes the run.
+CHILD=0
+REQUEUE=0
+# shellcheck disable=SC2317  # called from the traps below
+on_signal() {
+  say "received SIG$1; asking colman to checkpoint and stop"
+  [ "$1" = USR1 ] && REQUEUE=1
+  [ "$CHILD" -gt 0 ] && kill -TERM "$CHILD" 2>/dev/null
+  return 0
+}
+trap 'on_signal USR1' USR1
+trap 'on_signal TERM' TERM
+
+# run_step CMD...: start CMD in the background (so the traps run while it works) and return its exit status.
+run_step() {
+  say "running: $*"
+  "$@" &
+  CHILD=$!
+  local rc=0
+  while :; do
+    wait "$CHILD" && rc=0 || rc=$?
+    kill -0 "$CHILD" 2>/dev/null || break   # wait was only interrupted by a signal: keep waiting
+  done
+  CHILD=0
+  return "$rc"
+}
+
+# finish RUN_NAME RC: keep SLURM's log with the run, requeue after USR1, exit with colman's status.
+finish() {
+  local out
+  out=$(scontrol show job "${SLURM_JOB_ID:-0}" 2>/dev/null | sed -n 's/^ *StdOut=//p' | head -n 1 || true)
+  if [ -n "$out" ] && [ -f "$out" ] && [ -d "$RUNS_DIR/$1" ]; then
+    cp "$out" "$RUNS_DIR/$1/slurm-${SLURM_JOB_ID}.log" || true
+  fi
+  if [ "$REQUEUE" = 1 ] && [ -n "${SLURM_JOB_ID:-}" ]; then
+    say "requeueing job $SLURM_JOB_ID; it resumes run $1"
+    scontrol requeue "$SLURM_JOB_ID" || die "scontrol requeue $SLURM_JOB_ID failed; resubmit to resume run $1"
+    exit 0
+  fi
+  say "colman exited with status $2"
+  exit "$2"
+}
