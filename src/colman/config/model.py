@@ -36,6 +36,13 @@ class ModelConfig(ConfigBase):
     clip_checkpoint: str | None = option(
         None, "CLIP: a checkpoint written by colman finetune-clip (overrides --clip-model/--clip-pretrained)."
     )
+    cnn_channels: int = option(
+        0,
+        "CNN: final conv channels (0 = automatic: 64 for SYNC, 19 for central, and for "
+        "marginal the width that matches the SYNC model's parameter count).",
+        min=0,
+        max=1024,
+    )
     cache_size: int = option(
         65536, "Frozen-encoder cache: most frame embeddings kept in memory (0 disables).", min=0, max=10_000_000
     )
@@ -43,3 +50,5 @@ class ModelConfig(ConfigBase):
     def validate(self) -> None:
         if self.text and self.encoder != "clip":
             raise ConfigError("model.text needs the CLIP encoder; pass --encoder clip with --text, or drop --text")
+        if self.cnn_channels and self.encoder != "cnn":
+            raise ConfigError("model.cnn_channels sets the CNN's width; drop --cnn-channels or pass --encoder cnn")

@@ -1,0 +1,176 @@
+"""Frozen CLIP image encoder (open_clip), with or without the 50-class text feature.
+
+Without text the policy sees CLIP's image embedding (512-d for ViT-B-32, unnormalised, as the anchors feed it).
+With text it sees softmax(logit_scale * cos(image, prompt_c)) over the 50 class prompts of colman.classes, in class
+order: a 50-d distribution, which is what the paper describes. (The public COLMAN code tokenised the 408 characters
+of the comma-separated class string instead and skipped normalisation, scale and softmax; colman does not copy that.)
+
+Frames get CLIP's own preprocessing (resize with CLIP's interpolation, centre crop, CLIP mean/std) done on tensors,
+not the ImageNet normalisation the COLMAN code applied. The open_clip model is held outside the module tree: it is
+not in ``parameters()`` (an optimiser never sees it) nor in ``state_dict()`` (a policy checkpoint records how to
+rebuild it instead), but ``.to(device)`` / ``share_memory()`` still move it. Text embeddings are computed once, here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+from colman.classes import CLASSES, prompt_name, prompts
+from colman.encoders.base import Encoder
+from colman.encoders.cache import EmbeddingCache
+from colman.encoders.clip_load import LoadedClip, load_clip
+
+
+def clip_preprocess(frames: torch.Tensor, cfg: dict[str, Any], device: torch.device | None = None) -> torch.Tensor:
+    """uint8 ``[N, 3, H, W]`` -> float CLIP input ``[N, 3, S, S]`` (the tensor form of open_clip's eval transform).
+
+    resize_mode "shortest" (open_clip's default): scale the shortest side to S, centre-crop S x S. "squash": scale both
+    sides to S. "longest": scale the longest side to S and pad with fill_color. Square frames give the same in all.
+    """
+    size = int(cfg["size"])
+    x = frames.to(device or frames.device).float().div_(255.0)
+    h, w = x.shape[-2:]
+    mode = cfg.get("interpolation", "bicubic")
+    resize_mode = cfg.get("resize_mode", "shortest")
+    if (h, w) != (size, size):
+        if resize_mode == "squash" or h == w:
+            out_hw = (size, size)
+        elif resize_mode == "longest":
+            s = size / max(h, w)
+            out_hw = (max(1, round(h * s)), max(1, round(w * s)))
+        else:
+            s = size / min(h, w)
+            out_hw = (max(size, round(h * s)), max(size, round(w * s)))
+        x = nn.functional.interpolate(x, size=out_hw, mode=mode, antialias=mode in ("bilinear", "bicubic"))
+        x = x.clamp_(0.0, 1.0)  # bicubic overshoots; PIL's uint8 resize clamps too
+        h, w = out_hw
+        if resize_mode == "longest" and (h, w) != (size, size):
+            fill = float(cfg.get("fill_color", 0)) / 255.0
+            canvas = x.new_full((x.shape[0], 3, size, size), fill)
+            top, left = (size - h) // 2, (size - w) // 2
+            canvas[..., top : top + h, left : left + w] = x
+            x = canvas
+        elif (h, w) != (size, size):
+            top, left = int(round((h - size) / 2.0)), int(round((w - size) / 2.0))
+            x = x[..., top : top + size, left : left + size]
+    mean = torch.tensor(cfg["mean"], device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(cfg["std"], device=x.device).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def class_prompts(classes: Sequence[str] | None = None, template: str = "a photo of a {}") -> list[str]:
+    """The text prompts, one per class in order (default: the 50 COLMAN classes, colman.classes.prompts)."""
+    if classes is None or tuple(classes) == CLASSES:
+        return prompts(template)
+    return [template.format(prompt_name(c)) for c in classes]
+
+
+class ClipEncoder(Encoder):
+    """Frozen open_clip image encoder: uint8 ``[N, 3, H, W]`` -> ``[N, embed_dim]`` or ``[N, n_classes]`` (text)."""
+
+    frozen = True
+
+    def __init__(
+        self,
+        loaded: LoadedClip,
+        *,
+        text: bool = False,
+        cache_size: int = 65536,
+        classes: Sequence[str] | None = None,
+    ) -> None:
+        super().__init__()
+        object.__setattr__(self, "_clip", loaded.model)  # hidden from parameters()/state_dict() on purpose
+        self.model_name = loaded.model_name
+        self.origin = dict(loaded.origin)
+        self.preprocess_cfg = dict(loaded.preprocess)
+        self.prompt_template = loaded.prompt_template
+        self.text = text
+        self.input_size = int(self.preprocess_cfg["size"])
+        self.cache = EmbeddingCache(cache_size)
+        self._fingerprint: str | None = None
+        self.classes = tuple(classes) if classes is not None else CLASSES
+        self.prompts = class_prompts(self.classes, self.prompt_template)
+        with torch.no_grad():
+            probe = torch.zeros(1, 3, self.input_size, self.input_size)
+            image_dim = int(self._clip.encode_image(probe).shape[-1])
+            if text:
+                import open_clip
+
+                tokens = open_clip.get_tokenizer(self.model_name)(self.prompts)
+                feats = nn.functional.normalize(self._clip.encode_text(tokens).float(), dim=-1)
+                scale = self._clip.logit_scale.exp().clamp(max=100.0).float().reshape(())
+            else:
+                feats = torch.zeros(0, image_dim)
+                scale = torch.tensor(1.0)
+        self.register_buffer("text_features", feats, persistent=False)  # [n_classes, E], computed once
+        self.register_buffer("logit_scale", scale, persistent=False)
+        self.image_dim = image_dim
+        self.output_dim = len(self.prompts) if text else image_dim
+
+    @property
+    def clip_model(self) -> nn.Module:
+        """The frozen open_clip model (not a registered submodule)."""
+        return self._clip
+
+    # The hidden CLIP must follow .to()/.cuda()/.share_memory(); the cache holds tensors of the old device.
+    def _apply(self, fn: Any, recurse: bool = True) -> ClipEncoder:  # type: ignore[override]
+        super()._apply(fn, recurse)
+        self._clip._apply(fn)
+        self.cache.clear()
+        return self
+
+    def train(self, mode: bool = True) -> ClipEncoder:
+        super().train(mode)
+        self._clip.eval()  # frozen: dropout etc. always off
+        return self
+
+    def _encode(self, frames: torch.Tensor) -> torch.Tensor:
+        device = self.text_features.device
+        with torch.no_grad():
+            x = clip_preprocess(frames, self.preprocess_cfg, device)
+            img = self._clip.encode_image(x).float()
+            if not self.text:
+                return img
+            img = nn.functional.normalize(img, dim=-1)
+            return torch.softmax(self.logit_scale * img @ self.text_features.T, dim=-1)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.cache.lookup(frames, self._encode).to(self.text_features.device)
+
+    def fingerprint(self) -> str:
+        """blake2b of the CLIP weights: a policy checkpoint checks that its rebuilt encoder is the same network."""
+        if self._fingerprint is None:
+            h = hashlib.blake2b(digest_size=16)
+            for name, t in sorted(self._clip.state_dict().items()):
+                h.update(name.encode())
+                h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+            self._fingerprint = h.hexdigest()
+        return self._fingerprint
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            **super().describe(),
+            **self.origin,
+            "open_clip_model": self.model_name,
+            "text": self.text,
+            "prompt_template": self.prompt_template,
+            "n_prompts": len(self.prompts),
+        }
+
+
+def build_clip_encoder(
+    model_name: str = "ViT-B-32",
+    pretrained: str = "none",
+    checkpoint: str | None = None,
+    *,
+    text: bool = False,
+    cache_size: int = 65536,
+    classes: Sequence[str] | None = None,
+) -> ClipEncoder:
+    """Load the open_clip model (see clip_load.load_clip) and wrap it as a frozen encoder."""
+    return ClipEncoder(load_clip(model_name, pretrained, checkpoint), text=text, cache_size=cache_size, classes=classes)

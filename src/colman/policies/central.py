@@ -1,0 +1,64 @@
+"""The central baseline: one policy sees both agents' frames and picks the joint action (25-way).
+
+As in Cordial Sync's central FurnLift model (read in its code): a per-agent encoder (the CNN with narrower final
+channels, 19 by default, shared by the two frames) -> concatenated -> Linear(-> 1024) ReLU -> LSTM(1024 -> 512) ->
+residual 2-layer MLP -> joint logits Linear(512 -> 25) plus the sum of the two agents' marginal logit vectors
+(Linear(512 -> 2*5); "outer product" in probability space is an outer sum of logits). One critic; train it on the
+summed reward. No agent embedding and no TBONE communication (there is only one "agent"); ``comm`` is ignored.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from colman.encoders.base import Encoder
+from colman.policies.distributions import PolicyOutput
+from colman.policies.init import init_actor_, init_critic_, init_policy_
+from colman.policies.model import PolicyModel, State
+from colman.policies.tbone import HIDDEN
+
+FUSED = 1024
+CENTRAL_CNN_CHANNELS = 19
+
+
+class CentralPolicy(PolicyModel):
+    kind = "central"
+
+    def __init__(self, encoder: Encoder, n_agents: int = 2, n_actions: int = 5) -> None:
+        if n_agents != 2:
+            raise ValueError("the central head is defined for 2 agents")
+        super().__init__(encoder, n_agents, n_actions)
+        self.fuse = nn.Linear(encoder.output_dim * n_agents, FUSED)
+        self.lstm = nn.LSTMCell(FUSED, HIDDEN)
+        self.mlp = nn.Sequential(nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN))
+        self.joint_actor = nn.Linear(HIDDEN, n_actions * n_actions)
+        self.marginal_actor = nn.Linear(HIDDEN, n_agents * n_actions)
+        self.critic = nn.Linear(HIDDEN, 1)
+        init_policy_(self)
+
+    def reset_head_parameters(self) -> None:
+        init_actor_(self.joint_actor)
+        init_actor_(self.marginal_actor)
+        init_critic_(self.critic)
+
+    def initial_state(self, batch: int = 1) -> State:
+        z = torch.zeros(batch, HIDDEN, device=self.fuse.weight.device)
+        return z, z.clone()
+
+    def forward(self, frames: Any, state: State | None = None) -> PolicyOutput:
+        feats = self.encode(frames)
+        b = feats.shape[0]
+        if state is None:
+            state = self.initial_state(b)
+        x = torch.relu(self.fuse(feats.reshape(b, -1)))
+        h, c = self.lstm(x, (state[0], state[1]))
+        x = h + self.mlp(h)
+        n = self.n_actions
+        marg = self.marginal_actor(x).view(b, 2, n)
+        logits = self.joint_actor(x).view(b, n, n) + marg[:, 0, :, None] + marg[:, 1, None, :]
+        log_joint = torch.log_softmax(logits.view(b, -1), dim=-1).view(b, n, n)
+        values = self.critic(x).expand(b, self.n_agents)
+        return PolicyOutput("central", values, (h, c), log_joint=log_joint, shared_critic=True, extras={"belief": x})

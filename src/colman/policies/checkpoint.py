@@ -1,0 +1,155 @@
+"""Policy checkpoints that describe themselves: the weights plus everything needed to rebuild the model.
+
+File layout (``torch.save`` of a dict, written atomically, read with ``weights_only=True``)::
+
+    format: "colman-policy", version: 1
+    model_config: ModelConfig.to_dict()      the [model] section it was built from
+    n_agents, n_actions, cnn_channels        resolved sizes (the marginal width is stored, not re-searched)
+    encoder: {...}                           encoder.describe(): for CLIP its model name and weight origin
+    clip_fingerprint: str | None             blake2b of the frozen CLIP's weights (CLIP itself is not stored)
+    state_dict: {...}                        trainable weights only
+    extra: {...}                             the caller's (optimizer state, counters, RNG states ...)
+
+``extra`` may hold only tensors, dicts, lists, tuples, strings, numbers, booleans and None, so that loading never
+needs to unpickle arbitrary objects.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from colman.config.model import ModelConfig
+from colman.errors import CheckpointError, ColmanError
+from colman.policies.model import PolicyModel
+from colman.tracking.atomic import atomic_torch_save
+
+FORMAT = "colman-policy"
+VERSION = 1
+_SAFE_SCALARS = (str, int, float, bool, type(None))
+
+
+def _check_safe(obj: Any, where: str = "extra") -> None:
+    """Refuse what torch.load(weights_only=True) could not read back."""
+    if isinstance(obj, (*_SAFE_SCALARS, torch.Tensor, torch.dtype, torch.device, torch.Size)):
+        return
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if not isinstance(k, str | int):
+                raise TypeError(f"checkpoint {where} has a key of type {type(k).__name__}; use str or int keys")
+            _check_safe(v, f"{where}[{k!r}]")
+        return
+    if isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            _check_safe(v, f"{where}[{i}]")
+        return
+    raise TypeError(f"checkpoint {where} is a {type(obj).__name__}; store tensors, dicts, lists, strings or numbers")
+
+
+def _clip_fingerprint(model: PolicyModel) -> str | None:
+    fp = getattr(model.encoder, "fingerprint", None)
+    return fp() if callable(fp) else None
+
+
+def model_payload(model: PolicyModel, cfg: ModelConfig | None = None) -> dict[str, Any]:
+    """The model part of a checkpoint (to embed in a larger checkpoint, or to save with save_model_checkpoint)."""
+    info = model.build_info
+    if not info:
+        raise ValueError("model was not built by colman.policies.build_model; it has no build_info to record")
+    config = cfg.to_dict() if cfg is not None else dict(info["model_config"])
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "model_config": config,
+        "n_agents": int(info["n_agents"]),
+        "n_actions": int(info["n_actions"]),
+        "cnn_channels": int(info["cnn_channels"]),
+        "encoder": dict(info["encoder"]),
+        "clip_fingerprint": _clip_fingerprint(model),
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+    }
+
+
+def save_model_checkpoint(
+    path: str | os.PathLike[str],
+    model: PolicyModel,
+    cfg: ModelConfig | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``path`` atomically (a crash leaves the old file or the new one). Returns the path."""
+    payload = model_payload(model, cfg)
+    payload["extra"] = dict(extra or {})
+    _check_safe(payload["extra"])
+    atomic_torch_save(payload, path)
+    return Path(path)
+
+
+def _read(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist; check the path")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated zip, wrong file, unsafe pickle: all one answer for the user
+        kind = type(e).__name__
+        raise CheckpointError(
+            f"checkpoint {path} is corrupt or not a colman checkpoint ({kind}); use another file"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(
+            f"{path} is not a colman policy checkpoint (no format {FORMAT!r}); use one from colman train"
+        )
+    if payload.get("version") != VERSION:
+        raise CheckpointError(f"checkpoint {path} has version {payload.get('version')}; this colman reads {VERSION}")
+    return payload
+
+
+def model_from_payload(
+    payload: dict[str, Any],
+    *,
+    overrides: dict[str, Any] | None = None,
+    check_encoder: bool = True,
+    where: str = "checkpoint",
+) -> tuple[PolicyModel, ModelConfig]:
+    """Rebuild the model a payload describes and load its weights (bit-exact)."""
+    from colman.policies.registry import build_model
+
+    try:
+        cfg = ModelConfig.from_dict(payload["model_config"], **(overrides or {}))
+        model = build_model(cfg, payload["n_agents"], payload["n_actions"], cnn_channels=payload["cnn_channels"] or 0)
+    except KeyError as e:
+        raise CheckpointError(f"{where} lacks {e.args[0]!r}; it is incomplete or from another tool") from None
+    except ColmanError as e:
+        if isinstance(e, CheckpointError):
+            raise
+        raise CheckpointError(f"{where} cannot be rebuilt: {e}") from None
+    try:
+        model.load_state_dict(payload["state_dict"], strict=True)
+    except (RuntimeError, KeyError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{where} weights do not fit the model it describes: {first[:200]}") from None
+    want = payload.get("clip_fingerprint")
+    if check_encoder and want:
+        have = _clip_fingerprint(model)
+        if have != want:
+            raise CheckpointError(
+                f"{where}: the CLIP encoder rebuilt from {payload.get('encoder', {})} is not the one the policy was "
+                "trained with (weights differ); pass the original --clip-checkpoint/--clip-pretrained"
+            )
+    return model, cfg
+
+
+def load_model_checkpoint(
+    path: str | os.PathLike[str], *, overrides: dict[str, Any] | None = None, check_encoder: bool = True
+) -> tuple[PolicyModel, ModelConfig, dict[str, Any]]:
+    """Read a checkpoint -> (model, its ModelConfig, extra). Problems raise CheckpointError with one line.
+
+    overrides: ModelConfig fields to change on rebuild, e.g. ``{"clip_checkpoint": new_path}`` after moving files
+    or ``{"cache_size": 0}``; changing the architecture makes the weights not fit (CheckpointError).
+    """
+    p = Path(path)
+    payload = _read(p)
+    model, cfg = model_from_payload(payload, overrides=overrides, check_encoder=check_encoder, where=f"checkpoint {p}")
+    return model, cfg, dict(payload.get("extra") or {})

@@ -1,0 +1,161 @@
+"""Architectures are data: ``--encoder``, ``--text``, ``--head`` pick entries of two small registries.
+
+``build_model(cfg)`` asks the encoder registry for the visual encoder and the head registry for the model built
+around it. A new encoder or head is one ``register_encoder`` / ``register_head`` call (and its name added to the
+choices of ModelConfig), without touching the trainer.
+
+CNN width (``model.cnn_channels``; a positive value is used as given, 0 = automatic): SYNC uses the anchors' 64
+final channels, the central model 19, and the marginal model the width whose parameter count is closest to the
+64-channel SYNC model's with the same m and comm (Cordial Sync binary-searches ``final_cnn_channels`` the same way),
+so the two are compared at equal capacity.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import torch
+
+from colman.config.model import ModelConfig
+from colman.encoders.base import Encoder
+from colman.encoders.cnn import CNNEncoder
+from colman.errors import ConfigError
+from colman.policies.central import CENTRAL_CNN_CHANNELS, CentralPolicy
+from colman.policies.heads import MarginalHead, SyncHead
+from colman.policies.model import PolicyModel, TBONEPolicy
+
+SYNC_CNN_CHANNELS = 64
+
+EncoderBuilder = Callable[[ModelConfig, int], Encoder]  # (cfg, cnn_channels) -> encoder
+HeadBuilder = Callable[[ModelConfig, Encoder, int, int], PolicyModel]  # (cfg, encoder, n_agents, n_actions)
+
+ENCODERS: dict[str, EncoderBuilder] = {}
+HEADS: dict[str, HeadBuilder] = {}
+
+
+def register_encoder(name: str, builder: EncoderBuilder) -> None:
+    ENCODERS[name] = builder
+
+
+def register_head(name: str, builder: HeadBuilder) -> None:
+    HEADS[name] = builder
+
+
+def _cnn(cfg: ModelConfig, channels: int) -> Encoder:
+    return CNNEncoder(channels)
+
+
+def _clip(cfg: ModelConfig, channels: int) -> Encoder:
+    from colman.encoders.clip import build_clip_encoder
+
+    return build_clip_encoder(
+        cfg.clip_model, cfg.clip_pretrained, cfg.clip_checkpoint, text=cfg.text, cache_size=cfg.cache_size
+    )
+
+
+def _marginal(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int) -> PolicyModel:
+    return TBONEPolicy(enc, MarginalHead(n_actions), "marginal", n_agents=n_agents, comm=cfg.comm)
+
+
+def _sync(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int) -> PolicyModel:
+    if n_agents != 2:
+        raise ConfigError(f"the SYNC head is built for 2 agents, got {n_agents}; use --head marginal")
+    head = SyncHead(n_agents, n_actions, cfg.mixture, comm=cfg.comm)
+    return TBONEPolicy(enc, head, "sync", n_agents=n_agents, comm=cfg.comm)
+
+
+def _central(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int) -> PolicyModel:
+    if n_agents != 2:
+        raise ConfigError(f"the central head is built for 2 agents, got {n_agents}; use --head marginal")
+    return CentralPolicy(enc, n_agents, n_actions)
+
+
+register_encoder("cnn", _cnn)
+register_encoder("clip", _clip)
+register_head("marginal", _marginal)
+register_head("sync", _sync)
+register_head("central", _central)
+
+
+def count_parameters(model: torch.nn.Module) -> int:
+    """Trainable policy parameters (a frozen CLIP is not part of the module tree, so it is never counted)."""
+    return sum(p.numel() for p in model.parameters())
+
+
+@functools.lru_cache(maxsize=64)
+def _cnn_policy_params(head: str, channels: int, mixture: int, comm: bool, n_agents: int, n_actions: int) -> int:
+    cfg = ModelConfig(encoder="cnn", head=head, mixture=mixture, comm=comm, cnn_channels=channels)
+    with torch.device("meta"):  # sizes only: no memory, no init cost
+        model = HEADS[head](cfg, CNNEncoder(channels), n_agents, n_actions)
+    return count_parameters(model)
+
+
+def matched_marginal_channels(cfg: ModelConfig, n_agents: int = 2, n_actions: int = 5) -> int:
+    """Final CNN channels giving the marginal model the parameter count closest to the SYNC model's.
+
+    SYNC exists for 2 agents only; with more agents there is nothing to match and the anchors' 64 is used.
+    """
+    if n_agents != 2:
+        return SYNC_CNN_CHANNELS
+    target = _cnn_policy_params("sync", SYNC_CNN_CHANNELS, cfg.mixture, cfg.comm, n_agents, n_actions)
+
+    def size(c: int) -> int:
+        return _cnn_policy_params("marginal", c, 1, cfg.comm, n_agents, n_actions)
+
+    lo, hi = 1, 1024  # size(c) grows with c: find the first c with size(c) >= target, then take the closer side
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if size(mid) >= target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return min((c for c in (lo - 1, lo) if c >= 1), key=lambda c: abs(size(c) - target))
+
+
+def resolve_cnn_channels(cfg: ModelConfig, n_agents: int = 2, n_actions: int = 5) -> int:
+    """The CNN's final channels for this config (0 when the encoder is not the CNN)."""
+    if cfg.encoder != "cnn":
+        return 0
+    if cfg.cnn_channels:
+        return cfg.cnn_channels
+    if cfg.head == "marginal":
+        return matched_marginal_channels(cfg, n_agents, n_actions)
+    return CENTRAL_CNN_CHANNELS if cfg.head == "central" else SYNC_CNN_CHANNELS
+
+
+def build_model(
+    cfg: ModelConfig, n_agents: int = 2, n_actions: int = 5, *, cnn_channels: int | None = None
+) -> PolicyModel:
+    """The policy for ``cfg`` (``cnn_channels`` forces the CNN width; checkpoints pass the width they were built with).
+
+    ``model.input_size`` says at what size the environment should render; ``model.build_info`` is what a checkpoint
+    records to rebuild the same model.
+    """
+    if cfg.encoder not in ENCODERS:
+        raise ConfigError(f"unknown encoder {cfg.encoder!r}; known: {', '.join(sorted(ENCODERS))}")
+    if cfg.head not in HEADS:
+        raise ConfigError(f"unknown head {cfg.head!r}; known: {', '.join(sorted(HEADS))}")
+    channels = cnn_channels if cnn_channels is not None else resolve_cnn_channels(cfg, n_agents, n_actions)
+    encoder = ENCODERS[cfg.encoder](cfg, channels)
+    model = HEADS[cfg.head](cfg, encoder, n_agents, n_actions)
+    model.build_info = {
+        "model_config": cfg.to_dict(),
+        "n_agents": n_agents,
+        "n_actions": n_actions,
+        "cnn_channels": channels,
+        "encoder": encoder.describe(),
+        "parameters": count_parameters(model),
+    }
+    return model
+
+
+def parameter_table(n_agents: int = 2, n_actions: int = 5, mixture: int = 2, comm: bool = True) -> dict[str, int]:
+    """Parameter counts of the CNN models (meta device: instant): {"marginal": .., "sync": .., "central": ..}."""
+    base = ModelConfig(encoder="cnn", mixture=mixture, comm=comm)
+    out = {}
+    for head in ("marginal", "sync", "central"):
+        cfg = base.replace(head=head)
+        out[head] = _cnn_policy_params(head, resolve_cnn_channels(cfg, n_agents, n_actions), mixture, comm, n_agents,
+                                       n_actions)  # fmt: skip
+    return out

@@ -1,0 +1,184 @@
+"""Frozen CLIP encoder on a tiny open_clip config: preprocessing, the 50-class text feature, weight sources, freezing.
+
+ViT-B-32 is never built here (too slow for the fast suite); only its offline-download error path is exercised,
+which fails before any model is built.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import open_clip
+import pytest
+import torch
+from PIL import Image
+
+from colman.classes import CLASSES, prompts
+from colman.encoders.clip import build_clip_encoder, clip_preprocess
+from colman.encoders.clip_load import load_clip
+from colman.errors import CheckpointError, ConfigError, DataError
+
+TINY = "colman-tiny-test"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def tiny_clip(tmp_path_factory: pytest.TempPathFactory) -> str:
+    d = tmp_path_factory.mktemp("open_clip_cfg")
+    cfg = {
+        "embed_dim": 64,
+        "vision_cfg": {"image_size": 64, "layers": 2, "width": 64, "patch_size": 16, "head_width": 32},
+        "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 64, "heads": 2, "layers": 2},
+    }
+    (d / f"{TINY}.json").write_text(json.dumps(cfg))
+    open_clip.add_model_config(d)
+    return TINY
+
+
+def _frames(n: int, size: int = 64, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return torch.randint(0, 256, (n, 3, size, size), dtype=torch.uint8, generator=g)
+
+
+def test_tensor_preprocessing_matches_open_clip_transform() -> None:
+    loaded = load_clip(TINY)
+    cfg = loaded.preprocess
+    pil_tf = open_clip.image_transform(cfg["size"], is_train=False, mean=cfg["mean"], std=cfg["std"])
+    native = _frames(1, 64)
+    ref = pil_tf(Image.fromarray(native[0].permute(1, 2, 0).numpy()))
+    assert torch.allclose(clip_preprocess(native, cfg)[0], ref, atol=1e-5)
+    big = _frames(1, 96, seed=1)  # resized: torch's antialiased bicubic vs PIL's, close but not bit-equal
+    ref = pil_tf(Image.fromarray(big[0].permute(1, 2, 0).numpy()))
+    got = clip_preprocess(big, cfg)[0]
+    assert got.shape == ref.shape == (3, 64, 64)
+    assert (got - ref).abs().mean() < 0.03
+
+
+def test_image_embedding_without_text() -> None:
+    enc = build_clip_encoder(TINY, text=False)
+    frames = _frames(3)
+    with torch.no_grad():
+        expected = enc.clip_model.encode_image(clip_preprocess(frames, enc.preprocess_cfg))
+    out = enc(frames)
+    assert out.shape == (3, 64) and enc.output_dim == 64 and enc.input_size == 64
+    assert torch.allclose(out, expected, atol=1e-6)
+
+
+def test_text_feature_is_a_distribution_over_exactly_the_50_class_prompts() -> None:
+    enc = build_clip_encoder(TINY, text=True)
+    assert enc.prompts == prompts() and len(enc.prompts) == 50 == len(CLASSES)
+    assert enc.text_features.shape == (50, 64)
+    tok = open_clip.get_tokenizer(TINY)
+    with torch.no_grad():  # each class prompt encoded on its own gives the same row, in class-list order
+        for i in (0, 7, 32, 49):
+            row = torch.nn.functional.normalize(enc.clip_model.encode_text(tok([prompts()[i]])), dim=-1)[0]
+            assert torch.allclose(enc.text_features[i], row, atol=1e-5)
+    frames = _frames(4)
+    out = enc(frames)
+    assert out.shape == (4, 50) and enc.output_dim == 50
+    assert torch.allclose(out.sum(1), torch.ones(4), atol=1e-5) and (out >= 0).all()
+    with torch.no_grad():  # softmax(logit_scale * cosine) by hand
+        img = torch.nn.functional.normalize(
+            enc.clip_model.encode_image(clip_preprocess(frames, enc.preprocess_cfg)), dim=-1
+        )
+        scale = enc.clip_model.logit_scale.exp()
+        assert torch.allclose(out, torch.softmax(scale * img @ enc.text_features.T, -1), atol=1e-5)
+
+
+def test_swapping_two_class_names_swaps_their_outputs() -> None:
+    frames = _frames(3)
+    base = build_clip_encoder(TINY, text=True)(frames)
+    swapped_classes = list(CLASSES)
+    i, j = CLASSES.index("Television"), CLASSES.index("Sofa")
+    swapped_classes[i], swapped_classes[j] = swapped_classes[j], swapped_classes[i]
+    swapped = build_clip_encoder(TINY, text=True, classes=swapped_classes)(frames)
+    perm = list(range(50))
+    perm[i], perm[j] = j, i
+    assert torch.allclose(swapped, base[:, perm], atol=1e-6)
+    assert not torch.allclose(swapped, base, atol=1e-6)
+
+
+def test_clip_is_frozen_and_outside_the_module_tree() -> None:
+    enc = build_clip_encoder(TINY, text=True)
+    assert list(enc.parameters()) == [] and list(enc.state_dict()) == []
+    assert all(not p.requires_grad for p in enc.clip_model.parameters())
+    enc.train()
+    assert not enc.clip_model.training
+    assert not enc(_frames(1)).requires_grad
+
+
+def test_random_init_is_reproducible_and_leaves_the_global_rng_alone() -> None:
+    torch.manual_seed(123)
+    before = torch.rand(1)
+    torch.manual_seed(123)
+    a = build_clip_encoder(TINY)
+    after = torch.rand(1)
+    assert torch.equal(before, after)
+    b = build_clip_encoder(TINY)
+    assert a.fingerprint() == b.fingerprint()
+    frames = _frames(2)
+    assert torch.equal(a(frames), b(frames))
+
+
+def test_repeated_frames_are_encoded_once() -> None:
+    enc = build_clip_encoder(TINY, cache_size=8)
+    calls = []
+    enc.clip_model.visual.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    f = _frames(2)
+    enc(torch.stack([f[0], f[0]]))  # both agents see the same frame
+    enc(f)
+    assert calls == [1, 1]
+    assert enc.cache.hits == 2 and enc.cache.misses == 2
+
+
+def test_local_weights_file_and_colman_checkpoint(tmp_path) -> None:
+    other = load_clip(TINY)
+    with torch.no_grad():
+        for p in other.model.parameters():
+            p.add_(0.01)
+    frames = _frames(2)
+    weights = tmp_path / "weights.pt"
+    torch.save(other.model.state_dict(), weights)
+    from_file = build_clip_encoder(TINY, pretrained=str(weights))
+    assert from_file.origin["clip_pretrained"] == str(weights.resolve())
+    with torch.no_grad():
+        expected = other.model.encode_image(clip_preprocess(frames, other.preprocess))
+    assert torch.allclose(from_file(frames), expected, atol=1e-6)
+
+    ck = tmp_path / "finetuned.pt"
+    pre = {"mean": [0.5, 0.5, 0.5], "std": [0.25, 0.25, 0.25]}
+    sd = {"module." + k: v for k, v in other.model.state_dict().items()}
+    torch.save({"open_clip_model": TINY, "state_dict": sd, "preprocess": pre, "epoch": 3}, ck)
+    for enc in (build_clip_encoder("ViT-B-32", checkpoint=str(ck)), build_clip_encoder(TINY, pretrained=str(ck))):
+        assert enc.model_name == TINY and enc.preprocess_cfg["mean"] == (0.5, 0.5, 0.5)
+        assert enc.fingerprint() == from_file.fingerprint()
+        with torch.no_grad():
+            expected = other.model.encode_image(clip_preprocess(frames, enc.preprocess_cfg))
+        assert torch.allclose(enc(frames), expected, atol=1e-6)
+
+
+def test_bad_weight_sources_give_one_line_errors(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="not an open_clip tag"):
+        load_clip(TINY, "openai")
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_clip(TINY, str(tmp_path / "missing.pt"))
+    with pytest.raises(ConfigError, match="unknown open_clip model"):
+        load_clip("No-Such-Model", "none")
+    bad = tmp_path / "bad.pt"
+    torch.save({"open_clip_model": TINY, "state_dict": {"nope": torch.zeros(1)}}, bad)
+    with pytest.raises(CheckpointError, match="does not fit"):
+        load_clip(TINY, checkpoint=str(bad))
+    junk = tmp_path / "junk.bin"
+    junk.write_bytes(np.arange(100, dtype=np.uint8).tobytes())
+    with pytest.raises(DataError, match="could not load CLIP weights"):
+        load_clip(TINY, str(junk))
+
+
+def test_offline_tag_download_says_it_needs_internet(monkeypatch, tmp_path) -> None:
+    # conftest sets HF_HUB_OFFLINE=1 and the cache is empty: the hub refuses at once, before ViT-B-32 is built
+    import huggingface_hub.constants
+
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path))
+    with pytest.raises(DataError, match="needs internet") as info:
+        load_clip("ViT-B-32", "openai")
+    assert "\n" not in str(info.value)
