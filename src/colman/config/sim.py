@@ -45,3 +45,14 @@ class SimConfig(ConfigBase):
     thor_start_timeout: float = option(
         60.0, "AI2-THOR: seconds to wait for the Unity process to connect before giving up.", min=1.0, max=3600.0
     )
+    thor_render_size: int = option(
+        300,
+        "AI2-THOR: width and height Unity renders at; frames and masks are resized to --size for the agents.",
+        min=64,
+        max=2048,
+    )
+    thor_quality: str = option(
+        "Very Low",
+        "AI2-THOR: Unity render quality (Cordial Sync used Very Low).",
+        choices=("Very Low", "Low", "Medium", "MediumCloseFitShadows", "High", "Very High", "Ultra"),
+    )

@@ -1,0 +1,219 @@
+"""``--backend ai2thor``: the real ``ai2thor`` 5.x Controller behind colman's backend protocol.
+
+Entry point: :class:`ThorBackend` ``(cfg: SimConfig)`` (also :func:`make_thor_backend`), which
+``colman.sim.make_backend`` imports lazily for ``backend="ai2thor"``, so ``import colman`` never needs ai2thor.
+
+What it does on top of ai2thor:
+
+- finds the build locally and checks the platform before starting anything (``thor_start``): without a build it
+  fails in well under a second with one line naming every missing piece, and never touches the network;
+- starts the Controller under a deadline (``thor_start.start_controller``): a binary that never connects is
+  killed after ``--thor-start-timeout`` seconds instead of hanging colman;
+- probes once which of Cordial Sync's custom actions the build has and emulates the missing ones with stock
+  actions (``thor_emulate``);
+- hands out events in the protocol's shape, frames resized to ``--size`` (``thor_events``).
+
+Initialize parameters follow the anchors (anchor-code-facts.md, "AI2-THOR setup"): agentCount, gridSize,
+visibilityDistance, fieldOfView, rotateStepDegrees, snapToGrid, makeAgentsVisible, instance segmentation on, depth
+off; the anchors' ``allowAgentsToIntersect`` is not sent (COLMAN found it invalid in newer builds), so agents block
+each other, as in the embedded simulator.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping
+from typing import Any
+
+from colman.config.sim import SimConfig
+from colman.errors import BackendError
+from colman.sim import thor_emulate
+from colman.sim.thor_events import ThorMultiAgentEvent, convert_event, with_result
+from colman.sim.thor_start import ThorBuild, check_requirements, resolve_build, start_controller
+
+#: The scene loaded at start (a FurnLift living room; ai2thor would otherwise load a kitchen first).
+START_SCENE = "FloorPlan201"
+
+
+def controller_kwargs(cfg: SimConfig, scene: str = START_SCENE) -> dict[str, Any]:
+    """``Controller(...)`` arguments for a config: window and platform settings plus Unity Initialize parameters."""
+    kwargs: dict[str, Any] = {
+        "scene": scene,
+        "width": cfg.thor_render_size,
+        "height": cfg.thor_render_size,
+        "quality": cfg.thor_quality,
+        # Unity Initialize parameters (every extra Controller kwarg goes to Initialize, controller.py:372):
+        "agentCount": cfg.agents,
+        "gridSize": cfg.grid_size,
+        "visibilityDistance": cfg.visibility_distance,
+        "fieldOfView": cfg.fov,
+        "rotateStepDegrees": float(cfg.rotate_step),
+        "snapToGrid": True,
+        "makeAgentsVisible": True,
+        "renderInstanceSegmentation": True,
+        "renderDepthImage": False,
+    }
+    if cfg.thor_platform == "x11" and cfg.thor_x_display:
+        kwargs["x_display"] = cfg.thor_x_display
+    return kwargs
+
+
+class ThorBackend:
+    """An AI2-THOR 5 controller that speaks :class:`colman.sim.protocol.Backend`.
+
+    ``reset(scene)`` and ``step(action=..., agentId=i, **args)`` behave as the protocol says; actions of the
+    protocol table that the build lacks are emulated (see ``thor_emulate``); any other action name goes to
+    AI2-THOR unchanged. Invalid actions or arguments come back as failed events, as the protocol asks; a Unity
+    process that crashes or stops answering raises :class:`BackendError`.
+    """
+
+    def __init__(
+        self, cfg: SimConfig, *, scene: str = START_SCENE, build: ThorBuild | None = None, preflight: bool = True
+    ) -> None:
+        """``build`` overrides where the build is looked for; ``preflight=False`` skips the platform checks
+        (Vulkan loader, X display) for a build known to start without them."""
+        if cfg.backend != "ai2thor":
+            raise BackendError(f"ThorBackend needs --backend ai2thor, got {cfg.backend}")
+        self.cfg = cfg
+        self.build = build or resolve_build(cfg)
+        if preflight:
+            check_requirements(cfg, self.build)
+        elif not self.build.executable.is_file():
+            raise BackendError(f"no AI2-THOR build at {self.build.executable}")
+        self.rng = random.Random()
+        self._hidden: dict[str, str] = {}  # objectId -> objectType, objects colman took out of the scene
+        self._removed: set[str] = set()  # those removed for good (RemoveFromScene) rather than disabled
+        self._controller = start_controller(self.build, timeout=cfg.thor_start_timeout, **controller_kwargs(cfg, scene))
+        try:
+            self.capabilities: frozenset[str] = thor_emulate.probe_actions(self)
+            self._last = self._convert(self._controller.last_event)
+            self._fix_horizons()
+        except BaseException:
+            self.stop()
+            raise
+
+    # ------------------------------------------------------------------ protocol
+
+    @property
+    def last_event(self) -> ThorMultiAgentEvent:
+        return self._last
+
+    def reset(self, scene: str, **kwargs: Any) -> ThorMultiAgentEvent:
+        """Load a scene (``FloorPlan201`` or ``FloorPlan201_physics``); objects colman hid come back."""
+        self._hidden.clear()
+        self._removed.clear()
+        try:
+            raw = self._controller.reset(scene, **kwargs)
+        except ValueError as e:  # ai2thor: scene not in build
+            raise BackendError(f"AI2-THOR cannot load scene {scene}: {' '.join(str(e).split())[:200]}") from e
+        except (TimeoutError, RuntimeError) as e:
+            raise self._died(f"Reset {scene}", e) from e
+        self._last = self._convert(raw)
+        self._fix_horizons()
+        return self._last
+
+    def step(self, action: str | Mapping[str, Any] | None = None, **kwargs: Any) -> ThorMultiAgentEvent:
+        if isinstance(action, Mapping):
+            kwargs = {**{k: v for k, v in action.items() if k != "action"}, **kwargs}
+            action = action.get("action")
+        if not isinstance(action, str):
+            raise BackendError(f"step() needs an action name, got {action!r}")
+        agent_id = int(kwargs.get("agentId", 0))
+        if action in thor_emulate.EMULATED:
+            raw, ok, error, ret = thor_emulate.EMULATED[action](self, **kwargs)
+            event = with_result(self._convert(raw, active=agent_id), action, ok, error, ret)
+        else:
+            if action == "Pass" and "Pass" not in self.capabilities:
+                action, kwargs = "Done", {"agentId": agent_id}  # a no-op every AI2-THOR build has
+                event = with_result(self._convert(self.raw_step(action, **kwargs)), "Pass", True)
+            else:
+                event = self._convert(self.raw_step(action, **kwargs))
+        self._last = event
+        return event
+
+    def stop(self) -> None:
+        controller, self._controller = getattr(self, "_controller", None), None
+        if controller is not None:
+            try:
+                controller.stop()
+            except Exception:  # noqa: BLE001 - stopping a dead Unity process must not raise
+                from colman.sim.thor_start import _cleanup
+
+                _cleanup(controller)
+
+    def __enter__(self) -> ThorBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ used by thor_emulate
+
+    @property
+    def raw_last_event(self) -> Any:
+        return self._controller.last_event
+
+    def raw_step(self, action: str, **kwargs: Any) -> Any:
+        """One AI2-THOR action as it is; invalid actions or arguments give ai2thor's failed event, not an error."""
+        if self._controller is None:
+            raise BackendError("the AI2-THOR backend was stopped; create a new one")
+        try:
+            return self._controller.step(action=action, **kwargs)
+        except ValueError:
+            # controller.py:1002-1009 raises ValueError for InvalidAction / MissingArguments / AmbiguousAction /
+            # InvalidArgument after storing the event: the protocol reports failures in the event instead.
+            return self._controller.last_event
+        except Exception as e:  # TimeoutError, RuntimeError, ai2thor's RestartError after a Unity crash
+            raise self._died(action, e) from e
+
+    def hide(self, object_ids: list[str], object_type: str, *, removed: bool = False) -> None:
+        for object_id in object_ids:
+            self._hidden[object_id] = object_type
+            if removed:
+                self._removed.add(object_id)
+
+    def unhide(self, object_ids: list[str | None]) -> None:
+        for object_id in object_ids:
+            if object_id is not None:
+                self._hidden.pop(object_id, None)
+
+    def hidden_of_type(self, object_type: str) -> list[str]:
+        return [i for i, t in self._hidden.items() if t == object_type and i not in self._removed]
+
+    def is_disabled(self, object_id: str) -> bool:
+        return object_id in self._hidden
+
+    # ------------------------------------------------------------------ internals
+
+    def _convert(self, raw: Any, active: int | None = None) -> ThorMultiAgentEvent:
+        event = convert_event(raw, self.cfg.size, set(self._hidden))
+        if active is not None and 0 <= active < len(event.events):
+            event.active, event.metadata = active, event.events[active].metadata
+        return event
+
+    def _fix_horizons(self) -> None:
+        """Tilt every agent's camera to ``--horizon`` (Initialize has no such parameter)."""
+        for i, e in enumerate(self._last.events):
+            agent = e.metadata.get("agent") or {}
+            if abs(float(agent.get("cameraHorizon", self.cfg.horizon)) - self.cfg.horizon) > 1e-3:
+                self.raw_step(
+                    "TeleportFull",
+                    position=dict(agent["position"]),
+                    rotation=dict(agent["rotation"]),
+                    horizon=self.cfg.horizon,
+                    standing=True,
+                    forceAction=True,
+                    agentId=i,
+                )
+        self._last = self._convert(self._controller.last_event)
+
+    def _died(self, action: str, error: BaseException) -> BackendError:
+        return BackendError(
+            f"AI2-THOR stopped answering during {action} ({type(error).__name__}); the Unity process crashed or "
+            "hung: see ~/.ai2thor/log/unity.log and start a new backend"
+        )
+
+
+def make_thor_backend(cfg: SimConfig) -> ThorBackend:
+    """Same as ``ThorBackend(cfg)``; for ``colman.sim.make_backend``."""
+    return ThorBackend(cfg)
