@@ -45,6 +45,7 @@ class ExpertPlanner:
         self._goal_pos = {int(g): i for i, g in enumerate(self.goals)}
         self._from: dict[int, np.ndarray] = {}  # node -> steps to each goal
         self._to: dict[tuple[int, Cell | None], np.ndarray] = {}  # (target, blocked cell) -> steps to target
+        self._pairs: dict[tuple[int, int], tuple[int, int] | None] = {}  # (node0, node1) -> best pair
 
     # ---- distances --------------------------------------------------------------------------------
     def to_goals(self, node: int) -> np.ndarray:
@@ -68,6 +69,12 @@ class ExpertPlanner:
 
     def best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
         """The goal pose pair (agent 0's, agent 1's) the expert heads for; None when no valid pair is reachable."""
+        key = (int(nodes[0]), int(nodes[1]))
+        if key not in self._pairs:
+            self._pairs[key] = self._best_pair(nodes)
+        return self._pairs[key]
+
+    def _best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
         if self.goals.size == 0:
             return None
         cost = self.pair_costs(nodes)
@@ -92,6 +99,7 @@ class ExpertPlanner:
         if i is None or j is None or not self.valid[i, j]:
             return False
         self.valid[i, j] = False
+        self._pairs.clear()
         return True
 
     # ---- actions ----------------------------------------------------------------------------------

@@ -1,0 +1,93 @@
+"""Agents ``colman eval`` can score, behind one small interface a trained policy can implement too.
+
+An agent is told when an episode starts (``reset``) and maps the observations of a joint step to one action per
+agent (``act``). ``needs_frames = False`` lets the evaluator skip reading frames for agents that never look.
+Agents are built by name from :data:`AGENTS` (``"module:attribute"`` of a factory ``f(configs) -> Agent``), so an
+evaluation worker process can build its own copy; :func:`register_agent` adds one (e.g. a checkpoint policy).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from colman.errors import NotBuiltError
+from colman.tasks.scenes import scene_number
+
+
+@runtime_checkable
+class Agent(Protocol):
+    needs_frames: bool
+
+    def reset(self, env: Any, episode: Any) -> None:
+        """A new episode starts (``env``: the FurnLiftEnv, ``episode``: its EpisodeSpec)."""
+        ...
+
+    def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
+        """One action index per agent for this joint step."""
+        ...
+
+
+class ExpertAgent:
+    """The shortest-path expert of :mod:`colman.tasks.expert` (an upper reference for every metric)."""
+
+    needs_frames = False
+
+    def __init__(self, configs: Mapping[str, Any] | None = None) -> None:
+        self.env: Any = None
+
+    def reset(self, env: Any, episode: Any) -> None:
+        self.env = env
+
+    def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
+        acts = self.env.expert_actions()
+        if acts is None:  # no reachable goal pair left: wait
+            p = self.env.action_names.index("Pass")
+            return {a: p for a in self.env.possible_agents}
+        return acts
+
+
+class RandomAgent:
+    """Uniform random actions, seeded per episode (same numbers however the episodes are split over workers)."""
+
+    needs_frames = False
+
+    def __init__(self, configs: Mapping[str, Any] | None = None) -> None:
+        run = (configs or {}).get("run")
+        self.seed = int(getattr(run, "seed", 1))
+        self.rng = np.random.default_rng(self.seed)
+        self.n = 5
+        self.agents: list[str] = []
+
+    def reset(self, env: Any, episode: Any) -> None:
+        self.rng = np.random.default_rng([self.seed, scene_number(episode.scene), max(episode.index, 0)])
+        self.n = len(env.action_names)
+        self.agents = list(env.possible_agents)
+
+    def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
+        return {a: int(self.rng.integers(self.n)) for a in self.agents}
+
+
+#: name -> "module:factory"; the factory takes the run's configs {section: config}.
+AGENTS: dict[str, str] = {
+    "expert": "colman.evaluation.agents:ExpertAgent",
+    "random": "colman.evaluation.agents:RandomAgent",
+}
+
+
+def register_agent(name: str, target: str) -> None:
+    """Make ``--agent NAME`` build ``target`` ("package.module:factory", called with the configs)."""
+    AGENTS[name] = target
+
+
+def make_agent(name: str, configs: Mapping[str, Any], target: str | None = None) -> Agent:
+    target = target or AGENTS.get(name)
+    if target is None:
+        if name == "checkpoint":
+            raise NotBuiltError("--agent checkpoint comes with the training issue (colman train); nothing was written")
+        raise NotBuiltError(f"no evaluation agent named {name!r}; known: {', '.join(AGENTS)}")
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)(configs)

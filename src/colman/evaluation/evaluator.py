@@ -1,0 +1,97 @@
+"""Score an agent on a list of episodes, serially or over several processes, each with its own simulator.
+
+:func:`run_episode` is the whole loop of one episode; :func:`evaluate` maps it over episodes (``workers=1`` runs in
+this process, the serial mode; more workers split the list into chunks, one simulator per process, and return the
+records in the list's order); :func:`run_evaluation` is ``colman eval``: fixed episodes, run directory, tables.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from colman.config import SimConfig, TaskConfig
+from colman.evaluation.agents import AGENTS, Agent, make_agent
+from colman.tasks.env import FurnLiftEnv
+from colman.tasks.episodes import EpisodeSpec
+
+
+def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec) -> dict[str, Any]:
+    """Play one episode to its end; returns its record (scene, index and every metric)."""
+    obs, infos = env.reset(options={"episode": spec})
+    agent.reset(env, spec)
+    while True:
+        actions = agent.act(obs, infos)
+        obs, _, term, trunc, infos = env.step(actions)
+        if any(term.values()) or any(trunc.values()):
+            record = infos[env.possible_agents[0]]["episode"]
+            return {"scene": spec.scene, "scene_type": spec.scene_type, "index": spec.index, **record}
+
+
+# ---- worker processes -----------------------------------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(sim: dict, task: dict, agent: str, target: str, configs: Mapping[str, Any]) -> None:
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    agent_obj = make_agent(agent, configs, target)
+    _WORKER["agent"] = agent_obj
+    _WORKER["env"] = FurnLiftEnv(SimConfig.from_dict(sim), TaskConfig.from_dict(task), frames=agent_obj.needs_frames)
+
+
+def _worker_run(chunk: list[dict]) -> list[dict[str, Any]]:
+    return [run_episode(_WORKER["env"], _WORKER["agent"], EpisodeSpec.from_dict(d)) for d in chunk]
+
+
+def evaluate(
+    agent_name: str,
+    episodes: Sequence[EpisodeSpec],
+    sim: SimConfig,
+    task: TaskConfig,
+    *,
+    configs: Mapping[str, Any] | None = None,
+    workers: int = 1,
+    chunk: int = 10,
+    on_episode: Callable[[dict[str, Any]], None] | None = None,
+    env: FurnLiftEnv | None = None,
+) -> list[dict[str, Any]]:
+    """Records of ``agent_name`` on ``episodes``, in order. ``on_episode(record)`` after each (progress bars)."""
+    configs = dict(configs or {})
+    if workers <= 1 or len(episodes) <= chunk:
+        agent = make_agent(agent_name, configs)
+        own = env is None
+        env = env or FurnLiftEnv(sim, task, frames=agent.needs_frames)
+        try:
+            out = []
+            for spec in episodes:
+                out.append(run_episode(env, agent, spec))
+                if on_episode is not None:
+                    on_episode(out[-1])
+            return out
+        finally:
+            if own:
+                env.close()
+    target = AGENTS.get(agent_name, "")
+    chunks = [[e.to_dict() for e in episodes[i : i + chunk]] for i in range(0, len(episodes), chunk)]
+    results: list[list[dict[str, Any]] | None] = [None] * len(chunks)
+    ctx = mp.get_context("spawn")  # no fork: the parent may hold threads (progress bar, TensorBoard, CodeCarbon)
+    init = (sim.to_dict(), task.to_dict(), agent_name, target, configs)
+    with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=init) as pool:
+        futures = {pool.submit(_worker_run, c): k for k, c in enumerate(chunks)}
+        for fut in cf.as_completed(futures):
+            results[futures[fut]] = fut.result()
+            if on_episode is not None:
+                for r in results[futures[fut]] or []:
+                    on_episode(r)
+    return [r for rs in results for r in (rs or [])]
+
+
+def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0

@@ -1,0 +1,135 @@
+"""``colman eval`` as a library function: fixed episodes -> agent -> metrics -> run directory and tables.
+
+The run directory (``runs/<name>/``, see :mod:`colman.tracking.run`) receives:
+
+- ``results.json``: what was scored (agent, split, scenes, scene type, episode source) and the summary:
+  per bin (all, easy, medium, hard) the count and mean / 95% CI of every metric, plus the wall time;
+- ``results.csv``: the same summary, one row per bin and metric;
+- ``episodes.jsonl``: one record per episode (scene, index, every metric, the expert's optimum);
+- ``episodes.json``: the episode set itself, replayable with ``--episodes-file``;
+- ``metrics.jsonl`` / TensorBoard: ``eval/<metric>`` means at step 0.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from colman.config import SimConfig, TaskConfig
+from colman.config.eval import EvalConfig
+from colman.errors import ConfigError
+from colman.evaluation.agents import make_agent
+from colman.evaluation.evaluator import evaluate
+from colman.evaluation.metrics import summarize
+from colman.evaluation.tables import csv_text, rich_table
+from colman.tasks.env import FurnLiftEnv
+from colman.tasks.episode_sets import episode_key, fixed_episodes, load_episodes
+from colman.tasks.episodes import write_episode_file
+from colman.tasks.scenes import resolve_scenes, split_scenes
+from colman.tracking.atomic import atomic_open, atomic_write_text
+from colman.tracking.run import open_run
+
+
+def _progress(console: Any) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    )
+
+
+def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[str, Any]:
+    """Score ``configs["eval"].agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}."""
+    from rich.console import Console
+
+    console = console or Console()
+    ev: EvalConfig = configs["eval"]
+    sim: SimConfig = configs["sim"]
+    task: TaskConfig = configs["task"]
+    scenes = resolve_scenes(ev.only_scenes) if ev.only_scenes else split_scenes(ev.split)
+    if ev.episodes_file is None and ev.default_episodes < 1:
+        raise ConfigError("--episodes must be at least 1")
+    # Check what can be checked before a run directory exists (bad input writes nothing).
+    make_agent(ev.agent, configs)
+    preloaded = None
+    if ev.episodes_file is not None:
+        preloaded = load_episodes(ev.episodes_file, sim, task, scenes if ev.only_scenes else None, ev.episodes)
+        scenes = list(dict.fromkeys(e.scene for e in preloaded))
+    label = ev.agent if ev.agent != "checkpoint" else f"checkpoint {ev.checkpoint}"
+    with open_run("eval", configs, default_name=f"eval-{ev.agent}-{ev.split}") as run:
+        env = FurnLiftEnv(sim, task, frames=make_agent(ev.agent, configs).needs_frames)
+        try:
+            with _progress(console) as progress:
+                if preloaded is None:
+                    total = ev.default_episodes * len(scenes)
+                    bar = progress.add_task("fixed episodes (generated once, then cached)", total=total)
+                    episodes, digests = fixed_episodes(
+                        env.task,
+                        scenes,
+                        ev.default_episodes,
+                        cache_dir=ev.episodes_dir,
+                        base=ev.episode_seed,
+                        on_generated=lambda: progress.advance(bar),
+                    )
+                    progress.update(bar, completed=total)
+                    source = "generated"
+                else:
+                    episodes, digests, source = preloaded, {}, str(ev.episodes_file)
+                write_episode_file(
+                    run.path("episodes.json"), episode_key(sim, task, ev.episode_seed), digests, episodes
+                )
+                bar = progress.add_task(f"eval {label}", total=len(episodes))
+                t0 = time.perf_counter()
+                records = evaluate(
+                    ev.agent,
+                    episodes,
+                    sim,
+                    task,
+                    configs=configs,
+                    workers=ev.workers,
+                    on_episode=lambda r: progress.advance(bar),
+                    env=env if ev.workers <= 1 else None,
+                )
+                seconds = time.perf_counter() - t0
+        finally:
+            env.close()
+        summary = summarize(records)
+        result = {
+            "agent": label,
+            "split": "file" if ev.episodes_file else ev.split if not ev.only_scenes else "custom",
+            "scenes": scenes,
+            "scene_type": task.scene_type,
+            "backend": sim.backend,
+            "episodes": len(records),
+            "episode_source": source,
+            "seconds": seconds,
+            "summary": summary,
+        }
+        run.write_json("results.json", result)
+        atomic_write_text(run.path("results.csv"), csv_text(summary))
+        with atomic_open(run.path("episodes.jsonl"), "w") as fh:
+            for r in records:
+                fh.write(json.dumps(r) + "\n")
+        run.log(0, {f"eval/{k}": v["mean"] for k, v in summary["all"].items() if k != "n"})
+        title = (
+            f"{label} on {result['split']} ({', '.join(scenes) if len(scenes) <= 3 else f'{len(scenes)} scenes'}, "
+            f"{task.scene_type}, {len(records)} episodes, {sim.backend}) - mean ± 95% CI"
+        )
+        console.print(rich_table(summary, title))
+        console.print(f"{len(records)} episodes in {seconds:.1f} s; results in {run.dir}")
+    return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}

@@ -1,0 +1,143 @@
+"""Fixed evaluation episode sets: deterministic lists per scene, generated once, cached as JSON and reloaded.
+
+Episode k of a scene is drawn with its own seed ``(episode_seed, FIXED_SEED, scene number, scene type, k)``, so the
+list is the same on every machine, does not depend on how many episodes are asked for (a smaller N is a prefix of a
+larger one) and never on the run's seed: every model is scored on the same episodes.
+
+The cache (``--episodes-dir``; default ``$COLMAN_CACHE_DIR/episodes``, else ``~/.cache/colman/episodes``) holds one
+file per backend, scene and scene type, named by a digest of what the episodes depend on (grid, visibility
+distance, camera horizon, FOV, minimum pickup distance, action set, seed). Each file also records a fingerprint of
+the scene as the backend builds it; if the scene changed since (a new simulator version), the file is regenerated.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from colman.config import SimConfig, TaskConfig
+from colman.errors import DataError
+from colman.tasks.episodes import VERSION, EpisodeSpec, key_digest, read_episode_file, write_episode_file
+from colman.tasks.furnlift import FurnLiftTask
+from colman.tasks.scenes import scene_number
+
+FIXED_SEED = 20_200_229  # any fixed number: the date of the anchors' released FurnLift checkpoints
+DEFAULT_PER_SCENE = 200
+
+
+def default_cache_dir() -> Path:
+    root = os.environ.get("COLMAN_CACHE_DIR")
+    return (Path(root) if root else Path.home() / ".cache" / "colman") / "episodes"
+
+
+def episode_key(sim: SimConfig, task: TaskConfig, episode_seed: int = 0) -> dict[str, Any]:
+    """What a fixed episode depends on (besides the scene): files with another key are not reused."""
+    return {
+        "version": VERSION,
+        "backend": sim.backend,
+        "scene_type": task.scene_type,
+        "grid_size": sim.grid_size,
+        "visibility_distance": sim.visibility_distance,
+        "horizon": sim.horizon,
+        "fov": sim.fov,
+        "min_pickup_distance": task.min_pickup_distance,
+        "action_set": task.action_set,
+        "episode_seed": episode_seed,
+    }
+
+
+def episode_seed(scene: str, scene_type: str, index: int, base: int = 0) -> tuple[int, ...]:
+    return (int(base), FIXED_SEED, scene_number(scene), 0 if scene_type == "static" else 1, int(index))
+
+
+def generate(
+    task: FurnLiftTask, scene: str, indices: Sequence[int], base: int = 0, on_episode: Callable[[], None] | None = None
+) -> list[EpisodeSpec]:
+    """Draw episodes ``indices`` of ``scene`` (each from its own seed)."""
+    out = []
+    for k in indices:
+        seed = episode_seed(scene, task.task.scene_type, k, base)
+        out.append(task.sample(scene, np.random.default_rng(list(seed)), index=k, seed=seed))
+        if on_episode is not None:
+            on_episode()
+    return out
+
+
+def cache_path(cache_dir: Path, key: dict[str, Any], scene: str) -> Path:
+    return cache_dir / f"{key['backend']}-{scene}-{key['scene_type']}-{key_digest(key)}.json"
+
+
+def fixed_episodes(
+    task: FurnLiftTask,
+    scenes: Sequence[str],
+    per_scene: int = DEFAULT_PER_SCENE,
+    *,
+    cache_dir: str | Path | None = None,
+    base: int = 0,
+    on_generated: Callable[[], None] | None = None,
+) -> tuple[list[EpisodeSpec], dict[str, str]]:
+    """The first ``per_scene`` fixed episodes of each scene, generating (and caching) what is missing.
+
+    Returns (episodes in scene order, {scene: scene digest}).
+    """
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    key = episode_key(task.sim, task.task, base)
+    episodes: list[EpisodeSpec] = []
+    digests: dict[str, str] = {}
+    for scene in scenes:
+        digest = task.scene_digest(scene)
+        digests[scene] = digest
+        path = cache_path(root, key, scene)
+        have: list[EpisodeSpec] = []
+        if path.is_file():
+            try:
+                data = read_episode_file(path)
+                if data["key"] == key and data["scene_digests"].get(scene) == digest:
+                    have = [e for e in data["episodes"] if e.scene == scene]
+            except DataError:
+                have = []  # a damaged cache file is regenerated
+        if [e.index for e in have] != list(range(len(have))):
+            have = []
+        if len(have) < per_scene:
+            have += generate(task, scene, range(len(have), per_scene), base, on_generated)
+            write_episode_file(path, key, {scene: digest}, have)
+        episodes += have[:per_scene]
+    return episodes, digests
+
+
+def load_episodes(
+    path: str | Path,
+    sim: SimConfig,
+    task: TaskConfig,
+    scenes: Sequence[str] | None = None,
+    per_scene: int | None = None,
+) -> list[EpisodeSpec]:
+    """Episodes from a file (optionally only some scenes, the first ``per_scene`` of each); checks the settings."""
+    data = read_episode_file(path)
+    key = data["key"]
+    mine = episode_key(sim, task, key.get("episode_seed", 0))
+    for k in ("backend", "scene_type", "grid_size", "visibility_distance", "horizon", "min_pickup_distance"):
+        if k in key and key[k] != mine[k]:
+            flag = "--" + k.replace("_", "-")
+            raise DataError(
+                f"episode file {path} was made with {k} = {key[k]!r}, this run has {mine[k]!r}; "
+                f"pass {flag} {key[k]} or use another file"
+            )
+    eps = data["episodes"]
+    if scenes is not None:
+        eps = [e for e in eps if e.scene in set(scenes)]
+    if per_scene is not None:
+        counts: dict[str, int] = {}
+        kept = []
+        for e in eps:
+            counts[e.scene] = counts.get(e.scene, 0) + 1
+            if counts[e.scene] <= per_scene:
+                kept.append(e)
+        eps = kept
+    if not eps:
+        raise DataError(f"episode file {path} has no episodes for the chosen scenes; check --scenes")
+    return eps

@@ -1,0 +1,350 @@
+"""One FurnLift episode on a backend: setting it up (sampled or replayed), stepping it, its expert and its metrics.
+
+Talks to the simulator only through :mod:`colman.sim.protocol`, so it runs on the embedded simulator and on
+AI2-THOR alike. Episode set-up (DESIGN.md section 4; the anchors' sampler read as facts):
+
+1. ``reset(scene)``; dynamic scenes: ``DisableAllObjectsOfType Television``, then ``CreateObjectOnFloor`` at a
+   floor spot colman draws from the reachable cells (so that a stored episode replays exactly);
+   static scenes keep the scene's own TV;
+2. ``GetReachablePositions`` -> the grid cells; two distinct start cells and rotations are drawn and the agents
+   are teleported there;
+3. ``GetPositionsObjectVisibleFrom`` the TV -> goal poses (on reachable cells, at the 4 rotations, at the camera
+   horizon); the episode is kept when some goal pair >= ``min_pickup_distance`` apart is reachable by both agents,
+   otherwise new starts are drawn (``sample_tries`` times), then a new TV spot / scene.
+
+A joint step runs the pickup rule of :mod:`colman.tasks.rules` on the state before the step; when it does not
+lift the TV, agent 0's action runs, then agent 1's (Pickups and Passes never reach the simulator).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from colman.config import SimConfig, TaskConfig
+from colman.errors import BackendError, ConfigError, DataError
+from colman.evaluation.metrics import episode_metrics
+from colman.tasks.episodes import EpisodeSpec
+from colman.tasks.expert import ExpertPlanner
+from colman.tasks.posegraph import ROTATIONS, Cell, PoseGraph, rotation_index
+from colman.tasks.rules import PASS, PICKUP, EpisodeCounters, RewardRules, StepOutcome, action_names, judge_step
+from colman.tasks.rules import pickup_conditions as _conditions
+
+TV = "Television"
+_TV_TRIES = 20
+
+
+class FurnLiftTask:
+    """The FurnLift rules over one backend; one episode at a time."""
+
+    def __init__(self, backend: Any, sim: SimConfig, task: TaskConfig) -> None:
+        if sim.agents != 2:
+            raise ConfigError(f"FurnLift needs 2 agents, sim.agents = {sim.agents}; pass --agents 2")
+        if sim.rotate_step != 90:
+            raise ConfigError(
+                f"FurnLift turns in 90 degree steps, sim.rotate_step = {sim.rotate_step}; pass --rotate-step 90"
+            )
+        self.backend, self.sim, self.task = backend, sim, task
+        self.actions = action_names(task.action_set)
+        self.rules = RewardRules.from_config(task)
+        self.n_agents = 2
+        self.grid = sim.grid_size
+        self.spec: EpisodeSpec | None = None
+        self.done = True
+        self.counters = EpisodeCounters(2)
+        self.last_outcome: StepOutcome | None = None
+
+    # ---- reading the backend ----------------------------------------------------------------------
+    def _event(self, i: int) -> Any:
+        return self.backend.last_event.events[i]
+
+    def _call(self, action: str, **kwargs: Any) -> Any:
+        ev = self.backend.step(action=action, **kwargs)
+        return ev
+
+    def _ok(self, ev: Any, i: int = 0) -> bool:
+        return bool(ev.events[i].metadata.get("lastActionSuccess", ev.metadata.get("lastActionSuccess")))
+
+    def agent_xz(self, i: int) -> tuple[float, float]:
+        p = self._event(i).metadata["agent"]["position"]
+        return float(p["x"]), float(p["z"])
+
+    def agent_node(self, i: int) -> int:
+        a = self._event(i).metadata["agent"]
+        return self.graph.node(self.cell(a["position"]["x"], a["position"]["z"]), rotation_index(a["rotation"]["y"]))
+
+    def cell(self, x: float, z: float) -> Cell:
+        return (
+            int(round((float(x) - self._origin[0]) / self.grid)),
+            int(round((float(z) - self._origin[1]) / self.grid)),
+        )
+
+    def tv_visible(self, i: int) -> bool:
+        for o in self._event(i).metadata["objects"]:
+            if o["objectId"] == self.tv_id:
+                return bool(o["visible"])
+        return False
+
+    def conditions(self) -> Any:
+        cells = [self.graph.cell_of(self.agent_node(i)) for i in range(2)]
+        return _conditions([self.tv_visible(i) for i in range(2)], cells, self.task.min_pickup_distance)
+
+    def frames(self) -> list[np.ndarray]:
+        return [self._event(i).frame for i in range(2)]
+
+    def _tv_object(self) -> dict[str, Any]:
+        for o in self.backend.last_event.events[0].metadata["objects"]:
+            if o["objectId"] == self.tv_id:
+                return o
+        raise BackendError(f"the TV {self.tv_id} vanished from scene {self.spec.scene if self.spec else '?'}")
+
+    # ---- set-up -----------------------------------------------------------------------------------
+    def _reset_scene(self, scene: str) -> None:
+        self.backend.reset(scene)
+
+    def _scene_tv(self, scene: str) -> str:
+        tvs = sorted(o["objectId"] for o in self.backend.last_event.metadata["objects"] if o["objectType"] == TV)
+        if not tvs:
+            raise DataError(f"scene {scene} has no {TV}; use --scene-type dynamic or another scene")
+        return tvs[0]
+
+    def _reachable(self) -> list[dict[str, float]]:
+        ev = self._call("GetReachablePositions")
+        pts = ev.metadata.get("actionReturn") or []
+        if not pts:
+            raise BackendError("the backend returned no reachable positions; the scene failed to load")
+        return pts
+
+    def _place_tv(self, position: dict[str, float], rotation: dict[str, float]) -> str | None:
+        ev = self._call("CreateObjectOnFloor", objectType=TV, position=dict(position), rotation=dict(rotation))
+        return ev.metadata.get("actionReturn") if self._ok(ev) else None
+
+    def _teleport(self, poses: Sequence[dict[str, float]]) -> bool:
+        for order in ((0, 1), (1, 0)):  # the other agent may stand on the target cell: try the other order
+            ok = True
+            for i in order:
+                p = poses[i]
+                ev = self._call(
+                    "TeleportFull",
+                    agentId=i,
+                    position={"x": p["x"], "y": p["y"], "z": p["z"]},
+                    rotation={"x": 0.0, "y": p["rotation"], "z": 0.0},
+                    horizon=self.sim.horizon,
+                    standing=True,
+                )
+                ok = ok and self._ok(ev, i)
+            if ok:
+                return True
+        return False
+
+    def _build(self, points: list[dict[str, float]]) -> None:
+        """Grid, pose graph, goal poses and expert for the current TV placement and agent poses."""
+        p0 = points[0]
+        self._origin = (
+            p0["x"] - round(p0["x"] / self.grid) * self.grid,
+            p0["z"] - round(p0["z"] / self.grid) * self.grid,
+        )
+        self._y = float(p0["y"])
+        cells = {self.cell(p["x"], p["z"]) for p in points}
+        self._points = {self.cell(p["x"], p["z"]): p for p in points}
+        self.graph = PoseGraph(cells, self.actions)
+        ev = self._call("GetPositionsObjectVisibleFrom", objectId=self.tv_id)
+        goals = []
+        for pose in ev.metadata.get("actionReturn") or []:
+            if abs(float(pose.get("horizon", self.sim.horizon)) - self.sim.horizon) > 1e-3:
+                continue
+            if abs(float(pose["rotation"]) / 90.0 - round(float(pose["rotation"]) / 90.0)) > 1e-3:
+                continue
+            c = self.cell(pose["x"], pose["z"])
+            if self.graph.has_cell(c):
+                goals.append(self.graph.node(c, rotation_index(pose["rotation"])))
+        self.expert = ExpertPlanner(self.graph, goals, self.task.min_pickup_distance, self.actions)
+        tv = self._tv_object()["position"]
+        self.tv_xz = (round(float(tv["x"]), 2), round(float(tv["z"]), 2))  # the anchors round the TV centre so
+
+    def _begin(self, spec: EpisodeSpec) -> None:
+        self.spec = spec
+        self.done = False
+        self.counters = EpisodeCounters(2)
+        self.last_outcome = None
+        self.starts = [self.agent_xz(i) for i in range(2)]
+        self.start_nodes = [self.agent_node(i) for i in range(2)]
+        self.optimal_joint_steps = self.expert.optimal_joint_steps(self.start_nodes)
+
+    def start(self, spec: EpisodeSpec) -> None:
+        """Replay a stored episode exactly (DataError when the scene no longer matches it)."""
+        self._reset_scene(spec.scene)
+        if spec.scene_type == "dynamic":
+            if spec.tv is None:
+                raise DataError(
+                    f"dynamic episode {spec.index} of {spec.scene} has no TV placement; regenerate the file"
+                )
+            self._call("DisableAllObjectsOfType", objectType=TV)
+            tv_id = self._place_tv(spec.tv["position"], spec.tv["rotation"])
+            if tv_id is None:
+                raise DataError(
+                    f"episode {spec.index} of {spec.scene}: the TV no longer fits where the file puts it; "
+                    "the scene changed, regenerate the episode file"
+                )
+            self.tv_id = tv_id
+        else:
+            self.tv_id = self._scene_tv(spec.scene)
+        points = self._reachable()
+        if not self._teleport(spec.agents):
+            raise DataError(
+                f"episode {spec.index} of {spec.scene}: a start pose is not reachable any more; "
+                "regenerate the episode file"
+            )
+        self._build(points)
+        self._begin(spec)
+        if self.optimal_joint_steps is None:
+            raise DataError(
+                f"episode {spec.index} of {spec.scene} has no reachable goal pair in this scene; "
+                "regenerate the episode file"
+            )
+
+    def sample(self, scene: str, rng: np.random.Generator, *, index: int = -1, seed: Sequence[int] = ()) -> EpisodeSpec:
+        """Draw and start a new episode in ``scene`` (the same ``rng`` state gives the same episode)."""
+        for _ in range(_TV_TRIES):
+            self._reset_scene(scene)
+            tv: dict[str, dict[str, float]] | None = None
+            if self.task.scene_type == "dynamic":
+                self._call("DisableAllObjectsOfType", objectType=TV)
+                floor = self._reachable()
+                spot = floor[int(rng.integers(len(floor)))]
+                rot = {"x": 0.0, "y": float(ROTATIONS[int(rng.integers(4))]), "z": 0.0}
+                tv_id = self._place_tv({"x": spot["x"], "y": spot["y"], "z": spot["z"]}, rot)
+                if tv_id is None:
+                    continue
+                self.tv_id = tv_id
+                obj = self._tv_object()
+                tv = {
+                    "position": {k: float(v) for k, v in obj["position"].items()},
+                    "rotation": {k: float(v) for k, v in obj["rotation"].items()},
+                }
+            else:
+                self.tv_id = self._scene_tv(scene)
+            points = self._reachable()
+            if len(points) < 2:
+                continue
+            for _ in range(self.task.sample_tries):
+                i, j = rng.choice(len(points), size=2, replace=False)
+                poses = [
+                    {
+                        "x": float(points[k]["x"]),
+                        "y": float(points[k]["y"]),
+                        "z": float(points[k]["z"]),
+                        "rotation": float(ROTATIONS[int(rng.integers(4))]),
+                        "horizon": float(self.sim.horizon),
+                    }
+                    for k in (i, j)
+                ]
+                if not self._teleport(poses):
+                    continue
+                self._build(points)
+                spec = EpisodeSpec(
+                    scene=scene,
+                    scene_type=self.task.scene_type,
+                    agents=tuple(poses),
+                    tv=tv,
+                    index=index,
+                    seed=tuple(seed),
+                )
+                self._begin(spec)
+                if self.optimal_joint_steps is not None:
+                    extra = {
+                        "initial_manhattan_steps": self.initial_steps(),
+                        "optimal_joint_steps": self.optimal_joint_steps,
+                    }
+                    self.spec = spec = EpisodeSpec(**{**spec.__dict__, "extra": extra})
+                    return spec
+        raise DataError(
+            f"could not draw a FurnLift episode in {scene} (no reachable goal pair after {_TV_TRIES} "
+            "tries); leave this scene out"
+        )
+
+    def scene_digest(self, scene: str) -> str:
+        """Fingerprint of a scene as the backend builds it (reachable cells and objects): stale episode files show."""
+        self._reset_scene(scene)
+        objs = sorted(
+            (o["objectId"], o["objectType"], round(o["position"]["x"], 3), round(o["position"]["z"], 3))
+            for o in self.backend.last_event.metadata["objects"]
+        )
+        pts = sorted((round(p["x"], 3), round(p["z"], 3)) for p in self._reachable())
+        return hashlib.sha1(json.dumps([objs, pts]).encode()).hexdigest()[:16]
+
+    # ---- stepping ---------------------------------------------------------------------------------
+    def step(self, actions: Sequence[str]) -> StepOutcome:
+        """One joint step with action names; returns its outcome (``self.done`` tells whether the episode ended)."""
+        if self.done:
+            raise RuntimeError("step() after the episode ended; call start() or sample() first")
+        cond = self.conditions()
+        moved: list[bool | None] = [None, None]
+        if cond.hold and all(a == PICKUP for a in actions):
+            obj = self._tv_object()
+            pos = dict(obj["position"])
+            pos["y"] = float(pos["y"]) + self.task.pickup_height
+            self._call("TeleportObject", objectId=self.tv_id, position=pos)
+        else:
+            for i, a in enumerate(actions):
+                if a == PICKUP:
+                    continue
+                if a == PASS:
+                    moved[i] = True
+                    continue
+                moved[i] = self._ok(self._call(a, agentId=i), i)
+        out = judge_step(actions, cond, moved, self.rules)
+        self.counters.add(out)
+        self.last_outcome = out
+        self.done = out.lifted or self.counters.agent_steps >= self.task.max_agent_steps
+        return out
+
+    @property
+    def truncated(self) -> bool:
+        return self.done and not self.counters.lifted
+
+    def expert_actions(self) -> tuple[str, str] | None:
+        """The expert's joint action now (None when no valid goal pair is reachable any more)."""
+        nodes = [self.agent_node(i) for i in range(2)]
+        acts = self.expert.actions_for(nodes, self.conditions().hold)
+        if acts == (PASS, PASS) and self.expert.best_pair(nodes) is None and not self.conditions().hold:
+            return None
+        return acts
+
+    # ---- metrics ----------------------------------------------------------------------------------
+    def initial_steps(self) -> float:
+        from colman.evaluation.metrics import initial_manhattan_steps
+
+        return initial_manhattan_steps(self.starts, self.tv_xz, self.grid)
+
+    def metrics(self) -> dict[str, Any]:
+        """The episode's metric record (see :func:`colman.evaluation.metrics.episode_metrics`)."""
+        c = self.counters
+        counters = {
+            k: getattr(c, k)
+            for k in (
+                "missed_pickups",
+                "failed_pickups",
+                "failed_pickups_distance",
+                "failed_pickups_visibility",
+                "failed_actions",
+                "failed_moves",
+            )
+        }
+        rec = episode_metrics(
+            success=c.lifted,
+            starts=self.starts,
+            ends=[self.agent_xz(i) for i in range(2)],
+            tv=self.tv_xz,
+            agent_steps=c.agent_steps,
+            returns=c.returns,
+            grid_size=self.grid,
+            counters=counters,
+        )
+        opt = self.optimal_joint_steps
+        rec["optimal_agent_steps"] = None if opt is None else 2 * (opt + 1)
+        return rec
