@@ -1,13 +1,40 @@
-"""``colman collect``: labelled egocentric frames for CLIP fine-tuning."""
+"""``colman collect``: labelled egocentric frames for CLIP fine-tuning (and ``--verify DIR``)."""
 
 from __future__ import annotations
 
+import inspect
+from pathlib import Path
+
 import typer
 
-from colman.errors import NotBuiltError
+from colman.cli.options import Configs, config_command
+from colman.config import EmissionsConfig, RunConfig, SimConfig
+from colman.config.collect import CollectConfig
+
+SECTIONS = (RunConfig, SimConfig, CollectConfig, EmissionsConfig)
+
+VERIFY = inspect.Parameter(
+    "verify",
+    inspect.Parameter.KEYWORD_ONLY,
+    default=typer.Option(None, "--verify", help="Check the integrity of dataset DIR (every shard's sha256) and exit."),
+    annotation=Path | None,
+)
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("collect", help="Collect labelled egocentric frames (the CLIP dataset). Not built yet.")
-    def collect() -> None:
-        raise NotBuiltError("colman collect is not built yet (see the collect/finetune issue); nothing was written")
+    @config_command(
+        app,
+        "collect",
+        SECTIONS,
+        help="Collect labelled egocentric frames (the CLIP dataset): one agent turns 12 x 30 degrees at sampled "
+        "positions while the other stands still; resumable; --verify DIR checks a dataset.",
+        extra=[VERIFY],
+        hidden_fields=("size", "rotate_step"),  # set by collect's --size and --turns
+    )
+    def collect(configs: Configs, verify: Path | None) -> None:
+        from colman.data.collect import run_collection, verify_command
+
+        if verify is not None:
+            verify_command(verify)
+        else:
+            run_collection(configs)

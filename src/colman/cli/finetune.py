@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import typer
 
-from colman.errors import NotBuiltError
+from colman.cli.options import Configs, config_command
+from colman.config import EmissionsConfig, RunConfig
+from colman.config.finetune import FinetuneConfig
+
+SECTIONS = (RunConfig, FinetuneConfig, EmissionsConfig)
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("finetune-clip", help="Fine-tune a CLIP encoder on a collected dataset. Not built yet.")
-    def finetune_clip() -> None:
-        raise NotBuiltError(
-            "colman finetune-clip is not built yet (see the collect/finetune issue); nothing was written"
-        )
+    @config_command(
+        app,
+        "finetune-clip",
+        SECTIONS,
+        help="Fine-tune a CLIP encoder on a collected dataset: softmax over the 50 class prompts against the "
+        "visible-pixel soft target; frozen trunk cached; best checkpoint by val loss.",
+    )
+    def finetune_clip(configs: Configs) -> None:
+        from colman.finetune.clip import run_finetune
+
+        run_finetune(configs)

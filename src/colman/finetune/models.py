@@ -1,0 +1,181 @@
+"""Building the open_clip model to fine-tune: model name or config file, start weights, preprocessing.
+
+``--pretrained openai`` is the only path that downloads (through open_clip / Hugging Face). Offline it fails at
+once with one line: we check that the hub answers within a few seconds before handing over to open_clip, whose
+own retries take ~49 s, and run the load with ``HF_HUB_OFFLINE=1`` when it does not (cached weights still load).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import socket
+import tempfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from colman.errors import CheckpointError, ConfigError, DataError
+
+_REGISTERED_DIR: Path | None = None
+
+
+def _oc() -> Any:
+    import open_clip
+
+    return open_clip
+
+
+def register_config(name: str, cfg: Mapping[str, Any]) -> str:
+    """Make an open_clip model config known under ``name`` (e.g. the one stored in a colman checkpoint)."""
+    global _REGISTERED_DIR
+    oc = _oc()
+    if name in oc.list_models():
+        return name
+    if _REGISTERED_DIR is None:
+        _REGISTERED_DIR = Path(tempfile.mkdtemp(prefix="colman-open-clip-configs-"))
+    path = _REGISTERED_DIR / f"{name}.json"
+    path.write_text(json.dumps(dict(cfg)))
+    oc.add_model_config(path)
+    return name
+
+
+def resolve_model(spec: str) -> str:
+    """An open_clip model name from ``--model``: a known name, or a JSON config file registered under its stem."""
+    oc = _oc()
+    p = Path(spec)
+    if spec.endswith(".json"):
+        if not p.is_file():
+            raise ConfigError(f"model config file {spec} does not exist; pass --model NAME or an existing JSON file")
+        try:
+            cfg = json.loads(p.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"model config file {spec} is not valid JSON ({e})") from None
+        if not all(k in cfg for k in ("embed_dim", "vision_cfg", "text_cfg")):
+            raise ConfigError(f"{spec} is not an open_clip model config (needs embed_dim, vision_cfg, text_cfg)")
+        oc.add_model_config(p)
+        return p.stem
+    if spec not in oc.list_models():
+        raise ConfigError(
+            f"unknown open_clip model {spec!r}; pass --model with a name from open_clip.list_models() "
+            "(e.g. ViT-B-32, ViT-S-32-alt) or a JSON model config file"
+        )
+    return spec
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    previous = logging.root.manager.disable
+    logging.disable(logging.WARNING)  # open_clip's "initialized randomly" warning is expected with none
+    try:
+        yield
+    finally:
+        logging.disable(previous)
+
+
+def _hub_reachable(timeout: float = 3.0) -> bool:
+    try:
+        with socket.create_connection(("huggingface.co", 443), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def read_colman_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:
+        return None
+    return obj if isinstance(obj, dict) and "open_clip_model" in obj and "state_dict" in obj else None
+
+
+def build_model(spec: str, pretrained: str, seed: int) -> tuple[nn.Module, str, str]:
+    """(model, open_clip model name, description of the start weights). Random init is seeded with ``seed``."""
+    oc = _oc()
+    pre = (pretrained or "none").strip()
+    if pre.lower() == "none":
+        name = resolve_model(spec)
+        torch.manual_seed(seed)
+        with _quiet():
+            return oc.create_model(name, pretrained=None), name, "none"
+    if os.path.isfile(pre):
+        ck = read_colman_checkpoint(pre)
+        if ck is not None:  # continue from a colman checkpoint: it names its own model
+            name = str(ck["open_clip_model"])
+            if ck.get("open_clip_config"):
+                register_config(name, ck["open_clip_config"])
+            name = resolve_model(name)
+            with _quiet():
+                model = oc.create_model(name, pretrained=None)
+            try:
+                model.load_state_dict(ck["state_dict"])
+            except RuntimeError as e:
+                raise CheckpointError(
+                    f"{pre} does not fit open_clip model {name}: {str(e).splitlines()[0][:200]}"
+                ) from None
+            return model, name, f"colman checkpoint {Path(pre).resolve()}"
+        name = resolve_model(spec)
+        try:
+            with _quiet():
+                return oc.create_model(name, pretrained=pre), name, f"file {Path(pre).resolve()}"
+        except Exception as e:
+            raise DataError(
+                f"could not load open_clip weights for {name} from {pre}: {str(e).splitlines()[0][:200]}"
+            ) from None
+    if os.sep in pre or pre.endswith((".pt", ".pth", ".bin", ".safetensors", ".ckpt")):
+        raise ConfigError(f"weights file {pre} does not exist; pass --pretrained none, openai or an existing file")
+    name = resolve_model(spec)
+    tags = oc.list_pretrained_tags_by_model(name)
+    if pre not in tags:
+        raise ConfigError(
+            f"{pre!r} is not an open_clip tag for {name} (tags: {', '.join(tags) or 'none'}); pass --pretrained none or a file"
+        )
+    offline = os.environ.get("HF_HUB_OFFLINE", "") not in ("", "0") or not _hub_reachable()
+    old = os.environ.get("HF_HUB_OFFLINE")
+    if offline:
+        os.environ["HF_HUB_OFFLINE"] = "1"  # load from the cache only; no minute of retries
+    try:
+        return oc.create_model(name, pretrained=pre), name, f"open_clip {name}/{pre}"
+    except Exception as e:
+        if offline or "download" in str(e).lower():
+            raise DataError(
+                f"--pretrained {pre} needs internet to download the {name} weights (none cached, the hub is not "
+                "reachable); run once where there is internet, or pass --pretrained PATH to a local weights file"
+            ) from None
+        raise
+    finally:
+        if old is None:
+            os.environ.pop("HF_HUB_OFFLINE", None)
+        else:
+            os.environ["HF_HUB_OFFLINE"] = old
+
+
+def preprocess_cfg(model: nn.Module) -> dict[str, Any]:
+    """What the checkpoint records so an encoder preprocesses frames the same way (keys of colman's CLIP loader)."""
+    cfg = dict(_oc().get_model_preprocess_cfg(model))
+    size = cfg.get("size", 224)
+    return {
+        "size": int(size if isinstance(size, int) else size[0]),
+        "mean": [float(v) for v in cfg["mean"]],
+        "std": [float(v) for v in cfg["std"]],
+        "interpolation": str(cfg.get("interpolation", "bicubic")),
+        "resize_mode": str(cfg.get("resize_mode", "shortest")),
+    }
+
+
+def preprocess_batch(images: torch.Tensor, cfg: Mapping[str, Any]) -> torch.Tensor:
+    """uint8 (B, H, W, 3) frames -> normalised float (B, 3, S, S), as open_clip's eval transform does for square
+    frames: resize (bicubic, antialiased) to the model's size, then normalise with CLIP's mean and std."""
+    x = images.permute(0, 3, 1, 2).float().div_(255.0)
+    s = int(cfg["size"])
+    if x.shape[-1] != s or x.shape[-2] != s:
+        x = F.interpolate(x, size=(s, s), mode="bicubic", antialias=True, align_corners=False).clamp_(0.0, 1.0)
+    mean = torch.tensor(cfg["mean"], dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(cfg["std"], dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
+    return (x - mean) / std
