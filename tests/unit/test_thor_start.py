@@ -90,6 +90,18 @@ def test_missing_everything_is_listed_in_one_message(home):
     assert not any("Vulkan" in m for m in missing)
 
 
+def test_gpu_mapping_tools_are_required_with_cuda_visible_devices(home):
+    cfg = thor_cfg()
+    build = resolve_build(cfg)
+    vulkan = lambda name: "libvulkan.so.1"  # noqa: E731
+    env = {"CUDA_VISIBLE_DEVICES": "1"}
+    missing = missing_requirements(cfg, build, find_library=vulkan, environ=env, which=lambda tool: None)
+    assert any("vulkaninfo" in m and "vulkan-tools" in m for m in missing) and any("nvidia-smi" in m for m in missing)
+    found = missing_requirements(cfg, build, find_library=vulkan, environ=env, which=lambda tool: "/usr/bin/" + tool)
+    unset = missing_requirements(cfg, build, find_library=vulkan, environ={}, which=lambda tool: None)
+    assert found == unset == missing[:1]  # only the build itself is missing then
+
+
 def test_present_build_and_platform_pass_the_check(home, tmp_path):
     cfg = thor_cfg(thor_platform="x11", thor_x_display="remotehost:0")
     exe = write_exe(cached_build_path(cfg), "exit 0")

@@ -18,6 +18,7 @@ import ctypes.util
 import json
 import os
 import re
+import shutil
 import struct
 import threading
 import time
@@ -128,6 +129,7 @@ def missing_requirements(
     *,
     environ: Mapping[str, str] | None = None,
     find_library: Callable[[str], str | None] = ctypes.util.find_library,
+    which: Callable[[str], str | None] = shutil.which,
 ) -> list[str]:
     """Everything that keeps AI2-THOR from starting here, each as a short phrase with its fix."""
     env = os.environ if environ is None else environ
@@ -142,8 +144,8 @@ def missing_requirements(
             missing.append(f"the build given by --thor-build ({exe} does not exist)")
         else:
             missing.append(
-                f"a Unity build for commit {build.commit} at {exe.parent}/ (prefetch it where there is internet with "
-                "the prefetch script of `colman hpc-pack`, copy it there, or pass --thor-build PATH)"
+                f"a Unity build for commit {build.commit} at {exe.parent}/ (fetch it where there is internet with "
+                "`colman hpc-prefetch --cache DIR` and copy DIR/ai2thor/releases/ there, or pass --thor-build PATH)"
             )
     elif not exe.is_file() or not os.access(exe, os.X_OK):
         missing.append(f"an executable build ({exe} is not an executable file; chmod +x it)")
@@ -151,6 +153,13 @@ def missing_requirements(
         missing.append(
             "the Vulkan loader for CloudRendering (apt-get install libvulkan1, plus the GPU's Vulkan driver)"
         )
+    cuda = [d for d in env.get("CUDA_VISIBLE_DEVICES", "").split(",") if d.strip().isdigit()]
+    if build.platform == "CloudRendering" and cuda:
+        # With CUDA_VISIBLE_DEVICES set, ai2thor maps the CUDA device to a Vulkan device by running vulkaninfo and
+        # nvidia-smi (controller.py unity_command) and fails without them (ai2thor issue #1144).
+        for tool, package in (("vulkaninfo", "vulkan-tools"), ("nvidia-smi", "the NVIDIA driver utilities")):
+            if which(tool) is None:
+                missing.append(f"{tool} for CloudRendering on a CUDA_VISIBLE_DEVICES GPU (install {package})")
     if build.platform == "Linux64":
         display = cfg.thor_x_display or env.get("DISPLAY")
         if not display:
