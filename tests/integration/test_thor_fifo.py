@@ -121,6 +121,17 @@ def test_furnlift_episode_setup_with_and_without_the_builds_own_actions(tmp_path
         backend.stop()
 
 
+def test_teleport_object_keeps_rotation_and_is_forced_by_default(thor):
+    a = thor.last_event.events[0].metadata["agent"]["position"]
+    e = thor.step(action="TeleportObject", objectId=TV, position={"x": a["x"], "y": 1.5, "z": a["z"]})
+    assert e.metadata["lastActionSuccess"]  # onto agent 0: the fake refuses that unless forced
+    assert tv_of(e)["position"]["x"] == a["x"] and tv_of(e)["rotation"]["y"] == 180.0
+    e = thor.step(
+        action="TeleportObject", objectId=TV, position={"x": a["x"], "y": 1.5, "z": a["z"]}, forceAction=False
+    )
+    assert e.metadata["lastActionSuccess"] is False
+
+
 def test_emulated_and_native_visibility_agree(tmp_path, monkeypatch):
     """colman's teleport fallback and the build's GetInteractablePoses find the same poses."""
     found = []

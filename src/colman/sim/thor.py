@@ -123,6 +123,8 @@ class ThorBackend:
             raw, ok, error, ret = thor_emulate.EMULATED[action](self, **kwargs)
             event = with_result(self._convert(raw, active=agent_id), action, ok, error, ret)
         else:
+            if action == "TeleportObject":
+                kwargs = self._teleport_object_args(kwargs)
             if action == "Pass" and "Pass" not in self.capabilities:
                 action, kwargs = "Done", {"agentId": agent_id}  # a no-op every AI2-THOR build has
                 event = with_result(self._convert(self.raw_step(action, **kwargs)), "Pass", True)
@@ -190,6 +192,24 @@ class ThorBackend:
         if active is not None and 0 <= active < len(event.events):
             event.active, event.metadata = active, event.events[active].metadata
         return event
+
+    def _teleport_object_args(self, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """The protocol's ``TeleportObject(objectId, position)`` in AI2-THOR 5's terms.
+
+        AI2-THOR wants a rotation: the object keeps its own. It also refuses a move that collides unless
+        ``forceAction``: the protocol's TeleportObject is a plain move (FurnLift lifts the TV through whatever is
+        above it, as the embedded simulator does), so colman forces it unless the caller says otherwise.
+        """
+        out = dict(kwargs)
+        out.setdefault("forceAction", True)
+        if "rotation" not in out:
+            obj = next(
+                (o for o in self.raw_last_event.metadata.get("objects") or [] if o["objectId"] == out.get("objectId")),
+                None,
+            )
+            if obj is not None:
+                out["rotation"] = dict(obj["rotation"])
+        return out
 
     def _fix_horizons(self) -> None:
         """Tilt every agent's camera to ``--horizon`` (Initialize has no such parameter)."""
