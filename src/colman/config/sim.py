@@ -32,6 +32,12 @@ class SimConfig(ConfigBase):
         min=0.1,
         max=20.0,
     )
+    visible_agents: bool = option(
+        True, "Agents see each other's bodies (the anchors' visible_agents; False for the 'noimplicit' variants)."
+    )
+    cache_mb: int = option(
+        256, "Embedded backend: megabytes of rendered static views kept per process (0 = none).", min=0, max=65536
+    )
     thor_build: str | None = option(None, "AI2-THOR: path to a prefetched Unity build executable or release folder.")
     thor_commit: str | None = option(
         None, "AI2-THOR: build commit id to use from ~/.ai2thor (default: ai2thor's pinned one)."

@@ -1,0 +1,307 @@
+"""``EmbeddedController``: the AI2-THOR-shaped controller of the embedded simulator.
+
+It speaks the subset of ``ai2thor.controller.Controller`` in :mod:`colman.sim.protocol`:
+``reset(scene)``, ``step(action=..., agentId=..., **args)`` returning a :class:`MultiAgentEvent`,
+``last_event``, ``stop()``. A failed action never raises: ``lastActionSuccess`` is False and
+``errorMessage`` says why (also for an unknown action or a bad argument, as AI2-THOR does); misuse of the
+constructor raises a :class:`~colman.errors.ConfigError`. Agents live on the ``gridSize`` grid; they block
+each other (unless ``allowAgentsToIntersect``) and see each other's bodies (unless ``makeAgentsVisible`` is
+False). Object actions (remove, place, visible-from, teleport) are in :mod:`colman.sim.embedded.actions`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from colman.errors import ConfigError
+from colman.sim.embedded import actions
+from colman.sim.embedded.camera import Camera
+from colman.sim.embedded.events import Event, MultiAgentEvent
+from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE, components, free_cells, free_points, yaw_vectors
+from colman.sim.embedded.render import Renderer
+from colman.sim.embedded.rng import StableRandom
+from colman.sim.embedded.scenes import Scene, load_scene
+from colman.sim.embedded.world import (
+    AGENT_Y,
+    MAX_AGENTS,
+    MOVING_TYPES,
+    OBJ_BASE,
+    ObjectTable,
+    Pose,
+    Snapshot,
+    ViewCache,
+    make_palette,
+)
+
+#: Constructor / reset settings (AI2-THOR names) and their defaults.
+SETTINGS: dict[str, Any] = {
+    "agentCount": 2,
+    "gridSize": 0.25,
+    "width": 84,
+    "height": 84,
+    "fieldOfView": 90.0,
+    "visibilityDistance": 1.25,
+    "rotateStepDegrees": 90.0,
+    "horizon": 0.0,
+    "makeAgentsVisible": True,
+    "allowAgentsToIntersect": False,
+    "cacheMB": 256,
+}
+ALIASES = {"cameraHorizon": "horizon", "visible_agents": "makeAgentsVisible", "fov": "fieldOfView"}
+#: AI2-THOR settings that mean nothing here and are accepted so THOR-style code runs unchanged.
+IGNORED = frozenset({"quality", "platform", "headless", "renderDepthImage", "renderInstanceSegmentation",
+                     "renderSemanticSegmentation", "renderNormalsImage", "renderImage", "snapToGrid", "fastActionEmit",
+                     "server_timeout", "server_start_timeout", "x_display", "local_executable_path", "commit_id",
+                     "continuous", "agentMode", "gpu_device", "server_class", "branch", "local_build",
+                     "start_unity", "include_private_scenes"})  # fmt: skip
+HORIZON_RANGE = (-30.0, 60.0)
+
+MOVES = {"MoveAhead": 0.0, "MoveRight": 90.0, "MoveBack": 180.0, "MoveLeft": 270.0}
+
+
+class EmbeddedController:
+    """The embedded simulator. ``EmbeddedController(scene="FloorPlan201", agentCount=2, width=84, height=84)``."""
+
+    def __init__(self, scene: str | Scene | None = None, seed: int | None = None, **settings: Any) -> None:
+        self.settings = dict(SETTINGS)
+        self._configure(settings)
+        self.cache = ViewCache(int(self.settings["cacheMB"]) * 2**20)
+        self._last: MultiAgentEvent | None = None
+        self.scene: Scene | None = None
+        if scene is not None:
+            self.reset(scene, seed=seed)
+
+    # ---- settings -------------------------------------------------------------------------------------------
+    def _configure(self, settings: Mapping[str, Any]) -> None:
+        for key, value in settings.items():
+            key = ALIASES.get(key, key)
+            if key in IGNORED:
+                continue
+            if key not in SETTINGS:
+                raise ConfigError(f"EmbeddedController got an unknown setting {key!r}; accepted: "
+                                  f"{', '.join(sorted(SETTINGS))} (and AI2-THOR's rendering flags)")  # fmt: skip
+            default = SETTINGS[key]
+            try:
+                value = type(default)(value) if not isinstance(default, bool) else value
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    f"EmbeddedController setting {key}={value!r} must be a {type(default).__name__}"
+                ) from None
+            if isinstance(default, bool) and not isinstance(value, bool):
+                raise ConfigError(f"EmbeddedController setting {key}={value!r} must be true or false")
+            self.settings[key] = value
+        s = self.settings
+        checks = [
+            (1 <= s["agentCount"] <= MAX_AGENTS, f"agentCount must be 1-{MAX_AGENTS}"),
+            (0.05 <= s["gridSize"] <= 1.0, "gridSize must be 0.05-1.0 metres"),
+            (8 <= s["width"] <= 2048 and 8 <= s["height"] <= 2048, "width and height must be 8-2048 pixels"),
+            (10.0 <= s["fieldOfView"] <= 170.0, "fieldOfView must be 10-170 degrees"),
+            (s["visibilityDistance"] > 0, "visibilityDistance must be positive"),
+            (0 < s["rotateStepDegrees"] <= 180, "rotateStepDegrees must be in (0, 180]"),
+            (HORIZON_RANGE[0] <= s["horizon"] <= HORIZON_RANGE[1], "horizon must be -30 to 60 degrees"),
+            (s["cacheMB"] >= 0, "cacheMB must be >= 0"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ConfigError(f"EmbeddedController: {msg}")
+        self.camera = Camera(s["width"], s["height"], s["fieldOfView"])
+        self.grid = s["gridSize"]
+
+    # ---- loading a scene ------------------------------------------------------------------------------------
+    def reset(self, scene: str | Scene | None = None, seed: int | None = None, **settings: Any) -> MultiAgentEvent:
+        """Load a scene (a name such as FloorPlan201, or a :class:`Scene`) and put the agents on free cells."""
+        if settings:
+            self._configure(settings)
+            if "cacheMB" in settings:
+                self.cache = ViewCache(int(self.settings["cacheMB"]) * 2**20)
+        if scene is None:
+            if self.scene is None:
+                raise ConfigError("EmbeddedController.reset needs a scene name such as FloorPlan201")
+            scene = self.scene
+        self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
+        self.registry = list(self.scene.objects)
+        moving = frozenset(k for k, o in enumerate(self.registry) if o.object_type in MOVING_TYPES)
+        self._set_table(ObjectTable(self.scene, self.registry, list(range(len(self.registry))), moving))
+        self.rng = StableRandom(f"{self.scene.name}/episode/{seed}")
+        cells = self.reachable_cells()
+        picks = self.rng.shuffled(cells)[: self.settings["agentCount"]]
+        if len(picks) < self.settings["agentCount"]:
+            raise ConfigError(f"scene {self.scene.name} has room for only {len(picks)} agents")
+        h = self.settings["horizon"]
+        self.poses = [Pose(i * self.grid, j * self.grid, self.rng.choice((0.0, 90.0, 180.0, 270.0)), h)
+                      for i, j in picks]  # fmt: skip
+        self.infos = [self._info("Initialize", True, "", None) for _ in self.poses]
+        return self._emit(0)
+
+    def _set_table(self, table: ObjectTable) -> None:
+        old = getattr(self, "table", None)
+        self.table = table
+        if (
+            old is None
+            or old.obstacles.shape != table.obstacles.shape
+            or not np.array_equal(old.obstacles, table.obstacles)
+        ):
+            self._reach: set[tuple[int, int]] | None = None
+        palette_size = OBJ_BASE + len(self.registry)
+        r = getattr(self, "renderer", None)
+        if r is None or r.scene_name != self.scene.name or len(r.palette.base) != palette_size or r.cam != self.camera:  # type: ignore[union-attr]
+            floor_id = OBJ_BASE + next(k for k, o in enumerate(self.registry) if o.object_type == "Floor")
+            self.renderer = Renderer(self.camera, np.asarray(self.scene.floor_rects), self.scene.wall_height, floor_id,
+                                     make_palette(self.scene, self.registry))  # type: ignore[arg-type]  # fmt: skip
+            self.renderer.scene_name = self.scene.name  # type: ignore[attr-defined]
+
+    # ---- reachability ---------------------------------------------------------------------------------------
+    def reachable_cells(self) -> list[tuple[int, int]]:
+        """Grid cells (i, j) of the largest connected free area (walls, furniture; not agents), sorted."""
+        if self._reach is None:
+            cells = free_cells(np.asarray(self.scene.floor_rects), self.scene.walls, self.table.obstacles, self.grid)  # type: ignore[union-attr]
+            comps = components(cells)
+            self._reach = comps[0] if comps else set()
+            self._reach_sorted = sorted(self._reach)
+        return self._reach_sorted
+
+    def reachable_positions(self) -> list[dict[str, float]]:
+        g = self.grid
+        return [{"x": round(i * g, 6), "y": AGENT_Y, "z": round(j * g, 6)} for i, j in self.reachable_cells()]
+
+    def _free(self, x: float, z: float, agent: int | None, force: bool = False) -> str:
+        """'' if an agent can stand at (x, z), else the reason."""
+        if not force:
+            g = self.grid
+            i, j = round(x / g), round(z / g)
+            if abs(x - i * g) < 1e-6 and abs(z - j * g) < 1e-6:
+                self.reachable_cells()
+                if (i, j) not in self._reach:  # type: ignore[operator]
+                    return f"position ({x:.2f}, {z:.2f}) is blocked by a wall or furniture"
+            elif not free_points(np.array([x]), np.array([z]), np.asarray(self.scene.floor_rects), self.scene.walls,  # type: ignore[union-attr]
+                                 self.table.obstacles)[0]:  # fmt: skip
+                return f"position ({x:.2f}, {z:.2f}) is blocked by a wall or furniture"
+        if not self.settings["allowAgentsToIntersect"]:
+            for k, p in enumerate(self.poses):
+                if k != agent and math.hypot(p.x - x, p.z - z) < AGENT_BLOCK_DISTANCE:
+                    return f"position ({x:.2f}, {z:.2f}) is blocked by agent {k}"
+        return ""
+
+    # ---- stepping -------------------------------------------------------------------------------------------
+    @property
+    def last_event(self) -> MultiAgentEvent:
+        if self._last is None:
+            raise ConfigError("EmbeddedController has no event yet; call reset(scene) first")
+        return self._last
+
+    def stop(self) -> None:
+        self.cache.clear()
+
+    def _info(self, action: str, ok: bool, error: str, ret: Any) -> dict[str, Any]:
+        return {"lastAction": action, "lastActionSuccess": ok, "errorMessage": error, "actionReturn": ret}
+
+    def _emit(self, agent: int) -> MultiAgentEvent:
+        snap = Snapshot(self.renderer, self.camera, self.cache, self.table, tuple(self.poses),
+                        self.settings["makeAgentsVisible"], self.settings["visibilityDistance"])  # fmt: skip
+        self._last = MultiAgentEvent(agent, [Event(snap, k, self.infos[k]) for k in range(len(self.poses))])
+        return self._last
+
+    def step(self, action: str | Mapping[str, Any] | None = None, **kwargs: Any) -> MultiAgentEvent:
+        """Run one action of one agent (``agentId``, default 0) and return every agent's event."""
+        if self.scene is None:
+            raise ConfigError("EmbeddedController.step before reset(scene); load a scene first")
+        args = dict(action) if isinstance(action, Mapping) else {"action": action}
+        args.update(kwargs)
+        name = args.pop("action", None)
+        agent = args.pop("agentId", 0)
+        for k in IGNORED:
+            args.pop(k, None)
+        if not isinstance(agent, int) or not 0 <= agent < len(self.poses):
+            self.infos[0] = self._info(str(name), False, f"agentId {agent!r} is not an agent of this scene "
+                                       f"(0-{len(self.poses) - 1})", None)  # fmt: skip
+            return self._emit(0)
+        try:
+            ret = self._dispatch(str(name), agent, args)
+            self.infos[agent] = self._info(str(name), True, "", ret)
+        except actions.ActionFailed as exc:
+            self.infos[agent] = self._info(str(name), False, str(exc), None)
+        return self._emit(agent)
+
+    def _dispatch(self, name: str, agent: int, args: dict[str, Any]) -> Any:
+        handler = HANDLERS.get(name)
+        if handler is None:
+            raise actions.ActionFailed(f"Invalid action: {name!r} is not an action of the embedded simulator "
+                                       f"(known: {', '.join(sorted(HANDLERS))})")  # fmt: skip
+        fn, allowed = handler
+        bad = sorted(set(args) - set(allowed))
+        if bad:
+            raise actions.ActionFailed(f"{name} got unknown argument(s) {', '.join(bad)}; it takes "
+                                       f"{', '.join(allowed) or 'none'}")  # fmt: skip
+        return fn(self, agent, **args)
+
+    # ---- agent actions --------------------------------------------------------------------------------------
+    def _move(
+        self, agent: int, direction: float, moveMagnitude: float | None = None, forceAction: bool = False
+    ) -> None:
+        p = self.poses[agent]
+        m = self.grid if moveMagnitude is None else actions.number("moveMagnitude", moveMagnitude)
+        (fx, fz), _ = yaw_vectors(p.rotation + direction)
+        x, z = round(p.x + fx * m, 6), round(p.z + fz * m, 6)
+        why = self._free(x, z, agent)
+        if why:
+            raise actions.ActionFailed(why)
+        self.poses[agent] = Pose(x, z, p.rotation, p.horizon)
+
+    def _rotate(self, agent: int, sign: float, degrees: float | None = None) -> None:
+        p = self.poses[agent]
+        d = self.settings["rotateStepDegrees"] if degrees is None else actions.number("degrees", degrees)
+        self.poses[agent] = Pose(p.x, p.z, round((p.rotation + sign * d) % 360.0, 6) % 360.0, p.horizon)
+
+    def _look(self, agent: int, sign: float, degrees: float = 30.0) -> None:
+        p = self.poses[agent]
+        h = p.horizon + sign * actions.number("degrees", degrees)
+        if not HORIZON_RANGE[0] - 1e-9 <= h <= HORIZON_RANGE[1] + 1e-9:
+            raise actions.ActionFailed(f"horizon {h:g} is outside {HORIZON_RANGE[0]:g}..{HORIZON_RANGE[1]:g} degrees")
+        self.poses[agent] = Pose(p.x, p.z, p.rotation, h)
+
+    def _teleport(self, agent: int, position: Any = None, rotation: Any = None, horizon: Any = None,
+                  standing: Any = True, forceAction: bool = False, x: Any = None, y: Any = None,
+                  z: Any = None) -> None:  # fmt: skip
+        p = self.poses[agent]
+        if position is not None:
+            pos = actions.xyz("position", position)
+            nx, nz = pos[0], pos[2]
+        elif x is not None or z is not None:
+            nx = actions.number("x", x if x is not None else p.x)
+            nz = actions.number("z", z if z is not None else p.z)
+        else:
+            nx, nz = p.x, p.z
+        yaw = p.rotation if rotation is None else actions.yaw("rotation", rotation) % 360.0
+        h = p.horizon if horizon is None else actions.number("horizon", horizon)
+        if not HORIZON_RANGE[0] <= h <= HORIZON_RANGE[1]:
+            raise actions.ActionFailed(f"horizon {h:g} is outside {HORIZON_RANGE[0]:g}..{HORIZON_RANGE[1]:g} degrees")
+        if standing is not True:
+            raise actions.ActionFailed("the embedded agents can only stand (standing=True)")
+        why = self._free(nx, nz, agent, force=bool(forceAction))
+        if why:
+            raise actions.ActionFailed(f"cannot teleport there: {why}")
+        self.poses[agent] = Pose(float(nx), float(nz), float(yaw), float(h))
+
+
+HANDLERS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    "Pass": (lambda c, a: None, ()),
+    "Done": (lambda c, a: None, ()),
+    "MoveAhead": (lambda c, a, **k: c._move(a, MOVES["MoveAhead"], **k), ("moveMagnitude", "forceAction")),
+    "MoveBack": (lambda c, a, **k: c._move(a, MOVES["MoveBack"], **k), ("moveMagnitude", "forceAction")),
+    "MoveLeft": (lambda c, a, **k: c._move(a, MOVES["MoveLeft"], **k), ("moveMagnitude", "forceAction")),
+    "MoveRight": (lambda c, a, **k: c._move(a, MOVES["MoveRight"], **k), ("moveMagnitude", "forceAction")),
+    "RotateRight": (lambda c, a, **k: c._rotate(a, 1.0, **k), ("degrees",)),
+    "RotateLeft": (lambda c, a, **k: c._rotate(a, -1.0, **k), ("degrees",)),
+    "LookDown": (lambda c, a, **k: c._look(a, 1.0, **k), ("degrees",)),
+    "LookUp": (lambda c, a, **k: c._look(a, -1.0, **k), ("degrees",)),
+    "TeleportFull": (lambda c, a, **k: c._teleport(a, **k),
+                     ("position", "rotation", "horizon", "standing", "forceAction", "x", "y", "z")),
+    "Teleport": (lambda c, a, **k: c._teleport(a, **k),
+                 ("position", "rotation", "horizon", "standing", "forceAction", "x", "y", "z")),
+    "GetReachablePositions": (lambda c, a: c.reachable_positions(), ()),
+    **actions.OBJECT_ACTIONS,
+}  # fmt: skip

@@ -1,0 +1,221 @@
+"""Events of the embedded controller: AI2-THOR-shaped, lazy, and frozen at the moment of the step.
+
+An :class:`Event` keeps a :class:`~colman.sim.embedded.world.Snapshot` of the world (object table and agent
+poses) and computes what is asked for on first access, then caches it: the id buffer and visibility (for
+``metadata``), the RGB frame, depth, instance masks and 2D boxes. A step whose frame nobody reads costs no
+rendering at all; reading an old event later still shows the world as it was at its step.
+
+Treat arrays and metadata as read-only: the nested metadata dicts of an object (position, bounding box) are
+shared between events for speed. ``frame`` and ``depth_frame`` are fresh copies per event.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+
+from colman.sim.embedded.render import View
+from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, Snapshot
+
+
+class InstanceMasks(Mapping[str, np.ndarray]):
+    """objectId -> (H, W) bool mask, for the objects with at least one pixel; masks are made on first access."""
+
+    def __init__(self, ids: np.ndarray, present: dict[str, int]) -> None:
+        self._ids = ids
+        self._present = present
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        m = self._cache.get(key)
+        if m is None:
+            m = self._ids == self._present[key]
+            self._cache[key] = m
+        return m
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._present)
+
+    def __len__(self) -> int:
+        return len(self._present)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._present
+
+
+class Event:
+    """What one agent sees and knows after a step (see :mod:`colman.sim.protocol`)."""
+
+    def __init__(self, snap: Snapshot, agent: int, info: dict[str, Any]) -> None:
+        self._snap = snap
+        self._agent = agent
+        self._info = info
+        self._view: View | None = None
+        self._hits: tuple | None = None
+        self._metadata: dict[str, Any] | None = None
+        self._frame: np.ndarray | None = None
+        self._counts: dict[str, int] | None = None
+        self._masks: InstanceMasks | None = None
+        self._boxes: dict[str, tuple[int, int, int, int]] | None = None
+        self.events = [self]
+
+    # ---- the view -------------------------------------------------------------------------------------------
+    def _get_view(self) -> View:
+        if self._view is None:
+            s = self._snap
+            pose = s.poses[self._agent]
+            static = s.static_view(pose, rgb=True)
+            self._static = static
+            self._view, self._hits = s.renderer.composite(
+                static, pose.eye(), pose.rotation, pose.horizon, s.moving_for(self._agent), rgb=False
+            )
+        return self._view
+
+    @property
+    def frame(self) -> np.ndarray:
+        """(H, W, 3) uint8 RGB."""
+        if self._frame is None:
+            view = self._get_view()
+            if view.rgb is None:
+                s, pose = self._snap, self._snap.poses[self._agent]
+                s.renderer.add_rgb(view, self._static, pose.eye(), s.moving_for(self._agent), self._hits)  # type: ignore[arg-type]
+            self._frame = view.rgb.copy()  # type: ignore[union-attr]
+        return self._frame
+
+    @property
+    def depth_frame(self) -> np.ndarray:
+        """(H, W) float32 metres to the camera plane."""
+        return self._get_view().depth.copy()
+
+    @property
+    def instance_segmentation_frame(self) -> np.ndarray:
+        """(H, W) int16 buffer ids (see :mod:`colman.sim.embedded.world` for the layout)."""
+        return self._get_view().ids
+
+    @property
+    def instance_counts(self) -> dict[str, int]:
+        """objectId -> number of pixels it covers in this frame (only objects that are seen). colman extension."""
+        if self._counts is None:
+            counts = self._get_view().counts
+            t = self._snap.table
+            ids = t.ids
+            n = np.zeros(len(ids), dtype=np.int64)
+            ok = ids < len(counts)
+            n[ok] = counts[ids[ok]]
+            self._counts = {t.objects[i].object_id: int(n[i]) for i in np.flatnonzero(n)}
+        return self._counts
+
+    @property
+    def instance_masks(self) -> Mapping[str, np.ndarray]:
+        if self._masks is None:
+            t = self._snap.table
+            present = {oid: int(t.ids[t.by_id[oid]]) for oid in self.instance_counts}
+            self._masks = InstanceMasks(self._get_view().ids, present)
+        return self._masks
+
+    @property
+    def instance_detections2D(self) -> Mapping[str, tuple[int, int, int, int]]:
+        """objectId -> (x1, y1, x2, y2) = (col min, row min, col max, row max) of its mask, inclusive."""
+        if self._boxes is None:
+            ids = self._get_view().ids
+            t = self._snap.table
+            wanted = {int(t.ids[t.by_id[oid]]): oid for oid in self.instance_counts}
+            flat = ids.ravel()
+            order = np.argsort(flat, kind="stable")
+            vals = flat[order]
+            starts = np.flatnonzero(np.r_[True, vals[1:] != vals[:-1]])
+            ends = np.r_[starts[1:], len(vals)]
+            W = ids.shape[1]
+            out: dict[str, tuple[int, int, int, int]] = {}
+            for s0, s1 in zip(starts, ends, strict=True):
+                oid = wanted.get(int(vals[s0]))
+                if oid is None:
+                    continue
+                pix = order[s0:s1]
+                r, c = pix // W, pix % W
+                out[oid] = (int(c.min()), int(r.min()), int(c.max()), int(r.max()))
+            self._boxes = out
+        return self._boxes
+
+    # ---- metadata -------------------------------------------------------------------------------------------
+    @property
+    def metadata(self) -> dict[str, Any]:
+        if self._metadata is None:
+            self._metadata = self._build_metadata()
+        return self._metadata
+
+    def _visible(self) -> tuple[np.ndarray, np.ndarray]:
+        s = self._snap
+        pose = s.poses[self._agent]
+        counts = self._get_view().counts
+        ids = s.table.ids
+        seen = np.zeros(len(ids), dtype=bool)
+        ok = ids < len(counts)
+        seen[ok] = counts[ids[ok]] > 0
+        dist = s.distances(pose)
+        return seen & (dist <= s.visibility_distance), dist
+
+    def _build_metadata(self) -> dict[str, Any]:
+        s = self._snap
+        pose = s.poses[self._agent]
+        visible, dist = self._visible()
+        objects = [
+            {**base, "visible": v, "distance": d}
+            for base, v, d in zip(s.table.meta_base, visible.tolist(), dist.tolist(), strict=True)
+        ]
+        agent = {
+            "position": {"x": pose.x, "y": AGENT_Y, "z": pose.z},
+            "rotation": {"x": 0.0, "y": pose.rotation, "z": 0.0},
+            "cameraHorizon": pose.horizon,
+            "isStanding": True,
+        }
+        md = dict(self._info)
+        md.update(
+            agent=agent,
+            objects=objects,
+            agentId=self._agent,
+            screenWidth=s.camera.width,
+            screenHeight=s.camera.height,
+            fov=s.camera.fov,
+            cameraPosition={"x": pose.x, "y": CAMERA_HEIGHT, "z": pose.z},
+            sceneName=s.table.scene.name,
+        )
+        return md
+
+    # ---- AI2-THOR conveniences ------------------------------------------------------------------------------
+    def objects_by_type(self, object_type: str) -> list[dict[str, Any]]:
+        return [o for o in self.metadata["objects"] if o["objectType"] == object_type]
+
+    def get_object(self, object_id: str) -> dict[str, Any] | None:
+        i = self._snap.table.index(object_id)
+        return None if i is None else self.metadata["objects"][i]
+
+
+class MultiAgentEvent:
+    """One event per agent; ``metadata``, ``frame`` ... are those of the agent that acted."""
+
+    def __init__(self, active: int, events: list[Event]) -> None:
+        self.active_agent_id = active
+        self.events = events
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return self.events[self.active_agent_id].metadata
+
+    @property
+    def frame(self) -> np.ndarray:
+        return self.events[self.active_agent_id].frame
+
+    @property
+    def depth_frame(self) -> np.ndarray:
+        return self.events[self.active_agent_id].depth_frame
+
+    @property
+    def instance_masks(self) -> Mapping[str, np.ndarray]:
+        return self.events[self.active_agent_id].instance_masks
+
+    @property
+    def instance_detections2D(self) -> Mapping[str, tuple[int, int, int, int]]:
+        return self.events[self.active_agent_id].instance_detections2D

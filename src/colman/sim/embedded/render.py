@@ -1,0 +1,256 @@
+"""Ray casting of the room shell and of axis-aligned boxes with numpy; frames, depth and instance ids.
+
+A view is drawn in two steps. The *shell* (floor, ceiling and walls of the possibly L-shaped room) is
+solved analytically for every pixel: the floor/ceiling hit depends only on the row, the wall hit (exit of the
+union of floor rectangles) only on the column when the camera is level. Then every *part* (a box of an
+object, of the door, or of another agent's body) is slab-tested only inside its projected screen rectangle
+and kept where it is nearer than what is already there (a z-buffer). Ids, depth and colours come out of one
+final pass that finds each pixel's face normal and shades it (:mod:`colman.sim.embedded.shading`).
+
+:class:`Renderer` also *composites*: it takes a cached view of the static parts and adds a few moving parts
+(the TV, the other agents) by testing only their rectangles against the cached depth.
+:func:`render_naive` is the simple straightforward renderer (every part tested on every pixel, nothing
+cached) that the benchmark compares against and the tests use as the reference picture.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from colman.sim.embedded.camera import NEAR, Camera, Rays
+from colman.sim.embedded.shading import shade
+
+# shell codes in the part buffer (parts are >= 0)
+WALL_Z, WALL_X, CEIL, FLOOR = -4, -3, -2, -1
+# ids of the structure in the id buffer
+ID_WALL, ID_CEIL, ID_DOOR = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Parts:
+    """Boxes to draw: lo/hi corners (P, 3) float32 and the id (P,) each one paints."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    ids: np.ndarray
+
+    @staticmethod
+    def empty() -> Parts:
+        return Parts(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.int16))
+
+    @staticmethod
+    def concat(items: list[Parts]) -> Parts:
+        items = [p for p in items if len(p.ids)]
+        if not items:
+            return Parts.empty()
+        return Parts(np.concatenate([p.lo for p in items]), np.concatenate([p.hi for p in items]),
+                     np.concatenate([p.ids for p in items]))  # fmt: skip
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass(frozen=True)
+class Palette:
+    """Per-id base colours (N, 3) float32 and pattern codes (N,)."""
+
+    base: np.ndarray
+    pattern: np.ndarray
+
+
+@dataclass
+class View:
+    """One rendered view: ids (H, W) int16, depth (H, W) float32 metres, rgb (H, W, 3) uint8 (or None)."""
+
+    ids: np.ndarray
+    depth: np.ndarray
+    rgb: np.ndarray | None
+    counts: np.ndarray  # pixels per id
+
+    @property
+    def nbytes(self) -> int:
+        return (
+            self.ids.nbytes + self.depth.nbytes + (self.rgb.nbytes if self.rgb is not None else 0) + self.counts.nbytes
+        )
+
+
+def _pick(a: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Values of a broadcastable ray array at pixel coordinates."""
+    v = a[rows if a.shape[0] > 1 else 0, cols if a.shape[1] > 1 else 0]
+    return v if np.ndim(v) else np.full(rows.shape, v, dtype=a.dtype)
+
+
+class Renderer:
+    """Draws views of one room at one resolution. ``floor_rects`` (R, 4), ``wall_height`` metres."""
+
+    def __init__(self, camera: Camera, floor_rects: np.ndarray, wall_height: float, floor_id: int,
+                 palette: Palette) -> None:  # fmt: skip
+        self.cam = camera
+        self.floor_rects = np.asarray(floor_rects, dtype=np.float32).reshape(-1, 4)
+        self.wall_height = float(wall_height)
+        self.floor_id = int(floor_id)
+        self.palette = palette
+        self.shell_ids = np.array([ID_WALL, ID_WALL, ID_CEIL, floor_id], dtype=np.int16)  # index = code + 4
+
+    # ---- the shell ------------------------------------------------------------------------------------------
+    def shell(self, rays: Rays, o: np.ndarray, region: tuple[int, int, int, int] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Depth (h, w) float32 and shell code (h, w) int32 of floor, ceiling and walls."""
+        r0, r1, c0, c1 = region or (0, self.cam.height, 0, self.cam.width)
+        ix, iy, iz = (rays.sub(a, r0, r1, c0, c1) for a in (rays.ix, rays.iy, rays.iz))
+        dy = rays.sub(rays.dy, r0, r1, c0, c1)
+        ox, oy, oz = float(o[0]), float(o[1]), float(o[2])
+        t_fc = np.where(dy < 0, (0.0 - oy) * iy, (self.wall_height - oy) * iy)
+        exits, enters, axes = [], [], []
+        for x0, z0, x1, z1 in self.floor_rects:
+            ax, bx = (x0 - ox) * ix, (x1 - ox) * ix
+            az, bz = (z0 - oz) * iz, (z1 - oz) * iz
+            ex, ez = np.maximum(ax, bx), np.maximum(az, bz)
+            exits.append(np.minimum(ex, ez))
+            enters.append(np.maximum(np.minimum(ax, bx), np.minimum(az, bz)))
+            axes.append(ex < ez)
+        home = next((k for k, (x0, z0, x1, z1) in enumerate(self.floor_rects) if x0 < ox < x1 and z0 < oz < z1), 0)
+        t_wall, axis = exits[home], axes[home]
+        for _ in range(len(self.floor_rects) - 1):  # walk into overlapping rectangles (L-shaped rooms)
+            for k in range(len(self.floor_rects)):
+                if k == home:
+                    continue
+                go = (enters[k] <= t_wall + 1e-4) & (exits[k] > t_wall) & (enters[k] <= exits[k])
+                t_wall, axis = np.where(go, exits[k], t_wall), np.where(go, axes[k], axis)
+        t = np.minimum(t_fc, t_wall).astype(np.float32)
+        code = np.where(t_fc < t_wall, np.where(dy < 0, FLOOR, CEIL), np.where(axis, WALL_X, WALL_Z))
+        return t, np.broadcast_to(code, t.shape).astype(np.int32)
+
+    # ---- parts ----------------------------------------------------------------------------------------------
+    def draw(self, rays: Rays, o: np.ndarray, parts: Parts, rects: np.ndarray, t: np.ndarray, code: np.ndarray,
+             offset: int = 0, region: tuple[int, int, int, int] | None = None) -> None:  # fmt: skip
+        """Slab-test each part inside its rectangle (clipped to ``region``); keep the nearer hits in t / code."""
+        R0, _, C0, _ = region or (0, 0, 0, 0)
+        ox, oy, oz = float(o[0]), float(o[1]), float(o[2])
+        lo, hi = parts.lo, parts.hi
+        for k in np.flatnonzero(rects[:, 1] > rects[:, 0]):
+            r0, r1, c0, c1 = (int(v) for v in rects[k])
+            if region is not None:
+                r0, r1 = max(r0, region[0]), min(r1, region[1])
+                c0, c1 = max(c0, region[2]), min(c1, region[3])
+                if r0 >= r1 or c0 >= c1:
+                    continue
+            ix = rays.sub(rays.ix, r0, r1, c0, c1)
+            iy = rays.sub(rays.iy, r0, r1, c0, c1)
+            iz = rays.sub(rays.iz, r0, r1, c0, c1)
+            ax, bx = (lo[k, 0] - ox) * ix, (hi[k, 0] - ox) * ix
+            ay, by = (lo[k, 1] - oy) * iy, (hi[k, 1] - oy) * iy
+            az, bz = (lo[k, 2] - oz) * iz, (hi[k, 2] - oz) * iz
+            tn = np.maximum(np.maximum(np.minimum(ax, bx), np.minimum(az, bz)), np.minimum(ay, by))
+            tf = np.minimum(np.minimum(np.maximum(ax, bx), np.maximum(az, bz)), np.maximum(ay, by))
+            sub_t = t[r0 - R0 : r1 - R0, c0 - C0 : c1 - C0]
+            hit = (tn <= tf) & (tn > NEAR) & (tn < sub_t)
+            np.copyto(sub_t, tn, where=hit)
+            np.copyto(code[r0 - R0 : r1 - R0, c0 - C0 : c1 - C0], k + offset, where=hit)
+
+    # ---- ids, normals, colours ------------------------------------------------------------------------------
+    def shade_pixels(self, rays: Rays, o: np.ndarray, rows: np.ndarray, cols: np.ndarray, t: np.ndarray,
+                     code: np.ndarray, ids: np.ndarray, parts: Parts) -> np.ndarray:  # fmt: skip
+        """RGB (N, 3) of pixels (rows, cols) with depth t, shell code / part index, and id."""
+        dx, dy, dz = (_pick(a, rows, cols) for a in (rays.dx, rays.dy, rays.dz))
+        px, py, pz = o[0] + t * dx, o[1] + t * dy, o[2] + t * dz
+        normal = np.empty(len(t), dtype=np.int64)
+        normal[code == FLOOR] = 2
+        normal[code == CEIL] = 3
+        wx, wz = code == WALL_X, code == WALL_Z
+        normal[wx] = np.where(dx[wx] > 0, 1, 0)
+        normal[wz] = np.where(dz[wz] > 0, 5, 4)
+        box = code >= 0
+        if box.any():
+            k = code[box]
+            lo, hi = parts.lo[k], parts.hi[k]
+            p = np.stack([px[box], py[box], pz[box]], axis=1)
+            faces = np.concatenate([np.abs(p - hi), np.abs(p - lo)], axis=1)  # +x, +y, +z, -x, -y, -z distances
+            f = faces.argmin(axis=1)
+            normal[box] = (f % 3) * 2 + (f // 3)
+        pal = self.palette
+        return shade(pal.base[ids], pal.pattern[ids], normal, px, py, pz, t)
+
+    def finish(self, rays: Rays, o: np.ndarray, t: np.ndarray, code: np.ndarray, parts: Parts, rgb: bool = True
+               ) -> View:  # fmt: skip
+        lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
+        ids = lut[code + 4]
+        counts = np.bincount(ids.ravel(), minlength=len(self.palette.base))
+        image = None
+        if rgb:
+            H, W = t.shape
+            rows, cols = np.divmod(np.arange(H * W), W)
+            image = self.shade_pixels(rays, o, rows, cols, t.ravel(), code.ravel(), ids.ravel(), parts)
+            image = image.reshape(H, W, 3)
+        return View(ids, t, image, counts)
+
+    def render(self, o: np.ndarray, yaw: float, horizon: float, parts: Parts, rgb: bool = True) -> View:
+        """A full view of ``parts`` from camera position ``o`` (x, y, z)."""
+        rays = self.cam.rays(yaw, horizon)
+        t, code = self.shell(rays, o)
+        rects = self.cam.project_boxes(parts.lo, parts.hi, o, yaw, horizon)
+        self.draw(rays, o, parts, rects, t, code)
+        return self.finish(rays, o, t, code, parts, rgb)
+
+    def region_ids(self, o: np.ndarray, yaw: float, horizon: float, parts: Parts,
+                   region: tuple[int, int, int, int]) -> np.ndarray:  # fmt: skip
+        """The id buffer of one screen rectangle only (for 'from where is this object visible')."""
+        rays = self.cam.rays(yaw, horizon)
+        t, code = self.shell(rays, o, region)
+        rects = self.cam.project_boxes(parts.lo, parts.hi, o, yaw, horizon)
+        self.draw(rays, o, parts, rects, t, code, region=region)
+        lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
+        return lut[code + 4]
+
+    # ---- moving parts over a cached static view -------------------------------------------------------------
+    def composite(self, static: View, o: np.ndarray, yaw: float, horizon: float, moving: Parts, rgb: bool
+                  ) -> tuple[View, tuple | None]:  # fmt: skip
+        """The static view with ``moving`` parts drawn over it (copies only when something moving is in view)."""
+        if not len(moving):
+            return static, None
+        rects = self.cam.project_boxes(moving.lo, moving.hi, o, yaw, horizon)
+        if not (rects[:, 1] > rects[:, 0]).any():
+            return static, None
+        rays = self.cam.rays(yaw, horizon)
+        t = static.depth.copy()
+        code = np.full(t.shape, -1, dtype=np.int32)
+        self.draw(rays, o, moving, rects, t, code)
+        rows, cols = np.nonzero(code >= 0)
+        if not len(rows):
+            return static, None
+        ids = static.ids.copy()
+        k = code[rows, cols]
+        ids[rows, cols] = moving.ids[k]
+        counts = np.bincount(ids.ravel(), minlength=len(self.palette.base))
+        view = View(ids, t, None, counts)
+        hits = (rays, rows, cols, t[rows, cols], k)
+        if rgb and static.rgb is not None:
+            self.add_rgb(view, static, o, moving, hits)
+        return view, hits
+
+    def add_rgb(self, view: View, static: View, o: np.ndarray, moving: Parts, hits: tuple) -> None:
+        rays, rows, cols, t, k = hits
+        image = static.rgb.copy()  # type: ignore[union-attr]
+        image[rows, cols] = self.shade_pixels(rays, o, rows, cols, t, k, moving.ids[k], moving)
+        view.rgb = image
+
+
+def render_naive(renderer: Renderer, o: np.ndarray, yaw: float, horizon: float, parts: Parts) -> View:
+    """The simple straightforward renderer: every part slab-tested on every pixel, full arrays, no caches.
+
+    Same maths and the same picture as :meth:`Renderer.render` (the tests check that); it exists as the
+    baseline of bench/sim.py and as the reference for the caching and compositing paths.
+    """
+    cam = renderer.cam
+    H, W = cam.height, cam.width
+    rays = cam.rays(yaw, horizon)
+    full = Rays(*(np.ascontiguousarray(np.broadcast_to(a, (H, W))) for a in (rays.dx, rays.dy, rays.dz,
+                                                                               rays.ix, rays.iy, rays.iz)),
+                rays.fwd, rays.right, rays.up)  # fmt: skip
+    t, code = renderer.shell(full, o)
+    t, code = t.copy(), code.copy()
+    rects = np.tile(np.array([[0, H, 0, W]]), (len(parts), 1))
+    renderer.draw(full, o, parts, rects, t, code)
+    return renderer.finish(full, o, t, code, parts)

@@ -1,0 +1,202 @@
+"""The state of a loaded room that events read: objects (an immutable table), agent poses, the view cache.
+
+Id buffer layout: 0 walls, 1 ceiling, 2 door, then agent bodies, heads and visors (4 each), then the
+objects in the order they entered the room (``OBJ_BASE + k``). Objects of the *moving* types (the TV, and
+any object that was created or teleported) are drawn over cached views of everything else, so placing a TV
+for an episode never invalidates the cache; the static views are cached per discrete pose
+(x, z, yaw, horizon) in a byte-bounded LRU shared by all scenes a controller visits.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from colman.sim.embedded.camera import Camera
+from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
+from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
+from colman.sim.embedded.scenes import Scene, SceneObject
+from colman.sim.embedded.shading import AGENT_COLOURS, CLASS_STYLE, FLOOR_PATTERNS, PANEL, PLAIN, WALL
+
+MAX_AGENTS = 4
+BODY_BASE, HEAD_BASE, VISOR_BASE = 3, 3 + MAX_AGENTS, 3 + 2 * MAX_AGENTS
+OBJ_BASE = 3 + 3 * MAX_AGENTS
+CAMERA_HEIGHT = 1.5  # metres (AI2-THOR's default agent: about 1.5 m)
+AGENT_Y = 0.9  # the y AI2-THOR reports for a standing agent's position (body centre)
+BODY_HALF = AGENT_BLOCK_DISTANCE / 2  # bodies never overlap when agents do not block each other
+MOVING_TYPES = frozenset({"Television"})  # drawn over the cache: the task removes and places TVs every episode
+
+
+@dataclass(frozen=True)
+class Pose:
+    x: float
+    z: float
+    rotation: float
+    horizon: float
+
+    def key(self) -> tuple[int, int, int, int]:
+        return (round(self.x * 1000), round(self.z * 1000), round(self.rotation * 1000) % 360000,
+                round(self.horizon * 1000))  # fmt: skip
+
+    def eye(self) -> np.ndarray:
+        return np.array([self.x, CAMERA_HEIGHT, self.z])
+
+
+def agent_parts(agent: int, pose: Pose) -> Parts:
+    """An agent's body as three boxes: torso, head, and a dark visor on the side it faces."""
+    x, z, h = pose.x, pose.z, BODY_HALF
+    a = np.radians(pose.rotation)
+    fx, fz = np.sin(a), np.cos(a)
+    vx, vz = x + fx * (h - 0.02), z + fz * (h - 0.02)
+    lo = np.array([[x - h, 0.0, z - h], [x - h * 0.8, 1.36, z - h * 0.8], [vx - 0.05, 1.47, vz - 0.05]], np.float32)
+    hi = np.array([[x + h, 1.36, z + h], [x + h * 0.8, 1.62, z + h * 0.8], [vx + 0.05, 1.55, vz + 0.05]], np.float32)
+    ids = np.array([BODY_BASE + agent, HEAD_BASE + agent, VISOR_BASE + agent], np.int16)
+    return Parts(lo, hi, ids)
+
+
+def object_parts(objects: list[SceneObject], ids: list[int]) -> Parts:
+    boxes = [(b, i) for o, i in zip(objects, ids, strict=True) if o.object_type != "Floor" for b in o.parts]
+    if not boxes:
+        return Parts.empty()
+    arr = np.asarray([b for b, _ in boxes], dtype=np.float32)
+    return Parts(arr[:, :3].copy(), arr[:, 3:].copy(), np.asarray([i for _, i in boxes], dtype=np.int16))
+
+
+def make_palette(scene: Scene, registry: list[SceneObject]) -> Palette:
+    n = OBJ_BASE + len(registry)
+    base = np.zeros((n, 3), np.float32)
+    pat = np.zeros(n, np.int64)
+    st = scene.style
+    base[ID_WALL], pat[ID_WALL] = st.get("wallColour", (0.88, 0.86, 0.8)), WALL
+    base[ID_CEIL], pat[ID_CEIL] = st.get("ceilingColour", (0.95, 0.95, 0.93)), PLAIN
+    base[ID_DOOR], pat[ID_DOOR] = st.get("doorColour", (0.45, 0.3, 0.18)), PANEL
+    for a in range(MAX_AGENTS):
+        c = np.asarray(AGENT_COLOURS[a])
+        base[BODY_BASE + a], base[HEAD_BASE + a], base[VISOR_BASE + a] = c, np.minimum(c * 1.25, 1.0), (0.05,) * 3
+    for k, o in enumerate(registry):
+        rgb, p = CLASS_STYLE[o.object_type]
+        if o.object_type == "Floor":
+            rgb, p = st.get("floorColour", rgb), FLOOR_PATTERNS.get(st.get("floor", "planks"), p)
+        base[OBJ_BASE + k] = np.asarray(rgb) * o.tint
+        pat[OBJ_BASE + k] = p
+    return Palette(np.clip(base, 0, 1), pat)
+
+
+class ObjectTable:
+    """The objects present in the room at one moment (immutable; a change makes a new table)."""
+
+    def __init__(self, scene: Scene, registry: list[SceneObject], present: list[int], moving: frozenset[int]) -> None:
+        self.scene = scene
+        self.registry = registry
+        self.present = present  # registry indices, in metadata order
+        self.moving = moving  # registry indices drawn over the cache
+        self.objects = [registry[k] for k in present]
+        self.ids = np.array([OBJ_BASE + k for k in present], dtype=np.int64)
+        static = [k for k in present if k not in moving]
+        self.static_key = f"{scene.name}:{hash(tuple((k, registry[k].parts) for k in static))}"
+        structure = Parts(np.asarray([b[:3] for b in scene.structure], np.float32).reshape(-1, 3),
+                          np.asarray([b[3:] for b in scene.structure], np.float32).reshape(-1, 3),
+                          np.full(len(scene.structure), ID_DOOR, np.int16))  # fmt: skip
+        self.static_parts = Parts.concat(
+            [structure, object_parts([registry[k] for k in static], [OBJ_BASE + k for k in static])]
+        )
+        mv = [k for k in present if k in moving]
+        self.moving_parts = object_parts([registry[k] for k in mv], [OBJ_BASE + k for k in mv])
+        boxes = np.asarray([o.box for o in self.objects], dtype=float).reshape(-1, 6)
+        self.footprints = boxes[:, [0, 2, 3, 5]]
+        self.obstacles = np.asarray([o.footprint for o in self.objects if o.obstacle], dtype=float).reshape(-1, 4)
+        self.by_id = {o.object_id: i for i, o in enumerate(self.objects)}
+        self.meta_base = [_meta_base(o) for o in self.objects]
+
+    def index(self, object_id: str) -> int | None:
+        return self.by_id.get(object_id)
+
+
+def _meta_base(o: SceneObject) -> dict[str, Any]:
+    b = o.box
+    cx, cy, cz = o.center
+    corners = [[x, y, z] for x in (b[3], b[0]) for y in (b[4], b[1]) for z in (b[5], b[2])]
+    return {
+        "objectId": o.object_id,
+        "objectType": o.object_type,
+        "name": o.object_id.split("|")[0] + "_" + o.object_id.split("|", 1)[-1].replace("|", "_"),
+        "position": {"x": cx, "y": cy, "z": cz},
+        "rotation": {"x": 0.0, "y": o.rotation, "z": 0.0},
+        "axisAlignedBoundingBox": {
+            "center": {"x": cx, "y": cy, "z": cz},
+            "size": {"x": b[3] - b[0], "y": b[4] - b[1], "z": b[5] - b[2]},
+            "cornerPoints": corners,
+        },
+        "parentReceptacles": [o.parent] if o.parent else [],
+        "pickupable": False,
+        "moveable": o.object_type in MOVING_TYPES,
+    }
+
+
+class ViewCache:
+    """LRU of static views keyed by (static layout, resolution, pose), bounded in bytes."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self.bytes = 0
+        self.data: OrderedDict[tuple, View] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def get(self, key: tuple) -> View | None:
+        v = self.data.get(key)
+        if v is not None:
+            self.data.move_to_end(key)
+            self.hits += 1
+        else:
+            self.misses += 1
+        return v
+
+    def put(self, key: tuple, view: View) -> None:
+        if self.max_bytes <= 0:
+            return
+        self.data[key] = view
+        self.bytes += view.nbytes
+        while self.bytes > self.max_bytes and self.data:
+            _, old = self.data.popitem(last=False)
+            self.bytes -= old.nbytes
+
+    def clear(self) -> None:
+        self.data.clear()
+        self.bytes = 0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything an event needs to compute its frame and metadata later: the world at the time of the step."""
+
+    renderer: Renderer
+    camera: Camera
+    cache: ViewCache
+    table: ObjectTable
+    poses: tuple[Pose, ...]
+    visible_agents: bool
+    visibility_distance: float
+
+    def moving_for(self, agent: int) -> Parts:
+        items = [self.table.moving_parts]
+        if self.visible_agents:
+            items += [agent_parts(j, p) for j, p in enumerate(self.poses) if j != agent]
+        return Parts.concat(items)
+
+    def static_view(self, pose: Pose, rgb: bool) -> View:
+        key = (self.table.static_key, self.camera, pose.key())
+        view = self.cache.get(key)
+        if view is None or (rgb and view.rgb is None):
+            view = self.renderer.render(pose.eye(), pose.rotation, pose.horizon, self.table.static_parts, rgb=True)
+            self.cache.put(key, view)
+        return view
+
+    def distances(self, pose: Pose) -> np.ndarray:
+        """Horizontal distance from the agent to the nearest point of each object's footprint (the visibility rule)."""
+        fp = self.table.footprints
+        dx = np.maximum(np.maximum(fp[:, 0] - pose.x, 0.0), pose.x - fp[:, 2])
+        dz = np.maximum(np.maximum(fp[:, 1] - pose.z, 0.0), pose.z - fp[:, 3])
+        return np.hypot(dx, dz)
