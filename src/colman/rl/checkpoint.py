@@ -1,0 +1,115 @@
+"""Training checkpoints: model, optimiser, counters, config and RNG states in one file, written atomically.
+
+Layout of ``runs/<name>/checkpoints/``: ``last.pt`` (what ``--resume`` reads; replaced atomically each time) and
+``ep<episodes>.pt`` (one per ``--checkpoint-every`` episodes and at the end; ``colman eval --checkpoint`` reads
+any of them). Each file is a plain dict of tensors, numbers, strings, lists and dicts, so it loads with
+``torch.load(weights_only=True)``; it carries the configs it needs to rebuild the model.
+"""
+
+from __future__ import annotations
+
+import io
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from colman.config.core import ConfigBase
+from colman.errors import CheckpointError
+from colman.tracking.atomic import atomic_write_bytes
+
+FORMAT = "colman-train-checkpoint"
+VERSION = 1
+
+
+def rng_states() -> dict[str, Any]:
+    """The main process's RNG states in weights_only-safe types."""
+    np_state = np.random.get_state()
+    py_state = random.getstate()
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])],
+        "python": [py_state[0], list(py_state[1]), py_state[2]],
+    }
+
+
+def set_rng_states(states: dict[str, Any]) -> None:
+    torch.set_rng_state(states["torch"])
+    n = states["numpy"]
+    np.random.set_state((n[0], np.asarray(n[1], dtype=np.uint32), n[2], n[3], n[4]))
+    p = states["python"]
+    random.setstate((p[0], tuple(p[1]), p[2]))
+
+
+def trainable_state_dict(model: nn.Module) -> dict[str, torch.Tensor]:
+    """The model's state without frozen parameters (a frozen CLIP is rebuilt from its config, not stored)."""
+    frozen = {n for n, p in model.named_parameters() if not p.requires_grad}
+    return {k: v.detach().clone() for k, v in model.state_dict().items() if k not in frozen}
+
+
+def save_checkpoint(
+    paths: str | Path | list[Path],
+    *,
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer | None,
+    counters: dict[str, int],
+    configs: dict[str, ConfigBase],
+    problem: str,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write a checkpoint to each of ``paths`` atomically (temporary file, fsync, rename: never half-written)."""
+    obj = {
+        "format": FORMAT,
+        "version": VERSION,
+        "problem": problem,
+        "model": trainable_state_dict(model),
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "counters": dict(counters),
+        "configs": {section: cfg.to_dict() for section, cfg in configs.items()},
+        "rng": rng_states(),
+        **(extra or {}),
+    }
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    targets = [Path(p) for p in (paths if isinstance(paths, list) else [paths])]
+    for target in targets:
+        atomic_write_bytes(target, buf.getvalue())
+    return targets[0]
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``; a missing, corrupt or foreign file is a CheckpointError."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "checkpoints" / "last.pt" if (p / "checkpoints").is_dir() else p / "last.pt"
+    if not p.is_file():
+        raise CheckpointError(f"checkpoint {p} does not exist; give a .pt file from runs/<name>/checkpoints/")
+    try:
+        obj = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises several types for damaged files
+        raise CheckpointError(f"checkpoint {p} cannot be read ({type(e).__name__}); the file is damaged") from None
+    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
+        raise CheckpointError(f"{p} is not a colman training checkpoint; give a file written by colman train")
+    if obj.get("version", 0) > VERSION:
+        raise CheckpointError(f"{p} was written by a newer colman (format {obj['version']}); upgrade colman")
+    obj["path"] = str(p)
+    return obj
+
+
+def load_model_weights(model: nn.Module, state: dict[str, torch.Tensor], where: str) -> None:
+    """Load trainable weights (frozen encoder parameters may be absent); a mismatch is a CheckpointError."""
+    frozen = {n for n, p in model.named_parameters() if not p.requires_grad}
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as e:  # shape mismatches
+        first = str(e).strip().splitlines()[-1].strip()
+        raise CheckpointError(f"checkpoint {where} does not fit the model ({first}); check the model config") from None
+    missing = [k for k in missing if k not in frozen]
+    if missing or unexpected:
+        raise CheckpointError(
+            f"checkpoint {where} does not fit the model ({len(missing)} missing, {len(unexpected)} unexpected "
+            f"tensors, e.g. {(missing + unexpected)[0]}); it was trained with another model config"
+        )

@@ -1,0 +1,64 @@
+"""What the trainer trains on, by name: ``furnlift`` (the real task and models) or ``toy`` (machinery tests).
+
+A :class:`Problem` is built from the run's configs in every process (it is cheap and picklable: a name plus the
+frozen configs), and gives the shared model, the policy adapter over a model, and environments per split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from torch import nn
+
+from colman.config.core import ConfigBase
+from colman.errors import ConfigError
+from colman.rl.adapters import PolicyAdapter, TrainEnv
+
+PROBLEMS = ("furnlift", "toy")
+
+
+@dataclass(frozen=True)
+class Problem:
+    name: str
+    configs: Mapping[str, ConfigBase]
+
+    def __post_init__(self) -> None:
+        if self.name not in PROBLEMS:
+            raise ConfigError(f"unknown training problem {self.name!r}; use one of {', '.join(PROBLEMS)}")
+
+    def build_model(self) -> nn.Module:
+        if self.name == "toy":
+            from colman.rl.toy import ToySyncModel
+
+            return ToySyncModel(mixture=getattr(self.configs.get("model"), "mixture", 2))
+        from colman.rl.furnlift import build_furnlift_model
+
+        return build_furnlift_model(self.configs)
+
+    def policy(self, model: nn.Module) -> PolicyAdapter:
+        if self.name == "toy":
+            from colman.rl.toy import ToyPolicy
+
+            return ToyPolicy(model)  # type: ignore[arg-type]
+        from colman.rl.furnlift import FurnLiftPolicy
+
+        return FurnLiftPolicy(model)
+
+    def make_env(self, split: str = "train", rank: int = 0) -> TrainEnv:
+        """An environment over the ``split`` scenes (train: the task config's scenes; val / test: fixed sets)."""
+        if self.name == "toy":
+            from colman.rl.toy import ToyLiftEnv
+
+            return ToyLiftEnv()
+        from colman.rl.furnlift import FurnLiftTrainEnv
+
+        return FurnLiftTrainEnv(self.configs, split=split, rank=rank)
+
+    def eval_keys(self, env: Any, split: str, n: int | None) -> list[Any]:
+        """The fixed evaluation episodes of a split (the same for every model), as keys for ``env.reset_eval``."""
+        if self.name == "toy":
+            base = 1_000_000 if split == "val" else 2_000_000
+            return [base + i for i in range(n if n is not None else 200)]
+        return env.eval_keys(split, n)

@@ -1,0 +1,62 @@
+"""The training progress bar: episodes, agent-steps/s, recent success (rich, on stderr)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+
+class TrainProgress:
+    """A context manager around a rich Progress; ``enabled=False`` makes every call a no-op."""
+
+    def __init__(self, total: int, done: int, *, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.total, self.start_done = total, done
+        self._t0 = time.perf_counter()
+        self._steps0: int | None = None
+        self._last = 0.0
+        self.console = Console(stderr=True)
+        self._progress: Progress | None = None
+        self._task: Any = None
+        if enabled:
+            self._progress = Progress(
+                TextColumn("[bold]train"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("episodes  {task.fields[sps]:>7} agent-steps/s  success(100) {task.fields[succ]}"),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                console=self.console,
+            )
+            self._task = self._progress.add_task("train", total=total, completed=done, sps="-", succ="-")
+
+    def __enter__(self) -> TrainProgress:
+        if self._progress is not None:
+            self._progress.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+
+    def update(self, done: int, agent_steps: int, recent_success: float) -> None:
+        if self._progress is None:
+            return
+        now = time.perf_counter()
+        if self._steps0 is None:
+            self._steps0, self._t0 = agent_steps, now
+        if now - self._last < 0.2 and done < self.total:
+            return
+        self._last = now
+        sps = (agent_steps - self._steps0) / max(now - self._t0, 1e-9)
+        self._progress.update(self._task, completed=done, sps=f"{sps:.0f}", succ=f"{recent_success:.2f}")
+
+    def note(self, message: str) -> None:
+        """A line above the bar (worker replaced, errors)."""
+        if self._progress is not None:
+            self._progress.console.print(message)
+        else:
+            self.console.print(message)

@@ -1,0 +1,204 @@
+"""One A3C worker: its own environment and local model copy; rollout -> losses -> push gradients -> shared step.
+
+The same :class:`Worker` runs in a worker process (hogwild pool) and in the main process (serial mode).
+One rollout reads top to bottom:
+
+1. pull the shared weights into the local model; detach the recurrent state (truncated BPTT);
+2. run up to ``rollout`` joint steps (or to the end of the episode): policy sample, DAgger coin flip, env step;
+3. losses: imitation on every step that has an expert pair, A3C only if no expert action was taken;
+4. backward, clip the gradient's inf-norm, point the shared grads at the local ones, step the shared Adam.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from torch import nn
+
+from colman.config import A3CConfig, DaggerConfig
+from colman.rl.adapters import PolicyAdapter, TrainEnv, copy_weights
+from colman.rl.counters import Counters
+from colman.rl.dagger import combine, expert_probability, imitation_active, take_expert
+from colman.rl.losses import a3c_loss, imitation_loss
+from colman.rl.shared_optim import push_gradients
+
+
+def episode_seed(run_seed: int, episode: int) -> int:
+    """Seed of training episode ``episode``: a function of the run seed and the index only (exact resume)."""
+    return (run_seed * 1_000_003 + episode * 7919 + 12345) % (2**31 - 1)
+
+
+@dataclass
+class EpisodeLog:
+    """What a worker reports when an episode ends (sent to the main process)."""
+
+    episode: int
+    metrics: dict[str, float]
+    agent_steps: int
+    expert_steps: int
+    losses: dict[str, float] = field(default_factory=dict)
+    worker: int = 0
+
+
+class Worker:
+    """A3C + DAgger worker over a :class:`TrainEnv` and a :class:`PolicyAdapter`."""
+
+    def __init__(
+        self,
+        rank: int,
+        env: TrainEnv,
+        local: PolicyAdapter,
+        shared_model: nn.Module,
+        optimizer: torch.optim.Optimizer,
+        counters: Counters,
+        train: A3CConfig,
+        dagger: DaggerConfig,
+        *,
+        run_seed: int,
+        total_episodes: int,
+    ) -> None:
+        self.rank, self.env, self.local, self.shared = rank, env, local, shared_model
+        self.optimizer, self.counters, self.cfg, self.dagger = optimizer, counters, train, dagger
+        self.run_seed, self.total = run_seed, total_episodes
+        self.episode: int | None = None
+        self._frames: Any = None
+        self._state: Any = None
+        self._steps = 0
+        self._expert_steps = 0
+        self._loss_sums: dict[str, float] = {}
+        self._loss_n = 0
+        self.gen = torch.Generator()
+        self.rng = random.Random()
+        copy_weights(self.local.model, self.shared, trainable_only=False)  # frozen parts once, here
+
+    # ---- episode boundaries -----------------------------------------------------------------------
+    def _start_episode(self) -> bool:
+        e = self.counters.claim(self.total, self.rank)
+        if e is None:
+            return False
+        seed = episode_seed(self.run_seed, e)
+        self.gen.manual_seed(seed)
+        self.rng.seed(seed)
+        self._frames = self.env.reset(seed)
+        self._state = self.local.initial_state()
+        self.episode, self._steps, self._expert_steps = e, 0, 0
+        self._loss_sums, self._loss_n = {}, 0
+        return True
+
+    def _end_episode(self, info: dict[str, float]) -> EpisodeLog:
+        assert self.episode is not None
+        losses = {k: v / max(self._loss_n, 1) for k, v in self._loss_sums.items()}
+        log = EpisodeLog(
+            episode=self.episode,
+            metrics=dict(info),
+            agent_steps=self._steps * self.env.n_agents,
+            expert_steps=self._expert_steps,
+            losses=losses,
+            worker=self.rank,
+        )
+        log.metrics["expert_prob"] = expert_probability(self.episode, self.dagger)
+        log.metrics["expert_step_share"] = self._expert_steps / max(self._steps, 1)
+        self.counters.complete(log.agent_steps, self.rank)
+        self.episode = None
+        return log
+
+    # ---- one rollout ------------------------------------------------------------------------------
+    def rollout(self) -> tuple[bool, EpisodeLog | None]:
+        """Run one rollout and one update. Returns (more work left, the episode's log if one ended)."""
+        if self.episode is None and not self._start_episode():
+            return False, None
+        assert self.episode is not None
+        copy_weights(self.local.model, self.shared)
+        self.local.model.train()
+        state = self.local.detach_state(self._state)
+        p_expert = expert_probability(self.episode, self.dagger)
+        use_imitation = imitation_active(self.episode, self.dagger)
+
+        log_probs, entropies, values, rewards, joint, experts, has_expert = [], [], [], [], [], [], []
+        took_expert, done, info = False, False, {}
+        frames = self._frames
+        for _ in range(self.cfg.rollout):
+            out, state = self.local.forward(frames, state)
+            actions, component = self.local.sample(out, self.gen)
+            expert = self.env.expert_actions()
+            if expert is not None and take_expert(p_expert, self.rng):
+                actions, took_expert = list(expert), True
+                self._expert_steps += 1
+            log_probs.append(self.local.log_prob(out, actions, component))
+            entropies.append(self.local.entropy(out))
+            values.append(self.local.values(out))
+            if use_imitation:
+                joint.append(self.local.joint_log_probs(out))
+                experts.append(list(expert) if expert is not None else [0] * self.env.n_agents)
+                has_expert.append(expert is not None)
+            frames, reward, done, info = self.env.step(actions)
+            rewards.append(self.local.agent_rewards(reward))
+            self._steps += 1
+            if done:
+                break
+        self._frames, self._state = frames, state
+
+        # ---- losses ----
+        a3c_total, a3c_parts = None, None
+        if not took_expert or self.dagger.a3c_on_expert_rollouts:
+            if done:
+                bootstrap = torch.zeros_like(values[-1]).detach()
+            else:
+                with torch.no_grad():
+                    nxt, _ = self.local.forward(frames, state)
+                    bootstrap = self.local.values(nxt)
+            parts = a3c_loss(
+                torch.stack(log_probs),
+                torch.stack(entropies),
+                torch.stack(values),
+                torch.stack(rewards),
+                bootstrap,
+                gamma=self.cfg.gamma,
+                gae_lambda=self.cfg.gae_lambda,
+                entropy_coef=self.cfg.entropy_coef,
+                value_coef=self.cfg.value_coef,
+            )
+            a3c_total = parts.total
+            a3c_parts = {"policy": parts.policy, "value": parts.value, "entropy": parts.entropy}
+        imitation = None
+        if joint and any(has_expert):
+            imitation = imitation_loss(
+                torch.stack(joint), torch.as_tensor(experts, dtype=torch.long), torch.as_tensor(has_expert)
+            )
+        loss = combine(a3c_total, a3c_parts, imitation, took_expert, self.dagger)
+
+        # ---- update ----
+        if loss.total is not None and loss.total.requires_grad:
+            self.local.model.zero_grad(set_to_none=True)
+            loss.total.backward()
+            params = [p for p in self.local.model.parameters() if p.requires_grad]
+            if self.cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip, norm_type=float("inf"))
+            push_gradients(self.local.model, self.shared)
+            self.optimizer.step()
+            self.counters.add_update()
+        for k, v in loss.parts.items():
+            self._loss_sums[k] = self._loss_sums.get(k, 0.0) + v
+        self._loss_n += 1
+        if done:
+            return True, self._end_episode(info)
+        return True, None
+
+    def run_episode(self) -> EpisodeLog | None:
+        """Rollouts until the current (or next) episode ends; None when no episode is left."""
+        while True:
+            more, log = self.rollout()
+            if not more:
+                return None
+            if log is not None:
+                return log
+
+
+def timed(fn: Any) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    r = fn()
+    return r, time.perf_counter() - t0
