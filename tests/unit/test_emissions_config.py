@@ -117,3 +117,17 @@ def test_csv_output_sets_a_damaged_file_aside(tmp_path):
     assert [r["run_id"] for r in _read(path)] == ["a"]
     (aside,) = [p for p in tmp_path.iterdir() if p.name.startswith(f"{EMISSIONS_CSV}.damaged-")]
     assert aside.read_text() == "this is not\x00 a csv\n"
+
+
+def test_a_forked_worker_never_writes_the_jobs_csv(tmp_path):
+    import os
+
+    path = tmp_path / EMISSIONS_CSV
+    output = AtomicCsvOutput(path)
+    output.out(_data("job", 1.0, 0.1), None)
+    pid = os.fork()
+    if pid == 0:  # a worker forked during the job, with its inherited copy of the tracker's output
+        output.out(_data("job", 99.0, 9.9), None)
+        os._exit(0)
+    os.waitpid(pid, 0)
+    assert [(r["run_id"], r["duration"]) for r in _read(path)] == [("job", "1.0")]

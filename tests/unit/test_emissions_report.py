@@ -16,9 +16,9 @@ from colman.tracking.emissions_report import (
     build_report,
     emissions_report,
     experiment_name,
-    format_report,
     session_totals,
 )
+from colman.tracking.emissions_views import format_report
 
 HEADER = ["timestamp", "project_name", "run_id", "duration", "emissions", "cpu_energy", "gpu_energy", "ram_energy",
           "energy_consumed", "country_iso_code"]  # fmt: skip

@@ -21,13 +21,14 @@ def report(
     runs: list[Path] = typer.Argument(  # noqa: B008
         None, help="Run directories, or folders of runs (default: runs).", show_default=False
     ),
-    fmt: str = typer.Option("table", "--format", "-f", help=f"Output format [{'|'.join(FORMATS)}]."),
+    fmt: str = typer.Option("table", "--format", "-f", help=f"Output format: {', '.join(FORMATS)}."),
     plot: Path | None = typer.Option(None, "--plot", help="Also write a bar chart (.png, .pdf or .svg)."),
     output: Path | None = typer.Option(None, "--output", "-o", help="Write the report to this file instead of stdout."),
     car_kg_per_km: float = typer.Option(
         ICE_CAR_KG_CO2EQ_PER_KM,
         "--car-kg-per-km",
         help="kg CO2 per km of the reference car (default: US EPA 2023 average passenger vehicle, ~400 g/mile).",
+        show_default=f"{ICE_CAR_KG_CO2EQ_PER_KM:.4f}",
     ),
 ) -> None:
     import shutil

@@ -76,8 +76,12 @@ class AtomicCsvOutput:
         self._lock = threading.RLock()
         self._header, self._previous = _read_rows(self.path)
         self.writes = 0
+        # Worker processes forked during the job inherit a copy of the tracker: only the job's process writes.
+        self._pid = os.getpid()
 
     def _write(self, total: Any) -> None:
+        if os.getpid() != self._pid:
+            return
         values = {k: ("" if v is None else v) for k, v in dict(total.values).items()}
         with self._lock:
             header = list(self._header) + [k for k in values if k not in self._header]
@@ -173,10 +177,12 @@ def _flush_on_signals(tracker: Any) -> Iterator[None]:
         yield
         return
     previous: dict[int, Any] = {}
+    owner = os.getpid()
 
     def handler(signum: int, frame: Any) -> None:
-        with contextlib.suppress(Exception):
-            tracker.flush()
+        if os.getpid() == owner:  # not in a forked worker, which inherits this handler and a copy of the tracker
+            with contextlib.suppress(Exception):
+                tracker.flush()
         prev = previous.get(signum)
         if callable(prev):
             prev(signum, frame)

@@ -6,22 +6,21 @@ measured during each run (``emissions.csv``, see :mod:`colman.tracking.emissions
 hours, kWh split into CPU / GPU / RAM, kg CO2eq and km of an average combustion-engine car.
 
 Reading and adding up are pure functions (:func:`session_totals`) tested against hand-computed sums; the
-formats (rich table, CSV, Markdown, JSON) and the bar chart are views of one :class:`EmissionsReport`.
+formats (rich table, CSV, Markdown, JSON) and the bar chart are views of one :class:`EmissionsReport`
+(:mod:`colman.tracking.emissions_views`).
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import io
-import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from colman.errors import ColmanError, ConfigError, DataError
-from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
+from colman.tracking.atomic import atomic_write_text
 from colman.tracking.emissions import EMISSIONS_CSV
 
 ICE_CAR_KG_CO2EQ_PER_KM: float = 0.400 / 1.609344
@@ -152,7 +151,7 @@ class Skipped:
     reason: str
 
 
-def _group_key(group: str) -> tuple[int, str]:
+def group_key(group: str) -> tuple[int, str]:
     return (_GROUP_ORDER.index(group), "") if group in _GROUP_ORDER else (len(_GROUP_ORDER), group)
 
 
@@ -190,7 +189,7 @@ class EmissionsReport:
         for r in self.runs:
             by.setdefault(r.group, []).append(r)
         out = []
-        for g in sorted(by, key=_group_key):
+        for g in sorted(by, key=group_key):
             runs = sorted(by[g], key=_experiment_key)
             out.append((g, runs, total_of(r.totals for r in runs)))
         return out
@@ -291,174 +290,6 @@ def build_report(paths: Sequence[str | Path], *, car_kg_per_km: float = ICE_CAR_
     return EmissionsReport(runs, skipped, car_kg_per_km)
 
 
-# ---- formats ---------------------------------------------------------------------------------------------------
-_COLUMNS = ("Run", "Experiment", "Hours", "CPU kWh", "GPU kWh", "RAM kWh", "kWh", "kg CO2eq", "Car km")
-
-
-def _num(x: float) -> str:
-    if x == 0:
-        return "0"
-    if abs(x) >= 100:
-        return f"{x:,.0f}"
-    if abs(x) >= 0.01:
-        return f"{x:.3g}"
-    return f"{x:.2e}"
-
-
-def _cells(t: Totals, factor: float) -> list[str]:
-    return [_num(v) for v in (t.hours, t.cpu_kwh, t.gpu_kwh, t.ram_kwh, t.kwh, t.kg_co2eq, t.kg_co2eq / factor)]
-
-
-def factor_note(report: EmissionsReport) -> str:
-    return f"Car km = kg CO2eq / {report.car_kg_per_km:.4g} kg CO2 per km ({CAR_FACTOR_SOURCE})"
-
-
-def to_json(report: EmissionsReport) -> dict[str, Any]:
-    f = report.car_kg_per_km
-
-    def run(r: RunEmissions) -> dict[str, Any]:
-        return {
-            "run": r.name,
-            "path": str(r.path),
-            "kind": r.kind,
-            "experiment": r.experiment,
-            "group": r.group,
-            "sessions": r.sessions,
-            "countries": list(r.countries),
-            **r.totals.as_dict(f),
-        }
-
-    return {
-        "car_kg_co2eq_per_km": f,
-        "car_factor_source": CAR_FACTOR_SOURCE,
-        "runs": [run(r) for _, runs, _ in report.groups() for r in runs],
-        "groups": [
-            {"group": g, "title": group_title(g), "runs": [r.name for r in runs], **t.as_dict(f)}
-            for g, runs, t in report.groups()
-        ],
-        "total": report.total.as_dict(f),
-        "skipped": [{"path": str(s.path), "reason": s.reason} for s in report.skipped],
-    }
-
-
-def to_csv(report: EmissionsReport) -> str:
-    """One row per run (no total row, so that summing a column gives the total)."""
-    buf = io.StringIO()
-    fields = [
-        "group",
-        "run",
-        "experiment",
-        "kind",
-        "sessions",
-        "hours",
-        "cpu_kwh",
-        "gpu_kwh",
-        "ram_kwh",
-        "kwh",
-        "kg_co2eq",
-        "car_km",
-        "countries",
-        "path",
-    ]
-    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n", extrasaction="ignore")
-    w.writeheader()
-    for row in to_json(report)["runs"]:
-        w.writerow({**row, "countries": " ".join(row["countries"])})
-    return buf.getvalue()
-
-
-def to_markdown(report: EmissionsReport) -> str:
-    lines = ["| " + " | ".join(_COLUMNS) + " |", "|" + "|".join([":---"] * 2 + ["---:"] * 7) + "|"]
-    blank = [""] * (len(_COLUMNS) - 1)
-    for g, runs, _ in report.groups():
-        lines.append("| " + " | ".join([f"**{group_title(g)}**", *blank]) + " |")
-        for r in runs:
-            lines.append("| " + " | ".join([r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km)]) + " |")
-    lines.append("| " + " | ".join(["**Total**", "", *_cells(report.total, report.car_kg_per_km)]) + " |")
-    return "\n".join(lines) + f"\n\n{factor_note(report)}\n"
-
-
-def to_table(report: EmissionsReport, width: int = 120) -> str:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title="Run time and measured emissions (CodeCarbon)")
-    for i, c in enumerate(_COLUMNS):
-        table.add_column(c, justify="left" if i < 2 else "right", no_wrap=i < 2)
-    for g, runs, _ in report.groups():
-        table.add_row(group_title(g), style="bold")
-        for r in runs:
-            table.add_row(r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km))
-        table.add_section()
-    table.add_row("Total", "", *_cells(report.total, report.car_kg_per_km), style="bold")
-    console = Console(file=io.StringIO(), width=width, color_system=None, legacy_windows=False)
-    console.print(table)
-    console.print(factor_note(report), soft_wrap=True)
-    return console.file.getvalue()  # type: ignore[attr-defined]
-
-
-def format_report(report: EmissionsReport, fmt: str, *, width: int = 120) -> str:
-    if fmt == "json":
-        return json.dumps(to_json(report), indent=2) + "\n"
-    if fmt == "csv":
-        return to_csv(report)
-    if fmt == "markdown":
-        return to_markdown(report)
-    if fmt == "table":
-        return to_table(report, width)
-    raise ConfigError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}; pass one of those")
-
-
-# ---- plot ------------------------------------------------------------------------------------------------------
-def plot_report(report: EmissionsReport, path: str | Path) -> Path:
-    """Bar chart: energy per run split by component (left), kg CO2eq with car km on a second axis (right)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    out = Path(path)
-    if out.suffix.lower() not in PLOT_SUFFIXES:
-        raise ConfigError(f"--plot {out} must end in {', '.join(PLOT_SUFFIXES)}")
-    ordered = [(g, r) for g, runs, _ in report.groups() for r in runs]
-    labels = [r.experiment if r.experiment == r.name else f"{r.experiment}\n{r.name}" for _, r in ordered]
-    xs = list(range(len(ordered)))
-    fig = Figure(figsize=(max(6.0, 1.3 * len(ordered) + 3), 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax_e, ax_c = fig.subplots(1, 2)
-    bottom = [0.0] * len(ordered)
-    for i, (attr, name) in enumerate((("cpu_kwh", "CPU"), ("gpu_kwh", "GPU"), ("ram_kwh", "RAM"))):
-        vals = [getattr(r.totals, attr) for _, r in ordered]
-        if not any(vals):  # no such meter (no GPU): no empty bars, which would also pin the axis top
-            continue
-        ax_e.bar(xs, vals, bottom=bottom, label=name, color=f"C{i}")
-        bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
-    ax_e.set_ylabel("energy (kWh)")
-    ax_e.set_title("Energy by component")
-    ax_e.legend(fontsize="small")
-    groups = sorted({g for g, _ in ordered}, key=_group_key)
-    colours = {g: f"C{i + 3}" for i, g in enumerate(groups)}  # C0-C2 are the energy components
-    for g in groups:
-        idx = [i for i, (gg, _) in enumerate(ordered) if gg == g]
-        ax_c.bar(idx, [ordered[i][1].totals.kg_co2eq for i in idx], color=colours[g], label=group_title(g))
-    ax_c.set_ylabel("kg CO2eq")
-    ax_c.set_title("Emissions")
-    ax_c.legend(fontsize="small")
-    f = report.car_kg_per_km
-    km = ax_c.secondary_yaxis("right", functions=(lambda kg: kg / f, lambda k: k * f))
-    km.set_ylabel("km of an average ICE car")
-    for ax in (ax_e, ax_c):
-        ax.set_xticks(
-            xs,
-            labels,
-            rotation=30 if len(ordered) > 4 else 0,
-            ha="right" if len(ordered) > 4 else "center",
-            fontsize="small",
-        )
-    buf = io.BytesIO()
-    fig.savefig(buf, format=out.suffix.lower().lstrip("."), dpi=150)
-    atomic_write_bytes(out, buf.getvalue())
-    return out
-
-
 def emissions_report(
     paths: Sequence[str | Path],
     *,
@@ -481,6 +312,8 @@ def emissions_report(
         why = "; ".join(f"{s.path.name or s.path}: {s.reason}" for s in report.skipped[:5]) or "nothing found"
         more = f" (and {len(report.skipped) - 5} more)" if len(report.skipped) > 5 else ""
         raise DataError(f"no emissions data in {', '.join(map(str, paths))}: {why}{more}")
+    from colman.tracking.emissions_views import format_report, plot_report
+
     text = format_report(report, fmt, width=width)
     if plot is not None:
         plot_report(report, plot)
