@@ -34,7 +34,7 @@ def resize_nearest(image: np.ndarray, height: int, width: int) -> np.ndarray:
         return image
     rows = nearest_indices(image.shape[0], height)
     cols = nearest_indices(image.shape[1], width)
-    return image[rows][:, cols]
+    return image[np.ix_(rows, cols)]
 
 
 def resize_frame(frame: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -143,35 +143,50 @@ def convert_metadata(raw: Mapping[str, Any], hidden: set[str]) -> dict[str, Any]
 
 
 class ThorEvent:
-    """What one agent sees and knows, from one ``ai2thor.server.Event`` (protocol ``Event``)."""
+    """What one agent sees and knows, from one ``ai2thor.server.Event`` (protocol ``Event``).
+
+    Frames and masks are resized on first access: each ``step`` returns every agent's event, but a training step
+    reads only some of them, and an emulated action's intermediate events are never looked at.
+    """
 
     def __init__(self, raw: Any, size: int, hidden: set[str]) -> None:
         self.metadata: dict[str, Any] = convert_metadata(raw.metadata, hidden)
-        frame = raw.frame
-        self._frame = (
-            np.zeros((size, size, 3), np.uint8) if frame is None else resize_frame(frame[:, :, :3], size, size)
-        )
-        depth = getattr(raw, "depth_frame", None)
-        self._depth = None if depth is None else resize_nearest(np.asarray(depth, np.float32), size, size)
-        seg = getattr(raw, "instance_segmentation_frame", None)
-        seg = None if seg is None else resize_nearest(np.asarray(seg)[:, :, :3], size, size)
-        self._masks = InstanceMasks(seg, raw.metadata.get("colors") or [], hidden)
+        self._raw, self._size, self._hidden = raw, size, hidden
+        self._frame: np.ndarray | None = None
+        self._depth: np.ndarray | None = None
+        self._masks: InstanceMasks | None = None
+        self._depth_done = False
 
     @property
     def frame(self) -> np.ndarray:
+        if self._frame is None:
+            frame, size = self._raw.frame, self._size
+            self._frame = (
+                np.zeros((size, size, 3), np.uint8) if frame is None else resize_frame(frame[:, :, :3], size, size)
+            )
         return self._frame
 
     @property
     def depth_frame(self) -> np.ndarray | None:
+        if not self._depth_done:
+            depth = getattr(self._raw, "depth_frame", None)
+            self._depth = (
+                None if depth is None else resize_nearest(np.asarray(depth, np.float32), self._size, self._size)
+            )
+            self._depth_done = True
         return self._depth
 
     @property
     def instance_masks(self) -> InstanceMasks:
+        if self._masks is None:
+            seg = getattr(self._raw, "instance_segmentation_frame", None)
+            seg = None if seg is None else resize_nearest(np.asarray(seg)[:, :, :3], self._size, self._size)
+            self._masks = InstanceMasks(seg, self._raw.metadata.get("colors") or [], self._hidden)
         return self._masks
 
     @property
     def instance_detections2D(self) -> Detections2D:  # noqa: N802 - AI2-THOR's name
-        return Detections2D(self._masks)
+        return Detections2D(self.instance_masks)
 
 
 class ThorMultiAgentEvent:
