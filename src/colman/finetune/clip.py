@@ -133,11 +133,13 @@ def finetune_clip(
     *,
     seed: int,
     index: FrameIndex | None = None,
+    built: tuple[torch.nn.Module, str, str] | None = None,
     log: Callable[[str], None] = print,
 ) -> FinetuneResult:
     """Fine-tune per ``cfg`` inside an open run (its directory gets the checkpoint, metrics and TensorBoard logs).
 
     index: the dataset's frame index when the caller has already opened (and verified) it.
+    built: the result of :func:`~colman.finetune.models.build_model` when the caller has already built the model.
     """
     if not cfg.dataset:
         raise ConfigError("finetune-clip needs a dataset; pass --data DIR (a folder written by colman collect)")
@@ -157,7 +159,7 @@ def finetune_clip(
     log(
         f"data: {counts['train']} train, {counts['val']} val, {counts['test']} test frames ({index.unlabelled} unlabelled left out)"
     )
-    model, name, source = build_model(cfg.model, cfg.pretrained, seed)
+    model, name, source = built or build_model(cfg.model, cfg.pretrained, seed)
     pre = preprocess_cfg(model)
     import open_clip
 
@@ -287,7 +289,9 @@ def run_finetune(configs: Mapping[str, Any], log: Callable[[str], None] = print)
             f"dataset folder {cfg.dataset} does not exist; pass --data with a folder written by colman collect"
         )
     index = open_index(cfg.dataset, verify=True, checksums=cfg.verify, split_by=cfg.split_by)  # refuse bad data first
+    seed = configs["run"].seed
+    built = build_model(cfg.model, cfg.pretrained, seed)  # a missing download fails before a run directory exists
     with open_run("finetune-clip", configs, default_name="finetune-clip") as run:
-        res = finetune_clip(cfg, run, seed=configs["run"].seed, index=index, log=log)
+        res = finetune_clip(cfg, run, seed=seed, index=index, built=built, log=log)
     log(f"checkpoint: {res.checkpoint} (load it with colman train --encoder clip --clip-checkpoint {res.checkpoint})")
     return res

@@ -137,23 +137,51 @@ def build_model(spec: str, pretrained: str, seed: int) -> tuple[nn.Module, str, 
             f"{pre!r} is not an open_clip tag for {name} (tags: {', '.join(tags) or 'none'}); pass --pretrained none or a file"
         )
     offline = os.environ.get("HF_HUB_OFFLINE", "") not in ("", "0") or not _hub_reachable()
+    if offline and _weights_cached(name, pre) is False:
+        raise DataError(_no_internet(name, pre))
     old = os.environ.get("HF_HUB_OFFLINE")
     if offline:
         os.environ["HF_HUB_OFFLINE"] = "1"  # load from the cache only; no minute of retries
+    previous = logging.root.manager.disable
+    logging.disable(logging.ERROR)  # open_clip logs the failed download itself; we say it in one line below
     try:
         return oc.create_model(name, pretrained=pre), name, f"open_clip {name}/{pre}"
     except Exception as e:
         if offline or "download" in str(e).lower():
-            raise DataError(
-                f"--pretrained {pre} needs internet to download the {name} weights (none cached, the hub is not "
-                "reachable); run once where there is internet, or pass --pretrained PATH to a local weights file"
-            ) from None
+            raise DataError(_no_internet(name, pre)) from None
         raise
     finally:
+        logging.disable(previous)
         if old is None:
             os.environ.pop("HF_HUB_OFFLINE", None)
         else:
             os.environ["HF_HUB_OFFLINE"] = old
+
+
+def _no_internet(name: str, tag: str) -> str:
+    return (
+        f"--pretrained {tag} needs internet to download the {name} weights (none cached, the hub is not reachable); "
+        "run once where there is internet, or pass --pretrained PATH to a local weights file"
+    )
+
+
+def _weights_cached(name: str, tag: str) -> bool | None:
+    """Whether open_clip's Hugging Face copy of the weights is in the local cache (None: cannot tell)."""
+    try:
+        from huggingface_hub import try_to_load_from_cache
+        from open_clip.pretrained import get_pretrained_cfg
+
+        hub = (get_pretrained_cfg(name, tag) or {}).get("hf_hub")
+        if not hub:
+            return None
+        parts = hub.strip("/").split("/")
+        repo, files = (
+            "/".join(parts[:2]),
+            ([parts[2]] if len(parts) > 2 else ["open_clip_model.safetensors", "open_clip_pytorch_model.bin"]),
+        )
+        return any(isinstance(try_to_load_from_cache(repo, f), str) for f in files)
+    except Exception:
+        return None
 
 
 def preprocess_cfg(model: nn.Module) -> dict[str, Any]:

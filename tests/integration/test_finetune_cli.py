@@ -1,0 +1,106 @@
+"""colman finetune-clip end to end on a small synthetic dataset with a tiny open_clip config."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from colman.cli.app import main
+from colman.data.synthetic import write_synthetic_dataset
+
+TINY = {"embed_dim": 32, "vision_cfg": {"image_size": 32, "layers": 2, "width": 32, "patch_size": 8, "head_width": 16},
+        "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 2}}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ft")
+    cfg = root / "colman-test-tiny.json"
+    cfg.write_text(json.dumps(TINY))
+    data = write_synthetic_dataset(root / "data", scenes=5, frames_per_scene=48)
+    return root, cfg, data
+
+
+def _args(root, cfg, data, name, *extra):
+    return ["finetune-clip", "--data", str(data), "--model", str(cfg), "--runs-dir", str(root / "runs"),
+            "--name", name, "--no-emissions", "--batch-size", "16", "--lr", "3e-3", *extra]  # fmt: skip
+
+
+def test_finetune_learns_and_writes_a_loadable_checkpoint(setup):
+    root, cfg, data = setup
+    assert main(_args(root, cfg, data, "learn", "--epochs", "8", "--freeze", "1")) == 0
+    run = root / "runs" / "learn"
+    m = json.loads((run / "metrics.json").read_text())
+    losses = [h["train/loss"] for h in m["history"]]
+    assert losses[-1] < losses[0] - 0.5
+    assert m["val"]["map"] > m["initial"]["val"]["map"] + 0.1  # beats the random-init model it started from
+    assert m["timing"]["cached"] is True and 0 <= m["test"]["top1"] <= 1
+    assert (run / "config.json").is_file() and list((run / "tb").iterdir())
+    ck = torch.load(run / "clip_best.pt", map_location="cpu", weights_only=True)
+    for key in ("open_clip_model", "state_dict", "preprocess", "classes", "prompts", "open_clip_config", "metrics"):
+        assert key in ck
+    assert ck["open_clip_model"] == "colman-test-tiny" and ck["preprocess"]["size"] == 32 and len(ck["classes"]) == 50
+    assert ck["prompts"][7] == "a photo of a television" and ck["data"]["manifest_sha256"]
+    assert ck["epoch"] == m["best_epoch"]
+    # the policy's CLIP encoder loads it (colman train --encoder clip --clip-checkpoint PATH)
+    from colman.encoders.clip_load import load_clip
+
+    loaded = load_clip("ViT-B-32", checkpoint=str(run / "clip_best.pt"))
+    assert loaded.model_name == "colman-test-tiny" and loaded.preprocess["size"] == 32
+    for k, v in loaded.model.state_dict().items():
+        torch.testing.assert_close(v, ck["state_dict"][k])
+
+
+def test_cached_trunk_trains_the_same_function_as_the_plain_loop(setup):
+    root, cfg, data = setup
+    hist = {}
+    for name, extra in (("cached", []), ("plain", ["--no-cache"])):
+        assert main(_args(root, cfg, data, name, "--epochs", "2", "--freeze", "1", *extra)) == 0
+        hist[name] = json.loads((root / "runs" / name / "metrics.json").read_text())
+    assert hist["cached"]["timing"]["cached"] and not hist["plain"]["timing"]["cached"]
+    for a, b in zip(hist["cached"]["history"], hist["plain"]["history"], strict=True):
+        assert a["train/loss"] == pytest.approx(b["train/loss"], abs=1e-4)
+    assert hist["cached"]["test"]["loss"] == pytest.approx(hist["plain"]["test"]["loss"], abs=1e-4)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "colman.cli.app", *args], capture_output=True, text=True, env=env, timeout=300
+    )
+
+
+def _one_line_error(r: subprocess.CompletedProcess) -> str:
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in r.stderr + r.stdout, r.stderr
+    return lines[0]
+
+
+def test_corrupted_dataset_is_refused(setup, tmp_path):
+    root, cfg, _ = setup
+    data = write_synthetic_dataset(tmp_path / "bad", scenes=3, frames_per_scene=8, frames_per_shard=8)
+    shard = data / "shards" / "FloorPlan203-0000.npy"
+    raw = bytearray(shard.read_bytes())
+    raw[200] ^= 0x01
+    shard.write_bytes(bytes(raw))
+    line = _one_line_error(_cli(*_args(tmp_path, cfg, data, "refused", "--epochs", "1")))
+    assert "corrupted" in line and "FloorPlan203-0000" in line and "--verify" in line
+    assert not (tmp_path / "runs" / "refused").exists()
+    line = _one_line_error(_cli("collect", "--verify", str(data)))
+    assert "FloorPlan203-0000" in line and "sha256" in line
+
+
+def test_missing_data_and_offline_openai_fail_in_one_line(setup, tmp_path):
+    root, cfg, data = setup
+    assert "--data" in _one_line_error(_cli("finetune-clip", "--runs-dir", str(tmp_path), "--no-emissions"))
+    line = _one_line_error(
+        _cli(*_args(tmp_path, "ViT-B-32", data, "openai", "--pretrained", "openai", "--epochs", "1"))
+    )
+    assert "internet" in line and "--pretrained" in line
+    assert not (tmp_path / "runs" / "openai").exists()
