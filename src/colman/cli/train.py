@@ -2,18 +2,45 @@
 
 from __future__ import annotations
 
+import inspect
+
 import typer
 
 from colman.cli.options import Configs, config_command
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
-from colman.errors import NotBuiltError
 
 SECTIONS = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConfig, EmissionsConfig)
+
+EXTRA = [
+    inspect.Parameter(
+        "resume",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(
+            None,
+            "--resume",
+            metavar="RUN",
+            help="Continue run RUN (in --runs-dir) from its last checkpoint, with the configs it was started with.",
+        ),
+        annotation=str | None,
+    ),
+    inspect.Parameter(
+        "no_progress",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(False, "--no-progress", help="No progress bar (batch jobs)."),
+        annotation=bool,
+    ),
+]
 
 
 def register(app: typer.Typer) -> None:
     @config_command(
-        app, "train", SECTIONS, help="Train a FurnLift policy with A3C and a DAgger warm start. Not built yet."
+        app,
+        "train",
+        SECTIONS,
+        help="Train a FurnLift policy with hogwild A3C and a DAgger warm start; checkpoints, --resume, TensorBoard.",
+        extra=EXTRA,
     )
-    def train(configs: Configs) -> None:
-        raise NotBuiltError("colman train is not built yet (see the training issue); nothing was written")
+    def train(configs: Configs, resume: str | None = None, no_progress: bool = False) -> None:
+        from colman.rl.session import run_training
+
+        run_training(dict(configs), resume=resume, progress=not no_progress)

@@ -30,6 +30,12 @@ class A3CConfig(ConfigBase):
     )
     val_episodes: int = option(25, "Validation episodes per validation round.", min=1)
     distributed: bool = option(False, "Synchronous data-parallel training over torch.distributed (torchrun or srun).")
+    problem: str = option(
+        "furnlift",
+        "What to train on: the FurnLift task, or a toy lifting task that tests the trainer in seconds.",
+        choices=("furnlift", "toy"),
+        cli_hidden=True,
+    )
 
 
 @dataclass(frozen=True)
