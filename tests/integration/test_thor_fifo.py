@@ -18,7 +18,7 @@ import pytest
 
 from colman.config import SimConfig
 from colman.errors import BackendError
-from colman.sim.thor import ThorBackend
+from colman.sim.thor import ThorBackend, apply_overrides, controller_kwargs
 from colman.sim.thor_start import ThorBuild
 
 FAKE = Path(__file__).with_name("thor_fake_unity.py")
@@ -165,3 +165,26 @@ def test_stop_ends_the_unity_process(tmp_path, monkeypatch):
 
 if os.name != "posix":  # pragma: no cover
     pytest.skip("ai2thor's FIFO server is POSIX only", allow_module_level=True)
+
+
+def test_make_backend_overrides_use_ai2thor_names():
+    cfg = SimConfig(backend="ai2thor", size=84)
+    new, extra = apply_overrides(cfg, {"width": 224, "height": 224, "rotateStepDegrees": 30.0, "cacheMB": 8,
+                                       "makeAgentsVisible": False, "snapToGrid": False})  # fmt: skip
+    assert (new.size, new.rotate_step, new.visible_agents) == (224, 30, False) and extra == {"snapToGrid": False}
+    kwargs = controller_kwargs(new)
+    assert kwargs["width"] == 300 and kwargs["rotateStepDegrees"] == 30.0 and kwargs["makeAgentsVisible"] is False
+    assert controller_kwargs(SimConfig(backend="ai2thor", size=512))["width"] == 512  # never upsample
+    with pytest.raises(BackendError):
+        apply_overrides(cfg, {"width": 224, "height": 100})
+
+
+def test_extra_initialize_parameters_reach_unity(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("COLMAN_FAKE_THOR_ACTIONS", "")
+    cfg = SimConfig(backend="ai2thor", size=48, thor_render_size=64)
+    backend = ThorBackend(cfg, build=fake_build(tmp_path), preflight=False, init_params={"agentCount": 1})
+    try:
+        assert len(backend.last_event.events) == 1  # the override won over colman's agentCount=2
+    finally:
+        backend.stop()

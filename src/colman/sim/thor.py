@@ -1,6 +1,6 @@
 """``--backend ai2thor``: the real ``ai2thor`` 5.x Controller behind colman's backend protocol.
 
-Entry point: :class:`ThorBackend` ``(cfg: SimConfig)`` (also :func:`make_thor_backend`), which
+Entry point: :func:`make_backend` ``(cfg, **overrides)`` (or :class:`ThorBackend` ``(cfg)``), which
 ``colman.sim.make_backend`` imports lazily for ``backend="ai2thor"``, so ``import colman`` never needs ai2thor.
 
 What it does on top of ai2thor:
@@ -21,6 +21,7 @@ each other, as in the embedded simulator.
 
 from __future__ import annotations
 
+import dataclasses
 import random
 from collections.abc import Mapping
 from typing import Any
@@ -36,11 +37,15 @@ START_SCENE = "FloorPlan201"
 
 
 def controller_kwargs(cfg: SimConfig, scene: str = START_SCENE) -> dict[str, Any]:
-    """``Controller(...)`` arguments for a config: window and platform settings plus Unity Initialize parameters."""
+    """``Controller(...)`` arguments for a config: window and platform settings plus Unity Initialize parameters.
+
+    Unity renders at ``--thor-render-size`` (or ``--size`` when that is larger: frames are never upsampled).
+    """
+    render = max(cfg.thor_render_size, cfg.size)
     kwargs: dict[str, Any] = {
         "scene": scene,
-        "width": cfg.thor_render_size,
-        "height": cfg.thor_render_size,
+        "width": render,
+        "height": render,
         "quality": cfg.thor_quality,
         # Unity Initialize parameters (every extra Controller kwarg goes to Initialize, controller.py:372):
         "agentCount": cfg.agents,
@@ -49,7 +54,7 @@ def controller_kwargs(cfg: SimConfig, scene: str = START_SCENE) -> dict[str, Any
         "fieldOfView": cfg.fov,
         "rotateStepDegrees": float(cfg.rotate_step),
         "snapToGrid": True,
-        "makeAgentsVisible": True,
+        "makeAgentsVisible": bool(getattr(cfg, "visible_agents", True)),
         "renderInstanceSegmentation": True,
         "renderDepthImage": False,
     }
@@ -68,10 +73,17 @@ class ThorBackend:
     """
 
     def __init__(
-        self, cfg: SimConfig, *, scene: str = START_SCENE, build: ThorBuild | None = None, preflight: bool = True
+        self,
+        cfg: SimConfig,
+        *,
+        scene: str = START_SCENE,
+        build: ThorBuild | None = None,
+        preflight: bool = True,
+        init_params: Mapping[str, Any] | None = None,
     ) -> None:
         """``build`` overrides where the build is looked for; ``preflight=False`` skips the platform checks
-        (Vulkan loader, X display) for a build known to start without them."""
+        (Vulkan loader, X display) for a build known to start without them; ``init_params`` are extra Unity
+        Initialize parameters (they win over colman's)."""
         if cfg.backend != "ai2thor":
             raise BackendError(f"ThorBackend needs --backend ai2thor, got {cfg.backend}")
         self.cfg = cfg
@@ -83,7 +95,8 @@ class ThorBackend:
         self.rng = random.Random()
         self._hidden: dict[str, str] = {}  # objectId -> objectType, objects colman took out of the scene
         self._removed: set[str] = set()  # those removed for good (RemoveFromScene) rather than disabled
-        self._controller = start_controller(self.build, timeout=cfg.thor_start_timeout, **controller_kwargs(cfg, scene))
+        kwargs = {**controller_kwargs(cfg, scene), **(init_params or {})}
+        self._controller = start_controller(self.build, timeout=cfg.thor_start_timeout, **kwargs)
         try:
             self.capabilities: frozenset[str] = thor_emulate.probe_actions(self)
             self._last = self._convert(self._controller.last_event)
@@ -234,6 +247,46 @@ class ThorBackend:
         )
 
 
+#: ``make_backend`` overrides (AI2-THOR Initialize names, as ``colman.sim.embedded_settings`` uses) -> SimConfig fields.
+_OVERRIDE_FIELDS = {
+    "agentCount": "agents",
+    "gridSize": "grid_size",
+    "fieldOfView": "fov",
+    "visibilityDistance": "visibility_distance",
+    "rotateStepDegrees": "rotate_step",
+    "horizon": "horizon",
+    "makeAgentsVisible": "visible_agents",
+}
+
+
+def apply_overrides(cfg: SimConfig, overrides: Mapping[str, Any]) -> tuple[SimConfig, dict[str, Any]]:
+    """Split ``make_backend`` overrides (AI2-THOR names) into a new config and extra Unity Initialize parameters.
+
+    ``width``/``height`` set the frame size the agents get (Unity renders at least that large), the Initialize
+    names of ``_OVERRIDE_FIELDS`` replace the config's values, ``cacheMB`` (the embedded renderer's cache) means
+    nothing here, and any other name goes to Unity's Initialize as it is (``snapToGrid``, ``renderDepthImage`` ...).
+    """
+    changes: dict[str, Any] = {}
+    extra = dict(overrides)
+    extra.pop("cacheMB", None)
+    width, height = extra.pop("width", None), extra.pop("height", None)
+    if width is not None or height is not None:
+        if width is not None and height is not None and width != height:
+            raise BackendError(f"the AI2-THOR backend gives square frames; got width={width}, height={height}")
+        changes["size"] = int(width if width is not None else height)
+    for name, field in _OVERRIDE_FIELDS.items():
+        if name in extra and hasattr(cfg, field):
+            value = extra.pop(name)
+            changes[field] = int(value) if field == "rotate_step" else value
+    return (dataclasses.replace(cfg, **changes) if changes else cfg), extra
+
+
+def make_backend(cfg: SimConfig, **overrides: Any) -> ThorBackend:
+    """What ``colman.sim.make_backend`` calls for ``backend="ai2thor"`` (overrides: see :func:`apply_overrides`)."""
+    cfg, extra = apply_overrides(cfg, overrides)
+    return ThorBackend(cfg, init_params=extra)
+
+
 def make_thor_backend(cfg: SimConfig) -> ThorBackend:
-    """Same as ``ThorBackend(cfg)``; for ``colman.sim.make_backend``."""
+    """Same as ``ThorBackend(cfg)``."""
     return ThorBackend(cfg)
