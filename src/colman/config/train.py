@@ -29,6 +29,9 @@ class A3CConfig(ConfigBase):
         1000, "Score the live model on validation episodes every this many episodes (0: never).", min=0
     )
     val_episodes: int = option(25, "Validation episodes per validation round.", min=1)
+    val_scenes: str = option(
+        "living-val", "Scenes of the validation episodes (a set or comma-separated names; fixed episode sets)."
+    )
     distributed: bool = option(False, "Synchronous data-parallel training over torch.distributed (torchrun or srun).")
     problem: str = option(
         "furnlift",

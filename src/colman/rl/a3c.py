@@ -22,6 +22,7 @@ import torch
 import torch.multiprocessing as mp
 
 from colman.config.core import ConfigBase
+from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import load_checkpoint, load_model_weights, save_checkpoint, set_rng_states
 from colman.rl.counters import Counters
 from colman.rl.evaluate import mean_metrics, run_episodes
@@ -136,7 +137,8 @@ class Trainer:
 
     # ---- serial mode -------------------------------------------------------------------------------------------
     def _run_serial(self) -> None:
-        env = self.problem.make_env("train", 0)
+        size = getattr(self.model, "input_size", None)
+        env = self.problem.make_env("train", 0, size=size)
         worker = Worker(
             0, env, self.problem.policy(self.problem.build_model()), self.model, self.optimizer, self.counters,
             self.cfg, self.configs["dagger"], run_seed=self.configs["run"].seed,  # type: ignore[arg-type, attr-defined]
@@ -152,11 +154,11 @@ class Trainer:
                 self._on_episode(log)
                 if every and self.done % every == 0:
                     if val_env is None:
-                        val_env = self.problem.make_env("val", 0)
+                        val_env = self.problem.make_env("val", 0, size=size)
                         val_keys = self.problem.eval_keys(val_env, "val", self.cfg.val_episodes)  # type: ignore[attr-defined]
                         val_policy = self.problem.policy(self.problem.build_model())
                     assert val_policy is not None and val_keys is not None
-                    val_policy.model.load_state_dict(self.model.state_dict())
+                    copy_weights(val_policy.model, self.model, trainable_only=False)
                     rows = run_episodes(val_env, val_policy, val_keys, seed=self.done)
                     self._on_val({"episode": self.done, "metrics": mean_metrics(rows), "n": len(rows)})
         finally:

@@ -48,9 +48,9 @@ def worker_main(
     seed = problem.configs["run"].seed  # type: ignore[attr-defined]
     torch.manual_seed(seed * 1000 + rank + 7 * generation)
     crash_at = int(os.environ.get(CRASH_ENV, "-1")) if generation == 0 else -1
-    env = problem.make_env("train", rank)
+    local = problem.policy(problem.build_model())
+    env = problem.make_env("train", rank, size=getattr(local.model, "input_size", None))
     try:
-        local = problem.policy(problem.build_model())
         worker = Worker(
             rank, env, local, shared_model, optimizer, counters, train, dagger,  # type: ignore[arg-type]
             run_seed=seed, total_episodes=train.episodes,  # type: ignore[attr-defined]
@@ -83,10 +83,10 @@ def validation_main(
     _child_setup()
     train = problem.configs["train"]
     every, total = train.val_every, train.episodes  # type: ignore[attr-defined]
-    env = problem.make_env("val", 0)
+    local = problem.policy(problem.build_model())
+    env = problem.make_env("val", 0, size=getattr(local.model, "input_size", None))
     try:
         keys = problem.eval_keys(env, "val", train.val_episodes)  # type: ignore[attr-defined]
-        local = problem.policy(problem.build_model())
         target = (start_episode // every + 1) * every
         while target <= total and not stop.is_set() and os.getppid() == parent_pid:
             if counters.completed < target:

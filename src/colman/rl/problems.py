@@ -46,15 +46,18 @@ class Problem:
 
         return FurnLiftPolicy(model)
 
-    def make_env(self, split: str = "train", rank: int = 0) -> TrainEnv:
-        """An environment over the ``split`` scenes (train: the task config's scenes; val / test: fixed sets)."""
+    def make_env(self, split: str = "train", rank: int = 0, size: int | None = None) -> TrainEnv:
+        """An environment over the ``split`` scenes (train: the task config's scenes; val / test: fixed sets).
+
+        ``size``: render frames at the model's input size (84 for the CNN, 224 for CLIP ViT-B-32).
+        """
         if self.name == "toy":
             from colman.rl.toy import ToyLiftEnv
 
             return ToyLiftEnv()
         from colman.rl.furnlift import FurnLiftTrainEnv
 
-        return FurnLiftTrainEnv(self.configs, split=split, rank=rank)
+        return FurnLiftTrainEnv(self.configs, split=split, rank=rank, size=size)
 
     def eval_keys(self, env: Any, split: str, n: int | None) -> list[Any]:
         """The fixed evaluation episodes of a split (the same for every model), as keys for ``env.reset_eval``."""
