@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
 from colman.cli.options import Configs, config_command
 from colman.config import EmissionsConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
+from colman.rl.eval_cli import EVAL_EXTRA  # --compare RUN..., --plot DIR (training issue)
 
 SECTIONS = (RunConfig, SimConfig, TaskConfig, EvalConfig, EmissionsConfig)
 
@@ -20,8 +23,14 @@ def register(app: typer.Typer) -> None:
         help="Score an agent (expert, random or a checkpoint) on the fixed val/test episodes: rich table, results "
         "JSON/CSV and per-episode JSONL in the run directory.",
         hidden_fields=("scenes",),
+        extra=EVAL_EXTRA,
     )
-    def evaluate(configs: Configs) -> None:
+    def evaluate(
+        configs: Configs, runs: list[str] | None = None, compare: bool = False, plot: Path | None = None
+    ) -> None:
         from colman.evaluation.runner import run_evaluation
+        from colman.rl.eval_cli import checkpoint_or_compare
 
-        run_evaluation(configs)
+        configs = checkpoint_or_compare(configs, runs, compare, plot)  # training issue: --checkpoint, --compare
+        if configs is not None:
+            run_evaluation(configs)

@@ -1,0 +1,140 @@
+"""The paper's Figures 5-7: metric curves over training episodes, read from the runs' ``metrics.jsonl``.
+
+- Figure 5 (dynamic-scene runs): (a) accuracy (b) episode length (c) final distance (d) MD-SPL (e) reward (f) A3C loss;
+- Figure 6 (all runs): (a) accuracy (b) episode length (c) final distance (d) reward (e) MD-SPL;
+- Figure 7: validation accuracy.
+
+Train curves use the ``train/*`` means the trainer logs every ``log_every`` episodes, smoothed with a trailing
+moving average (``smooth`` points; TensorBoard-style smoothing is what the paper's curves show); validation
+curves use ``val/*``. Runs are labelled with the paper's experiment names (CNN-D, CLIP-D-WT, ...).
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from colman.tracking.atomic import atomic_write_bytes
+from colman.tracking.logger import read_metrics
+
+FIG5 = [
+    ("train/success", "(a) accuracy"),
+    ("train/ep_length", "(b) episode length"),
+    ("train/final_distance", "(c) final distance (m)"),
+    ("train/md_spl", "(d) MD-SPL"),
+    ("train/reward", "(e) reward"),
+    ("loss/a3c", "(f) A3C loss"),
+]
+FIG6 = [
+    ("train/success", "(a) accuracy"),
+    ("train/ep_length", "(b) episode length"),
+    ("train/final_distance", "(c) final distance (m)"),
+    ("train/reward", "(d) reward"),
+    ("train/md_spl", "(e) MD-SPL"),
+]
+FIG7 = [("val/success", "accuracy (validation)")]
+
+
+def run_label(run_dir: Path) -> str:
+    from colman.rl.session import default_run_name
+    from colman.tracking.run import read_run_config
+
+    try:
+        cfg = read_run_config(run_dir)
+        if "model" not in cfg.get("configs", {}):  # an eval run: its own name says what it scored
+            return run_dir.name
+        from colman.rl.policy_agent import configs_of_checkpoint
+
+        name = default_run_name(configs_of_checkpoint({"configs": cfg.get("configs", {})}))
+        return f"{name} ({run_dir.name})" if name and name not in run_dir.name else run_dir.name
+    except Exception:  # a label is never worth failing a plot for
+        return run_dir.name
+
+
+def curves(run_dir: Path, keys: Sequence[str]) -> dict[str, tuple[list[int], list[float]]]:
+    """{key: (episodes, values)} for the keys found in the run's metric log (``loss/a3c`` = policy+value+entropy)."""
+    out: dict[str, tuple[list[int], list[float]]] = {k: ([], []) for k in keys}
+    for row in read_metrics(run_dir):
+        step = int(row.get("step", 0))
+        if "loss/policy" in row and "loss/a3c" in out:
+            a3c = sum(float(row.get(f"loss/{p}", 0.0)) for p in ("policy", "value", "entropy"))
+            out["loss/a3c"][0].append(step)
+            out["loss/a3c"][1].append(a3c)
+        for k in keys:
+            if k != "loss/a3c" and k in row:
+                out[k][0].append(step)
+                out[k][1].append(float(row[k]))
+    return out
+
+
+def smooth(values: Sequence[float], window: int) -> list[float]:
+    """Trailing moving average over ``window`` points (1: unchanged)."""
+    out, acc = [], 0.0
+    for i, v in enumerate(values):
+        acc += v
+        if i >= window:
+            acc -= values[i - window]
+        out.append(acc / min(i + 1, window))
+    return out
+
+
+def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str, window: int) -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 3 if len(panels) > 2 else len(panels)
+    rows = (len(panels) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    data = {r: curves(r, [k for k, _ in panels]) for r in runs}
+    for ax, (key, label) in zip(axes.flat, panels, strict=False):
+        for r in runs:
+            xs, ys = data[r][key]
+            if xs:
+                ax.plot(xs, smooth(ys, window) if key.startswith(("train/", "loss/")) else ys, label=run_label(r))
+        ax.set_title(label)
+        ax.set_xlabel("episodes")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize="small")
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    return fig
+
+
+def _dynamic(run: Path) -> bool:
+    from colman.tracking.run import read_run_config
+
+    try:
+        return read_run_config(run)["configs"]["task"]["scene_type"] == "dynamic"
+    except Exception:
+        return True
+
+
+def plot_figures(runs: Sequence[str | Path], out_dir: str | Path, *, window: int = 10) -> list[Path]:
+    """Write fig5.png, fig6.png and fig7.png (atomically) for the given training runs; returns the paths."""
+    import matplotlib.pyplot as plt
+
+    run_dirs = [Path(r) for r in runs]
+    out = Path(out_dir)
+    written = []
+    dynamic = [r for r in run_dirs if _dynamic(r)] or run_dirs
+    specs = [
+        ("fig5.png", dynamic, FIG5, "Figure 5: dynamic scenes (training)"),
+        ("fig6.png", run_dirs, FIG6, "Figure 6: all experiments (training)"),
+        ("fig7.png", run_dirs, FIG7, "Figure 7: accuracy (validation)"),
+    ]
+    for name, selection, panels, title in specs:
+        fig = _figure(selection, panels, title, window)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=120)
+        plt.close(fig)
+        atomic_write_bytes(out / name, buf.getvalue())
+        written.append(out / name)
+    return written

@@ -1,0 +1,93 @@
+"""``colman eval --compare RUN ...``: several runs side by side, in the layout of the paper's Tables I and II.
+
+An eval run (``results.json``) gives its means with 95% CI; a training run gives its last ``train/*`` means
+(the paper's Table I reports training values) and its last validation round ``val/*`` (Table II).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from colman.errors import ColmanError
+from colman.tracking.logger import read_metrics
+from colman.tracking.run import read_run_config
+
+COLUMNS = [
+    ("md_spl", "MD-SPL ↑"),
+    ("ep_length", "Ep len ↓"),
+    ("final_distance", "Final dist ↓"),
+    ("success", "Accuracy (success) ↑"),
+    ("reward", "Reward ↑"),
+]
+
+
+def resolve_run(name: str, runs_dir: str | Path) -> Path:
+    """A run directory given as a path or as a name in ``runs_dir``."""
+    for cand in (Path(name), Path(runs_dir) / name):
+        if (cand / "config.json").is_file():
+            return cand
+    raise ColmanError(f"no run {name!r} (looked for {name} and {Path(runs_dir) / name}); give a run directory or name")
+
+
+def run_rows(run_dir: Path) -> list[dict[str, Any]]:
+    """Rows {"run", "source", metric: (mean, ci or None)} of one run."""
+    cfg = read_run_config(run_dir)
+    from colman.evaluation.plots import run_label
+
+    label = run_label(run_dir)
+    results = run_dir / "results.json"
+    if results.is_file():
+        res = json.loads(results.read_text(encoding="utf-8"))
+        allbin = res.get("summary", {}).get("all", {})
+        row: dict[str, Any] = {"run": label, "source": f"eval {res.get('split', '?')} ({res.get('episodes', '?')} ep)"}
+        for key, _ in COLUMNS:
+            v = allbin.get(key)
+            row[key] = (v.get("mean"), v.get("ci")) if isinstance(v, dict) else None
+        return [row]
+    if cfg.get("kind") != "train":
+        raise ColmanError(f"run {run_dir} has no results.json and is not a training run; nothing to compare")
+    last: dict[str, tuple[int, dict[str, Any]]] = {}
+    for r in read_metrics(run_dir):
+        for prefix in ("train", "val"):
+            if any(k.startswith(prefix + "/") for k in r):
+                last[prefix] = (int(r["step"]), r)
+    rows = []
+    for prefix in ("train", "val"):
+        if prefix in last:
+            step, r = last[prefix]
+            row = {"run": label, "source": f"{prefix} @ {step} ep"}
+            for key, _ in COLUMNS:
+                v = r.get(f"{prefix}/{key}")
+                row[key] = None if v is None else (float(v), None)
+            rows.append(row)
+    return rows
+
+
+def compare_runs(names: Sequence[str], runs_dir: str | Path) -> list[dict[str, Any]]:
+    return [row for n in names for row in run_rows(resolve_run(n, runs_dir))]
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "-"
+    mean, ci = v
+    if mean is None:
+        return "-"
+    text = f"{mean:.4g}"
+    return text if ci is None else f"{text} ± {ci:.2g}"
+
+
+def compare_table(rows: Sequence[dict[str, Any]]) -> Any:
+    from rich.table import Table
+
+    table = Table(title="Runs side by side (Tables I/II layout; eval rows: mean ± 95% CI)")
+    table.add_column("Experiment")
+    table.add_column("Values")
+    for _, title in COLUMNS:
+        table.add_column(title, justify="right")
+    for r in rows:
+        table.add_row(r["run"], r["source"], *(_cell(r.get(k)) for k, _ in COLUMNS))
+    return table

@@ -1,0 +1,68 @@
+"""The training issue's additions to ``colman eval``: ``--checkpoint``, ``--compare RUN ...`` and ``--plot DIR``.
+
+Kept here so that ``colman/cli/evaluate.py`` (the task engineer's) only wires them in:
+
+- ``colman eval --checkpoint PATH [--split val|test]``: score a training checkpoint with the evaluator;
+- ``colman eval --compare RUN1 RUN2 ...``: the runs side by side (Tables I/II layout);
+- ``colman eval --compare RUN1 RUN2 ... --plot DIR``: also Figures 5-7 as PNG in DIR.
+"""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from colman.errors import ConfigError
+
+EVAL_EXTRA = [
+    inspect.Parameter(
+        "runs",
+        inspect.Parameter.POSITIONAL_OR_KEYWORD,
+        default=typer.Argument(None, metavar="[RUN]...", help="Runs (names in --runs-dir, or paths) for --compare."),
+        annotation=list[str] | None,
+    ),
+    inspect.Parameter(
+        "compare",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(False, "--compare", help="Put the RUNs side by side (eval results, or train/val means)."),
+        annotation=bool,
+    ),
+    inspect.Parameter(
+        "plot",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(
+            None, "--plot", metavar="DIR", help="With --compare: draw the paper's Figures 5-7 of the RUNs into DIR."
+        ),
+        annotation=Path | None,
+    ),
+]
+
+
+def checkpoint_or_compare(configs: dict[str, Any], runs: list[str] | None, compare: bool, plot: Path | None) -> Any:
+    """Handle --compare/--plot (returns None: done) or prepare a --checkpoint evaluation (returns the configs)."""
+    if runs and not compare:
+        raise ConfigError(f"unexpected argument {runs[0]!r}; to compare runs pass --compare RUN1 RUN2 ...")
+    if plot is not None and not compare:
+        raise ConfigError("--plot draws the figures of compared runs; pass --compare RUN1 RUN2 ... --plot DIR")
+    if compare:
+        if not runs:
+            raise ConfigError("--compare needs at least one run: colman eval --compare RUN1 RUN2 ...")
+        from rich.console import Console
+
+        from colman.rl.compare import compare_runs, compare_table, resolve_run
+
+        runs_dir = configs["run"].runs_dir
+        console = Console()
+        console.print(compare_table(compare_runs(runs, runs_dir)))
+        if plot is not None:
+            from colman.evaluation.plots import plot_figures
+
+            paths = plot_figures([resolve_run(r, runs_dir) for r in runs], plot)
+            console.print("figures: " + ", ".join(str(p) for p in paths))
+        return None
+    from colman.rl.policy_agent import prepare_checkpoint_eval
+
+    return prepare_checkpoint_eval(dict(configs))

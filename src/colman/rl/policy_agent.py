@@ -1,0 +1,96 @@
+"""A trained checkpoint as a ``colman eval`` agent (the evaluator's Agent interface: reset / act).
+
+``colman eval --checkpoint PATH`` (or ``--agent checkpoint --checkpoint PATH``) scores the checkpoint on the fixed
+episode sets with the evaluator's own machinery (same episodes, same tables as the expert and random agents).
+The policy samples from its joint policy with a generator seeded per episode, as during validation, so a
+checkpoint always gets the same numbers; frames are rendered at the model's input size.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+from colman.config.core import ConfigBase
+from colman.rl.checkpoint import load_checkpoint, load_model_weights
+from colman.rl.problems import Problem
+
+TARGET = "colman.rl.policy_agent:CheckpointAgent"
+
+
+def configs_of_checkpoint(ck: Mapping[str, Any]) -> dict[str, ConfigBase]:
+    """The configs a checkpoint was trained with, as config objects."""
+    from colman.cli.train import SECTIONS
+
+    by_section = {c.section: c for c in SECTIONS}
+    return {s: by_section[s].from_dict(d) for s, d in ck["configs"].items() if s in by_section}
+
+
+def load_policy(path: str) -> tuple[Any, dict[str, ConfigBase], dict[str, Any]]:
+    """(policy adapter, training configs, checkpoint dict) of a checkpoint file or run directory."""
+    ck = load_checkpoint(path)
+    configs = configs_of_checkpoint(ck)
+    problem = Problem(ck.get("problem", "furnlift"), configs)
+    model = problem.build_model()
+    load_model_weights(model, ck["model"], ck["path"])
+    model.eval()
+    return problem.policy(model), configs, ck
+
+
+class CheckpointAgent:
+    """Evaluator agent over a training checkpoint (``configs["eval"].checkpoint``)."""
+
+    needs_frames = True
+
+    def __init__(self, configs: Mapping[str, Any]) -> None:
+        path = configs["eval"].checkpoint
+        self.policy, self.train_configs, ck = load_policy(str(path))
+        self.seed = int(getattr(configs.get("run"), "seed", 1))
+        self.state: Any = None
+        self.gen = torch.Generator()
+        self.agents: list[str] = []
+        self.episodes = int(ck["counters"].get("episodes", 0))
+
+    def reset(self, env: Any, episode: Any) -> None:
+        from colman.tasks.scenes import scene_number
+
+        self.agents = list(env.possible_agents)
+        self.state = self.policy.initial_state()
+        self.gen.manual_seed(self.seed * 1_000_003 + scene_number(episode.scene) * 10_007 + max(episode.index, 0))
+
+    def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
+        frames = np.stack([observations[a]["rgb"] for a in self.agents])
+        with torch.no_grad():
+            out, self.state = self.policy.forward(frames, self.state)
+            actions, _ = self.policy.sample(out, self.gen)
+        return {a: int(x) for a, x in zip(self.agents, actions, strict=True)}
+
+
+def prepare_checkpoint_eval(configs: dict[str, ConfigBase]) -> dict[str, ConfigBase]:
+    """For ``colman eval --checkpoint``: use the checkpoint agent, render at the model's input size, and take the
+    task rules the policy was trained with (its action set, episode cap, pickup distance) so its action indices mean
+    the same thing. Registers the agent with the evaluator."""
+    from colman.evaluation.agents import register_agent
+
+    ev = configs["eval"]
+    if not getattr(ev, "checkpoint", None):
+        return configs
+    register_agent("checkpoint", TARGET)
+    out = dict(configs)
+    if ev.agent != "checkpoint":  # type: ignore[attr-defined]
+        out["eval"] = ev.replace(agent="checkpoint")
+    policy, train_cfgs, _ = load_policy(str(ev.checkpoint))  # type: ignore[attr-defined]
+    size = getattr(policy.model, "input_size", None)
+    if size and "sim" in out:
+        out["sim"] = out["sim"].replace(size=int(size))
+    if "task" in out and "task" in train_cfgs:
+        t = train_cfgs["task"]
+        out["task"] = out["task"].replace(
+            action_set=t.action_set,  # type: ignore[attr-defined]
+            max_agent_steps=t.max_agent_steps,  # type: ignore[attr-defined]
+            min_pickup_distance=t.min_pickup_distance,  # type: ignore[attr-defined]
+        )
+    return out
