@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         hidden_fields=("size", "rotate_step"),  # set by collect's --size and --turns
     )
     def collect(configs: Configs, verify: Path | None) -> None:
-        from colman.data.collect import run_collection, verify_command
+        from colman.data.commands import run_collection, verify_command
 
         if verify is not None:
             verify_command(verify)

@@ -14,7 +14,7 @@ import os
 import queue
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -368,53 +368,3 @@ def _progress(cfg: CollectConfig) -> Any:
         TimeRemainingColumn(),
         console=Console(stderr=True),
     )
-
-
-# ---- the command: a run around the collection, and --verify ------------------------------------------------------
-def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = print) -> CollectResult:
-    """``colman collect``: collect inside a run (run dir, config.json, metrics, emissions); the dataset goes to
-    ``--out`` or RUN_DIR/dataset."""
-    from colman.tracking.run import open_run
-
-    cfg: CollectConfig = configs["collect"]
-    sim: SimConfig = configs["sim"]
-    collection_sim(sim, cfg)  # fail on bad settings before a run directory is made
-    with open_run("collect", configs, default_name="collect") as run:
-        out = Path(cfg.out) if cfg.out else run.path("dataset")
-        res = collect_dataset(cfg, sim, seed=configs["run"].seed, out=out, log=log)
-        run.log(
-            0,
-            {
-                "collect/frames_new": res.frames_new,
-                "collect/frames_total": res.frames_total,
-                "collect/shards_new": res.shards_new,
-                "perf/frames_per_s": res.frames_per_s,
-            },
-        )
-        run.write_json("collect.json", {"out": str(out.resolve()), **res.__dict__, "frames_per_s": res.frames_per_s})
-    state = "complete" if res.complete else "unfinished (run the same command again to resume)"
-    log(
-        f"{out}: {res.frames_total} frames, {state}; this run collected {res.frames_new} frames in "
-        f"{res.seconds:.1f} s ({res.frames_per_s:.0f} frames/s); run directory {run.dir}"
-    )
-    return res
-
-
-def verify_command(root: str | os.PathLike[str], log: Callable[[str], None] = print) -> ds.VerifyReport:
-    """``colman collect --verify DIR``: check every shard; print problems and notes; DataError if corrupted."""
-    if not Path(root).is_dir():
-        raise DataError(f"dataset folder {root} does not exist; pass --verify with a folder written by colman collect")
-    rep = ds.verify_dataset(root)
-    for p in rep.problems:
-        log(f"problem: {p}")
-    for n in rep.notes:
-        log(f"note: {n}")
-    if not rep.ok:
-        raise DataError(
-            f"dataset {root} is corrupted: {len(rep.problems)} bad shard(s) of "
-            f"{rep.shards + len(rep.problems)}, first: {rep.problems[0]}"
-        )
-    log(
-        f"{root}: ok, {rep.shards} shards, {rep.frames} frames, checksums match ({'complete' if rep.complete else 'unfinished'})"
-    )
-    return rep

@@ -57,16 +57,19 @@ def frame_labels(event: Any) -> dict[str, Any]:
     meta = event.metadata
     masks = event.instance_masks or {}
     boxes = event.instance_detections2D or {}
+    # The embedded simulator also offers per-object pixel counts it has already computed (a colman extension);
+    # elsewhere they are counted from the masks.
+    counts = getattr(event, "instance_counts", None)
     frame = event.frame
     total = float(frame.shape[0] * frame.shape[1])
     by_id = {o["objectId"]: o for o in meta["objects"]}
     in_view: list[dict[str, Any]] = []
     class_pixels: dict[int, int] = {}
-    for oid, mask in masks.items():
+    for oid in masks:
         obj = by_id.get(oid)
         if obj is None:  # structure or the other agent: not a scene object
             continue
-        pixels = int(np.count_nonzero(mask))
+        pixels = int(counts[oid]) if counts is not None else int(np.count_nonzero(masks[oid]))
         if pixels == 0:
             continue
         box = boxes.get(oid)
@@ -74,7 +77,7 @@ def frame_labels(event: Any) -> dict[str, Any]:
             {
                 "id": oid,
                 "type": obj["objectType"],
-                "box": [int(v) for v in box] if box is not None else _mask_box(mask),
+                "box": [int(v) for v in box] if box is not None else _mask_box(masks[oid]),
                 "pixels": pixels,
                 "fraction": round(pixels / total, 6),
                 "visible": bool(obj.get("visible", False)),

@@ -6,8 +6,8 @@ static agent at its own seeded reachable pose. Because every shard starts with t
 collected on its own, in any order, by any worker; this is what makes resuming exact (no replay, no holes,
 no duplicates).
 
-At each position the moving agent (agent 0) turns ``turns`` times by 360/turns degrees (12 x 30 as in the
-paper) and a frame is saved after every turn. The static agent (agent 1) stands still and is rendered, so it is
+At each position the moving agent (agent 0) looks in ``turns`` headings 360/turns degrees apart (12 x 30 as in
+the paper): the frame after the teleport (heading 0), then one after each of turns-1 RotateRight steps. The static agent (agent 1) stands still and is rendered, so it is
 in the moving agent's view whenever it is in its field of view. The public COLMAN code also stepped the moving
 agent MoveAhead/MoveBack/MoveLeft/MoveRight from each position before turning; visiting sampled positions covers
 the same poses without the near-duplicate frames of neighbouring cells.
@@ -65,8 +65,8 @@ def plan_scene(
     return plans
 
 
-def _teleport(backend: Any, agent: int, cell: tuple[float, float, float], rotation: float, horizon: float) -> bool:
-    ev = backend.step(
+def _teleport(backend: Any, agent: int, cell: tuple[float, float, float], rotation: float, horizon: float) -> Any:
+    return backend.step(
         action="TeleportFull",
         position={"x": cell[0], "y": cell[1], "z": cell[2]},
         rotation={"x": 0.0, "y": float(rotation), "z": 0.0},
@@ -74,7 +74,6 @@ def _teleport(backend: Any, agent: int, cell: tuple[float, float, float], rotati
         standing=True,
         agentId=agent,
     )
-    return bool(ev.metadata.get("lastActionSuccess", False))
 
 
 def collect_shard(
@@ -96,7 +95,7 @@ def collect_shard(
     backend.reset(plan.scene)
     static_pose: dict[str, float] | None = None
     for scell, srot in plan.static_candidates:
-        if _teleport(backend, STATIC, scell, srot, horizon):
+        if _teleport(backend, STATIC, scell, srot, horizon).metadata.get("lastActionSuccess", False):
             static_pose = pose_of(backend.last_event.events[STATIC].metadata)
             break
     if static_pose is None:
@@ -106,13 +105,16 @@ def collect_shard(
     skipped: list[int] = []
     objects: list[dict[str, Any]] | None = None
     for pos_no, cell in plan.positions:
-        if not _teleport(backend, MOVING, cell, 0.0, horizon):
+        tele = _teleport(backend, MOVING, cell, 0.0, horizon)
+        if not tele.metadata.get("lastActionSuccess", False):
             skipped.append(pos_no)
             if tick:
                 tick(0)
             continue
         for turn in range(turns):
-            mev = backend.step(action="RotateRight", degrees=step_deg, agentId=MOVING)
+            # heading 0 is the teleport's own view; then turns-1 turns of 360/turns degrees cover the circle
+            # (saving the teleport's frame spares one render per position over turning a full 12 times)
+            mev = tele if turn == 0 else backend.step(action="RotateRight", degrees=step_deg, agentId=MOVING)
             ev = mev.events[MOVING]
             if ev.instance_masks is None:
                 raise BackendError(
@@ -129,7 +131,9 @@ def collect_shard(
                     "key": f"{plan.scene}/p{pos_no:05d}/t{turn:02d}",
                     "position": pos_no,
                     "turn": turn,
-                    "agents": [pose_of(mev.events[i].metadata) for i in range(len(mev.events))],
+                    # the static agent's pose is the one it was placed at: reading its event's metadata would
+                    # make the backend render its view too (events are lazy), for nothing
+                    "agents": [pose_of(ev.metadata), static_pose],
                     "moving": MOVING,
                     **frame_labels(ev),
                 }

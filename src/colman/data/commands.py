@@ -1,0 +1,80 @@
+"""The ``colman collect`` command around :mod:`colman.data.collect`: the run, the pre-checks, ``--verify``."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from colman.config.collect import CollectConfig
+from colman.config.sim import SimConfig
+from colman.data import dataset as ds
+from colman.data.collect import CollectResult, collect_dataset, collection_sim, make_plan, make_split, open_dataset
+from colman.errors import DataError
+
+
+def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = print) -> CollectResult:
+    """``colman collect``: collect inside a run (run dir, config.json, metrics, emissions); the dataset goes to
+    ``--out`` or RUN_DIR/dataset."""
+    from colman.tracking.run import open_run
+
+    cfg: CollectConfig = configs["collect"]
+    sim: SimConfig = configs["sim"]
+    _precheck(cfg, sim, configs["run"].seed)  # fail on bad settings before a run directory is made
+    with open_run("collect", configs, default_name="collect") as run:
+        out = Path(cfg.out) if cfg.out else run.path("dataset")
+        res = collect_dataset(cfg, sim, seed=configs["run"].seed, out=out, log=log)
+        run.log(
+            0,
+            {
+                "collect/frames_new": res.frames_new,
+                "collect/frames_total": res.frames_total,
+                "collect/shards_new": res.shards_new,
+                "perf/frames_per_s": res.frames_per_s,
+            },
+        )
+        run.write_json("collect.json", {"out": str(out.resolve()), **res.__dict__, "frames_per_s": res.frames_per_s})
+    state = "complete" if res.complete else "unfinished (run the same command again to resume)"
+    log(
+        f"{out}: {res.frames_total} frames, {state}; this run collected {res.frames_new} frames in "
+        f"{res.seconds:.1f} s ({res.frames_per_s:.0f} frames/s); run directory {run.dir}"
+    )
+    return res
+
+
+def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int) -> None:
+    """Every check collect_dataset makes before collecting, without writing anything."""
+    from colman.tasks.scenes import resolve_scenes
+
+    sim = collection_sim(sim, cfg)
+    scenes = resolve_scenes(cfg.scenes)
+    plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
+    if cfg.out and Path(cfg.out).exists():
+        out = Path(cfg.out)
+        if (out / ds.MANIFEST).is_file():
+            manifest = ds.read_manifest(out)
+            if manifest["plan"] != plan or manifest.get("split") != split:
+                open_dataset(out, plan, split)  # raises, naming what differs
+        elif any(out.iterdir()):
+            raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
+
+
+def verify_command(root: str | os.PathLike[str], log: Callable[[str], None] = print) -> ds.VerifyReport:
+    """``colman collect --verify DIR``: check every shard; print problems and notes; DataError if corrupted."""
+    if not Path(root).is_dir():
+        raise DataError(f"dataset folder {root} does not exist; pass --verify with a folder written by colman collect")
+    rep = ds.verify_dataset(root)
+    for p in rep.problems:
+        log(f"problem: {p}")
+    for n in rep.notes:
+        log(f"note: {n}")
+    if not rep.ok:
+        raise DataError(
+            f"dataset {root} is corrupted: {len(rep.problems)} bad shard(s) of "
+            f"{rep.shards + len(rep.problems)}, first: {rep.problems[0]}"
+        )
+    log(
+        f"{root}: ok, {rep.shards} shards, {rep.frames} frames, checksums match ({'complete' if rep.complete else 'unfinished'})"
+    )
+    return rep
