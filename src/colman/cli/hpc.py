@@ -45,4 +45,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         from colman.hpc.prefetch import prefetch
 
-        prefetch(cache, clip=clip, platform=ai2thor_platform, commit=ai2thor_commit, ai2thor=ai2thor, say=typer.echo)
+        prefetch(
+            cache, clip=clip, platform=ai2thor_platform, commit=ai2thor_commit, with_ai2thor=ai2thor, say=typer.echo
+        )

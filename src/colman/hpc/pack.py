@@ -155,7 +155,7 @@ def write_bundle(cfg: HpcConfig, *, python: str = sys.executable) -> Bundle:
         for rel, text in files.items():
             executable = rel.endswith((".sh", ".sbatch"))
             _write(staging / rel, text, 0o755 if executable else 0o644)
-        for folder in ("logs", "runs", "cache"):
+        for folder in ("logs", "runs", "data", "cache"):
             (staging / folder).mkdir()
         manifest = {
             "colman_version": colman.__version__,

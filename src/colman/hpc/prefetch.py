@@ -97,20 +97,20 @@ def prefetch(
     clip: Sequence[str],
     platform: str = "CloudRendering",
     commit: str | None = None,
-    ai2thor: bool = True,
+    with_ai2thor: bool = True,
     say: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Fill ``cache`` and write ``cache/prefetch.json``; returns that record."""
     for spec in clip:
         clip_spec(spec)  # refuse bad values before downloading anything
     if commit is None:
-        import ai2thor._builds
+        from ai2thor import _builds
 
-        commit = str(ai2thor._builds.COMMIT_ID)
+        commit = str(_builds.COMMIT_ID)
     commit_id(commit)
     cache.mkdir(parents=True, exist_ok=True)
     record: dict[str, Any] = {"created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "clip": []}
-    if ai2thor:
+    if with_ai2thor:
         say(f"prefetch: AI2-THOR {platform} build {commit} ...")
         record["ai2thor"] = fetch_ai2thor(cache, platform, commit)
         say(

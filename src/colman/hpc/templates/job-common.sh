@@ -13,9 +13,10 @@ BUNDLE=${COLMAN_BUNDLE:-${SLURM_SUBMIT_DIR:-$PWD}}
 [ -f "$BUNDLE/colman-bundle.json" ] || die "$BUNDLE is not a colman bundle (no colman-bundle.json); submit from the bundle folder (cd BUNDLE && sbatch jobs/NAME.sbatch) or set COLMAN_BUNDLE"
 cd "$BUNDLE"
 RUNS_DIR=${COLMAN_RUNS_DIR:-$BUNDLE/runs}
+DATA_DIR=${COLMAN_DATA_DIR:-$BUNDLE/data}
 CACHE=${COLMAN_CACHE:-$BUNDLE/cache}
 SIF=${COLMAN_SIF:-$BUNDLE/colman.sif}
-mkdir -p "$RUNS_DIR" "$CACHE/ai2thor" "$CACHE/hf" "$CACHE/clip"
+mkdir -p "$RUNS_DIR" "$DATA_DIR" "$CACHE/ai2thor" "$CACHE/hf" "$CACHE/clip"
 
 # ---- environment modules --------------------------------------------------------------------------------------
 if [ "${#MODULES[@]}" -gt 0 ]; then
@@ -60,21 +61,32 @@ else
   BIND_ARGS=(--bind "$BUNDLE" --bind "$CACHE/ai2thor:$HOME/.ai2thor" --bind "$CACHE/clip:$HOME/.cache/clip")
   case "$CACHE/" in "$BUNDLE"/*) ;; *) BIND_ARGS+=(--bind "$CACHE") ;; esac
   case "$RUNS_DIR/" in "$BUNDLE"/*) ;; *) BIND_ARGS+=(--bind "$RUNS_DIR") ;; esac
+  case "$DATA_DIR/" in "$BUNDLE"/*) ;; *) BIND_ARGS+=(--bind "$DATA_DIR") ;; esac
   for b in ${EXTRA_BINDS[@]+"${EXTRA_BINDS[@]}"}; do BIND_ARGS+=(--bind "$b"); done
   GPU_ARGS=()
   [ "$USE_GPU" = 1 ] && GPU_ARGS=(--nv)
   COLMAN=("$RUNTIME" exec ${GPU_ARGS[@]+"${GPU_ARGS[@]}"} "${BIND_ARGS[@]}" --pwd "$BUNDLE" "$SIF" colman)
 fi
 
-# ---- the run: one name per job, kept across requeues, so a requeued job resumes the same run -----------------
-# run_args NAME: --name NAME for a new run, --resume NAME when the run already exists (a requeued job).
+# ---- the run: one name per job, kept across requeues, so a requeued job continues its work -----------------
+# run_args NAME resume: --name NAME for a new run, --resume NAME when it exists (a requeued `colman train`).
+# run_args NAME fresh:  commands without --resume (collect, finetune-clip, eval) start run NAME, or NAME-r1,
+#                       NAME-r2, ... after a requeue (collect then resumes its dataset folder, given by --out).
 run_args() {
-  if [ -f "$RUNS_DIR/$1/config.json" ]; then
-    say "run $1 exists: resuming it (restart ${SLURM_RESTART_COUNT:-0})"
-    RUN_ARGS=(--runs-dir "$RUNS_DIR" --resume "$1")
-  else
-    RUN_ARGS=(--runs-dir "$RUNS_DIR" --name "$1")
+  local name=$1 k=0
+  if [ -f "$RUNS_DIR/$name/config.json" ]; then
+    if [ "$2" = resume ]; then
+      say "run $name exists: resuming it (restart ${SLURM_RESTART_COUNT:-0})"
+      RUN_ARGS=(--runs-dir "$RUNS_DIR" --resume "$name")
+      RUN_DIR=$RUNS_DIR/$name
+      return 0
+    fi
+    while [ -e "$RUNS_DIR/$name-r$((k + 1))" ]; do k=$((k + 1)); done
+    name=$name-r$((k + 1))
+    say "run $1 exists: this restart is run $name"
   fi
+  RUN_ARGS=(--runs-dir "$RUNS_DIR" --name "$name")
+  RUN_DIR=$RUNS_DIR/$name
 }
 
 # ---- preemption: SLURM sends USR1 (--signal) before the time limit, or TERM when it preempts or cancels --------
@@ -106,18 +118,18 @@ run_step() {
   return "$rc"
 }
 
-# finish RUN_NAME RC: keep SLURM's log with the run, requeue after USR1, exit with colman's status.
+# finish RC: keep SLURM's log with the run, requeue after USR1, exit with colman's status.
 finish() {
   local out
   out=$(scontrol show job "${SLURM_JOB_ID:-0}" 2>/dev/null | sed -n 's/^ *StdOut=//p' | head -n 1 || true)
-  if [ -n "$out" ] && [ -f "$out" ] && [ -d "$RUNS_DIR/$1" ]; then
-    cp "$out" "$RUNS_DIR/$1/slurm-${SLURM_JOB_ID}.log" || true
+  if [ -n "$out" ] && [ -f "$out" ] && [ -d "$RUN_DIR" ]; then
+    cp "$out" "$RUN_DIR/slurm-${SLURM_JOB_ID}.log" || true
   fi
   if [ "$REQUEUE" = 1 ] && [ -n "${SLURM_JOB_ID:-}" ]; then
-    say "requeueing job $SLURM_JOB_ID; it resumes run $1"
-    scontrol requeue "$SLURM_JOB_ID" || die "scontrol requeue $SLURM_JOB_ID failed; resubmit to resume run $1"
+    say "requeueing job $SLURM_JOB_ID; the next start continues from $RUN_DIR"
+    scontrol requeue "$SLURM_JOB_ID" || die "scontrol requeue $SLURM_JOB_ID failed; resubmit it to continue"
     exit 0
   fi
-  say "colman exited with status $2"
-  exit "$2"
+  say "colman exited with status $1"
+  exit "$1"
 }

@@ -16,7 +16,7 @@ export MASTER_ADDR MASTER_PORT WORLD_SIZE
 say "rendezvous at $MASTER_ADDR:$MASTER_PORT for $WORLD_SIZE processes"
 
 RUN_NAME=${COLMAN_RUN_NAME:-train-${SLURM_JOB_ID:-local}}
-run_args "$RUN_NAME"
+run_args "$RUN_NAME" resume
 rc=0
-run_step srun --kill-on-bad-exit=1 --export=ALL "${COLMAN[@]}" train --distributed "${RUN_ARGS[@]}" "$@" || rc=$?
-finish "$RUN_NAME" "$rc"
+run_step srun --kill-on-bad-exit=1 --export=ALL "${COLMAN[@]}" train --distributed "${RUN_ARGS[@]}" --no-progress "$@" || rc=$?
+finish "$rc"

@@ -8,7 +8,7 @@
 @@COMMON@@
 
 RUN_NAME=${COLMAN_RUN_NAME:-train-${SLURM_JOB_ID:-local}}
-run_args "$RUN_NAME"
+run_args "$RUN_NAME" resume
 rc=0
-run_step "${COLMAN[@]}" train "${RUN_ARGS[@]}" "$@" || rc=$?
-finish "$RUN_NAME" "$rc"
+run_step "${COLMAN[@]}" train "${RUN_ARGS[@]}" --no-progress "$@" || rc=$?
+finish "$rc"

@@ -1,0 +1,136 @@
+"""``colman hpc-pack`` / ``colman hpc-prefetch`` through the CLI: good runs, refused options, offline prefetch."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from colman.cli.app import main
+from colman.config.hpc import HpcConfig
+from colman.errors import ConfigError
+from colman.hpc.pack import ai2thor_commit, write_bundle
+from colman.hpc.prefetch import ai2thor_build_dir, fetch_ai2thor
+
+
+def _one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("error: ") and "Traceback" not in err[0]
+    return err[0]
+
+
+def test_pack_writes_bundle(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "b"
+    code = main(
+        [
+            "hpc-pack",
+            "--out",
+            str(out),
+            "--gpus",
+            "0",
+            "--time",
+            "01:00:00",
+            "--module",
+            "cuda/12.4",
+            "--module",
+            "apptainer",
+            "--bind",
+            "/data:/data",
+        ]
+    )
+    assert code == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    manifest = json.loads((out / "colman-bundle.json").read_text())
+    assert manifest["options"]["modules"] == ["cuda/12.4", "apptainer"] and manifest["options"]["gpus"] == 0
+    assert (tmp_path / "b.tar.gz").is_file()
+    assert "USE_GPU=0" in (out / "jobs/train.sbatch").read_text()
+    assert not list(tmp_path.glob(".b.*"))  # no staging folder left
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--partition", "gpu; rm -rf ~"], "--partition"),
+        (["--account", "$(id)"], "--account"),
+        (["--time", "25:99:00"], "--time"),
+        (["--time", "1 day"], "--time"),
+        (["--gpus", "-1"], "--gpus"),
+        (["--nodes", "0"], "--nodes"),
+        (["--module", "cuda;id"], "--module"),
+        (["--bind", "/a b:/c"], "--bind"),
+        (["--mem", "lots"], "--mem"),
+        (["--clip", "ViT-B-32"], "--clip"),
+        (["--remote", "-oProxyCommand=x:y"], "--remote"),
+    ],
+)
+def test_bad_options_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], needle: str) -> None:
+    out = tmp_path / "b"
+    assert main(["hpc-pack", "--out", str(out), *args]) == 2
+    assert needle in _one_error_line(capsys)
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_existing_bundle_not_overwritten(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "b"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["hpc-pack", "--out", str(out)]) == 2
+    assert "already exists" in _one_error_line(capsys)
+    assert (out / "keep.txt").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+
+
+def test_config_file_section(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    conf = tmp_path / "hpc.toml"
+    conf.write_text('[hpc]\npartition = "gpu; reboot"\n')
+    assert main(["hpc-pack", "--config", str(conf), "--out", str(tmp_path / "b")]) == 2
+    assert "--partition" in _one_error_line(capsys)
+
+
+def test_missing_build_tools_is_a_clear_error(tmp_path: Path) -> None:
+    """A Python without setuptools cannot build the wheel: one ConfigError naming the fix, nothing written."""
+    bare = tmp_path / "bare"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True, timeout=120)
+    out = tmp_path / "b"
+    with pytest.raises(ConfigError, match=r"needs setuptools>=77 .*--wheel"):
+        write_bundle(HpcConfig(out=str(out)), python=str(bare / "bin" / "python"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bare"]
+
+
+def test_prebuilt_wheel(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fake = tmp_path / "notawheel.zip"
+    fake.write_text("x")
+    assert main(["hpc-pack", "--out", str(tmp_path / "b"), "--wheel", str(fake)]) == 2
+    assert "not a colman wheel" in _one_error_line(capsys)
+
+
+def test_prefetch_offline_fails_clearly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    code = main(["hpc-prefetch", "--cache", str(tmp_path / "c"), "--no-ai2thor", "--clip", "ViT-B-32:openai"])
+    assert code == 2
+    line = _one_error_line(capsys)
+    assert "could not download open_clip weights ViT-B-32:openai" in line and "HF_HUB_OFFLINE" in line
+    assert not (tmp_path / "c" / "prefetch.json").exists()
+
+
+def test_prefetch_refuses_unknown_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["hpc-prefetch", "--cache", str(tmp_path), "--no-ai2thor", "--clip", "ViT-B-32:nosuchtag"]) == 2
+    assert "no pretrained weights ViT-B-32:nosuchtag" in _one_error_line(capsys)
+    assert main(["hpc-prefetch", "--cache", str(tmp_path), "--clip", "x;y"]) == 2
+    assert "--clip" in _one_error_line(capsys)
+
+
+def test_prefetch_finds_cached_ai2thor_build(tmp_path: Path) -> None:
+    """A build already in the cache (ai2thor's own layout) is recognised and not downloaded again."""
+    commit = ai2thor_commit()
+    build = ai2thor_build_dir(tmp_path, "CloudRendering", commit)
+    build.mkdir(parents=True)
+    (build / build.name).write_bytes(b"\x7fELF")
+    (build / "metadata.json").write_text('{"server_types": ["FIFO"]}')
+    record = fetch_ai2thor(tmp_path, "CloudRendering", commit)
+    assert record["cached"] is True and record["path"] == str(build) and record["bytes"] > 0
