@@ -173,7 +173,7 @@ def create_on_floor(c: EmbeddedController, agent: int, objectType: Any = None, p
 
 
 def teleport_object(c: EmbeddedController, agent: int, objectId: Any = None, position: Any = None,
-                    rotation: Any = None, forceAction: bool = False) -> None:  # fmt: skip
+                    rotation: Any = None, forceAction: bool = True) -> None:  # fmt: skip
     """Move an object so that its bounding-box centre is at ``position`` (the TV is lifted this way)."""
     k = _object_index(c, objectId)
     if position is None:

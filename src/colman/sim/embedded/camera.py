@@ -105,34 +105,90 @@ class Camera:
         m = len(lo)
         if m == 0:
             return np.zeros((0, 4), dtype=np.int64)
+        if m <= 8:  # for a few boxes plain Python beats numpy's per-call overhead
+            return np.asarray(self._project_few(lo.tolist(), hi.tolist(), origin, yaw, horizon), dtype=np.int64)
+        return self._project_many(lo, hi, origin, yaw, horizon)
+
+    def _project_many(self, lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, yaw: float, horizon: float
+                      ) -> np.ndarray:  # fmt: skip
         fwd, right, up = basis(yaw, horizon)
+        mat = np.stack([right, up, fwd], axis=1)  # world offset -> camera (x, y, z)
         corners = np.where(_CORNER_BITS[None], hi[:, None, :], lo[:, None, :]) - origin  # (M, 8, 3)
-        cam = np.stack([corners @ right, corners @ up, corners @ fwd], axis=-1)  # (M, 8, [x, y, z])
+        cam = corners @ mat  # (M, 8, 3)
         z = cam[..., 2]
-        a, b = cam[:, _EDGES[:, 0]], cam[:, _EDGES[:, 1]]  # (M, 12, 3)
-        za, zb = a[..., 2], b[..., 2]
-        cross = (za - NEAR) * (zb - NEAR) < 0
+        zmin = z.min(axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(cross, (NEAR - za) / np.where(cross, zb - za, 1.0), 0.0)
-        edge_pts = a + t[..., None] * (b - a)
-        pts = np.concatenate([cam, edge_pts], axis=1)  # (M, 20, 3)
-        ok = np.concatenate([z >= NEAR, cross], axis=1)
-        zz = np.where(ok, np.maximum(pts[..., 2], NEAR), 1.0)
-        u = pts[..., 0] / zz / self.tan_h
-        v = pts[..., 1] / zz / self.tan_v
-        big = 1e9
-        umin, umax = np.where(ok, u, big).min(1), np.where(ok, u, -big).max(1)
-        vmin, vmax = np.where(ok, v, big).min(1), np.where(ok, v, -big).max(1)
+            u = cam[..., 0] / z
+            v = cam[..., 1] / z
+        umin, umax, vmin, vmax = u.min(1), u.max(1), v.min(1), v.max(1)
+        front = zmin >= NEAR
+        if not front.all():
+            umin, umax, vmin, vmax = self._clipped(cam, z, front, umin, umax, vmin, vmax)
         W, H = self.width, self.height
-        c0 = np.floor((umin + 1) / 2 * W - 0.5) - 1
-        c1 = np.floor((umax + 1) / 2 * W - 0.5) + 2
-        r0 = np.floor((1 - vmax) / 2 * H - 0.5) - 1
-        r1 = np.floor((1 - vmin) / 2 * H - 0.5) + 2
-        rect = np.stack([np.clip(r0, 0, H), np.clip(r1, 0, H), np.clip(c0, 0, W), np.clip(c1, 0, W)], axis=1)
+        sx, sy = W / (2 * self.tan_h), H / (2 * self.tan_v)
+        c0 = np.floor(umin * sx + (W / 2 - 0.5)) - 1
+        c1 = np.floor(umax * sx + (W / 2 - 0.5)) + 2
+        r0 = np.floor(-vmax * sy + (H / 2 - 0.5)) - 1
+        r1 = np.floor(-vmin * sy + (H / 2 - 0.5)) + 2
+        rect = np.stack([r0, r1, c0, c1], axis=1)
+        np.clip(rect, 0, [H, H, W, W], out=rect)
         rect = rect.astype(np.int64)
-        empty = ~ok.any(axis=1) | (rect[:, 0] >= rect[:, 1]) | (rect[:, 2] >= rect[:, 3])
+        empty = (rect[:, 0] >= rect[:, 1]) | (rect[:, 2] >= rect[:, 3]) | (z.max(axis=1) < NEAR)
         rect[empty] = 0
         return rect
+
+    def _project_few(self, lo: list, hi: list, origin: np.ndarray, yaw: float, horizon: float) -> list:
+        fwd, right, up = (v.tolist() for v in basis(yaw, horizon))
+        W, H = self.width, self.height
+        sx, sy = W / (2 * self.tan_h), H / (2 * self.tan_v)
+        ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
+        out = []
+        for k, ((lx, ly, lz), (hx, hy, hz)) in enumerate(zip(lo, hi, strict=True)):
+            us, vs = [], []
+            for x in (lx - ox, hx - ox):
+                for y in (ly - oy, hy - oy):
+                    for z in (lz - oz, hz - oz):
+                        cz = x * fwd[0] + y * fwd[1] + z * fwd[2]
+                        if cz < NEAR:
+                            break
+                        us.append((x * right[0] + y * right[1] + z * right[2]) / cz)
+                        vs.append((x * up[0] + y * up[1] + z * up[2]) / cz)
+                    else:
+                        continue
+                    break
+                else:
+                    continue
+                break
+            if len(us) < 8:  # reaches behind the camera: the vectorised path clips it properly
+                a, b = np.asarray([lo[k]]), np.asarray([hi[k]])
+                out.append(self._project_many(a, b, origin, yaw, horizon)[0].tolist())
+                continue
+            r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
+            r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
+            c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)
+            c1 = min(W, math.floor(max(us) * sx + (W / 2 - 0.5)) + 2)
+            out.append([r0, r1, c0, c1] if r0 < r1 and c0 < c1 else [0, 0, 0, 0])
+        return out
+
+    @staticmethod
+    def _clipped(cam, z, front, umin, umax, vmin, vmax):  # noqa: ANN001, ANN205 - internal helper
+        """Bounds of the boxes that reach behind the camera, after clipping them at the near plane."""
+        umin, umax, vmin, vmax = umin.copy(), umax.copy(), vmin.copy(), vmax.copy()
+        idx = np.flatnonzero(~front)
+        c = cam[idx]
+        zz = z[idx]
+        a, b = c[:, _EDGES[:, 0]], c[:, _EDGES[:, 1]]  # (K, 12, 3)
+        za, zb = a[..., 2], b[..., 2]
+        cross = (za - NEAR) * (zb - NEAR) < 0
+        t = np.where(cross, (NEAR - za) / np.where(cross, zb - za, 1.0), 0.0)
+        pts = np.concatenate([c, a + t[..., None] * (b - a)], axis=1)  # (K, 20, 3)
+        ok = np.concatenate([zz >= NEAR, cross], axis=1)
+        zq = np.where(ok, np.maximum(pts[..., 2], NEAR), 1.0)
+        u, v = pts[..., 0] / zq, pts[..., 1] / zq
+        big = 1e9
+        umin[idx], umax[idx] = np.where(ok, u, big).min(1), np.where(ok, u, -big).max(1)
+        vmin[idx], vmax[idx] = np.where(ok, v, big).min(1), np.where(ok, v, -big).max(1)
+        return umin, umax, vmin, vmax
 
 
 @functools.lru_cache(maxsize=256)

@@ -20,6 +20,18 @@ from colman.sim.embedded.render import View
 from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, Snapshot
 
 
+def _object_counts(view: View, ids: np.ndarray) -> np.ndarray:
+    """Pixels of each object (by table order) in a view."""
+    n = view.memo.get("n")
+    if n is None:
+        counts = view.counts
+        n = np.zeros(len(ids), dtype=np.int64)
+        ok = ids < len(counts)
+        n[ok] = counts[ids[ok]]
+        view.memo["n"] = n
+    return n
+
+
 class InstanceMasks(Mapping[str, np.ndarray]):
     """objectId -> (H, W) bool mask, for the objects with at least one pixel; masks are made on first access."""
 
@@ -64,13 +76,7 @@ class Event:
     # ---- the view -------------------------------------------------------------------------------------------
     def _get_view(self) -> View:
         if self._view is None:
-            s = self._snap
-            pose = s.poses[self._agent]
-            static = s.static_view(pose, rgb=True)
-            self._static = static
-            self._view, self._hits = s.renderer.composite(
-                static, pose.eye(), pose.rotation, pose.horizon, s.moving_for(self._agent), rgb=False
-            )
+            self._view, self._base, self._hits = self._snap.view_for(self._agent)
         return self._view
 
     @property
@@ -79,9 +85,13 @@ class Event:
         if self._frame is None:
             view = self._get_view()
             if view.rgb is None:
-                s, pose = self._snap, self._snap.poses[self._agent]
-                s.renderer.add_rgb(view, self._static, pose.eye(), s.moving_for(self._agent), self._hits)  # type: ignore[arg-type]
-            self._frame = view.rgb.copy()  # type: ignore[union-attr]
+                image = self._base.rgb.copy()  # type: ignore[union-attr]
+                for rr, cc, rgb in self._hits:
+                    image[rr, cc] = rgb
+                view.rgb = image
+                self._frame = image
+            else:
+                self._frame = view.rgb.copy()
         return self._frame
 
     @property
@@ -98,13 +108,13 @@ class Event:
     def instance_counts(self) -> dict[str, int]:
         """objectId -> number of pixels it covers in this frame (only objects that are seen). colman extension."""
         if self._counts is None:
-            counts = self._get_view().counts
-            t = self._snap.table
-            ids = t.ids
-            n = np.zeros(len(ids), dtype=np.int64)
-            ok = ids < len(counts)
-            n[ok] = counts[ids[ok]]
-            self._counts = {t.objects[i].object_id: int(n[i]) for i in np.flatnonzero(n)}
+            view = self._get_view()
+            c = view.memo.get("counts")
+            if c is None:
+                t = self._snap.table
+                n = _object_counts(view, t.ids)
+                c = view.memo["counts"] = {t.objects[i].object_id: int(n[i]) for i in np.flatnonzero(n)}
+            self._counts = c
         return self._counts
 
     @property
@@ -146,25 +156,27 @@ class Event:
             self._metadata = self._build_metadata()
         return self._metadata
 
-    def _visible(self) -> tuple[np.ndarray, np.ndarray]:
+    def _objects(self) -> list[dict[str, Any]]:
+        """metadata["objects"]: shared by all events that see the same view from the same pose (read-only)."""
         s = self._snap
         pose = s.poses[self._agent]
-        counts = self._get_view().counts
-        ids = s.table.ids
-        seen = np.zeros(len(ids), dtype=bool)
-        ok = ids < len(counts)
-        seen[ok] = counts[ids[ok]] > 0
-        dist = s.distances(pose)
-        return seen & (dist <= s.visibility_distance), dist
+        view = self._get_view()
+        key = ("objects", pose.x, pose.z, s.visibility_distance)
+        objects = view.memo.get(key)
+        if objects is None:
+            dist = s.distances(pose)
+            visible = (_object_counts(view, s.table.ids) > 0) & (dist <= s.visibility_distance)
+            objects = [
+                {**base, "visible": v, "distance": d}
+                for base, v, d in zip(s.table.meta_base, visible.tolist(), dist.tolist(), strict=True)
+            ]
+            view.memo[key] = objects
+        return objects
 
     def _build_metadata(self) -> dict[str, Any]:
         s = self._snap
         pose = s.poses[self._agent]
-        visible, dist = self._visible()
-        objects = [
-            {**base, "visible": v, "distance": d}
-            for base, v, d in zip(s.table.meta_base, visible.tolist(), dist.tolist(), strict=True)
-        ]
+        objects = self._objects()
         agent = {
             "position": {"x": pose.x, "y": AGENT_Y, "z": pose.z},
             "rotation": {"x": 0.0, "y": pose.rotation, "z": 0.0},

@@ -72,7 +72,7 @@ AGENT_COLOURS = [(0.95, 0.5, 0.1), (0.1, 0.72, 0.74), (0.6, 0.3, 0.85), (0.7, 0.
 FLOOR_PATTERNS = {"planks": PLANKS, "tiles": TILES, "carpet": CARPET}
 
 #: Light factor per face normal code: +x, -x, +y (tops, floor), -y (undersides, ceiling), +z, -z.
-FACE_LIGHT = np.array([0.8, 0.7, 1.0, 0.62, 0.9, 0.66], dtype=np.float32)
+FACE_LIGHT = np.array([0.8, 0.7, 1.0, 0.8, 0.9, 0.66], dtype=np.float32)
 
 
 def _hash(i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -137,6 +137,26 @@ def pattern(code: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Side in metres of the square tile each pattern is baked into (the texture repeats beyond it).
+TILE_METRES = 1.0
+TEX_RES = 128
+
+
+def _bake() -> np.ndarray:
+    """All patterns baked into (n_patterns, TEX_RES, TEX_RES) brightness tiles, indexed [pattern, v, u]."""
+    n = 19
+    g = (np.arange(TEX_RES, dtype=np.float32) + 0.5) / TEX_RES * TILE_METRES
+    uu, vv = np.meshgrid(g, g)
+    out = np.empty((n, TEX_RES, TEX_RES), dtype=np.float32)
+    for c in range(n):
+        out[c] = pattern(np.full(uu.size, c), uu.ravel(), vv.ravel()).reshape(TEX_RES, TEX_RES)
+    return out
+
+
+TEXTURES = _bake().ravel()
+_K = TEX_RES / TILE_METRES
+
+
 def shade(
     base: np.ndarray,
     pattern_code: np.ndarray,
@@ -146,12 +166,26 @@ def shade(
     pz: np.ndarray,
     depth: np.ndarray,
 ) -> np.ndarray:
-    """RGB uint8 (N, 3) of pixels with base colours (N, 3), patterns, face normals and world hit points."""
-    axis = normal // 2  # 0: x face, 1: y face, 2: z face
-    u = np.where(axis == 0, pz, px)
-    v = np.where(axis == 1, pz, py)
-    light = FACE_LIGHT[normal] * pattern(pattern_code, u, v)
-    light *= 1.0 / (1.0 + 0.035 * depth)
-    light *= np.where(axis == 1, 1.0, 0.82 + 0.18 * np.minimum(py, 1.0))  # darker low down (ambient occlusion)
-    rgb = base * light[:, None] * 255.0
-    return np.clip(rgb, 0, 255).astype(np.uint8)
+    """RGB uint8 (..., 3) of pixels with base colours (..., 3), patterns, face normals and world hit points.
+
+    Works on any shape (a flat list of pixels or a whole frame). Patterns are looked up in baked tiles (one
+    gather per pixel) rather than evaluated, which keeps a 224 x 224 frame near a millisecond.
+    """
+    face = normal >> 1  # 0: x face, 1: y face, 2: z face
+    u = np.where(face == 0, pz, px)
+    v = np.where(face == 1, pz, py)
+    ui = (u * _K).astype(np.int32)
+    ui &= TEX_RES - 1
+    vi = (v * _K).astype(np.int32)
+    vi &= TEX_RES - 1
+    vi += pattern_code * TEX_RES
+    vi *= TEX_RES
+    vi += ui
+    light = np.take(TEXTURES, vi)
+    light *= np.take(FACE_LIGHT, normal)
+    # light falls off with depth, and is a little darker low down (a cheap ambient occlusion)
+    light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
+    light *= 255.0
+    rgb = base * light[..., None]
+    np.minimum(rgb, 255.0, out=rgb)
+    return rgb.astype(np.uint8)

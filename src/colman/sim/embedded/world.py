@@ -9,6 +9,7 @@ for an episode never invalidates the cache; the static views are cached per disc
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -68,7 +69,7 @@ def object_parts(objects: list[SceneObject], ids: list[int]) -> Parts:
 def make_palette(scene: Scene, registry: list[SceneObject]) -> Palette:
     n = OBJ_BASE + len(registry)
     base = np.zeros((n, 3), np.float32)
-    pat = np.zeros(n, np.int64)
+    pat = np.zeros(n, np.int32)
     st = scene.style
     base[ID_WALL], pat[ID_WALL] = st.get("wallColour", (0.88, 0.86, 0.8)), WALL
     base[ID_CEIL], pat[ID_CEIL] = st.get("ceilingColour", (0.95, 0.95, 0.93)), PLAIN
@@ -105,6 +106,8 @@ class ObjectTable:
         )
         mv = [k for k in present if k in moving]
         self.moving_parts = object_parts([registry[k] for k in mv], [OBJ_BASE + k for k in mv])
+        self.full_key = f"{self.static_key}+{hash(tuple((k, registry[k].parts) for k in mv))}"
+        self.dist_cache: dict[tuple[float, float], np.ndarray] = {}
         boxes = np.asarray([o.box for o in self.objects], dtype=float).reshape(-1, 6)
         self.footprints = boxes[:, [0, 2, 3, 5]]
         self.obstacles = np.asarray([o.footprint for o in self.objects if o.obstacle], dtype=float).reshape(-1, 4)
@@ -143,6 +146,7 @@ class ViewCache:
         self.max_bytes = max_bytes
         self.bytes = 0
         self.data: OrderedDict[tuple, View] = OrderedDict()
+        self.sizes: dict[tuple, int] = {}
         self.hits = self.misses = 0
 
     def get(self, key: tuple) -> View | None:
@@ -154,17 +158,21 @@ class ViewCache:
             self.misses += 1
         return v
 
-    def put(self, key: tuple, view: View) -> None:
+    def put(self, key: tuple, view: View, nbytes: int | None = None) -> None:
+        """Store a view; ``nbytes`` = 0 for a view that is another entry's object (costs no memory)."""
         if self.max_bytes <= 0:
             return
+        n = view.nbytes if nbytes is None else nbytes
         self.data[key] = view
-        self.bytes += view.nbytes
+        self.sizes[key] = n
+        self.bytes += n
         while self.bytes > self.max_bytes and self.data:
-            _, old = self.data.popitem(last=False)
-            self.bytes -= old.nbytes
+            old, _ = self.data.popitem(last=False)
+            self.bytes -= self.sizes.pop(old)
 
     def clear(self) -> None:
         self.data.clear()
+        self.sizes.clear()
         self.bytes = 0
 
 
@@ -180,23 +188,70 @@ class Snapshot:
     visible_agents: bool
     visibility_distance: float
 
-    def moving_for(self, agent: int) -> Parts:
-        items = [self.table.moving_parts]
-        if self.visible_agents:
-            items += [agent_parts(j, p) for j, p in enumerate(self.poses) if j != agent]
-        return Parts.concat(items)
-
-    def static_view(self, pose: Pose, rgb: bool) -> View:
+    def static_view(self, pose: Pose) -> View:
+        """The view of everything that does not move, from the cache or rendered now."""
         key = (self.table.static_key, self.camera, pose.key())
         view = self.cache.get(key)
-        if view is None or (rgb and view.rgb is None):
+        if view is None:
             view = self.renderer.render(pose.eye(), pose.rotation, pose.horizon, self.table.static_parts, rgb=True)
             self.cache.put(key, view)
         return view
 
+    def layered_view(self, pose: Pose) -> View:
+        """The static view with the moving objects (the TV) drawn in; cached too (free when none is in view)."""
+        key = (self.table.full_key, self.camera, pose.key())
+        view = self.cache.get(key)
+        if view is None:
+            static = self.static_view(pose)
+            view, _ = self.renderer.composite(static, pose.eye(), pose.rotation, pose.horizon,
+                                              self.table.moving_parts, rgb=True)  # fmt: skip
+            self.cache.put(key, view, 0 if view is static else None)
+        return view
+
+    def view_for(self, agent: int) -> tuple[View, View, list[tuple]]:
+        """(final view, the cached view under it, the other agents' pixels to paste into its RGB)."""
+        pose = self.poses[agent]
+        base = self.layered_view(pose)
+        if not self.visible_agents or len(self.poses) == 1:
+            return base, base, []
+        tan_h = self.camera.tan_h
+        sprites = []
+        for j, p in enumerate(self.poses):
+            if j == agent or not _may_see(pose, p, tan_h):
+                continue
+            key = (j, round((p.x - pose.x) * 1000), round((p.z - pose.z) * 1000), pose.key()[2:], p.key()[2])
+            sp = self.renderer.sprite(key, pose.eye(), pose.rotation, pose.horizon, lambda j=j, p=p: agent_parts(j, p))
+            if sp is not None:
+                sprites.append(sp)
+        if not sprites:
+            return base, base, []
+        view, drawn = self.renderer.paste(base, sprites)
+        return view, base, drawn
+
     def distances(self, pose: Pose) -> np.ndarray:
         """Horizontal distance from the agent to the nearest point of each object's footprint (the visibility rule)."""
-        fp = self.table.footprints
-        dx = np.maximum(np.maximum(fp[:, 0] - pose.x, 0.0), pose.x - fp[:, 2])
-        dz = np.maximum(np.maximum(fp[:, 1] - pose.z, 0.0), pose.z - fp[:, 3])
-        return np.hypot(dx, dz)
+        key = (pose.x, pose.z)
+        d = self.table.dist_cache.get(key)
+        if d is None:
+            fp = self.table.footprints
+            dx = np.maximum(np.maximum(fp[:, 0] - pose.x, 0.0), pose.x - fp[:, 2])
+            dz = np.maximum(np.maximum(fp[:, 1] - pose.z, 0.0), pose.z - fp[:, 3])
+            d = np.hypot(dx, dz)
+            if len(self.table.dist_cache) < 20000:
+                self.table.dist_cache[key] = d
+        return d
+
+
+def _may_see(cam: Pose, other: Pose, tan_h: float) -> bool:
+    """False only if the other agent's body is surely outside the camera's view (a cheap 2D wedge test)."""
+    if cam.horizon != 0.0:
+        return True  # a pitched camera widens at the top and bottom; just draw
+    a = math.radians(cam.rotation)
+    fx, fz = math.sin(a), math.cos(a)
+    rx, rz = fz, -fx
+    dx, dz = other.x - cam.x, other.z - cam.z
+    f, lat = dx * fx + dz * fz, dx * rx + dz * rz
+    r = BODY_HALF * 1.5 + 0.02
+    if f + r < 0.0:
+        return False
+    return abs(lat) - r * math.sqrt(1.0 + tan_h * tan_h) <= f * tan_h
