@@ -1,0 +1,230 @@
+"""Episode recordings for ``colman eval --record N`` / ``--record-failures``: watch what the agents do.
+
+The evaluator hands each episode's steps to an observer (:class:`EpisodeRecorder`): ``begin`` after the reset,
+``step`` after every joint step, ``end`` with the episode's metric record. The recorder only *reads* the state
+(both agents' frames and poses from the last event, the TV, the expert's current goal pose pair): it never steps
+the simulator, so a recorded episode takes the same actions and gets the same metrics as an unrecorded one.
+
+What is kept per step is small (two policy-sized frames, poses, actions, rewards); frames are drawn and encoded
+when the episode ends (:mod:`colman.evaluation.recording_media`), and only for the episodes to keep: the first N
+of the episode list, or with ``--record-failures`` the first N that failed (10 when N is not given).
+
+Files go to ``<run>/recordings/<scene>-<scene type>-<index>.gif`` (or ``.mp4``), with ``index.json`` listing them
+with their episode's metrics. With ``--workers`` > 1 each worker process records its own episodes and
+:meth:`EpisodeRecorder.finish` (in the parent) keeps the first N failures in episode order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from colman.config.core import ConfigBase, option
+from colman.evaluation.recording_media import FrameComposer, StepState, resolve_format, write_animation
+from colman.evaluation.topdown import RoomMap, map_from_metadata, map_from_scene
+from colman.tracking.atomic import atomic_write_json
+
+DEFAULT_FAILURES = 10
+ROTATIONS = (0.0, 90.0, 180.0, 270.0)
+
+
+@dataclass(frozen=True)
+class RecordConfig(ConfigBase):
+    """What ``colman eval`` records (``[record]`` in a config file)."""
+
+    section = "record"
+
+    episodes: int = option(
+        0,
+        "Save the first N episodes as animations (both views, top-down map, captions) in <run>/recordings; "
+        "with --record-failures, the first N failed episodes.",
+        min=0,
+        max=100_000,
+        cli="record",
+    )
+    failures: bool = option(
+        False, "Record failed episodes only (the first --record N of them, 10 if --record is not given).",
+        cli="record_failures",
+    )  # fmt: skip
+    format: str = option(
+        "gif",
+        "Recording format: GIF (Pillow), or MP4 when an encoder is importable (imageio-ffmpeg, else OpenCV); "
+        "without one, GIF with a note.",
+        choices=("gif", "mp4"),
+        cli="record_format",
+    )
+    size: int = option(168, "Height in pixels of each panel of a recording (views are scaled to it).",
+                       min=64, max=1024, cli="record_size")  # fmt: skip
+    fps: float = option(4.0, "Joint steps per second of a recording.", min=0.5, max=60.0, cli="record_fps")
+
+    @property
+    def enabled(self) -> bool:
+        return self.episodes > 0 or self.failures
+
+    @property
+    def limit(self) -> int:
+        return self.episodes if self.episodes > 0 else DEFAULT_FAILURES
+
+
+def episode_key(scene: str, scene_type: str, index: int) -> str:
+    """The file stem of an episode's recording."""
+    return f"{scene}-{scene_type}-{index:03d}" if index >= 0 else f"{scene}-{scene_type}"
+
+
+# ---- reading the state (never stepping) --------------------------------------------------------------------------
+def _grid_origin(task: Any) -> np.ndarray:
+    """World x, z of grid cell (0, 0), from agent 0's position and cell."""
+    cell = np.asarray(task.graph.cell_of(task.agent_node(0)), dtype=float)
+    return np.asarray(task.agent_xz(0), dtype=float) - cell * task.grid
+
+
+def room_map(env: Any) -> RoomMap:
+    """The map of the episode's room as the backend has it now (objects from the last event's metadata)."""
+    task = env.task
+    objects = task.backend.last_event.events[0].metadata["objects"]
+    cells = np.asarray(task.graph.cells, dtype=float).reshape(-1, 2) * task.grid + _grid_origin(task)
+    if env.sim.backend == "embedded":
+        from colman.sim.embedded.scenes import load_scene
+
+        return map_from_scene(load_scene(task.spec.scene), objects, cells, grid=task.grid, tv_id=task.tv_id)
+    return map_from_metadata(objects, cells, task.grid, name=task.spec.scene, tv_id=task.tv_id)
+
+
+def _poses(task: Any) -> tuple[tuple[float, float, float], ...]:
+    out = []
+    for i in range(task.n_agents):
+        a = task.backend.last_event.events[i].metadata["agent"]
+        out.append((float(a["position"]["x"]), float(a["position"]["z"]), float(a["rotation"]["y"]) % 360.0))
+    return tuple(out)
+
+
+def _goals(task: Any, origin: np.ndarray) -> tuple[tuple[float, float, float], ...] | None:
+    """The goal pose pair the expert heads for from where the agents stand now (None when there is none)."""
+    pair = task.expert.best_pair([task.agent_node(i) for i in range(task.n_agents)])
+    if pair is None:
+        return None
+    out = []
+    for node in pair:
+        cx, cz = task.graph.cell_of(node)
+        out.append((float(origin[0] + cx * task.grid), float(origin[1] + cz * task.grid), ROTATIONS[node % 4]))
+    return tuple(out)
+
+
+def capture(env: Any, step: int, origin: np.ndarray, infos: Mapping[str, Any],
+            actions: Sequence[str] | None = None, rewards: Sequence[float] | None = None) -> StepState:  # fmt: skip
+    """The state after ``step`` joint steps, read from the task and the last event."""
+    task = env.task
+    views = tuple(np.array(f, copy=True) for f in task.frames())
+    return StepState(
+        step=step,
+        views=views,
+        poses=_poses(task),
+        goals=_goals(task, origin),
+        actions=tuple(actions) if actions is not None else None,
+        rewards=tuple(float(r) for r in rewards) if rewards is not None else None,
+        tv_visible=tuple(bool(infos[a]["tv_visible"]) for a in env.possible_agents),
+        lifted=bool(task.counters.lifted),
+    )
+
+
+# ---- the observer -----------------------------------------------------------------------------------------------
+class EpisodeRecorder:
+    """Observer of evaluation episodes that saves the chosen ones as animations (see the module docstring).
+
+    ``selected``: file stems of the episodes to record (the first N), or None to record failures (up to
+    ``limit`` per process). Picklable before use, so evaluation worker processes get their own copy.
+    """
+
+    def __init__(self, cfg: RecordConfig, out_dir: str | Path, selected: frozenset[str] | None, fmt: str,
+                 encoder: str | None = None) -> None:  # fmt: skip
+        self.cfg, self.out_dir, self.selected = cfg, Path(out_dir), selected
+        self.fmt, self.encoder = fmt, encoder
+        self.written: list[Path] = []
+        self._states: list[StepState] | None = None
+
+    def _wanted(self, stem: str) -> bool:
+        if self.selected is not None:
+            return stem in self.selected
+        return len(self.written) < self.cfg.limit
+
+    def begin(self, env: Any, spec: Any, infos: Mapping[str, Any]) -> None:
+        self._stem = episode_key(spec.scene, spec.scene_type, spec.index)
+        self._states = None
+        if not self._wanted(self._stem):
+            return
+        self._room = room_map(env)
+        self._origin = _grid_origin(env.task)
+        self._max_steps = env.task.task.max_agent_steps // env.task.n_agents
+        self._states = [capture(env, 0, self._origin, infos)]
+
+    def step(self, env: Any, actions: Mapping[str, int], rewards: Mapping[str, float],
+             infos: Mapping[str, Any]) -> None:  # fmt: skip
+        if self._states is None:
+            return
+        names = [env.action_names[int(actions[a])] for a in env.possible_agents]
+        r = [rewards[a] for a in env.possible_agents]
+        self._states.append(capture(env, len(self._states), self._origin, infos, names, r))
+
+    def end(self, env: Any, record: Mapping[str, Any]) -> Path | None:
+        states, self._states = self._states, None
+        if states is None or (self.selected is None and record.get("success", 0.0) >= 1.0):
+            return None
+        path = self.write(states, self._room, self._stem, f"{self._room.name} #{self._stem.rsplit('-', 1)[-1]}",
+                          self._max_steps)  # fmt: skip
+        self.written.append(path)
+        return path
+
+    def write(self, states: Sequence[StepState], room: RoomMap, stem: str, title: str,
+              max_steps: int | None = None) -> Path:  # fmt: skip
+        comp = FrameComposer(room, self.cfg.size, title=title, max_steps=max_steps)
+        return write_animation(self.out_dir / stem, comp.frames(states), self.cfg.fps, self.fmt, self.encoder)
+
+    # ---- in the parent, after the evaluation ----------------------------------------------------------------
+    def finish(self, records: Sequence[Mapping[str, Any]], console: Any = None) -> list[dict[str, Any]]:
+        """Keep the recordings that belong (first N failures in episode order), write ``index.json``."""
+        failed_kept = 0
+        entries = []
+        for r in records:
+            stem = episode_key(r["scene"], r["scene_type"], r["index"])
+            path = self.out_dir / f"{stem}.{self.fmt}"
+            if not path.is_file():
+                continue
+            if self.selected is None:
+                if r.get("success", 0.0) >= 1.0 or failed_kept >= self.cfg.limit:
+                    path.unlink()
+                    continue
+                failed_kept += 1
+            entries.append({"file": path.name, "scene": r["scene"], "scene_type": r["scene_type"],
+                            "index": r["index"], "frames": int(r["ep_length"]) // 2 + 1,
+                            "success": r.get("success"), "md_spl": r.get("md_spl"),
+                            "ep_length": r.get("ep_length"), "reward": r.get("reward")})  # fmt: skip
+        if entries or self.out_dir.is_dir():
+            atomic_write_json(self.out_dir / "index.json", {"format": self.fmt, "size": self.cfg.size,
+                                                            "fps": self.cfg.fps, "recordings": entries})  # fmt: skip
+        if console is not None:
+            what = "failed episodes" if self.selected is None else "episodes"
+            console.print(f"recorded {len(entries)} {what} ({self.fmt.upper()}) in {self.out_dir}")
+        return entries
+
+
+def make_recorder(cfg: RecordConfig | None, episodes: Sequence[Any], out_dir: str | Path,
+                  console: Any = None) -> EpisodeRecorder | None:  # fmt: skip
+    """The recorder ``colman eval`` hands to the evaluator (None when nothing is to be recorded)."""
+    if cfg is None or not cfg.enabled:
+        return None
+    fmt, note = resolve_format(cfg.format)
+    if note and console is not None:
+        console.print(f"note: {note}")
+    selected = None
+    if not cfg.failures:
+        selected = frozenset(episode_key(e.scene, e.scene_type, e.index) for e in list(episodes)[: cfg.episodes])
+    encoder = None
+    if fmt == "mp4":
+        from colman.evaluation.recording_media import mp4_encoder
+
+        encoder = mp4_encoder()
+    return EpisodeRecorder(cfg, out_dir, selected, fmt, encoder)
