@@ -182,3 +182,15 @@ def test_offline_tag_download_says_it_needs_internet(monkeypatch, tmp_path) -> N
     with pytest.raises(DataError, match="needs internet") as info:
         load_clip("ViT-B-32", "openai")
     assert "\n" not in str(info.value)
+
+
+def test_hidden_clip_follows_module_conversions() -> None:
+    enc = build_clip_encoder(TINY, text=True)
+    enc(_frames(1))
+    assert len(enc.cache) == 1
+    enc.share_memory()  # what the A3C trainer does with the shared model: CLIP is shared once, not copied per worker
+    assert all(p.is_shared() for p in enc.clip_model.parameters()) and enc.text_features.is_shared()
+    enc.double()
+    assert next(enc.clip_model.parameters()).dtype == torch.float64 and enc.text_features.dtype == torch.float64
+    assert len(enc.cache) == 0  # entries of the old dtype/device are dropped
+    assert enc(_frames(1)).shape == (1, 50)

@@ -91,3 +91,13 @@ def test_digest_depends_on_bytes_and_shape() -> None:
     b[0, 0, 0] = 1
     assert frame_digest(a) != frame_digest(b)
     assert frame_digest(a) != frame_digest(a.reshape(3, 2, 8))
+
+
+def test_entries_cached_under_inference_mode_work_in_training() -> None:
+    cache = EmbeddingCache(4)
+    enc = _counting_encoder([])
+    with torch.inference_mode():  # e.g. an evaluation pass in the same process
+        cache.lookup(_frames([5]), enc)
+    layer = torch.nn.Linear(4, 1)
+    layer(cache.lookup(_frames([5]), enc)).sum().backward()  # a cache hit feeding a graph
+    assert layer.weight.grad is not None and cache.hits == 1

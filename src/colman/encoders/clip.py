@@ -132,12 +132,13 @@ class ClipEncoder(Encoder):
     def _encode(self, frames: torch.Tensor) -> torch.Tensor:
         device = self.text_features.device
         with torch.no_grad():
-            x = clip_preprocess(frames, self.preprocess_cfg, device)
+            dtype = next(self._clip.parameters()).dtype  # follows .half()/.double() of the policy
+            x = clip_preprocess(frames, self.preprocess_cfg, device).to(dtype)
             img = self._clip.encode_image(x).float()
             if not self.text:
                 return img
             img = nn.functional.normalize(img, dim=-1)
-            return torch.softmax(self.logit_scale * img @ self.text_features.T, dim=-1)
+            return torch.softmax(self.logit_scale.float() * img @ self.text_features.float().T, dim=-1)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         return self.cache.lookup(frames, self._encode).to(self.text_features.device)
