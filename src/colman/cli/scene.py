@@ -28,13 +28,13 @@ EXTRA = [
     inspect.Parameter(
         "views",
         inspect.Parameter.KEYWORD_ONLY,
-        default=typer.Option(4, "--views", min=0, max=12, help="Sample views beside the map (the first faces the TV)."),
+        default=typer.Option(4, "--views", help="Sample views beside the map, 0-12 (the first faces the TV)."),
         annotation=int,
     ),
     inspect.Parameter(
         "view_size",
         inspect.Parameter.KEYWORD_ONLY,
-        default=typer.Option(224, "--view-size", min=32, max=1024, help="Width and height in pixels of each view."),
+        default=typer.Option(224, "--view-size", help="Width and height in pixels of each view, 32-1024."),
         annotation=int,
     ),
 ]

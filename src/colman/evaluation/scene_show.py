@@ -191,6 +191,8 @@ def show_scene(scene: str, sim: SimConfig, *, out: str | Path | None = None, vie
     """
     if not 0 <= views <= 12:
         raise ConfigError(f"--views {views} is out of range; pass 0 to 12")
+    if not 32 <= view_size <= 1024:
+        raise ConfigError(f"--view-size {view_size} is out of range; pass 32 to 1024 pixels")
     if sim.backend == "embedded":
         from colman.sim.embedded.scenes import canonical_scene_name, load_scene
 
