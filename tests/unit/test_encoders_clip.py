@@ -157,6 +157,16 @@ def test_local_weights_file_and_colman_checkpoint(tmp_path) -> None:
         assert torch.allclose(enc(frames), expected, atol=1e-6)
 
 
+def test_colman_checkpoint_carries_its_own_open_clip_config(tmp_path) -> None:
+    cfg = open_clip.get_model_config(TINY)
+    weights = load_clip(TINY).model.state_dict()
+    ck = tmp_path / "custom.pt"
+    torch.save({"open_clip_model": "colman-ckpt-only-config", "open_clip_config": cfg, "state_dict": weights}, ck)
+    assert "colman-ckpt-only-config" not in open_clip.list_models()
+    enc = build_clip_encoder(checkpoint=str(ck), text=True)
+    assert enc.model_name == "colman-ckpt-only-config" and enc.output_dim == 50
+
+
 def test_bad_weight_sources_give_one_line_errors(tmp_path) -> None:
     with pytest.raises(ConfigError, match="not an open_clip tag"):
         load_clip(TINY, "openai")

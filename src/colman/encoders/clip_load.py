@@ -12,6 +12,8 @@ The colman fine-tuned checkpoint (written by ``colman finetune-clip``) is a ``to
     "preprocess": dict (optional)      overrides of open_clip's preprocess cfg: size, mean, std, interpolation,
                                        resize_mode
     "prompt_template": str (optional)  the prompt wording used in fine-tuning (default "a photo of a {}")
+    "open_clip_config": dict (optional) the open_clip model config; registered under the model name when that
+                                       name is unknown here (so a checkpoint of a custom config is self-contained)
 
 Other keys are ignored.
 """
@@ -19,8 +21,10 @@ Other keys are ignored.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +79,24 @@ def _check_model_name(name: str) -> None:
         f"unknown open_clip model {name!r}; pass --clip-model with a name from open_clip.list_models() "
         "(e.g. ViT-B-32) or register a config with open_clip.add_model_config"
     )
+
+
+_registered_dir: Path | None = None
+
+
+def register_model_config(name: str, cfg: dict[str, Any]) -> None:
+    """Make an open_clip config known as ``name`` (written to a private temp dir, then open_clip.add_model_config)."""
+    global _registered_dir
+    oc = _open_clip()
+    if name in oc.list_models():
+        return
+    if not all(k in cfg for k in ("embed_dim", "vision_cfg", "text_cfg")):
+        raise CheckpointError(f"the open_clip_config stored for {name!r} is not an open_clip model config")
+    if _registered_dir is None:
+        _registered_dir = Path(tempfile.mkdtemp(prefix="colman-open-clip-"))
+    path = _registered_dir / f"{name}.json"
+    path.write_text(json.dumps(cfg))
+    oc.add_model_config(path)
 
 
 def read_colman_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any] | None:
@@ -177,6 +199,8 @@ def _load_colman(path: str) -> LoadedClip:
             "pass plain open_clip weights with --clip-pretrained instead"
         )
     name = str(ck["open_clip_model"])
+    if isinstance(ck.get("open_clip_config"), dict):
+        register_model_config(name, dict(ck["open_clip_config"]))
     _check_model_name(name)
     with _quiet_and_seeded(CLIP_INIT_SEED):
         model = oc.create_model(name, pretrained=None)
