@@ -55,12 +55,12 @@ def worker_main(
             rank, env, local, shared_model, optimizer, counters, train, dagger,  # type: ignore[arg-type]
             run_seed=seed, total_episodes=train.episodes,  # type: ignore[attr-defined]
         )  # fmt: skip
+        if crash_at >= 0:
+            worker.on_start = lambda e: os._exit(3) if e == crash_at else None
         while not stop.is_set() and os.getppid() == parent_pid:
             more, log = worker.rollout()
             if not more:
                 break
-            if worker.episode is not None and worker.episode == crash_at:
-                os._exit(3)
             if log is not None:
                 queue.put(("episode", asdict(log)))
     except Exception:

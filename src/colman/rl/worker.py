@@ -73,6 +73,7 @@ class Worker:
         self._loss_n = 0
         self.gen = torch.Generator()
         self.rng = random.Random()
+        self.on_start: Any = None  # called with the episode index once it is claimed (test hooks)
         copy_weights(self.local.model, self.shared, trainable_only=False)  # frozen parts once, here
 
     # ---- episode boundaries -----------------------------------------------------------------------
@@ -80,6 +81,8 @@ class Worker:
         e = self.counters.claim(self.total, self.rank)
         if e is None:
             return False
+        if self.on_start is not None:
+            self.on_start(e)
         seed = episode_seed(self.run_seed, e)
         self.gen.manual_seed(seed)
         self.rng.seed(seed)

@@ -1,0 +1,137 @@
+"""colman train / eval --checkpoint / --compare / --plot end to end: FurnLift smoke, bad input, kill -9, crashes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from colman.cli.app import main
+from colman.rl.checkpoint import load_checkpoint
+from colman.tracking.logger import read_metrics
+
+TINY = [
+    "--serial",
+    "--scenes",
+    "FloorPlan201",
+    "--scene-type",
+    "static",
+    "--max-agent-steps",
+    "24",
+    "--no-emissions",
+    "--no-progress",
+]
+
+
+def test_furnlift_train_resume_eval_smoke(tmp_path, capsys):
+    runs = str(tmp_path / "runs")
+    common = ["--runs-dir", runs, *TINY, "--checkpoint-every", "1", "--log-every", "1", "--val-every", "0"]
+    assert main(["train", "--name", "smoke", "--episodes", "2", *common]) == 0
+    ck = load_checkpoint(tmp_path / "runs" / "smoke")
+    assert ck["counters"]["episodes"] == 2 and ck["configs"]["model"]["head"] == "sync"
+    assert main(["train", "--resume", "smoke", "--episodes", "3", *common]) == 0
+    ck = load_checkpoint(tmp_path / "runs" / "smoke")
+    assert ck["counters"]["episodes"] == 3
+    steps = [r["step"] for r in read_metrics(tmp_path / "runs" / "smoke") if "train/success" in r]
+    assert steps == [1, 2, 3]  # the resumed run continues the episode count
+    names = sorted(p.name for p in (tmp_path / "runs" / "smoke" / "checkpoints").iterdir())
+    assert names == ["ep0000001.pt", "ep0000002.pt", "ep0000003.pt", "last.pt"]
+    code = main(["eval", "--checkpoint", str(tmp_path / "runs" / "smoke" / "checkpoints" / "ep0000003.pt"),
+                 "--split", "val", "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs,
+                 "--name", "ev", "--scene-type", "static", "--no-emissions"])  # fmt: skip
+    assert code == 0
+    res = json.loads((tmp_path / "runs" / "ev" / "results.json").read_text())
+    assert res["episodes"] == 1 and "checkpoint" in res["agent"]
+    figs = tmp_path / "figs"
+    assert main(["eval", "--compare", "smoke", "ev", "--plot", str(figs), "--runs-dir", runs]) == 0
+    from colman.rl.compare import compare_runs
+
+    rows = compare_runs(["smoke", "ev"], runs)
+    assert [r["source"] for r in rows] == ["train @ 3 ep", "eval custom (1 ep)"]
+    assert rows[1]["success"][1] is not None  # eval rows carry their 95% CI
+    assert all((figs / f"fig{i}.png").read_bytes()[:4] == b"\x89PNG" for i in (5, 6, 7))
+
+
+def _one_line_error(args, capsys):
+    capsys.readouterr()
+    code = main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+def test_bad_resume_inputs_exit_2_and_write_nothing(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    code, err = _one_line_error(["train", "--resume", "nope", "--runs-dir", str(runs), "--no-emissions"], capsys)
+    assert code == 2 and len(err) == 1 and err[0].startswith("error:") and not runs.exists()
+    toy = tmp_path / "toy.toml"
+    toy.write_text('[train]\nproblem = "toy"\n')
+    args = ["train", "--config", str(toy), "--runs-dir", str(runs), "--name", "t", "--serial", "--no-emissions"]
+    assert main([*args, "--episodes", "3", "--no-progress"]) == 0
+    before = {p.name: p.read_bytes() for p in (runs / "t" / "checkpoints").iterdir()}
+    code, err = _one_line_error(
+        ["train", "--resume", "t", "--runs-dir", str(runs), "--lr", "0.5", "--no-emissions"], capsys
+    )
+    assert code == 2 and len(err) == 1 and "cannot change train.lr" in err[0]
+    assert {p.name: p.read_bytes() for p in (runs / "t" / "checkpoints").iterdir()} == before
+    code, err = _one_line_error(["eval", "--checkpoint", str(tmp_path / "missing.pt"), "--runs-dir", str(runs)], capsys)
+    assert code == 2 and len(err) == 1 and "does not exist" in err[0]
+
+
+def _toy_cmd(runs: Path, *extra: str) -> list[str]:
+    cfg = runs.parent / "toy.toml"
+    cfg.write_text('[train]\nproblem = "toy"\nlr = 0.001\n')
+    return [sys.executable, "-m", "colman.cli.app", "train", "--config", str(cfg), "--runs-dir", str(runs),
+            "--name", "k", "--workers", "2", "--val-every", "0", "--no-emissions", "--no-progress", *extra]  # fmt: skip
+
+
+def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
+    runs = tmp_path / "runs"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(_toy_cmd(runs, "--episodes", "100000", "--checkpoint-every", "10"), env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    last = runs / "k" / "checkpoints" / "last.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline:  # wait for the second checkpoint, then kill the trainer outright
+        if len(list((runs / "k" / "checkpoints").glob("ep*.pt"))) >= 2 if last.parent.is_dir() else False:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    for p in (runs / "k" / "checkpoints").iterdir():  # never a torn file: every checkpoint loads
+        assert p.suffix == ".pt", p
+        load_checkpoint(p)
+    at_kill = load_checkpoint(last)["counters"]["episodes"]
+    assert at_kill >= 20 and at_kill % 10 == 0
+    time.sleep(3)  # the orphaned workers notice their parent is gone and exit
+    cmd = [a for a in _toy_cmd(runs) if a not in ("--name", "k")] + ["--resume", "k", "--episodes", str(at_kill + 30)]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"resuming {runs / 'k'} at episode {at_kill}" in " ".join(r.stderr.split())
+    assert load_checkpoint(last)["counters"]["episodes"] == at_kill + 30
+
+
+def test_a_crashed_worker_is_replaced_and_the_run_completes(tmp_path):
+    runs = tmp_path / "runs"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "COLMAN_TEST_CRASH_EPISODE": "5"}
+    r = subprocess.run(_toy_cmd(runs, "--episodes", "12", "--checkpoint-every", "100"), env=env,
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "worker" in r.stderr and "replaced" in r.stderr
+    events = [row for row in read_metrics(runs / "k") if "perf/workers_replaced" in row]
+    # the first-generation worker that claims episode 5 dies; the episode is handed back (the other first-generation
+    # worker may claim it and die too) and replacements finish the run
+    assert 1 <= len(events) <= 2 and all("died (exit code 3) in episode 5" in e["event"] for e in events)
+    assert load_checkpoint(runs / "k")["counters"]["episodes"] == 12
+
+
+@pytest.mark.parametrize("head", ["marginal", "central"])
+def test_other_heads_train(tmp_path, head):
+    runs = str(tmp_path / "runs")
+    assert main(["train", "--name", head, "--head", head, "--episodes", "1", "--runs-dir", runs, *TINY]) == 0
+    assert load_checkpoint(Path(runs) / head)["configs"]["model"]["head"] == head

@@ -1,0 +1,123 @@
+"""Shared Adam, checkpoints, resume configs and the worker's DAgger rules, on real torch and the toy task."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig
+from colman.errors import CheckpointError, ConfigError
+from colman.rl.a3c import train
+from colman.rl.checkpoint import load_checkpoint, save_checkpoint
+from colman.rl.counters import Counters
+from colman.rl.session import resumed_configs
+from colman.rl.shared_optim import SharedAdam, push_gradients
+from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
+from colman.rl.worker import Worker
+from colman.tracking.run import open_run
+
+
+def _step_in_child(model, opt):
+    model.weight.grad = torch.ones_like(model.weight)
+    opt.step()
+
+
+def test_shared_adam_state_is_shared_and_amsgrad():
+    model = torch.nn.Linear(3, 2, bias=False)
+    model.share_memory()
+    opt = SharedAdam(model.parameters(), lr=0.1)
+    assert opt.defaults["amsgrad"] and opt.defaults["eps"] == 1e-3 and opt.defaults["betas"] == (0.9, 0.999)
+    state = opt.state[model.weight]
+    assert all(state[k].is_shared() for k in ("step", "exp_avg", "exp_avg_sq", "max_exp_avg_sq"))
+    before = model.weight.detach().clone()
+    ctx = mp.get_context("spawn")
+    p = ctx.Process(target=_step_in_child, args=(model, opt))
+    p.start()
+    p.join(60)
+    assert p.exitcode == 0
+    # the child's step moved the parent's weights and the shared step count: Adam's first step is lr * sign(g)
+    assert opt.steps_taken() == 1
+    assert torch.allclose(model.weight, before - 0.1 * torch.ones_like(before) / (1 + 1e-3), atol=1e-4)
+    sd = opt.state_dict()
+    opt2 = SharedAdam(model.parameters(), lr=0.1)
+    opt2.load_state_dict(sd)
+    assert opt2.steps_taken() == 1 and opt2.state[model.weight]["exp_avg"].is_shared()
+
+
+def test_push_gradients_points_shared_grads_at_local():
+    local, shared = torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)
+    local(torch.ones(1, 2)).sum().backward()
+    push_gradients(local, shared)
+    assert shared.weight.grad is local.weight.grad
+
+
+def test_checkpoint_round_trip_and_damage(tmp_path):
+    model = ToySyncModel()
+    opt = SharedAdam(model.parameters())
+    cfgs = {"train": A3CConfig(episodes=7), "run": RunConfig(seed=3)}
+    p = save_checkpoint([tmp_path / "a.pt", tmp_path / "b.pt"], model=model, optimizer=opt,
+                        counters={"episodes": 5, "agent_steps": 40, "updates": 9}, configs=cfgs, problem="toy")  # fmt: skip
+    ck = load_checkpoint(p)  # weights_only=True inside
+    assert ck["counters"] == {"episodes": 5, "agent_steps": 40, "updates": 9}
+    assert ck["configs"]["train"]["episodes"] == 7 and ck["problem"] == "toy"
+    assert all(torch.equal(ck["model"][k], v) for k, v in model.state_dict().items())
+    assert (tmp_path / "b.pt").read_bytes() == (tmp_path / "a.pt").read_bytes()
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_checkpoint(tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    torch.save({"x": 1}, tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not a colman training checkpoint"):
+        load_checkpoint(tmp_path / "foreign.pt")
+
+
+def test_resume_may_change_length_but_not_the_experiment():
+    stored = {"train": A3CConfig(episodes=10, lr=1e-3).to_dict(), "model": ModelConfig(head="marginal").to_dict()}
+    out = resumed_configs(stored, {"train": A3CConfig(episodes=20), "model": ModelConfig()})
+    assert out["train"].episodes == 20 and out["train"].lr == 1e-3 and out["model"].head == "marginal"
+    with pytest.raises(ConfigError, match="cannot change train.lr"):
+        resumed_configs(stored, {"train": A3CConfig(lr=0.5), "model": ModelConfig()})
+
+
+def _worker(dagger, rollout=50):
+    shared = ToySyncModel()
+    opt = SharedAdam(shared.parameters(), lr=1e-3)
+    return Worker(0, ToyLiftEnv(), ToyPolicy(ToySyncModel()), shared, opt, Counters(n_slots=1),
+                  A3CConfig(rollout=rollout), dagger, run_seed=1, total_episodes=3)  # fmt: skip
+
+
+def test_a3c_loss_only_without_expert_steps():
+    forced = _worker(DaggerConfig(expert_prob=1.0, warm_episodes=1000)).run_episode()
+    assert forced is not None and "policy" not in forced.losses and forced.losses["imitation"] > 0
+    assert forced.expert_steps == forced.agent_steps // 2 and forced.metrics["success"] == 1.0  # the expert solves it
+    free = _worker(DaggerConfig(warm_episodes=0)).run_episode()
+    assert free is not None and {"policy", "value", "entropy", "imitation"} <= set(free.losses)
+    assert free.expert_steps == 0
+
+
+def _configs(tmp_path, name, episodes):
+    return {
+        "run": RunConfig(name=name, runs_dir=str(tmp_path), seed=4),
+        "model": ModelConfig(),
+        "train": A3CConfig(episodes=episodes, serial=True, checkpoint_every=10, log_every=5, val_every=0, lr=1e-3),
+        "dagger": DaggerConfig(warm_episodes=10),
+        "emissions": EmissionsConfig(emissions=False),
+    }
+
+
+def test_serial_resume_continues_exactly(tmp_path):
+    cfg = _configs(tmp_path, "whole", 20)
+    with open_run("train", cfg) as run:
+        train(cfg, run, problem="toy", progress=False)
+    half = _configs(tmp_path, "split", 10)
+    with open_run("train", half) as run:
+        assert train(half, run, problem="toy", progress=False).episodes == 10
+    rest = _configs(tmp_path, "split", 20)
+    with open_run("train", rest, resume=True) as run:
+        r = train(rest, run, problem="toy", progress=False)
+    assert r.episodes == 20 and r.updates == load_checkpoint(tmp_path / "whole")["counters"]["updates"]
+    a = load_checkpoint(tmp_path / "whole")["model"]
+    b = load_checkpoint(tmp_path / "split")["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)  # same weights as the uninterrupted run
