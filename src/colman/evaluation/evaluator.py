@@ -19,33 +19,46 @@ from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episodes import EpisodeSpec
 
 
-def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec) -> dict[str, Any]:
-    """Play one episode to its end; returns its record (scene, index and every metric)."""
+def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec, observer: Any = None) -> dict[str, Any]:
+    """Play one episode to its end; returns its record (scene, index and every metric).
+
+    ``observer`` (recordings, :mod:`colman.evaluation.recording`) only reads: ``begin(env, spec, infos)``,
+    ``step(env, actions, rewards, infos)`` after each joint step, ``end(env, record)``.
+    """
     obs, infos = env.reset(options={"episode": spec})
     agent.reset(env, spec)
+    if observer is not None:
+        observer.begin(env, spec, infos)
     while True:
         actions = agent.act(obs, infos)
-        obs, _, term, trunc, infos = env.step(actions)
+        obs, rewards, term, trunc, infos = env.step(actions)
+        if observer is not None:
+            observer.step(env, actions, rewards, infos)
         if any(term.values()) or any(trunc.values()):
             record = infos[env.possible_agents[0]]["episode"]
-            return {"scene": spec.scene, "scene_type": spec.scene_type, "index": spec.index, **record}
+            record = {"scene": spec.scene, "scene_type": spec.scene_type, "index": spec.index, **record}
+            if observer is not None:
+                observer.end(env, record)
+            return record
 
 
 # ---- worker processes -----------------------------------------------------------------------------------------
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(sim: dict, task: dict, agent: str, target: str, configs: Mapping[str, Any]) -> None:
+def _worker_init(sim: dict, task: dict, agent: str, target: str, configs: Mapping[str, Any],
+                 observer: Any = None) -> None:  # fmt: skip
     import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     agent_obj = make_agent(agent, configs, target)
     _WORKER["agent"] = agent_obj
+    _WORKER["observer"] = observer
     _WORKER["env"] = FurnLiftEnv(SimConfig.from_dict(sim), TaskConfig.from_dict(task), frames=agent_obj.needs_frames)
 
 
 def _worker_run(chunk: list[dict]) -> list[dict[str, Any]]:
-    return [run_episode(_WORKER["env"], _WORKER["agent"], EpisodeSpec.from_dict(d)) for d in chunk]
+    return [run_episode(_WORKER["env"], _WORKER["agent"], EpisodeSpec.from_dict(d), _WORKER["observer"]) for d in chunk]
 
 
 def evaluate(
@@ -59,8 +72,10 @@ def evaluate(
     chunk: int = 10,
     on_episode: Callable[[dict[str, Any]], None] | None = None,
     env: FurnLiftEnv | None = None,
+    observer: Any = None,
 ) -> list[dict[str, Any]]:
-    """Records of ``agent_name`` on ``episodes``, in order. ``on_episode(record)`` after each (progress bars)."""
+    """Records of ``agent_name`` on ``episodes``, in order. ``on_episode(record)`` after each (progress bars);
+    ``observer``: see :func:`run_episode` (each worker process gets its own copy)."""
     configs = dict(configs or {})
     if workers <= 1 or len(episodes) <= chunk:
         agent = make_agent(agent_name, configs)
@@ -69,7 +84,7 @@ def evaluate(
         try:
             out = []
             for spec in episodes:
-                out.append(run_episode(env, agent, spec))
+                out.append(run_episode(env, agent, spec, observer))
                 if on_episode is not None:
                     on_episode(out[-1])
             return out
@@ -80,7 +95,7 @@ def evaluate(
     chunks = [[e.to_dict() for e in episodes[i : i + chunk]] for i in range(0, len(episodes), chunk)]
     results: list[list[dict[str, Any]] | None] = [None] * len(chunks)
     ctx = mp.get_context("spawn")  # no fork: the parent may hold threads (progress bar, TensorBoard, CodeCarbon)
-    init = (sim.to_dict(), task.to_dict(), agent_name, target, configs)
+    init = (sim.to_dict(), task.to_dict(), agent_name, target, configs, observer)
     with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=init) as pool:
         futures = {pool.submit(_worker_run, c): k for k, c in enumerate(chunks)}
         for fut in cf.as_completed(futures):
