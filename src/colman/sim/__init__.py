@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from typing import Any
 
 from colman.config.sim import SimConfig
-from colman.errors import NotBuiltError
+from colman.errors import ConfigError, NotBuiltError
 from colman.sim.protocol import REQUIRED_ACTIONS, Backend
 
 __all__ = ["REQUIRED_ACTIONS", "Backend", "embedded_settings", "make_backend"]
@@ -45,4 +46,27 @@ def make_backend(cfg: SimConfig | None = None, **overrides: Any) -> Backend:
         if exc.name != "colman.sim.thor":
             raise
         raise NotBuiltError("the AI2-THOR backend is not built yet; use --backend embedded") from None
-    return thor.make_backend(cfg, **overrides)
+    if overrides:  # the AI2-THOR backend is configured by its SimConfig: fold the overrides back into it
+        changes: dict[str, Any] = {}
+        for key, value in overrides.items():
+            if key not in _CONFIG_FIELDS:
+                raise ConfigError(f"make_backend: {key!r} cannot be set for the ai2thor backend; use one of "
+                                  f"{', '.join(sorted(_CONFIG_FIELDS))}")  # fmt: skip
+            changes[_CONFIG_FIELDS[key]] = int(value) if key == "rotateStepDegrees" else value
+        cfg = dataclasses.replace(cfg, **changes)
+    make = getattr(thor, "make_thor_backend", None) or thor.make_backend
+    return make(cfg)
+
+
+#: Controller settings (AI2-THOR names) and the SimConfig field each stands for.
+_CONFIG_FIELDS = {
+    "agentCount": "agents",
+    "gridSize": "grid_size",
+    "width": "size",
+    "height": "size",
+    "fieldOfView": "fov",
+    "visibilityDistance": "visibility_distance",
+    "rotateStepDegrees": "rotate_step",
+    "horizon": "horizon",
+    "makeAgentsVisible": "visible_agents",
+}

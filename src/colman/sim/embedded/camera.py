@@ -143,26 +143,20 @@ class Camera:
         sx, sy = W / (2 * self.tan_h), H / (2 * self.tan_v)
         ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
         out = []
+        f0, f1, f2 = fwd
         for k, ((lx, ly, lz), (hx, hy, hz)) in enumerate(zip(lo, hi, strict=True)):
-            us, vs = [], []
-            for x in (lx - ox, hx - ox):
-                for y in (ly - oy, hy - oy):
-                    for z in (lz - oz, hz - oz):
-                        cz = x * fwd[0] + y * fwd[1] + z * fwd[2]
-                        if cz < NEAR:
-                            break
-                        us.append((x * right[0] + y * right[1] + z * right[2]) / cz)
-                        vs.append((x * up[0] + y * up[1] + z * up[2]) / cz)
-                    else:
-                        continue
-                    break
-                else:
-                    continue
-                break
-            if len(us) < 8:  # reaches behind the camera: the vectorised path clips it properly
-                a, b = np.asarray([lo[k]]), np.asarray([hi[k]])
-                out.append(self._project_many(a, b, origin, yaw, horizon)[0].tolist())
+            pts = [(x, y, z) for x in (lx - ox, hx - ox) for y in (ly - oy, hy - oy) for z in (lz - oz, hz - oz)]
+            czs = [x * f0 + y * f1 + z * f2 for x, y, z in pts]
+            if max(czs) < NEAR:  # wholly behind the camera
+                out.append([0, 0, 0, 0])
                 continue
+            if min(czs) < NEAR:  # reaches behind the camera: the vectorised path clips it properly
+                out.append(
+                    self._project_many(np.asarray([lo[k]]), np.asarray([hi[k]]), origin, yaw, horizon)[0].tolist()
+                )
+                continue
+            us = [(x * right[0] + y * right[1] + z * right[2]) / cz for (x, y, z), cz in zip(pts, czs, strict=True)]
+            vs = [(x * up[0] + y * up[1] + z * up[2]) / cz for (x, y, z), cz in zip(pts, czs, strict=True)]
             r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
             r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
             c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)

@@ -17,18 +17,20 @@ from typing import Any
 import numpy as np
 
 from colman.sim.embedded.render import View
-from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, Snapshot
+from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, ObjectTable, Snapshot
 
 
-def _object_counts(view: View, ids: np.ndarray) -> np.ndarray:
-    """Pixels of each object (by table order) in a view."""
-    n = view.memo.get("n")
+def _object_counts(view: View, table: ObjectTable) -> np.ndarray:
+    """Pixels of each object (by table order) in a view (views can be shared by tables: key by the table)."""
+    key = ("n", table.full_key)
+    n = view.memo.get(key)
     if n is None:
+        ids = table.ids
         counts = view.counts
         n = np.zeros(len(ids), dtype=np.int64)
         ok = ids < len(counts)
         n[ok] = counts[ids[ok]]
-        view.memo["n"] = n
+        view.memo[key] = n
     return n
 
 
@@ -109,11 +111,11 @@ class Event:
         """objectId -> number of pixels it covers in this frame (only objects that are seen). colman extension."""
         if self._counts is None:
             view = self._get_view()
-            c = view.memo.get("counts")
+            t = self._snap.table
+            c = view.memo.get(("counts", t.full_key))
             if c is None:
-                t = self._snap.table
-                n = _object_counts(view, t.ids)
-                c = view.memo["counts"] = {t.objects[i].object_id: int(n[i]) for i in np.flatnonzero(n)}
+                n = _object_counts(view, t)
+                c = view.memo[("counts", t.full_key)] = {t.objects[i].object_id: int(n[i]) for i in np.flatnonzero(n)}
             self._counts = c
         return self._counts
 
@@ -161,11 +163,11 @@ class Event:
         s = self._snap
         pose = s.poses[self._agent]
         view = self._get_view()
-        key = ("objects", pose.x, pose.z, s.visibility_distance)
+        key = ("objects", s.table.full_key, pose.x, pose.z, s.visibility_distance)
         objects = view.memo.get(key)
         if objects is None:
             dist = s.distances(pose)
-            visible = (_object_counts(view, s.table.ids) > 0) & (dist <= s.visibility_distance)
+            visible = (_object_counts(view, s.table) > 0) & (dist <= s.visibility_distance)
             objects = [
                 {**base, "visible": v, "distance": d}
                 for base, v, d in zip(s.table.meta_base, visible.tolist(), dist.tolist(), strict=True)

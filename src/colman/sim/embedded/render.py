@@ -224,6 +224,8 @@ class Renderer:
         rays = self.cam.rays(yaw, horizon)
         t, code, face = self.shell(rays, o, region)
         rects = self.cam.project_boxes(parts.lo, parts.hi, o, yaw, horizon)
+        r0, r1, c0, c1 = region
+        rects[(rects[:, 0] >= r1) | (rects[:, 1] <= r0) | (rects[:, 2] >= c1) | (rects[:, 3] <= c0)] = 0
         self.draw(rays, o, parts, rects, t, code, face, region=region)
         lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
         return lut[code + 4]
