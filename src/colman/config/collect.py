@@ -28,12 +28,16 @@ class CollectConfig(ConfigBase):
         max=100_000,
     )
     frame_size: int = option(
-        224, "Width and height in pixels of the saved frames (sets [sim] size).", min=16, max=1024, cli="size"
+        224,
+        "Width and height in pixels of the saved frames (overrides the simulator frame size).",
+        min=16,
+        max=1024,
+        cli="size",
     )
     turns: int = option(
         12,
         "Turns of 360/TURNS degrees at each position, one frame per turn (12 x 30 degrees as in the paper; "
-        "sets [sim] rotate_step).",
+        "overrides the simulator turn angle).",
         choices=(4, 8, 12, 24),
     )
     shard_positions: int = option(

@@ -40,6 +40,7 @@ from colman.tracking.atomic import atomic_torch_save, atomic_write_json
 
 CHECKPOINT = "clip_best.pt"
 PROMPT_TEMPLATE = "a photo of a {}"
+_CHECKPOINT_EVERY_S = 60.0
 _MEMORY_CACHE_BYTES = 4 << 30  # larger trunk caches go to a memory-mapped file in the run directory
 
 
@@ -186,49 +187,64 @@ def finetune_clip(
     initial = evaluate(model, feats, val_rows, targets, eval_bs)
     run.log(0, {f"val/{k}": v for k, v in initial.items() if k in ("loss", "top1", "top5", "map")})
     log(f"epoch 0 (start model): val loss {initial['loss']:.4f} top1 {initial['top1']:.3f} mAP {initial['map']:.3f}")
-    best = {"loss": math.inf, "epoch": 0}
+    best: dict[str, Any] = {"loss": math.inf, "epoch": 0, "val": initial}
     best_state = copy.deepcopy({k: v.detach().cpu() for k, v in model.state_dict().items()})
     history: list[dict[str, Any]] = []
     ckpt_path = run.path(CHECKPOINT)
     train_seconds = 0.0
     meta = _checkpoint_meta(cfg, name, pre, source, index)
-    for epoch in range(1, cfg.epochs + 1):
-        model.train()
-        t0 = time.perf_counter()
-        perm = train_rows[torch.randperm(len(train_rows), generator=gen).numpy()]
-        total, n = 0.0, 0
-        for k in range(0, len(perm), cfg.batch_size):
-            rows = perm[k : k + cfg.batch_size]
-            loss = soft_cross_entropy(logits(model, feats.image(rows), feats.text()), targets[rows])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += float(loss.detach()) * len(rows)
-            n += len(rows)
-        dt = time.perf_counter() - t0
-        train_seconds += dt
-        row: dict[str, Any] = {
-            "epoch": epoch,
-            "train/loss": total / n,
-            "perf/frames_per_s": n / dt,
-            "lr": sched.get_last_lr()[0],
-        }
-        if epoch % cfg.eval_every == 0 or epoch == cfg.epochs:
-            val = evaluate(model, feats, val_rows, targets, eval_bs)
-            row.update({f"val/{k}": v for k, v in val.items() if k in ("loss", "top1", "top5", "map")})
-            if val["loss"] < best["loss"]:
-                best = {"loss": val["loss"], "epoch": epoch}
-                best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-                atomic_torch_save(
-                    {**meta, "state_dict": best_state, "epoch": epoch, "metrics": {"val": val}}, ckpt_path
-                )
-        history.append(row)
-        run.log(epoch, {k: v for k, v in row.items() if k != "epoch"})
-        log(
-            f"epoch {epoch}: train loss {row['train/loss']:.4f}"
-            + (f", val loss {row['val/loss']:.4f} mAP {row['val/map']:.3f}" if "val/loss" in row else "")
-        )
+    unsaved, last_save = False, time.monotonic()
+
+    def save_best() -> None:
+        nonlocal unsaved, last_save
+        metrics = {"val": best["val"]}
+        atomic_torch_save({**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": metrics}, ckpt_path)
+        unsaved, last_save = False, time.monotonic()
+
+    try:
+        for epoch in range(1, cfg.epochs + 1):
+            model.train()
+            t0 = time.perf_counter()
+            perm = train_rows[torch.randperm(len(train_rows), generator=gen).numpy()]
+            total, n = 0.0, 0
+            for k in range(0, len(perm), cfg.batch_size):
+                rows = perm[k : k + cfg.batch_size]
+                loss = soft_cross_entropy(logits(model, feats.image(rows), feats.text()), targets[rows])
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                total += float(loss.detach()) * len(rows)
+                n += len(rows)
+            dt = time.perf_counter() - t0
+            train_seconds += dt
+            row: dict[str, Any] = {
+                "epoch": epoch,
+                "train/loss": total / n,
+                "perf/frames_per_s": n / dt,
+                "lr": sched.get_last_lr()[0],
+            }
+            if epoch % cfg.eval_every == 0 or epoch == cfg.epochs:
+                val = evaluate(model, feats, val_rows, targets, eval_bs)
+                row.update({f"val/{k}": v for k, v in val.items() if k in ("loss", "top1", "top5", "map")})
+                if val["loss"] < best["loss"]:
+                    best = {"loss": val["loss"], "epoch": epoch, "val": val}
+                    best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+                    unsaved = True
+                    # the best checkpoint goes to disk at most once a minute (a ViT-B-32 one is 600 MB), always at
+                    # the end, and on an interrupt; in between the best state is kept in memory
+                    if time.monotonic() - last_save > _CHECKPOINT_EVERY_S:
+                        save_best()
+            history.append(row)
+            run.log(epoch, {k: v for k, v in row.items() if k != "epoch"})
+            log(
+                f"epoch {epoch}: train loss {row['train/loss']:.4f}"
+                + (f", val loss {row['val/loss']:.4f} mAP {row['val/map']:.3f}" if "val/loss" in row else "")
+            )
+    except KeyboardInterrupt:  # keep the best model so far
+        if unsaved:
+            save_best()
+        raise
     model.load_state_dict(best_state)
     val, test = (evaluate(model, feats, r, targets, eval_bs) for r in (val_rows, test_rows))
     run.log(cfg.epochs, {f"test/{k}": v for k, v in test.items() if k in ("loss", "top1", "top5", "map")})

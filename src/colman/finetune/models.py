@@ -26,9 +26,19 @@ from colman.errors import CheckpointError, ConfigError, DataError
 _REGISTERED_DIR: Path | None = None
 
 
+#: Small open_clip configs shipped with colman (registered on first use): colman-clip-s (~21M parameters, 224 px,
+#: for CPU fine-tuning runs) and colman-clip-tiny (64 px, for smoke tests).
+PACKAGED_CONFIGS = Path(__file__).resolve().parent / "model_configs"
+_packaged = False
+
+
 def _oc() -> Any:
+    global _packaged
     import open_clip
 
+    if not _packaged:
+        open_clip.add_model_config(PACKAGED_CONFIGS)
+        _packaged = True
     return open_clip
 
 
