@@ -57,7 +57,10 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
     """Score ``configs["eval"].agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}."""
     from rich.console import Console
 
-    console = console or Console()
+    if console is None:
+        console = Console()
+        if not console.is_terminal:  # logs and pipes: wide enough for the whole table on one line per row
+            console = Console(width=160)
     ev: EvalConfig = configs["eval"]
     sim: SimConfig = configs["sim"]
     task: TaskConfig = configs["task"]
@@ -71,65 +74,61 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
         preloaded = load_episodes(ev.episodes_file, sim, task, scenes if ev.only_scenes else None, ev.episodes)
         scenes = list(dict.fromkeys(e.scene for e in preloaded))
     label = ev.agent if ev.agent != "checkpoint" else f"checkpoint {ev.checkpoint}"
-    with open_run("eval", configs, default_name=f"eval-{ev.agent}-{ev.split}") as run:
-        env = FurnLiftEnv(sim, task, frames=make_agent(ev.agent, configs).needs_frames)
-        try:
+    env = FurnLiftEnv(sim, task, frames=make_agent(ev.agent, configs).needs_frames)
+    try:
+        _ = env.task  # starts the backend: a simulator that cannot start fails here, before a run directory exists
+        with open_run("eval", configs, default_name=f"eval-{ev.agent}-{ev.split}") as run:
             with _progress(console) as progress:
                 if preloaded is None:
                     total = ev.default_episodes * len(scenes)
                     bar = progress.add_task("fixed episodes (generated once, then cached)", total=total)
                     episodes, digests = fixed_episodes(
-                        env.task,
-                        scenes,
-                        ev.default_episodes,
-                        cache_dir=ev.episodes_dir,
-                        base=ev.episode_seed,
+                        env.task, scenes, ev.default_episodes, cache_dir=ev.episodes_dir, base=ev.episode_seed,
                         on_generated=lambda: progress.advance(bar),
-                    )
+                    )  # fmt: skip
                     progress.update(bar, completed=total)
                     source = "generated"
                 else:
                     episodes, digests, source = preloaded, {}, str(ev.episodes_file)
-                write_episode_file(
-                    run.path("episodes.json"), episode_key(sim, task, ev.episode_seed), digests, episodes
-                )
+                key = episode_key(sim, task, ev.episode_seed)
+                write_episode_file(run.path("episodes.json"), key, digests, episodes)
                 bar = progress.add_task(f"eval {label}", total=len(episodes))
                 t0 = time.perf_counter()
                 records = evaluate(
-                    ev.agent,
-                    episodes,
-                    sim,
-                    task,
-                    configs=configs,
-                    workers=ev.workers,
-                    on_episode=lambda r: progress.advance(bar),
-                    env=env if ev.workers <= 1 else None,
-                )
+                    ev.agent, episodes, sim, task, configs=configs, workers=ev.workers,
+                    on_episode=lambda r: progress.advance(bar), env=env if ev.workers <= 1 else None,
+                )  # fmt: skip
                 seconds = time.perf_counter() - t0
-        finally:
-            env.close()
-        summary = summarize(records)
-        result = {
-            "agent": label,
-            "split": "file" if ev.episodes_file else ev.split if not ev.only_scenes else "custom",
-            "scenes": scenes,
-            "scene_type": task.scene_type,
-            "backend": sim.backend,
-            "episodes": len(records),
-            "episode_source": source,
-            "seconds": seconds,
-            "summary": summary,
-        }
-        run.write_json("results.json", result)
-        atomic_write_text(run.path("results.csv"), csv_text(summary))
-        with atomic_open(run.path("episodes.jsonl"), "w") as fh:
-            for r in records:
-                fh.write(json.dumps(r) + "\n")
-        run.log(0, {f"eval/{k}": v["mean"] for k, v in summary["all"].items() if k != "n"})
-        title = (
-            f"{label} on {result['split']} ({', '.join(scenes) if len(scenes) <= 3 else f'{len(scenes)} scenes'}, "
-            f"{task.scene_type}, {len(records)} episodes, {sim.backend}) - mean ± 95% CI"
-        )
-        console.print(rich_table(summary, title))
-        console.print(f"{len(records)} episodes in {seconds:.1f} s; results in {run.dir}")
+            return _report(run, console, records, seconds, label, ev, sim, task, scenes, source)
+    finally:
+        env.close()
+
+
+def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: float, label: str, ev: EvalConfig,
+            sim: SimConfig, task: TaskConfig, scenes: list[str], source: str) -> dict[str, Any]:  # fmt: skip
+    """Write results.json / results.csv / episodes.jsonl, log eval/* and print the table."""
+    summary = summarize(records)
+    result = {
+        "agent": label,
+        "split": "file" if ev.episodes_file else ev.split if not ev.only_scenes else "custom",
+        "scenes": scenes,
+        "scene_type": task.scene_type,
+        "backend": sim.backend,
+        "episodes": len(records),
+        "episode_source": source,
+        "seconds": seconds,
+        "summary": summary,
+    }
+    run.write_json("results.json", result)
+    atomic_write_text(run.path("results.csv"), csv_text(summary))
+    with atomic_open(run.path("episodes.jsonl"), "w") as fh:
+        for r in records:
+            fh.write(json.dumps(r) + "\n")
+    run.log(0, {f"eval/{k}": v["mean"] for k, v in summary["all"].items() if k != "n"})
+    title = (
+        f"{label} on {result['split']} ({', '.join(scenes) if len(scenes) <= 3 else f'{len(scenes)} scenes'}, "
+        f"{task.scene_type}, {len(records)} episodes, {sim.backend}) - mean ± 95% CI"
+    )
+    console.print(rich_table(summary, title))
+    console.print(f"{len(records)} episodes in {seconds:.1f} s; results in {run.dir}")
     return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}

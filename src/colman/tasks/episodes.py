@@ -2,7 +2,7 @@
 
 An :class:`EpisodeSpec` names the scene, the scene type, the TV placement (dynamic scenes: where
 ``CreateObjectOnFloor`` put the TV; static scenes: nothing, the scene's own TV stays) and both agents' start poses.
-Goal poses are not stored: they follow from the scene and the TV, and are recomputed when the episode starts.
+Goal poses follow from the scene and the TV; a fixed episode caches them (``goals`` below).
 
 Episode file (``colman-furnlift-episodes``, version 1); the cache holds one per scene and scene type, a file given
 with ``--episodes-file`` (or the ``episodes.json`` a ``colman eval`` run writes) may hold several scenes::
@@ -13,9 +13,13 @@ with ``--episodes-file`` (or the ``episodes.json`` a ``colman eval`` run writes)
      "episodes": [{"scene": "FloorPlan226", "scene_type": "dynamic", "index": 0, "seed": [...],
                    "tv": {"position": {"x": .., "y": .., "z": ..}, "rotation": {"x": .., "y": .., "z": ..}},
                    "agents": [{"x": .., "y": .., "z": .., "rotation": 90, "horizon": 0.0}, {...}],
-                   "initial_manhattan_steps": 12.5, "optimal_joint_steps": 14}, ...]}
+                   "initial_manhattan_steps": 12.5, "optimal_joint_steps": 14,
+                   "goals": [[x, z, rotation], ...]}, ...]}
 
-The last two fields are informational (difficulty bin and the expert's optimum when the file was written).
+``initial_manhattan_steps`` and ``optimal_joint_steps`` are informational (difficulty bin and the expert's optimum
+when the file was written). ``goals`` caches the poses from which the TV is visible: they follow from the scene and
+the TV (before the agents are placed), and replaying with them skips ``GetPositionsObjectVisibleFrom``, the costliest
+call of an episode's set-up; without them the backend is asked.
 """
 
 from __future__ import annotations

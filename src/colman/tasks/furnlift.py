@@ -100,7 +100,8 @@ class FurnLiftTask:
         for o in self.backend.last_event.events[0].metadata["objects"]:
             if o["objectId"] == self.tv_id:
                 return o
-        raise BackendError(f"the TV {self.tv_id} vanished from scene {self.spec.scene if self.spec else '?'}")
+        scene = self.backend.last_event.metadata.get("sceneName", "?")
+        raise BackendError(f"the TV {self.tv_id} is not among the objects of scene {scene}; the backend lost it")
 
     # ---- set-up -----------------------------------------------------------------------------------
     def _reset_scene(self, scene: str) -> None:
@@ -141,27 +142,34 @@ class FurnLiftTask:
                 return True
         return False
 
-    def _build(self, points: list[dict[str, float]]) -> None:
-        """Grid, pose graph, goal poses and expert for the current TV placement and agent poses."""
+    def _build(self, points: list[dict[str, float]], goal_poses: Sequence[Sequence[float]] | None = None) -> None:
+        """Grid, pose graph, goal poses and expert for the current TV placement.
+
+        goal_poses: [[x, z, rotation], ...] stored with a fixed episode; None asks the backend
+        (``GetPositionsObjectVisibleFrom``, by far the costliest call of an episode's set-up).
+        """
         p0 = points[0]
         self._origin = (
             p0["x"] - round(p0["x"] / self.grid) * self.grid,
             p0["z"] - round(p0["z"] / self.grid) * self.grid,
         )
-        self._y = float(p0["y"])
         cells = {self.cell(p["x"], p["z"]) for p in points}
-        self._points = {self.cell(p["x"], p["z"]): p for p in points}
         self.graph = PoseGraph(cells, self.actions)
-        ev = self._call("GetPositionsObjectVisibleFrom", objectId=self.tv_id)
+        if goal_poses is None:
+            ev = self._call("GetPositionsObjectVisibleFrom", objectId=self.tv_id)
+            goal_poses = []
+            for pose in ev.metadata.get("actionReturn") or []:
+                if abs(float(pose.get("horizon", self.sim.horizon)) - self.sim.horizon) > 1e-3:
+                    continue
+                if abs(float(pose["rotation"]) / 90.0 - round(float(pose["rotation"]) / 90.0)) > 1e-3:
+                    continue
+                goal_poses.append([round(float(pose["x"]), 4), round(float(pose["z"]), 4), float(pose["rotation"])])
+        self.goal_poses = [list(g) for g in goal_poses]
         goals = []
-        for pose in ev.metadata.get("actionReturn") or []:
-            if abs(float(pose.get("horizon", self.sim.horizon)) - self.sim.horizon) > 1e-3:
-                continue
-            if abs(float(pose["rotation"]) / 90.0 - round(float(pose["rotation"]) / 90.0)) > 1e-3:
-                continue
-            c = self.cell(pose["x"], pose["z"])
+        for x, z, rot in self.goal_poses:
+            c = self.cell(x, z)
             if self.graph.has_cell(c):
-                goals.append(self.graph.node(c, rotation_index(pose["rotation"])))
+                goals.append(self.graph.node(c, rotation_index(rot)))
         self.expert = ExpertPlanner(self.graph, goals, self.task.min_pickup_distance, self.actions)
         tv = self._tv_object()["position"]
         self.tv_xz = (round(float(tv["x"]), 2), round(float(tv["z"]), 2))  # the anchors round the TV centre so
@@ -193,13 +201,12 @@ class FurnLiftTask:
             self.tv_id = tv_id
         else:
             self.tv_id = self._scene_tv(spec.scene)
-        points = self._reachable()
+        self._build(self._reachable(), spec.extra.get("goals"))
         if not self._teleport(spec.agents):
             raise DataError(
                 f"episode {spec.index} of {spec.scene}: a start pose is not reachable any more; "
                 "regenerate the episode file"
             )
-        self._build(points)
         self._begin(spec)
         if self.optimal_joint_steps is None:
             raise DataError(
@@ -231,6 +238,7 @@ class FurnLiftTask:
             points = self._reachable()
             if len(points) < 2:
                 continue
+            self._build(points)  # before the agents move, as when the episode is replayed
             for _ in range(self.task.sample_tries):
                 i, j = rng.choice(len(points), size=2, replace=False)
                 poses = [
@@ -245,7 +253,6 @@ class FurnLiftTask:
                 ]
                 if not self._teleport(poses):
                     continue
-                self._build(points)
                 spec = EpisodeSpec(
                     scene=scene,
                     scene_type=self.task.scene_type,
@@ -259,6 +266,7 @@ class FurnLiftTask:
                     extra = {
                         "initial_manhattan_steps": self.initial_steps(),
                         "optimal_joint_steps": self.optimal_joint_steps,
+                        "goals": self.goal_poses,  # replaying skips GetPositionsObjectVisibleFrom
                     }
                     self.spec = spec = EpisodeSpec(**{**spec.__dict__, "extra": extra})
                     return spec
@@ -310,8 +318,9 @@ class FurnLiftTask:
     def expert_actions(self) -> tuple[str, str] | None:
         """The expert's joint action now (None when no valid goal pair is reachable any more)."""
         nodes = [self.agent_node(i) for i in range(2)]
-        acts = self.expert.actions_for(nodes, self.conditions().hold)
-        if acts == (PASS, PASS) and self.expert.best_pair(nodes) is None and not self.conditions().hold:
+        hold = self.conditions().hold
+        acts = self.expert.actions_for(nodes, hold)
+        if not hold and self.expert.best_pair(nodes) is None:
             return None
         return acts
 

@@ -1,0 +1,92 @@
+"""The FurnLift ParallelEnv on the embedded simulator: PettingZoo's conformance test, replay, expert, make_env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from colman.errors import ConfigError
+from colman.tasks.env import FurnLiftEnv, make_env
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make_env(scenes="FloorPlan221,FloorPlan226", size=32, seed=3, max_agent_steps=40)
+    yield e
+    e.close()
+
+
+def test_parallel_api_test_passes(env):
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(env, num_cycles=60)
+
+
+def test_spaces_observations_and_episode_record(env):
+    obs, infos = env.reset(seed=5)
+    assert set(obs) == {"agent_0", "agent_1"} and obs["agent_0"]["rgb"].shape == (32, 32, 3)
+    assert obs["agent_0"]["rgb"].dtype == np.uint8 and obs["agent_0"]["rgb"].any()
+    assert env.action_names == ("MoveAhead", "RotateLeft", "RotateRight", "Pass", "Pickup")
+    steps = 0
+    while env.agents:
+        _, rew, term, trunc, infos = env.step({a: 1 for a in env.agents})  # both keep turning left
+        steps += 1
+        assert rew["agent_0"] == pytest.approx(-0.01)
+    assert steps == 20 and trunc["agent_0"] and not term["agent_0"]  # 40 agent-steps = 20 joint steps
+    rec = infos["agent_0"]["episode"]
+    assert rec["ep_length"] == 40 and rec["success"] == 0.0 and rec["reward"] == pytest.approx(-0.2)
+    with pytest.raises(RuntimeError):
+        env.step({"agent_0": 0, "agent_1": 0})
+
+
+def test_reset_with_a_spec_replays_the_episode(env):
+    obs1, _ = env.reset(seed=11)
+    spec = env.episode
+    pos1 = [env.task.agent_xz(i) for i in range(2)]
+    env.reset(seed=99)
+    obs2, _ = env.reset(options={"episode": spec.to_dict()})
+    assert [env.task.agent_xz(i) for i in range(2)] == pos1
+    assert env.task.tv_xz == pytest.approx(env.task.tv_xz) and env.episode.scene == spec.scene
+    np.testing.assert_array_equal(obs1["agent_0"]["rgb"], obs2["agent_0"]["rgb"])
+
+
+def test_expert_lifts_with_the_bfs_optimal_length():
+    e = make_env(scenes="FloorPlan222", seed=1, frames=False)
+    exact = 0
+    try:
+        for seed in range(3):
+            e.reset(seed=seed)
+            opt = e.task.optimal_joint_steps
+            while e.agents:
+                acts = e.expert_actions()
+                _, _, term, _, infos = e.step(acts)
+            rec = infos["agent_0"]["episode"]
+            assert rec["success"] == 1.0 and term["agent_0"] and rec["optimal_agent_steps"] == 2 * (opt + 1)
+            # the BFS optimum ignores the other agent; one blocking the way costs a step (rare, see docs/task.md)
+            assert 2 * (opt + 1) <= rec["ep_length"] <= 2 * (opt + 1) + 4
+            exact += rec["ep_length"] == 2 * (opt + 1)
+        assert exact >= 2
+    finally:
+        e.close()
+
+
+def test_static_scene_keeps_the_scene_tv():
+    e = make_env(scenes="FloorPlan223", dynamic=False, size=16, seed=0)
+    try:
+        e.reset()
+        types = {o["objectId"]: o["objectType"] for o in e.task.backend.last_event.metadata["objects"]}
+        assert types[e.task.tv_id] == "Television" and e.episode.tv is None
+    finally:
+        e.close()
+
+
+def test_make_env_options_and_bad_values():
+    e = make_env(scenes="living-val", action_set="paper", visibility_distance=1.5, horizon=30, size=16)
+    assert e.action_names[-2:] == ("MoveLeft", "MoveRight") and e.action_space("agent_0").n == 7
+    assert e.sim.visibility_distance == 1.5 and e.sim.horizon == 30 and e.task_cfg.scene_type == "dynamic"
+    with pytest.raises(ConfigError, match="unknown option"):
+        make_env(colour="red")
+    with pytest.raises(ConfigError):
+        make_env(scenes="FloorPlan1")
+    with pytest.raises(ConfigError, match="2 agents"):
+        _ = FurnLiftEnv(make_env(agents=3).sim).task

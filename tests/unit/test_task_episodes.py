@@ -1,0 +1,75 @@
+"""Fixed evaluation episode sets: deterministic, prefix-stable, cached, reloaded, refused when they do not fit."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from colman.config import SimConfig, TaskConfig
+from colman.errors import DataError
+from colman.tasks import episode_sets
+from colman.tasks.env import FurnLiftEnv
+from colman.tasks.episode_sets import fixed_episodes, load_episodes
+from colman.tasks.episodes import EpisodeSpec, read_episode_file, write_episode_file
+
+
+@pytest.fixture(scope="module")
+def task():
+    env = FurnLiftEnv(SimConfig(size=16), TaskConfig(scenes="living-val"), frames=False)
+    yield env.task
+    env.close()
+
+
+def test_fixed_sets_are_deterministic_prefix_stable_and_cached(task, tmp_path, monkeypatch):
+    a, _ = fixed_episodes(task, ["FloorPlan224"], 4, cache_dir=tmp_path / "a")
+    b, _ = fixed_episodes(task, ["FloorPlan224"], 2, cache_dir=tmp_path / "b")
+    assert [e.to_dict() for e in a[:2]] == [e.to_dict() for e in b]  # same episodes anywhere; N=2 is a prefix
+    assert [e.index for e in a] == [0, 1, 2, 3] and len({json.dumps(e.to_dict()) for e in a}) == 4
+    calls = []
+    real = episode_sets.generate
+    monkeypatch.setattr(episode_sets, "generate", lambda *x, **k: calls.append(x[2]) or real(*x, **k))
+    again, _ = fixed_episodes(task, ["FloorPlan224"], 4, cache_dir=tmp_path / "a")
+    assert calls == [] and [e.to_dict() for e in again] == [e.to_dict() for e in a]  # reloaded, not redrawn
+    more, _ = fixed_episodes(task, ["FloorPlan224"], 5, cache_dir=tmp_path / "a")
+    assert [list(c) for c in calls] == [[4]] and [e.to_dict() for e in more[:4]] == [e.to_dict() for e in a]
+
+
+def test_a_stale_cache_file_is_regenerated(task, tmp_path):
+    eps, _ = fixed_episodes(task, ["FloorPlan225"], 2, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.json")
+    data = json.loads(path.read_text())
+    data["scene_digests"]["FloorPlan225"] = "an older scene"
+    data["episodes"][0]["agents"][0]["x"] += 100.0
+    path.write_text(json.dumps(data))
+    again, _ = fixed_episodes(task, ["FloorPlan225"], 2, cache_dir=tmp_path)
+    assert [e.to_dict() for e in again] == [e.to_dict() for e in eps]
+
+
+def test_episode_files_round_trip_and_check_their_settings(task, tmp_path):
+    eps, digests = fixed_episodes(task, ["FloorPlan221"], 2, cache_dir=tmp_path / "c")
+    p = tmp_path / "set.json"
+    key = episode_sets.episode_key(task.sim, task.task)
+    write_episode_file(p, key, digests, eps)
+    assert [e.to_dict() for e in read_episode_file(p)["episodes"]] == [e.to_dict() for e in eps]
+    assert len(load_episodes(p, task.sim, task.task, per_scene=1)) == 1
+    with pytest.raises(DataError, match="visibility_distance"):
+        load_episodes(p, SimConfig(visibility_distance=1.5), task.task)
+    with pytest.raises(DataError, match="no episodes"):
+        load_episodes(p, task.sim, task.task, scenes=["FloorPlan230"])
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(DataError, match="not valid JSON"):
+        read_episode_file(bad)
+    bad.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(DataError, match="not a colman episode file"):
+        read_episode_file(bad)
+    with pytest.raises(DataError, match="malformed"):
+        EpisodeSpec.from_dict({"scene": "FloorPlan221", "scene_type": "dynamic"})
+
+
+def test_a_replayed_episode_starts_where_it_was_drawn(task, tmp_path):
+    (spec,) = fixed_episodes(task, ["FloorPlan222"], 1, cache_dir=tmp_path)[0]
+    task.start(spec)
+    assert [task.agent_xz(i) for i in range(2)] == [(a["x"], a["z"]) for a in spec.agents]
+    assert task.optimal_joint_steps == spec.extra["optimal_joint_steps"]
