@@ -148,12 +148,16 @@ class SlurmCluster:
             f"{[(r.get('JobId'), r.get('JobState')) for r in records]}\n{self.logs()}"
         )
 
-    def logs(self) -> str:
+    def logs(self, job_id: str | None = None) -> str:
+        """The daemons' log tails (or, with ``job_id``, their lines that mention the job), for failure messages."""
         parts = []
         for name in ("slurmctld.log", "slurmd.log"):
             p = self.dir / "log" / name
             if p.is_file():
-                parts.append(f"--- {name} (tail)\n" + "\n".join(p.read_text(errors="replace").splitlines()[-20:]))
+                lines = p.read_text(errors="replace").splitlines()
+                if job_id is not None:
+                    lines = [ln for ln in lines if re.search(rf"\b{job_id}\b", ln)]
+                parts.append(f"--- {name}\n" + "\n".join(lines[-30:]))
         return "\n".join(parts)
 
     # ---- stopping it -----------------------------------------------------------------------------------

@@ -208,9 +208,10 @@ def test_requeue_resumes_the_same_run(slurm: SlurmCluster, bundle: Bundle, stand
     while (slurm.job(job)[0].get("JobState"), slurm.job(job)[0].get("Restarts")) != ("PENDING", "1"):
         assert time.monotonic() < deadline, f"{slurm.job(job)} {_log(bundle, 'train', job)}"
         time.sleep(0.3)
+    time.sleep(2)  # let slurmd finish ending the first start
     slurm.run("scontrol", "update", f"JobId={job}", "StartTime=now")
     (rec,) = slurm.wait(job, timeout=180, until={"COMPLETED", "FAILED", "CANCELLED"})
-    assert rec["JobState"] == "COMPLETED", _log(bundle, "train", job)
+    assert rec["JobState"] == "COMPLETED", f"{rec}\n{_log(bundle, 'train', job)}\n{slurm.logs(job)}"
     first = json.loads((run / "call-0-0.json").read_text())
     second = json.loads((run / "call-0-1.json").read_text())
     assert first["signal"] == 15  # SIGTERM, forwarded by the job script
@@ -256,3 +257,44 @@ def test_multinode_script_starts_ranks_with_rendezvous(
         assert e["MASTER_ADDR"] == "localhost" and e["WORLD_SIZE"] == str(ranks)
         assert e["MASTER_PORT"] == str(20000 + int(job) % 20000)
     assert json.loads(calls[0].read_text())["argv"][:2] == ["train", "--distributed"]
+
+
+def _wait_for(predicate, timeout: float, message) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, message()
+        time.sleep(0.3)
+
+
+@pytest.mark.slow
+def test_real_train_preempted_checkpoints_and_resumes(slurm: SlurmCluster, bundle: Bundle) -> None:
+    """The real `colman train` under train.sbatch: USR1 -> checkpoint -> requeue -> the same run resumes."""
+    help_text = subprocess.run([COLMAN, "train", "--help"], capture_output=True, text=True).stdout
+    if "--resume" not in help_text:
+        pytest.skip("`colman train` has no --resume in this checkout yet")
+    args = ["--episodes", "100000", "--serial", "--val-every", "0", "--log-every", "1", "--no-emissions"]
+    job = slurm.sbatch("jobs/train.sbatch", *args, cwd=bundle.dir, env=_env(COLMAN))
+    run = bundle.dir / "runs" / f"train-{job}"
+    metrics = run / "metrics.jsonl"
+    _wait_for(lambda: metrics.is_file() and "train/" in metrics.read_text(), 300, lambda: _log(bundle, "train", job))
+    assert slurm.run("scancel", "--batch", "--signal=USR1", job).returncode == 0
+    _wait_for(
+        lambda: (slurm.job(job)[0].get("JobState"), slurm.job(job)[0].get("Restarts")) == ("PENDING", "1"),
+        120,
+        lambda: f"{slurm.job(job)}\n{_log(bundle, 'train', job)}",
+    )
+    checkpoints = [p for p in run.rglob("*.pt") if p.is_file()]
+    assert checkpoints, f"no checkpoint after USR1 in {run}\n{_log(bundle, 'train', job)}"
+    time.sleep(2)
+    slurm.run("scontrol", "update", f"JobId={job}", "StartTime=now")
+    _wait_for(
+        lambda: (
+            "resuming" in _log(bundle, "train", job).split("requeueing job")[-1] and (run / "resumes.jsonl").is_file()
+        ),
+        180,
+        lambda: _log(bundle, "train", job),
+    )
+    slurm.run("scancel", job)
+    slurm.wait(job, timeout=120)
+    resumes = (run / "resumes.jsonl").read_text()
+    assert "--resume" in resumes and f"train-{job}" in resumes

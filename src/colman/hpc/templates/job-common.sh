@@ -125,11 +125,15 @@ finish() {
   if [ -n "$out" ] && [ -f "$out" ] && [ -d "$RUN_DIR" ]; then
     cp "$out" "$RUN_DIR/slurm-${SLURM_JOB_ID}.log" || true
   fi
+  say "colman exited with status $1"
   if [ "$REQUEUE" = 1 ] && [ -n "${SLURM_JOB_ID:-}" ]; then
     say "requeueing job $SLURM_JOB_ID; the next start continues from $RUN_DIR"
     scontrol requeue "$SLURM_JOB_ID" || die "scontrol requeue $SLURM_JOB_ID failed; resubmit it to continue"
+    # SLURM now ends this start of the job itself; exiting first would race the requeue (the restart can fail).
+    trap 'exit 0' TERM
+    sleep 300 &
+    wait $! || true
     exit 0
   fi
-  say "colman exited with status $1"
   exit "$1"
 }
