@@ -23,6 +23,7 @@ from colman.errors import ConfigError
 from colman.evaluation.agents import make_agent
 from colman.evaluation.evaluator import evaluate
 from colman.evaluation.metrics import summarize
+from colman.evaluation.recording import make_recorder
 from colman.evaluation.tables import csv_text, rich_table
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episode_sets import episode_key, fixed_episodes, load_episodes
@@ -93,12 +94,16 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
                 key = episode_key(sim, task, ev.episode_seed)
                 write_episode_file(run.path("episodes.json"), key, digests, episodes)
                 bar = progress.add_task(f"eval {label}", total=len(episodes))
+                recorder = make_recorder(configs.get("record"), episodes, run.path("recordings"), console)
                 t0 = time.perf_counter()
                 records = evaluate(
                     ev.agent, episodes, sim, task, configs=configs, workers=ev.workers,
                     on_episode=lambda r: progress.advance(bar), env=env if ev.workers <= 1 else None,
+                    observer=recorder,
                 )  # fmt: skip
                 seconds = time.perf_counter() - t0
+            if recorder is not None:  # recordings issue: --record N / --record-failures
+                recorder.finish(records, console)
             return _report(run, console, records, seconds, label, ev, sim, task, scenes, source)
     finally:
         env.close()
