@@ -73,6 +73,7 @@ def test_interrupted_collection_resumes_exactly(serial_dataset, tmp_path):
     ds.write_manifest(out, m)
     # and a crash half-way through writing images: that shard must be rewritten
     (out / "shards" / "FloorPlan203-0001.npy").write_bytes(b"half a shard")
+    (out / "shards" / ".FloorPlan203-0000.npy.x1y2.tmp").write_bytes(b"temporary file of a killed writer")
     kept = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for n in seen for p in (out / "shards").glob(n + ".*")}
     res = collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
     assert res.complete and res.frames_new == 144 - 48
@@ -80,7 +81,8 @@ def test_interrupted_collection_resumes_exactly(serial_dataset, tmp_path):
     assert {
         p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "shards").iterdir() if p.name in kept
     } == kept
-    assert ds.verify_dataset(out).ok
+    rep = ds.verify_dataset(out)
+    assert rep.ok and not rep.notes  # the temporary file is gone, nothing unreferenced is left
     again = collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
     assert again.frames_new == 0 and again.complete
 
@@ -149,3 +151,15 @@ def test_resume_with_other_options_and_foreign_folder_are_refused(serial_dataset
     with pytest.raises(Exception, match="not a colman dataset"):
         collect_dataset(_cfg(), SimConfig(), seed=1, out=foreign, log=lambda s: None)
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
+
+
+def test_one_collection_per_folder(serial_dataset, tmp_path):
+    import fcntl
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    with open(out / ".collect.lock", "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running collect holds it
+        with pytest.raises(Exception, match="being collected by another"):
+            collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
+    assert [p.name for p in out.iterdir()] == [".collect.lock"]

@@ -36,8 +36,16 @@ def test_head_of_trunk_is_the_encoder(tiny, freeze):
     with torch.no_grad():
         torch.testing.assert_close(split.image_head(split.image_trunk(x)), model.encode_image(x), rtol=0, atol=1e-6)
         torch.testing.assert_close(
-            split.text_head(split.text_trunk(tokens), tokens), model.encode_text(tokens), rtol=0, atol=1e-6
+            split.text_head(split.text_trunk(tokens), tokens), model.encode_text(tokens), rtol=0, atol=1e-5
         )
+
+
+def test_shortened_prompts_give_the_same_text_features(tiny):
+    model, tokens = tiny
+    split = TowerSplit(model, "none")
+    assert split.text.shorten(tokens).shape[1] < 20  # "a photo of a ..." is far shorter than 77 tokens
+    with torch.no_grad():
+        torch.testing.assert_close(split.text_full(tokens), model.encode_text(tokens), rtol=0, atol=1e-5)
 
 
 def test_freeze_sets(tiny):

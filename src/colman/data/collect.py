@@ -28,6 +28,7 @@ from colman.data.splits import DEFAULT_RATIOS, scene_split
 from colman.errors import BackendError, ColmanError, ConfigError, DataError
 
 Emit = Callable[[tuple[Any, ...]], None]
+LOCK = ".collect.lock"
 
 
 @dataclass
@@ -93,7 +94,7 @@ def open_dataset(out: Path, plan: dict[str, Any], split: dict[str, Any]) -> dict
                 "it, or choose another --out"
             )
         return manifest
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(p.name != LOCK for p in out.iterdir()):
         raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
     manifest = {
         "format": ds.FORMAT,
@@ -123,6 +124,8 @@ def adopt_finished(out: Path, manifest: dict[str, Any]) -> int:
     shards_dir = out / ds.SHARDS
     if not shards_dir.is_dir():
         return 0
+    for tmp in shards_dir.glob(".*.tmp"):  # left by a writer killed mid-write (we hold the folder's lock)
+        tmp.unlink(missing_ok=True)
     for meta in sorted(shards_dir.glob("*.json")):
         name = meta.name[: -len(".json")]
         if name in known:
@@ -306,6 +309,39 @@ def collect_dataset(
     sim = collection_sim(sim, cfg)
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
+    if out.is_dir() and not (out / ds.MANIFEST).is_file() and any(p.name != LOCK for p in out.iterdir()):
+        raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
+    with _locked(out):
+        return _collect(cfg, sim, plan, split, scenes, out, on_event, log, t0)
+
+
+@contextlib.contextmanager
+def _locked(out: Path) -> Any:
+    """One collection per dataset folder at a time (two would write the same shards)."""
+    import fcntl
+
+    if out.exists() and not out.is_dir():
+        raise DataError(f"{out} is a file; pass --out with a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / LOCK, "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise DataError(f"{out} is being collected by another colman collect; wait for it or stop it") from None
+        yield
+
+
+def _collect(
+    cfg: CollectConfig,
+    sim: SimConfig,
+    plan: dict[str, Any],
+    split: dict[str, Any],
+    scenes: list[str],
+    out: Path,
+    on_event: Emit | None,
+    log: Callable[[str], None],
+    t0: float,
+) -> CollectResult:
     manifest = open_dataset(out, plan, split)
     adopted = adopt_finished(out, manifest)
     if adopted:

@@ -56,7 +56,7 @@ def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int) -> None:
             manifest = ds.read_manifest(out)
             if manifest["plan"] != plan or manifest.get("split") != split:
                 open_dataset(out, plan, split)  # raises, naming what differs
-        elif any(out.iterdir()):
+        elif any(p.name != ".collect.lock" for p in out.iterdir()):
             raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
 
 

@@ -58,6 +58,7 @@ class _Features:
         self.split, self.pre, self.tokens, self.device = split, pre, tokens.to(device), device
         self.store = ImageStore(index)
         self.cached = cfg.cache and split.cached
+        self.plain = not cfg.cache
         self.cache_seconds = 0.0
         if self.cached:
             t0 = time.perf_counter()
@@ -96,7 +97,9 @@ class _Features:
     def text(self) -> torch.Tensor:
         if self.cached:
             return self.split.text_head(self.text_cache, self.tokens)
-        return self.split.model.encode_text(self.tokens)
+        if self.plain:  # --no-cache: exactly open_clip's encode_text (the bench's baseline loop)
+            return self.split.model.encode_text(self.tokens)
+        return self.split.text_full(self.tokens)
 
 
 def _device(choice: str) -> torch.device:

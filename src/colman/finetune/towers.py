@@ -54,13 +54,31 @@ class _Text:
     owner: nn.Module
     custom: bool
 
+    def shorten(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Drop the padding after the last end-of-text token when that changes nothing.
+
+        With a causal mask and the feature taken at the end-of-text token, no position after it can influence the
+        output, so running 77 positions for prompts of ~8 tokens is wasted work (about 8x on the text tower).
+        Other text towers (bidirectional, padding masks, first/last pooling) keep the full context.
+        """
+        o = self.owner
+        pool = o.pool_type if self.custom else o.text_pool_type
+        if o.attn_mask is None or pool != "argmax" or getattr(o, "use_pad_mask", False):
+            return tokens
+        return tokens[:, : int(tokens.argmax(dim=-1).max()) + 1]
+
     def embeds(self, tokens: torch.Tensor) -> tuple[torch.Tensor, Any]:
         o = self.owner
+        n = tokens.shape[1]
         if self.custom:
-            return o._embeds(tokens)
-        cast = o.transformer.get_cast_dtype()
-        x = o.token_embedding(tokens).to(cast) + o.positional_embedding.to(cast)
-        return x, o.attn_mask
+            x, mask = o._embeds(tokens)
+        else:
+            cast = o.transformer.get_cast_dtype()
+            x = o.token_embedding(tokens).to(cast) + o.positional_embedding[:n].to(cast)
+            mask = o.attn_mask
+        if mask is not None and mask.ndim == 2:
+            mask = mask[:n, :n]
+        return x, mask
 
     @property
     def transformer(self) -> nn.Module:
@@ -93,22 +111,23 @@ class TowerSplit:
         self.model = model
         self.freeze = freeze
         self.cut: int | None = None if freeze in (PROJECTION, "none") else int(freeze)
-        if freeze == "none":
-            return
         from open_clip.transformer import TextTransformer, VisionTransformer
 
+        text = getattr(model, "text", None)
+        self.text: _Text | None = None
+        if isinstance(text, TextTransformer) and text.cls_emb is None:
+            self.text = _Text(text, custom=True)
+        elif hasattr(model, "token_embedding") and hasattr(model, "transformer"):
+            self.text = _Text(model, custom=False)
+        if freeze == "none":
+            return
         visual = getattr(model, "visual", None)
         if not isinstance(visual, VisionTransformer) or visual.attn_pool is not None:
             raise ConfigError(
                 f"--freeze {freeze} needs an open_clip ViT image tower; this model has "
                 f"{type(visual).__name__}: pass --freeze none"
             )
-        text = getattr(model, "text", None)
-        if isinstance(text, TextTransformer) and text.cls_emb is None:
-            self.text = _Text(text, custom=True)
-        elif hasattr(model, "token_embedding") and hasattr(model, "transformer"):
-            self.text = _Text(model, custom=False)
-        else:
+        if self.text is None:
             raise ConfigError(f"--freeze {freeze} needs a standard open_clip text transformer; pass --freeze none")
         self.visual = visual
 
@@ -167,7 +186,17 @@ class TowerSplit:
         return pooled @ v.proj if v.proj is not None else pooled
 
     # ---- text tower -----------------------------------------------------------------------------------------------
+    def text_full(self, tokens: torch.Tensor) -> torch.Tensor:
+        """The whole text tower (``encode_text``) on the shortened prompts; used when nothing is frozen."""
+        if self.text is None:
+            return self.model.encode_text(tokens)
+        tokens = self.text.shorten(tokens)
+        x, mask = self.text.embeds(tokens)
+        x = _blocks(self.text.transformer, x, 0, None, mask)
+        return self.text.project(self.text.pool(x, tokens))
+
     def text_trunk(self, tokens: torch.Tensor) -> torch.Tensor:
+        tokens = self.text.shorten(tokens)
         x, mask = self.text.embeds(tokens)
         if self.cut is None:
             x = _blocks(self.text.transformer, x, 0, None, mask)
@@ -177,6 +206,7 @@ class TowerSplit:
     def text_head(self, cache: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         if self.cut is None:
             return self.text.project(cache)
+        tokens = self.text.shorten(tokens)
         with torch.no_grad():  # only the attention mask is needed (the stem is frozen)
             _, mask = self.text.embeds(tokens)
         x = _blocks(self.text.transformer, cache, self.cut, None, mask)
