@@ -80,3 +80,17 @@ def test_bad_config_file_is_one_line(tmp_path):
     r = run_cli("train", "--config", str(p))
     assert r.returncode == 2 and "train.episodes = -5 is below its minimum 1" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("args", [["eval", "--no-such-option"], ["nosuch"], ["train", "--size"]])
+def test_usage_errors_are_one_line_exit_2(args):
+    r = run_cli(*args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "--help" in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_bare_group_shows_help():
+    r = run_cli("emissions")
+    assert r.returncode == 0 and "report" in r.stdout

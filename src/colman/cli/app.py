@@ -7,10 +7,10 @@ function. Errors a user can fix (:class:`~colman.errors.ColmanError`) print as o
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 
-import click
 import typer
 
 import colman
@@ -51,6 +51,32 @@ def _register() -> None:
 _register()
 
 
+def _exception_classes(name: str) -> tuple[type[BaseException], ...]:
+    """``name`` from typer's vendored click (typer >= 0.29) and from click itself, whichever exist."""
+    found: list[type[BaseException]] = []
+    for module in ("typer._click.exceptions", "typer.exceptions", "click.exceptions"):
+        try:
+            cls = getattr(importlib.import_module(module), name, None)
+        except ImportError:
+            continue
+        if isinstance(cls, type) and cls not in found:
+            found.append(cls)
+    return tuple(found)
+
+
+_EXIT = _exception_classes("Exit")
+_ABORT = _exception_classes("Abort")
+_USAGE = _exception_classes("UsageError")
+_CLICK = _exception_classes("ClickException")
+
+
+def _usage_line(e: BaseException) -> str:
+    ctx = getattr(e, "ctx", None)
+    where = ctx.command_path if ctx is not None else "colman"
+    message = e.format_message() if hasattr(e, "format_message") else str(e)
+    return f"error: {message.rstrip('.')}; see '{where} --help'"
+
+
 def _debug_requested(argv: list[str]) -> bool:
     return "--debug" in argv or os.environ.get("COLMAN_DEBUG", "") not in ("", "0")
 
@@ -67,12 +93,18 @@ def main(argv: list[str] | None = None) -> int:
             raise
         typer.echo(f"error: {e}", err=True)
         code = e.exit_code
-    except click.exceptions.Exit as e:
-        code = e.exit_code
-    except click.ClickException as e:
+    except _EXIT as e:
+        code = getattr(e, "exit_code", 0)
+    except _USAGE as e:
+        if "NoArgsIsHelp" in type(e).__name__:
+            code = 0  # a bare group ("colman", "colman emissions"): typer has printed its help
+        else:
+            typer.echo(_usage_line(e), err=True)
+            code = 2
+    except _CLICK as e:
         e.show()
-        code = e.exit_code
-    except (KeyboardInterrupt, click.exceptions.Abort):
+        code = getattr(e, "exit_code", 1)
+    except (KeyboardInterrupt, *_ABORT):
         typer.echo(
             "interrupted: what was written so far is kept (resume with --resume where the command has it)", err=True
         )

@@ -141,7 +141,16 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         yield
         return
 
+    fired = False
+
     def handler(signum: int, frame: Any) -> None:
+        # Only the first signal interrupts: a second one (SLURM signals the job step and the batch script
+        # forwards another) must not break the checkpoint and emissions writes that the first one started.
+        nonlocal fired
+        if fired:
+            print(f"colman: signal {signum} received again; still saving, please wait", file=sys.stderr, flush=True)
+            return
+        fired = True
         raise Interrupted(f"received signal {signum}")
 
     previous = signal.signal(signal.SIGTERM, handler)
