@@ -39,15 +39,15 @@ def states(n: int) -> list[StepState]:
 
 def test_caption_says_step_actions_rewards_visibility_and_outcome():
     s = states(3)
-    assert caption(s[0], 250) == "step 0/250 | start | TV seen a0 no a1 no | not lifted"
+    assert caption(s[0], 250) == "step 0/250 | start | TV seen: a0 no, a1 no | not lifted"
     assert caption(s[2], 250) == (
-        "step 2/250 | a0 MoveAhead  a1 Pass | r -0.01 -0.01 | TV seen a0 no a1 no | not lifted"
+        "step 2/250 | a0 MoveAhead, a1 Pass | r -0.01, -0.01 | TV seen: a0 no, a1 no | not lifted"
     )
     assert caption(s[2], None, done=True).endswith("| failed: not lifted")
     lifted = StepState(3, s[2].views, s[2].poses, None, ("Pickup", "Pickup"), (1.0, 1.0), (True, True), True)
     assert (
         caption(lifted, 250)
-        == "step 3/250 | a0 Pickup  a1 Pickup | r +1.00 +1.00 | TV seen a0 yes a1 yes | LIFTED: success"
+        == "step 3/250 | a0 Pickup, a1 Pickup | r +1.00, +1.00 | TV seen: a0 yes, a1 yes | LIFTED: success"
     )
 
 
@@ -100,3 +100,10 @@ def test_mp4_through_opencv_has_every_frame_plus_the_final_hold(tmp_path):
     finally:
         cap.release()
     assert n == 5 + round(FINAL_HOLD_S * 4) - 1 and size == comp.frame_size
+
+
+def test_caption_wraps_to_two_lines_only_when_the_frame_is_too_narrow():
+    narrow, wide = FrameComposer(small_room(), 64), FrameComposer(small_room(), 320)
+    assert narrow.lines == 2 and wide.lines == 1
+    assert narrow.frame_size[1] == 64 + 2 * narrow.line_h + 6 + (2 * narrow.line_h + 6) % 2
+    assert wide.frame_size[1] == 320 + wide.line_h + 6 + (wide.line_h + 6) % 2

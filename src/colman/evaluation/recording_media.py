@@ -50,16 +50,16 @@ def font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
 
 
 def caption(s: StepState, max_steps: int | None = None, *, done: bool = False) -> str:
-    """The caption line of one frame, e.g. ``step 3/250 | a0 MoveAhead  a1 RotateLeft | r -0.01 -0.03 | ...``."""
+    """The caption line of one frame, e.g. ``step 3/250 | a0 MoveAhead, a1 RotateLeft | r -0.01, -0.03 | ...``."""
     total = f"/{max_steps}" if max_steps else ""
     if s.actions is None:
         acts, rew = "start", ""
     else:
-        acts = "  ".join(f"a{i} {a}" for i, a in enumerate(s.actions))
-        rew = " | r " + " ".join(f"{r:+.2f}" for r in (s.rewards or ()))
-    seen = " ".join(f"a{i} {'yes' if v else 'no'}" for i, v in enumerate(s.tv_visible))
+        acts = ", ".join(f"a{i} {a}" for i, a in enumerate(s.actions))
+        rew = " | r " + ", ".join(f"{r:+.2f}" for r in (s.rewards or ()))
+    seen = ", ".join(f"a{i} {'yes' if v else 'no'}" for i, v in enumerate(s.tv_visible))
     status = "LIFTED: success" if s.lifted else ("failed: not lifted" if done else "not lifted")
-    return f"step {s.step}{total} | {acts}{rew} | TV seen {seen} | {status}"
+    return f"step {s.step}{total} | {acts}{rew} | TV seen: {seen} | {status}"
 
 
 def _scaled(view: np.ndarray, size: int) -> Image.Image:
@@ -90,7 +90,15 @@ class FrameComposer:
         self.transform = MapTransform.fit(room.bounds, self.size, max_width=2 * self.size)
         self.background = draw_room(room, self.transform)
         self.font = font(max(10, self.size // 16))
-        self.caption_h = max(14, self.size // 12) + 6
+        self.line_h = max(14, self.size // 12)
+        # one caption line when the longest possible one fits the frame, else two (split before "TV seen")
+        longest = "step 250/250 | a0 RotateRight, a1 RotateRight | r -0.13, -0.13 | TV seen: a0 yes, a1 yes | " + \
+            "failed: not lifted"  # fmt: skip
+        width = 2 * self.size + self.transform.width + 2 * GAP
+        self.lines = (
+            1 if ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(longest, font=self.font) + 8 <= width else 2
+        )
+        self.caption_h = self.lines * self.line_h + 6
 
     @property
     def frame_size(self) -> tuple[int, int]:
@@ -115,7 +123,10 @@ class FrameComposer:
             _label(m, self.title, None, self.font)
         img.paste(m, (x, 0))
         d = ImageDraw.Draw(img)
-        d.text((4, self.size + 3), caption(s, self.max_steps, done=done), fill=TEXT, font=self.font)
+        text = caption(s, self.max_steps, done=done)
+        if self.lines == 2:
+            text = text.replace(" | TV seen", "\nTV seen", 1)
+        d.multiline_text((4, self.size + 3), text, fill=TEXT, font=self.font, spacing=self.line_h - self.font.size)
         return img
 
     def frames(self, states: Sequence[StepState], *, done: bool = True) -> list[Image.Image]:
