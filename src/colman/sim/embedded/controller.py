@@ -189,9 +189,8 @@ class EmbeddedController:
     # ---- stepping -------------------------------------------------------------------------------------------
     @property
     def last_event(self) -> MultiAgentEvent:
-        if self._last is None:
-            raise ConfigError("EmbeddedController has no event yet; call reset(scene) first")
-        return self._last
+        """The event of the last reset or step (None before the first reset, as in AI2-THOR)."""
+        return self._last  # type: ignore[return-value]
 
     def stop(self) -> None:
         self.cache.clear()

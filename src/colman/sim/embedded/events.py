@@ -159,12 +159,18 @@ class Event:
         return self._metadata
 
     def _objects(self) -> list[dict[str, Any]]:
-        """metadata["objects"]: shared by all events that see the same view from the same pose (read-only)."""
+        """metadata["objects"]; shared (read-only) by the events of one episode that see the same cached view.
+
+        The memo lives on the object table, so it goes when the table does (a new TV, a new scene) and the
+        long-lived view cache never holds lists of dicts (which would also slow Python's garbage collector).
+        """
         s = self._snap
         pose = s.poses[self._agent]
         view = self._get_view()
-        key = ("objects", s.table.full_key, pose.x, pose.z, s.visibility_distance)
-        objects = view.memo.get(key)
+        shared = view is self._base
+        memo = s.table.objects_memo
+        key = (id(view), pose.key(), s.visibility_distance)
+        objects = memo.get(key) if shared else None
         if objects is None:
             dist = s.distances(pose)
             visible = (_object_counts(view, s.table) > 0) & (dist <= s.visibility_distance)
@@ -172,7 +178,9 @@ class Event:
                 {**base, "visible": v, "distance": d}
                 for base, v, d in zip(s.table.meta_base, visible.tolist(), dist.tolist(), strict=True)
             ]
-            view.memo[key] = objects
+            if shared and len(memo) < 4096:
+                memo[key] = objects
+                s.table.memo_keep.append(view)  # keep the view alive while its id is a key
         return objects
 
     def _build_metadata(self) -> dict[str, Any]:

@@ -264,14 +264,15 @@ class Renderer:
         view.rgb = image
 
     # ---- other agents: cached sprites pasted with a depth test --------------------------------------------
-    def sprite(self, key: tuple, o: np.ndarray, yaw: float, horizon: float, make_parts: Callable[[], Parts]
-               ) -> tuple | None:  # fmt: skip
+    def sprite(self, key: tuple, o: np.ndarray, yaw: float, horizon: float, make_parts: Callable[[], Parts],
+               cache: dict | None = None) -> tuple | None:  # fmt: skip
         """Pixels (rows, cols, depth, ids, rgb) a few parts cover on an empty screen; cached under ``key``.
 
         An agent's body looks the same from the same relative pose (its colours have no texture), so the key
         is the relative pose and a sprite is reused wherever the pair of agents stands.
         """
-        hit = self.sprites.get(key, False)
+        cache = self.sprites if cache is None else cache
+        hit = cache.get(key, False)
         if hit is not False:
             return hit  # type: ignore[return-value]
         parts = make_parts()
@@ -294,27 +295,32 @@ class Renderer:
                 ids = parts.ids[k]
                 rgb = self.shade_pixels(rays, o, rows, cols, t[rr, cc], face[rr, cc], ids)
                 out = (rows, cols, t[rr, cc], ids, rgb)
-        if len(self.sprites) > 50_000:
-            self.sprites.clear()
-        self.sprites[key] = out
+        if len(cache) > 50_000:
+            cache.clear()
+        cache[key] = out
         return out
 
-    def paste(self, base: View, sprites: list[tuple]) -> tuple[View, list[tuple]]:
+    def paste(self, base: View, sprites: list[tuple], rgb: bool = False) -> tuple[View, list[tuple]]:
         """``base`` with sprites drawn where they are nearer; returns the view and what to paste into its RGB."""
         depth, ids = base.depth.copy(), base.ids.copy()
         drawn = []
-        for rows, cols, t, sid, rgb in sprites:
+        for rows, cols, t, sid, colours in sprites:
             m = t < depth[rows, cols]
             if not m.any():
                 continue
             rr, cc = rows[m], cols[m]
             depth[rr, cc] = t[m]
             ids[rr, cc] = sid[m]
-            drawn.append((rr, cc, rgb[m]))
+            drawn.append((rr, cc, colours[m]))
         if not drawn:
             return base, []
         counts = np.bincount(ids.ravel(), minlength=len(self.palette.base))
-        return View(ids, depth, None, counts), drawn
+        image = None
+        if rgb and base.rgb is not None:
+            image = base.rgb.copy()
+            for rr, cc, col in drawn:
+                image[rr, cc] = col
+        return View(ids, depth, image, counts), drawn
 
 
 _GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}

@@ -108,6 +108,10 @@ class ObjectTable:
         self.moving_parts = object_parts([registry[k] for k in mv], [OBJ_BASE + k for k in mv])
         self.full_key = f"{self.static_key}+{hash(tuple((k, registry[k].parts) for k in mv))}"
         self.dist_cache: dict[tuple[float, float], np.ndarray] = {}
+        self.layer_cache: dict[tuple, View] = {}  # static + moving objects, per pose (this table only)
+        self.sprite_cache: dict[tuple, tuple | None] = {}  # the moving objects' pixels per pose
+        self.objects_memo: dict[tuple, list] = {}  # metadata["objects"] lists of cached views (events.py)
+        self.memo_keep: list[View] = []
         boxes = np.asarray([o.box for o in self.objects], dtype=float).reshape(-1, 6)
         self.footprints = boxes[:, [0, 2, 3, 5]]
         self.obstacles = np.asarray([o.footprint for o in self.objects if o.obstacle], dtype=float).reshape(-1, 4)
@@ -198,14 +202,25 @@ class Snapshot:
         return view
 
     def layered_view(self, pose: Pose) -> View:
-        """The static view with the moving objects (the TV) drawn in; cached too (free when none is in view)."""
-        key = (self.table.full_key, self.camera, pose.key())
-        view = self.cache.get(key)
+        """The static view with the moving objects (the TV) pasted in.
+
+        Kept per object table (that is, per episode: a new TV makes a new table), so per-episode layers
+        never push the long-lived static views out of the LRU; a pose whose view shows no moving object
+        reuses the static view itself.
+        """
+        key = (self.camera, pose.key())
+        layers = self.table.layer_cache
+        view = layers.get(key)
         if view is None:
-            static = self.static_view(pose)
-            view, _ = self.renderer.composite(static, pose.eye(), pose.rotation, pose.horizon,
-                                              self.table.moving_parts, rgb=True)  # fmt: skip
-            self.cache.put(key, view, 0 if view is static else None)
+            view = static = self.static_view(pose)
+            moving = self.table.moving_parts
+            if len(moving):
+                sp = self.renderer.sprite(key, pose.eye(), pose.rotation, pose.horizon, lambda: moving,
+                                          cache=self.table.sprite_cache)  # fmt: skip
+                if sp is not None:
+                    view, _ = self.renderer.paste(static, [sp], rgb=True)
+            if len(layers) < 4096:
+                layers[key] = view
         return view
 
     def view_for(self, agent: int) -> tuple[View, View, list[tuple]]:

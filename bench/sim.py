@@ -1,0 +1,168 @@
+"""Embedded simulator speed: FurnLift stepping at 84x84 and labelled 224x224 collection frames, per core.
+
+Both are measured against the simple straightforward renderer (``render_naive``: every part slab-tested on
+every pixel, nothing cached) in the same run, so the ratio shows what the caches and the design buy.
+Rates use process CPU time (one process, OMP_NUM_THREADS=1), so other load on the machine inflates them less
+than wall time would; wall-time rates are saved alongside.
+
+    OMP_NUM_THREADS=1 python bench/sim.py            # about a minute
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+
+from _common import Bench  # noqa: E402
+from colman.sim.embedded import EmbeddedController  # noqa: E402
+from colman.sim.embedded.render import Parts, render_naive  # noqa: E402
+from colman.sim.embedded.world import agent_parts  # noqa: E402
+
+ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "Pass")  # the FurnLift action set (Pickup moves nothing)
+SCENE = "FloorPlan201"
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.cpu, self.wall = time.process_time(), time.perf_counter()
+
+    def rates(self, n: int) -> tuple[float, float]:
+        return n / (time.process_time() - self.cpu), n / (time.perf_counter() - self.wall)
+
+
+def furnlift_episode_start(c: EmbeddedController, seed: int) -> None:
+    """What a dynamic FurnLift episode does first: a fresh TV on the floor, agents at random free cells."""
+    c.step(action="DisableAllObjectsOfType", objectType="Television")
+    c.step(action="CreateObjectOnFloor", objectType="Television", seed=seed)
+    rng = random.Random(seed)
+    for agent in range(2):
+        for _ in range(20):
+            i, j = rng.choice(c.reachable_cells())
+            ev = c.step(action="TeleportFull", position={"x": i * 0.25, "y": 0.9, "z": j * 0.25},
+                        rotation=rng.choice((0, 90, 180, 270)), horizon=0, agentId=agent)  # fmt: skip
+            if ev.metadata["lastActionSuccess"]:
+                break
+
+
+def read_all(ev) -> None:  # noqa: ANN001
+    """What the task and the trainer read after a joint step: each agent's frame, masks and metadata."""
+    for e in ev.events:
+        _ = e.frame
+        masks = e.instance_masks
+        for o in e.metadata["objects"]:
+            if o["objectType"] == "Television" and o["objectId"] in masks:
+                masks[o["objectId"]]
+
+
+def furnlift(c: EmbeddedController, joint_steps: int, seed: int, episode: int = 250) -> int:
+    rng = random.Random(seed)
+    done = 0
+    while done < joint_steps:
+        furnlift_episode_start(c, seed + done)
+        for _ in range(min(episode, joint_steps - done)):
+            c.step(action=rng.choice(ACTIONS), agentId=0).metadata["lastActionSuccess"]
+            read_all(c.step(action=rng.choice(ACTIONS), agentId=1))
+            done += 1
+    return 2 * done
+
+
+def furnlift_naive(c: EmbeddedController, joint_steps: int, seed: int) -> int:
+    """The same loop, but every frame drawn from scratch by the naive renderer, visibility from its ids."""
+    rng = random.Random(seed)
+    furnlift_episode_start(c, seed)
+    for _ in range(joint_steps):
+        c.step(action=rng.choice(ACTIONS), agentId=0)
+        c.step(action=rng.choice(ACTIONS), agentId=1)
+        for k, pose in enumerate(c.poses):
+            others = [agent_parts(j, p) for j, p in enumerate(c.poses) if j != k]
+            parts = Parts.concat([c.table.static_parts, c.table.moving_parts, *others])
+            view = render_naive(c.renderer, pose.eye(), pose.rotation, pose.horizon, parts)
+            seen = view.counts[np.minimum(c.table.ids, len(view.counts) - 1)] > 0
+            [{"objectId": o.object_id, "visible": bool(v)} for o, v in zip(c.table.objects, seen, strict=True)]
+            tv = [i for i, o in enumerate(c.table.objects) if o.object_type == "Television"]
+            if tv:
+                _ = view.ids == c.table.ids[tv[0]]
+    return 2 * joint_steps
+
+
+def labelled(e) -> None:  # noqa: ANN001
+    """A collection frame: the RGB frame, every visible object's mask and pixel count, 2D boxes."""
+    _ = e.frame
+    _ = [e.instance_masks[oid] for oid in e.instance_masks]
+    _ = e.instance_counts, e.instance_detections2D
+
+
+def collection(c: EmbeddedController, positions: int, naive: bool = False) -> int:
+    """Agent 0 visits positions and turns 12 x 30 degrees (agent 1 stands still, in the room)."""
+    cells = c.reachable_cells()
+    rng = random.Random(1)
+    frames = 0
+    for _ in range(positions):
+        i, j = rng.choice(cells)
+        if not c.step(action="TeleportFull", position={"x": i * 0.25, "y": 0.9, "z": j * 0.25}, rotation=0,
+                      horizon=0).metadata["lastActionSuccess"]:  # fmt: skip
+            continue
+        for _turn in range(12):
+            ev = c.step(action="RotateRight")
+            if naive:
+                pose = c.poses[0]
+                parts = Parts.concat([c.table.static_parts, c.table.moving_parts, agent_parts(1, c.poses[1])])
+                view = render_naive(c.renderer, pose.eye(), pose.rotation, pose.horizon, parts)
+                for oid in np.flatnonzero(view.counts):
+                    _ = view.ids == oid
+            else:
+                labelled(ev.events[0])
+            frames += 1
+    return frames
+
+
+def main() -> int:
+    bench = Bench("sim")
+    # ---- FurnLift at 84x84 ---------------------------------------------------------------------------------
+    c = EmbeddedController(scene=SCENE, seed=0, width=84, height=84)
+    clock = Clock()
+    n = furnlift(c, 2000, seed=1)
+    cold_cpu, cold_wall = clock.rates(n)
+    furnlift(c, 20000, seed=2)  # warm the caches as a long training run does
+    clock = Clock()
+    n = furnlift(c, 10000, seed=3)
+    warm_cpu, warm_wall = clock.rates(n)
+    base = EmbeddedController(scene=SCENE, seed=0, width=84, height=84)
+    clock = Clock()
+    nb = furnlift_naive(base, 60, seed=3)
+    naive_cpu, naive_wall = clock.rates(nb)
+    bench.compare("furnlift84.agent_steps_per_s", warm_cpu, naive_cpu, "agent-steps/s/core", wall=warm_wall,
+                  baseline_wall=naive_wall, cache_mb=c.cache.bytes / 2**20)  # fmt: skip
+    bench.report("furnlift84.first_2000_joint_steps", cold_cpu, "agent-steps/s/core", wall=cold_wall)
+    t0 = time.process_time()
+    tv = c.scene.television.object_id
+    c.reset(SCENE, seed=0)
+    for _ in range(5):
+        c.step(action="GetPositionsObjectVisibleFrom", objectId=tv)
+    bench.report("furnlift84.visible_from_ms", (time.process_time() - t0) / 5 * 1e3, "ms")
+    # ---- collection at 224x224, 30 degree turns --------------------------------------------------------------
+    c = EmbeddedController(scene=SCENE, seed=0, width=224, height=224, rotateStepDegrees=30.0, cacheMB=0,
+                           visibilityDistance=1.5)  # fmt: skip
+    collection(c, 3)
+    clock = Clock()
+    n = collection(c, 25)
+    col_cpu, col_wall = clock.rates(n)
+    clock = Clock()
+    nb = collection(c, 2, naive=True)
+    coln_cpu, coln_wall = clock.rates(nb)
+    bench.compare("collect224.labelled_frames_per_s", col_cpu, coln_cpu, "frames/s/core", wall=col_wall,
+                  baseline_wall=coln_wall)  # fmt: skip
+    print(f"saved {bench.save()}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
