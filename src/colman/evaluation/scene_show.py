@@ -78,7 +78,8 @@ def view_poses(cells: np.ndarray, n: int, *, tv_view: Pose2D | None = None) -> l
 def _tv_view(backend: Any, tv: dict[str, Any], horizon: float) -> Pose2D | None:
     ev = backend.step(action="GetPositionsObjectVisibleFrom", objectId=tv["objectId"])
     poses = [p for p in ev.metadata.get("actionReturn") or []
-             if abs(float(p.get("horizon", horizon)) - horizon) < 1e-3 and float(p["rotation"]) % 90 < 1e-3]  # fmt: skip
+             if abs(float(p.get("horizon", horizon)) - horizon) < 1e-3
+             and float(p["rotation"]) % 90 < 1e-3]  # fmt: skip
     if not poses:
         return None
     c = tv["position"]

@@ -19,9 +19,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from PIL import Image, ImageDraw
+
+if TYPE_CHECKING:
+    from colman.sim.embedded.scenes import Scene
 
 Rect = tuple[float, float, float, float]  # x0, z0, x1, z1 (metres)
 Pose2D = tuple[float, float, float]  # x, z, rotation (degrees)
@@ -177,7 +181,7 @@ def map_from_metadata(objects: Iterable[Mapping], reachable: Iterable[Mapping] |
                    "metadata")  # fmt: skip
 
 
-def map_from_scene(scene: object, objects: Iterable[Mapping] | None = None,
+def map_from_scene(scene: Scene, objects: Iterable[Mapping] | None = None,
                    reachable: Iterable[Mapping] | np.ndarray | None = None, *, grid: float = 0.25,
                    tv_id: str | None = None) -> RoomMap:  # fmt: skip
     """A map from an embedded :class:`~colman.sim.embedded.scenes.Scene` (its outline, walls and door); objects
@@ -186,10 +190,10 @@ def map_from_scene(scene: object, objects: Iterable[Mapping] | None = None,
         objs = objects_from_metadata(objects)
     else:
         objs = tuple(MapObject(o.object_id, o.object_type, o.footprint, o.parent is None)
-                     for o in scene.objects if o.object_type != "Floor")  # type: ignore[attr-defined]  # fmt: skip
-    doors = tuple((b[0], b[2], b[3], b[5]) for b in scene.structure)  # type: ignore[attr-defined]
-    return RoomMap(scene.name, float(grid), cells_array(reachable), scene.walls,  # type: ignore[attr-defined]
-                   tuple(scene.outline), doors, objs, tv_id or _first_tv(objs), "scene")  # type: ignore[attr-defined]  # fmt: skip
+                     for o in scene.objects if o.object_type != "Floor")  # fmt: skip
+    doors = tuple((b[0], b[2], b[3], b[5]) for b in scene.structure)
+    return RoomMap(scene.name, float(grid), cells_array(reachable), scene.walls, tuple(scene.outline), doors, objs,
+                   tv_id or _first_tv(objs), "scene")  # fmt: skip
 
 
 # ---- where things land ------------------------------------------------------------------------------------------
