@@ -100,7 +100,8 @@ def test_manifest_errors_are_clear(tmp_path):
         ds.read_manifest(tmp_path)
 
 
-def test_image_store_random_access_matches_shards(tmp_path):
+def test_image_store_random_access_matches_shards(tmp_path, monkeypatch):
+    monkeypatch.setattr(ImageStore, "MAX_OPEN", 1)  # every shard switch closes and reopens a memory map
     for encoding in ("raw", "png"):
         root = write_synthetic_dataset(
             tmp_path / encoding, scenes=3, frames_per_scene=6, frames_per_shard=4, image_format=encoding

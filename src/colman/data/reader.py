@@ -7,6 +7,7 @@ memory-mapped for raw shards.
 from __future__ import annotations
 
 import os
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,9 +136,11 @@ class ImageStore:
     random batch never decodes a whole shard.
     """
 
+    MAX_OPEN = 128  # memory maps hold a file descriptor each; 400k frames are ~2,000 shards
+
     def __init__(self, index: FrameIndex) -> None:
         self.index = index
-        self._arrays: dict[int, np.ndarray] = {}
+        self._arrays: OrderedDict[int, np.ndarray] = OrderedDict()
         self._png: dict[int, tuple[Path, list[list[int]]]] = {}
 
     def _shard(self, s: int) -> None:
@@ -145,6 +148,8 @@ class ImageStore:
         meta = read_shard_meta(self.index.root, entry)
         if meta["images"]["encoding"] == "raw":
             self._arrays[s] = load_shard_images(self.index.root, meta)
+            while len(self._arrays) > self.MAX_OPEN:
+                self._arrays.popitem(last=False)
         else:
             self._png[s] = (self.index.root / "shards" / meta["images"]["file"], meta["png_offsets"])
 
@@ -157,6 +162,7 @@ class ImageStore:
             if s not in self._arrays and s not in self._png:
                 self._shard(s)
             if s in self._arrays:
+                self._arrays.move_to_end(s)
                 out[j] = self._arrays[s][i]
             else:
                 out[j] = _decode_png_at(*self._png[s], i)
