@@ -1,0 +1,145 @@
+"""Training throughput: trained agent-steps/s of CNN+SYNC with 1 and 2 hogwild workers on FurnLift (embedded
+simulator), against the CNN+SYNC model's forward+backward ceiling at the same batch shape, measured in the same run.
+
+- ceiling: one worker's model work only: 50 joint steps of forward at [1, 2, 84, 84, 3] uint8, then backward of
+  a loss over the rollout, on one thread; agent-steps/s = 2 * 50 / time. With W workers on W cores the ceiling is
+  W times that (each worker has its own core).
+- trained: ``colman train`` machinery (shared model, shared Adam, env, losses, pushes), pure RL after the warm
+  start (no expert steps: the A3C loss on every rollout), measured between the first and last episode reports so
+  process start-up is excluded.
+- trainer overhead without the simulator: the same worker loop in-process over a null environment (fixed frames).
+Also: an estimate of the hours 100k training episodes take at the 2-worker rate.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import Bench, timeit  # noqa: E402
+from colman.config import (  # noqa: E402
+    A3CConfig,
+    DaggerConfig,
+    EmissionsConfig,
+    ModelConfig,
+    RunConfig,
+    SimConfig,
+    TaskConfig,
+)
+from colman.policies.registry import build_model  # noqa: E402
+from colman.rl.a3c import Trainer  # noqa: E402
+from colman.rl.counters import Counters  # noqa: E402
+from colman.rl.furnlift import FurnLiftPolicy  # noqa: E402
+from colman.rl.shared_optim import SharedAdam, trainable_parameters  # noqa: E402
+from colman.rl.worker import Worker  # noqa: E402
+from colman.tracking.logger import read_metrics  # noqa: E402
+from colman.tracking.run import open_run  # noqa: E402
+
+ROLLOUT = 50
+EPISODES = int(os.environ.get("COLMAN_BENCH_TRAIN_EPISODES", "8"))
+CAP = 200  # agent-steps per episode (100 joint steps: two rollouts each)
+
+
+def ceiling() -> float:
+    torch.set_num_threads(1)
+    model = FurnLiftPolicy(build_model(ModelConfig(encoder="cnn", head="sync")))
+    frames = np.random.default_rng(0).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
+    gen = torch.Generator().manual_seed(0)
+
+    def rollout() -> None:
+        state = model.initial_state()
+        terms = []
+        for _ in range(ROLLOUT):
+            out, state = model.forward(frames, state)
+            acts, j = model.sample(out, gen)
+            terms.append(model.log_prob(out, acts, j).sum() + model.values(out).sum() + model.entropy(out).sum())
+        model.model.zero_grad()
+        torch.stack(terms).sum().backward()
+
+    return 2 * ROLLOUT / timeit(rollout, repeat=3, warmup=1)
+
+
+class NullEnv:
+    """Fixed frames, no simulator: isolates the trainer's own cost."""
+
+    n_agents, n_actions = 2, 5
+
+    def __init__(self) -> None:
+        self.frames = np.random.default_rng(1).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
+        self.t = 0
+
+    def reset(self, seed: int) -> np.ndarray:
+        self.t = 0
+        return self.frames
+
+    def step(self, actions):  # type: ignore[no-untyped-def]
+        self.t += 1
+        done = self.t >= CAP // 2
+        return self.frames, [-0.01, -0.01], done, ({"success": 0.0} if done else {})
+
+    def expert_actions(self) -> None:
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+def null_env_rate() -> float:
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    shared = build_model(ModelConfig())
+    opt = SharedAdam(trainable_parameters(shared))
+    w = Worker(0, NullEnv(), FurnLiftPolicy(build_model(ModelConfig())), shared, opt, Counters(n_slots=1),
+               A3CConfig(), DaggerConfig(warm_episodes=0), run_seed=1, total_episodes=3)  # fmt: skip
+    w.run_episode()
+    t0 = time.perf_counter()
+    w.run_episode()
+    w.run_episode()
+    return 2 * CAP / (time.perf_counter() - t0)
+
+
+def trained_rate(workers: int, root: Path) -> tuple[float, float]:
+    """(agent-steps/s between the first and last episode reports, mean agent-steps per episode)."""
+    cfg = {
+        "run": RunConfig(name=f"w{workers}", runs_dir=str(root), seed=1),
+        "sim": SimConfig(),
+        "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
+        "model": ModelConfig(encoder="cnn", head="sync"),
+        "train": A3CConfig(
+            episodes=EPISODES, workers=workers, serial=False, log_every=1, val_every=0, checkpoint_every=10_000
+        ),  # fmt: skip
+        "dagger": DaggerConfig(warm_episodes=0),
+        "emissions": EmissionsConfig(emissions=False),
+    }
+    with open_run("train", cfg, tensorboard=False) as run:
+        Trainer(cfg, run, progress=False).train()
+    rows = [r for r in read_metrics(root / f"w{workers}") if "train/ep_length" in r]
+    steps = [r["train/ep_length"] for r in rows]
+    t = [r["time"] for r in rows]
+    return sum(steps[1:]) / max(t[-1] - t[0], 1e-9), sum(steps) / len(steps)
+
+
+def main() -> None:
+    b = Bench("train")
+    ceil1 = ceiling()
+    b.report("ceiling_cnn_sync_fwd_bwd_1core", ceil1, "agent-steps/s")
+    b.compare("null_env_1worker", null_env_rate(), ceil1, "agent-steps/s")
+    with tempfile.TemporaryDirectory() as tmp:
+        r1, _ = trained_rate(1, Path(tmp))
+        b.compare("furnlift_cnn_sync_1worker", r1, ceil1, "agent-steps/s")
+        r2, mean_len = trained_rate(2, Path(tmp))
+        b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
+    b.report("hours_100k_episodes_at_500_agent_steps", 100_000 * 500 / r2 / 3600, "h (2 workers, episodes at the cap)")
+    b.report("hours_100k_episodes_at_200_agent_steps", 100_000 * 200 / r2 / 3600, "h (2 workers)")
+    b.save()
+
+
+if __name__ == "__main__":
+    main()
