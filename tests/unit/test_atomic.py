@@ -60,3 +60,12 @@ def test_torch_round_trip_weights_only(tmp_path):
     atomic_torch_save(state, tmp_path / "c.pt")
     back = torch.load(tmp_path / "c.pt", weights_only=True)
     assert torch.equal(back["w"], state["w"]) and back["episodes"] == 7 and back["config"] == {"encoder": "cnn"}
+
+
+def test_permissions_follow_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        atomic_write_bytes(tmp_path / "a.bin", b"x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.bin").stat().st_mode & 0o777 == 0o644
