@@ -23,7 +23,7 @@ def test_expert_lifts_on_every_fixed_episode(tmp_path, split, capsys):
     assert res["summary"]["all"]["success"]["mean"] == 1.0
     rows = [json.loads(x) for x in (tmp_path / split / "episodes.jsonl").read_text().splitlines()]
     excess = [(r["ep_length"] - r["optimal_agent_steps"]) // 2 for r in rows]
-    assert min(excess) == 0  # never shorter than the BFS optimum (it is a lower bound)
-    assert sum(e == 0 for e in excess) >= 0.98 * len(rows)  # exactly optimal unless the other agent was in the way
+    assert min(excess) == 0 and max(excess) <= 2  # the BFS optimum is a lower bound
+    assert sum(e == 0 for e in excess) >= 0.99 * len(rows)  # exactly optimal unless the agents obstruct each other
     print(f"{split}: {sum(e == 0 for e in excess)}/{len(rows)} at the BFS optimum, max excess {max(excess)} joint "
           f"steps, {res['seconds']:.0f} s")  # fmt: skip

@@ -6,6 +6,7 @@ import itertools
 from collections import deque
 
 import numpy as np
+import pytest
 
 from colman.tasks.expert import ExpertPlanner
 from colman.tasks.posegraph import UNREACHABLE, PoseGraph, step_cell, step_rotation
@@ -158,3 +159,28 @@ def test_expert_passes_and_picks_up_at_once_when_conditions_hold():
     assert p.actions_for([g.node((0, 0), 1), g.node((9, 0), 3)], False) == ("Pass", "RotateRight")
     # walking: agent 1 faces its goal cell
     assert p.actions_for([g.node((0, 0), 1), g.node((8, 0), 1)], False) == ("Pass", "MoveAhead")
+
+
+@pytest.mark.parametrize(
+    "walls, goals, starts, local_steps",
+    [
+        # two cluttered rooms where one agent stands in the other's way (found by search against the brute force)
+        ([(0, 1), (1, 2), (1, 3), (2, 4), (4, 4), (5, 3), (6, 4), (7, 1), (8, 0), (8, 3)],
+         [((6, 0), 2), ((8, 2), 2), ((8, 1), 3), ((2, 2), 3), ((2, 3), 3), ((2, 1), 2)],
+         [((7, 0), 0), ((6, 0), 2)], 14),
+        ([(0, 0), (1, 0), (1, 4), (2, 4), (4, 1), (5, 0), (5, 1), (8, 3), (8, 4)],
+         [((3, 4), 1), ((6, 1), 3), ((4, 3), 1), ((0, 4), 2), ((0, 1), 3), ((4, 0), 0)],
+         [((8, 1), 3), ((6, 0), 3)], 17),
+    ],
+)  # fmt: skip
+def test_joint_plan_reaches_the_joint_optimum_when_agents_obstruct_each_other(walls, goals, starts, local_steps,
+                                                                              monkeypatch):  # fmt: skip
+    import colman.tasks.expert as expert_mod
+
+    g = PoseGraph(_room(9, 5, set(walls)), CODE)
+    goal_nodes = {g.node(c, r) for c, r in goals}
+    start_nodes = [g.node(c, r) for c, r in starts]
+    best = _joint_optimum(g, goal_nodes, start_nodes, 8)
+    assert _run(g, goal_nodes, start_nodes, 8) == best
+    monkeypatch.setattr(expert_mod, "joint_plan", lambda *a, **k: None)  # the local rule alone loses a step
+    assert _run(g, goal_nodes, start_nodes, 8) == local_steps == best + 1

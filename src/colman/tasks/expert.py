@@ -14,10 +14,12 @@ Rules (DESIGN.md section 4; Cordial Sync's ``FurnLiftNApartStateEpisode.next_exp
   TV from the other) is dropped and the agents re-plan, as in the anchors' expert.
 
 Agents block each other in the simulator, and the pose graph ignores the other agent (as Cordial Sync's expert
-does). colman adds one thing: among the shortest-path first moves it prefers one that does not walk into the other
+does). colman adds two things: among the shortest-path first moves it prefers one that does not walk into the other
 agent (agent 0 against agent 1's cell, agent 1 against agent 0's cell after agent 0's move, as the simulator runs
-them in that order); when every shortest move is blocked it takes a shortest detour around the other agent's cell,
-or waits (Pass) when there is none.
+them in that order); and when every shortest move of an agent is blocked, it searches the two agents' joint poses
+(:mod:`colman.tasks.joint_plan`) for the fewest joint steps to a valid pair under the blocking rule and follows
+that joint plan. Where that search is too large, it takes a shortest detour around the other agent's cell, or
+waits (Pass) when there is none.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from colman.tasks.joint_plan import joint_plan
 from colman.tasks.posegraph import UNREACHABLE, Cell, PoseGraph, step_cell
 from colman.tasks.rules import PASS, PICKUP
 
@@ -46,6 +49,8 @@ class ExpertPlanner:
         self._from: dict[int, np.ndarray] = {}  # node -> steps to each goal
         self._to: dict[tuple[int, Cell | None], np.ndarray] = {}  # (target, blocked cell) -> steps to target
         self._pairs: dict[tuple[int, int], tuple[int, int] | None] = {}  # (node0, node1) -> best pair
+        self._plan: dict[tuple[int, int], tuple[str, str]] | None = None  # joint plan while agents obstruct
+        self._safe: dict[tuple[int, int], tuple[int, int]] = {}  # joint state -> pair it reaches unobstructed
 
     # ---- distances --------------------------------------------------------------------------------
     def to_goals(self, node: int) -> np.ndarray:
@@ -100,11 +105,16 @@ class ExpertPlanner:
             return False
         self.valid[i, j] = False
         self._pairs.clear()
+        self._safe.clear()
         return True
 
     # ---- actions ----------------------------------------------------------------------------------
     def _first_move(self, node: int, target: int, occupied: Cell | None) -> str:
         """First action of a shortest path from node to target that does not walk into ``occupied``."""
+        return self._first_move_clear(node, target, occupied)[0]
+
+    def _first_move_clear(self, node: int, target: int, occupied: Cell | None) -> tuple[str, bool]:
+        """(action, True when it is a shortest-path move; False: a detour around ``occupied`` or a wait)."""
         here = self.graph.cell_of(node)
         rot = node % 4
         for blocked in (None, occupied) if occupied is not None else (None,):
@@ -117,19 +127,14 @@ class ExpertPlanner:
                     continue
                 if occupied is not None and step_cell(here, rot, a) == occupied:
                     continue
-                return a
-        return PASS
+                return a, blocked is None
+        return PASS, False
 
-    def actions_for(self, nodes: Sequence[int], conditions_hold: bool) -> tuple[str, str]:
-        """The expert's joint action in the state where the agents stand on ``nodes``."""
-        if conditions_hold:
-            return PICKUP, PICKUP
-        self.drop_pair(nodes)  # standing on a valid pair without the conditions: that pair fails here
-        pair = self.best_pair(nodes)
-        if pair is None:
-            return PASS, PASS
+    def _local(self, nodes: Sequence[int], pair: tuple[int, int]) -> tuple[tuple[str, str], bool]:
+        """Each agent's next move towards its goal pose; False when one of them is in the other's way."""
         cells = [self.graph.cell_of(n) for n in nodes]
         out: list[str] = []
+        clear = True
         for i in (0, 1):
             if nodes[i] == pair[i]:
                 out.append(PASS)
@@ -139,5 +144,52 @@ class ExpertPlanner:
             else:  # agent 0 has moved already when agent 1's action runs
                 moved = step_cell(cells[0], nodes[0] % 4, out[0])
                 occupied = moved if moved is not None and self.graph.has_cell(moved) and moved != cells[1] else cells[0]
-            out.append(self._first_move(nodes[i], pair[i], occupied))
-        return out[0], out[1]
+            a, ok = self._first_move_clear(nodes[i], pair[i], occupied)
+            out.append(a)
+            clear = clear and ok
+        return (out[0], out[1]), clear
+
+    def _next(self, state: tuple[int, int], acts: tuple[str, str]) -> tuple[int, int]:
+        """The joint state after ``acts`` under the simulator's blocking rule (agent 0 moves first)."""
+        n0 = self.graph.successor(state[0], acts[0]) if acts[0] != PASS else state[0]
+        n0 = state[0] if n0 is None or n0 // 4 == state[1] // 4 else n0
+        n1 = self.graph.successor(state[1], acts[1]) if acts[1] != PASS else state[1]
+        n1 = state[1] if n1 is None or n1 // 4 == n0 // 4 else n1
+        return n0, n1
+
+    def _conflict_ahead(self, state: tuple[int, int], pair: tuple[int, int]) -> bool:
+        """Walk both agents' paths forward: True if one will stand in the other's way before they arrive."""
+        path = []
+        for _ in range(self.graph.n + 1):
+            if self._safe.get(state) == pair or state == pair:
+                break
+            acts, clear = self._local(state, pair)
+            if not clear:
+                return True
+            path.append(state)
+            state = self._next(state, acts)
+        self._safe.update((s, pair) for s in path)
+        return False
+
+    def actions_for(self, nodes: Sequence[int], conditions_hold: bool) -> tuple[str, str]:
+        """The expert's joint action in the state where the agents stand on ``nodes``."""
+        if conditions_hold:
+            return PICKUP, PICKUP
+        if self.drop_pair(nodes):  # standing on a valid pair without the conditions: that pair fails here
+            self._plan = None
+        state = (int(nodes[0]), int(nodes[1]))
+        if self._plan is not None:
+            if state in self._plan:
+                return self._plan[state]
+            self._plan = None  # the agents left the joint plan (another policy acted): plan afresh
+        # On a path already walked forward without obstruction the pair stays optimal: no new search needed.
+        pair = self._safe.get(state) or self.best_pair(nodes)
+        if pair is None:
+            return PASS, PASS
+        acts, clear = self._local(nodes, pair)
+        if not clear or self._conflict_ahead(state, pair):
+            # one agent is (or will be) in the other's way: search the joint poses for the true shortest way
+            self._plan = joint_plan(self.graph, self.goals, self.valid, nodes)
+            if self._plan is not None and state in self._plan:
+                return self._plan[state]
+        return acts
