@@ -41,6 +41,11 @@ def register(app: typer.Typer) -> None:
         extra=EXTRA,
     )
     def train(configs: Configs, resume: str | None = None, no_progress: bool = False) -> None:
+        if configs["train"].distributed:  # type: ignore[attr-defined]  # one rank of torchrun / srun
+            from colman.rl.distributed import run_distributed
+
+            run_distributed(dict(configs), resume=resume, progress=not no_progress)
+            return
         from colman.rl.session import run_training
 
         run_training(dict(configs), resume=resume, progress=not no_progress)
