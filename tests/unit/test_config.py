@@ -22,18 +22,24 @@ def test_every_field_is_documented():
     import dataclasses
 
     from colman import config as cfgmod
+    from colman.config.core import ConfigBase
 
-    for cls in (
-        cfgmod.SimConfig,
-        cfgmod.TaskConfig,
-        cfgmod.ModelConfig,
-        cfgmod.A3CConfig,
-        cfgmod.DaggerConfig,
-        cfgmod.RunConfig,
-        cfgmod.EmissionsConfig,
-    ):
+    classes = [getattr(cfgmod, n) for n in cfgmod.__all__ if n.endswith("Config") and n != "ConfigBase"]
+    assert len(classes) >= 11
+    sections = [c.section for c in classes]
+    assert len(set(sections)) == len(sections), "two configs share a section name"
+    for cls in classes:
+        assert issubclass(cls, ConfigBase)
         for f in dataclasses.fields(cls):
             assert f.metadata.get("help"), f"{cls.__name__}.{f.name} has no help text"
+
+
+def test_make_env_is_a_one_liner():
+    import colman
+
+    env = colman.make_env(scenes="FloorPlan221", size=32, seed=0)
+    obs, infos = env.reset(seed=0)
+    assert set(obs) == set(env.agents) and obs[env.agents[0]]["rgb"].shape == (32, 32, 3)
 
 
 def test_file_then_overrides(tmp_path):

@@ -63,6 +63,8 @@ def checkpoint_or_compare(configs: dict[str, Any], runs: list[str] | None, compa
             paths = plot_figures([resolve_run(r, runs_dir) for r in runs], plot)
             console.print("figures: " + ", ".join(str(p) for p in paths))
         return None
+    if not getattr(configs.get("eval"), "checkpoint", None):
+        return configs  # expert / random: do not pay for importing torch and the models
     from colman.rl.policy_agent import prepare_checkpoint_eval
 
     return prepare_checkpoint_eval(dict(configs))
