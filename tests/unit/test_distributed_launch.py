@@ -8,7 +8,7 @@ import torch
 
 from colman.errors import ConfigError
 from colman.rl.distributed import choose_backend, detect_launch, first_host, scene_shard, slurm_port
-from colman.rl.distributed_trainer import GradientSync, RankCounters
+from colman.rl.distributed_sync import GradientSync, RankCounters
 
 
 @pytest.mark.parametrize(

@@ -24,14 +24,12 @@ from __future__ import annotations
 
 import os
 import queue as queue_mod
-import signal
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Any
 
 import torch
@@ -51,124 +49,13 @@ from colman.rl.checkpoint import (
 )
 from colman.rl.counters import Counters
 from colman.rl.distributed import Group, scene_shard
+from colman.rl.distributed_sync import GradientReady, GradientSync, RankCounters, RoundTotals, stop_flag
 from colman.rl.evaluate import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
 from colman.rl.shared_optim import SharedAdam, trainable_parameters
 from colman.rl.worker import EpisodeLog, Worker
 from colman.tracking.run import Interrupted, Run
-
-
-class RankCounters:
-    """The counters a :class:`Worker` reports to, for one rank: episodes ``base + rank + world * j``, j = 0, 1, ..."""
-
-    def __init__(self, rank: int, world: int, *, base: int = 0, completed: int = 0) -> None:
-        self.rank, self.world, self.base = rank, world, base
-        self.next = completed  # on resume the rank continues after the episodes it completed
-        self.completed = completed
-
-    def claim(self, total: int, slot: int = 0) -> int | None:
-        e = self.base + self.rank + self.world * self.next
-        if e >= total:
-            return None
-        self.next += 1
-        return e
-
-    def complete(self, agent_steps: int, slot: int = 0) -> int:
-        self.completed += 1
-        return self.completed
-
-    def add_update(self) -> int:
-        return 0  # updates are counted per round, by the trainer
-
-
-class _GradientReady:
-    """Stands in for the optimiser inside ``Worker.rollout``: ``step()`` only records that a gradient is ready."""
-
-    def __init__(self) -> None:
-        self.ready = False
-
-    def step(self, closure: Any = None) -> None:
-        self.ready = True
-
-
-@dataclass
-class RoundTotals:
-    rollouts: int
-    working: bool
-    stop: bool
-    episodes: list[int]
-    agent_steps: list[int]
-    seconds: float
-
-
-class GradientSync:
-    """The round's flat buffer: gradient sums, a has-gradient count per parameter and the control numbers."""
-
-    def __init__(self, params: list[nn.Parameter], world: int, device: torch.device) -> None:
-        self.params, self.world, self.device = params, world, device
-        self.numels = [p.numel() for p in params]
-        self.n = sum(self.numels)
-        self.ctl = self.n + len(params)  # [rollouts, working, stop, episodes x world, agent-steps x world]
-        self.buf = torch.zeros(self.ctl + 3 + 2 * world)
-
-    def reset(self) -> None:
-        self.buf.zero_()
-
-    def add_gradients(self) -> None:
-        """Add the gradient now on the parameters (one rollout's; a worker pushed it there) to the sums."""
-        off = 0
-        for i, (p, k) in enumerate(zip(self.params, self.numels, strict=True)):
-            if p.grad is not None:
-                self.buf[off : off + k].add_(p.grad.reshape(-1))
-                self.buf[self.n + i] += 1.0
-            off += k
-        self.buf[self.ctl] += 1.0
-
-    def reduce(self, *, rank: int, working: bool, stop: bool, episodes: int, agent_steps: int) -> RoundTotals:
-        """The one collective of a round (episode and step counts per round are small: exact in float32)."""
-        c, w = self.ctl, self.world
-        self.buf[c + 1], self.buf[c + 2] = float(working), float(stop)
-        self.buf[c + 3 + rank], self.buf[c + 3 + w + rank] = float(episodes), float(agent_steps)
-        t0 = time.perf_counter()
-        if self.device.type == "cpu":
-            dist.all_reduce(self.buf)
-        else:  # NCCL: the buffer visits the GPU for the collective only
-            on_device = self.buf.to(self.device)
-            dist.all_reduce(on_device)
-            self.buf.copy_(on_device.cpu())
-        tail = self.buf[c:].round().long().tolist()
-        return RoundTotals(
-            rollouts=tail[0], working=tail[1] > 0, stop=tail[2] > 0, episodes=tail[3 : 3 + w],
-            agent_steps=tail[3 + w : 3 + 2 * w], seconds=time.perf_counter() - t0,
-        )  # fmt: skip
-
-    def apply_mean(self, rollouts: int) -> None:
-        """Set each parameter's gradient to the mean over the round's rollouts (None where no rollout had one)."""
-        self.buf[: self.n].div_(rollouts)
-        off = 0
-        for i, (p, k) in enumerate(zip(self.params, self.numels, strict=True)):
-            p.grad = self.buf[off : off + k].view_as(p) if self.buf[self.n + i] > 0 else None
-            off += k
-
-
-@contextmanager
-def _stop_flag() -> Iterator[dict[str, bool]]:
-    """SIGINT/SIGTERM set a flag instead of raising: the ranks stop together at the end of a round."""
-    flag = {"stop": False}
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        flag["stop"] = True
-
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield flag
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 class DistributedTrainer:
@@ -195,7 +82,7 @@ class DistributedTrainer:
         self.n_envs = 1 if self.cfg.serial else max(int(self.cfg.workers), 1)
         self._start()  # rank 0's weights, optimiser state and counters on every rank
         self.sync = GradientSync(self.params, self.world, group.device)
-        self.ready = _GradientReady()
+        self.ready = GradientReady()
         self.workers: list[Worker] = []
         self.updates_since, self.sync_s, self.rollout_s = 0, 0.0, 0.0
         self.checkpoint_path = None
@@ -432,7 +319,7 @@ class DistributedTrainer:
 
     # ---- entry ---------------------------------------------------------------------------------------------------
     def train(self) -> TrainResult:
-        t0 = time.perf_counter()
+        t0, steps0 = time.perf_counter(), self.agent_steps
         stopped = False
         if self.rank == 0:
             assert self.run is not None
@@ -441,7 +328,7 @@ class DistributedTrainer:
         self._make_workers()
         idle: set[int] = set()
         try:
-            with _stop_flag() as flag, self.progress if self.rank == 0 else _nothing():
+            with stop_flag() as flag, self.progress if self.rank == 0 else _nothing():
                 while self.done < self.cfg.episodes:
                     totals = self._round(flag["stop"], idle)
                     if totals.stop:
@@ -471,7 +358,13 @@ class DistributedTrainer:
                         self.val_proc.terminate()
                 if self.val_inline is not None:
                     self.val_inline["env"].close()
-        ckpt = self.checkpoint() if self.rank == 0 else None
+        ckpt = None
+        if self.rank == 0:
+            seconds = time.perf_counter() - t0
+            steps = self.agent_steps - steps0
+            assert self.run is not None
+            self.run.log(self.done, {"perf/run_seconds": seconds, "perf/run_agent_steps_per_s": steps / seconds})
+            ckpt = self.checkpoint()
         self.group.barrier()  # nobody leaves before rank 0's checkpoint is on disk
         if stopped:
             if self.rank == 0:
