@@ -119,3 +119,18 @@ def test_list_fields_and_replace():
     with pytest.raises(ConfigError, match="below its minimum"):
         Demo(gpus=[2, -1])
     assert d.replace(gpus=[3]).gpus == [3] and d.gpus == [1]
+
+
+def test_paper_experiment_configs_load_and_name_their_experiment():
+    from pathlib import Path
+
+    from colman.cli.train import SECTIONS
+    from colman.tracking.emissions_report import experiment_name
+
+    folder = Path(__file__).resolve().parents[2] / "configs" / "paper"
+    files = sorted(folder.glob("*.toml"))
+    assert [f.stem for f in files] == sorted(["CNN-S", "CNN-D", "CLIP-S-WOT", "CLIP-D-WOT", "CLIP-D-WT"])
+    for f in files:
+        cfgs = build_configs(SECTIONS, load_config_file(f))
+        as_dicts = {k: v.to_dict() for k, v in cfgs.items()}
+        assert experiment_name(as_dicts) == f.stem
