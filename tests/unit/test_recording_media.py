@@ -65,10 +65,13 @@ def test_gif_has_one_frame_per_step_and_the_composer_size(tmp_path):
         assert im.info["duration"] == 250
         im.seek(6)
         assert im.info["duration"] == int(FINAL_HOLD_S * 1000)
-        # agent 0's view panel is on the left, scaled 84 -> 96: its colour survives the palette (within rounding)
+        # agent 0's view panel is on the left, scaled 84 -> 96: its colour survives the shared palette (near greys
+        # may share an entry) and the transparent unchanged pixels compose back to the frame
         rgb = im.convert("RGB")
-        assert all(abs(c - (40 + 6)) <= 3 for c in rgb.getpixel((60, 60)))
-        assert all(abs(c - (80 + 6)) <= 3 for c in rgb.getpixel((96 + 4 + 60, 60)))
+        assert all(abs(c - (40 + 6)) <= 6 for c in rgb.getpixel((60, 60)))
+        assert all(abs(c - (80 + 6)) <= 6 for c in rgb.getpixel((96 + 4 + 60, 60)))
+        err = np.abs(np.asarray(rgb, dtype=int) - np.asarray(frames[6], dtype=int))
+        assert err.mean() < 4 and np.percentile(err, 99) <= 16
     assert not list(tmp_path.glob(".*.tmp"))  # written atomically, nothing left over
 
 
@@ -102,8 +105,10 @@ def test_mp4_through_opencv_has_every_frame_plus_the_final_hold(tmp_path):
     assert n == 5 + round(FINAL_HOLD_S * 4) - 1 and size == comp.frame_size
 
 
-def test_caption_wraps_to_two_lines_only_when_the_frame_is_too_narrow():
+def test_caption_wraps_only_when_the_frame_is_too_narrow():
     narrow, wide = FrameComposer(small_room(), 64), FrameComposer(small_room(), 320)
-    assert narrow.lines == 2 and wide.lines == 1
-    assert narrow.frame_size[1] == 64 + 2 * narrow.line_h + 6 + (2 * narrow.line_h + 6) % 2
+    assert narrow.lines >= 2 and wide.lines == 1
+    assert narrow.frame_size[1] == 64 + narrow.lines * narrow.line_h + 6 + (narrow.lines * narrow.line_h + 6) % 2
     assert wide.frame_size[1] == 320 + wide.line_h + 6 + (wide.line_h + 6) % 2
+    lines = narrow.wrap(caption(states(3)[2], 250))
+    assert " | ".join(lines) == caption(states(3)[2], 250) and 1 < len(lines) <= narrow.lines
