@@ -94,3 +94,26 @@ def test_usage_errors_are_one_line_exit_2(args):
 def test_bare_group_shows_help():
     r = run_cli("emissions")
     assert r.returncode == 0 and "report" in r.stdout
+
+
+def test_sigterm_during_a_job_exits_130_with_one_line(tmp_path):
+    """typer turns KeyboardInterrupt into a return code outside standalone mode; main() must still say so."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "colman.cli.app", "eval", "--agent", "random", "--split", "val", "--scenes",
+         "FloorPlan221", "--episodes", "200", "--runs-dir", str(tmp_path / "runs"), "--name", "long",
+         "--no-emissions"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "COLMAN_CACHE_DIR": str(tmp_path / "cache")},
+    )  # fmt: skip
+    deadline = time.time() + 120
+    while not (tmp_path / "runs" / "long" / "config.json").exists():
+        assert proc.poll() is None and time.time() < deadline, "the job ended before it started its run"
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("interrupted:") and "Traceback" not in err

@@ -70,6 +70,9 @@ _USAGE = _exception_classes("UsageError")
 _CLICK = _exception_classes("ClickException")
 
 
+_INTERRUPTED = "interrupted: what was written so far is kept (resume with --resume where the command has it)"
+
+
 def _usage_line(e: BaseException) -> str:
     ctx = getattr(e, "ctx", None)
     where = ctx.command_path if ctx is not None else "colman"
@@ -86,8 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_requested(args)
     try:
-        app(args=args, prog_name="colman", standalone_mode=False)
-        code = 0
+        rv = app(args=args, prog_name="colman", standalone_mode=False)
+        # Outside standalone mode typer returns the exit code of a typer.Exit, and turns Ctrl-C / SIGTERM
+        # (KeyboardInterrupt) into Exit(130) before we could catch it.
+        code = rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
+        if code == 130:
+            typer.echo(_INTERRUPTED, err=True)
     except ColmanError as e:
         if debug:
             raise
@@ -105,9 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         e.show()
         code = getattr(e, "exit_code", 1)
     except (KeyboardInterrupt, *_ABORT):
-        typer.echo(
-            "interrupted: what was written so far is kept (resume with --resume where the command has it)", err=True
-        )
+        typer.echo(_INTERRUPTED, err=True)
         code = 130
     except Exception as e:  # an internal error: still one line unless --debug
         if debug:
