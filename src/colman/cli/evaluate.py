@@ -7,9 +7,8 @@ from pathlib import Path
 import typer
 
 from colman.cli.options import Configs, config_command
-from colman.config import EmissionsConfig, RunConfig, SimConfig, TaskConfig
+from colman.config import EmissionsConfig, RecordConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
-from colman.evaluation.recording import RecordConfig  # --record N, --record-failures (recordings issue)
 from colman.rl.eval_cli import EVAL_EXTRA  # --compare RUN..., --plot DIR (training issue)
 
 SECTIONS = (RunConfig, SimConfig, TaskConfig, EvalConfig, RecordConfig, EmissionsConfig)

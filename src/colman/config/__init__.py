@@ -6,6 +6,7 @@ from colman.config.eval import EvalConfig
 from colman.config.finetune import FinetuneConfig
 from colman.config.hpc import HpcConfig
 from colman.config.model import ModelConfig
+from colman.config.record import RecordConfig
 from colman.config.run import EmissionsConfig, RunConfig
 from colman.config.sim import SimConfig
 from colman.config.task import TaskConfig
@@ -21,6 +22,7 @@ __all__ = [
     "FinetuneConfig",
     "HpcConfig",
     "ModelConfig",
+    "RecordConfig",
     "RunConfig",
     "SimConfig",
     "TaskConfig",

@@ -17,57 +17,17 @@ with their episode's metrics. With ``--workers`` > 1 each worker process records
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from colman.config.core import ConfigBase, option
+from colman.config.record import RecordConfig
 from colman.evaluation.recording_media import FrameComposer, StepState, resolve_format, write_animation
 from colman.evaluation.topdown import RoomMap, map_from_metadata, map_from_scene
 from colman.tracking.atomic import atomic_write_json
 
-DEFAULT_FAILURES = 10
 ROTATIONS = (0.0, 90.0, 180.0, 270.0)
-
-
-@dataclass(frozen=True)
-class RecordConfig(ConfigBase):
-    """What ``colman eval`` records (``[record]`` in a config file)."""
-
-    section = "record"
-
-    episodes: int = option(
-        0,
-        "Save the first N episodes as animations (both views, top-down map, captions) in <run>/recordings; "
-        "with --record-failures, the first N failed episodes.",
-        min=0,
-        max=100_000,
-        cli="record",
-    )
-    failures: bool = option(
-        False, "Record failed episodes only (the first --record N of them, 10 if --record is not given).",
-        cli="record_failures",
-    )  # fmt: skip
-    format: str = option(
-        "gif",
-        "Recording format: GIF (Pillow), or MP4 when an encoder is importable (imageio-ffmpeg, else OpenCV); "
-        "without one, GIF with a note.",
-        choices=("gif", "mp4"),
-        cli="record_format",
-    )
-    size: int = option(168, "Height in pixels of each panel of a recording (views are scaled to it).",
-                       min=64, max=1024, cli="record_size")  # fmt: skip
-    fps: float = option(4.0, "Joint steps per second of a recording.", min=0.5, max=60.0, cli="record_fps")
-
-    @property
-    def enabled(self) -> bool:
-        return self.episodes > 0 or self.failures
-
-    @property
-    def limit(self) -> int:
-        return self.episodes if self.episodes > 0 else DEFAULT_FAILURES
 
 
 def episode_key(scene: str, scene_type: str, index: int) -> str:
