@@ -46,12 +46,25 @@ def _env() -> dict[str, str]:
 
 def test_two_ranks_train_log_once_and_resume_as_a_group(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    args = ["--episodes", "12", "--serial", "--log-every", "2", "--val-every", "6", "--val-episodes", "2",
-            "--checkpoint-every", "6"]  # fmt: skip
+    # validation in its own process on rank 0 here; inline (--serial) after the resume
+    args = [
+        "--episodes",
+        "12",
+        "--log-every",
+        "2",
+        "--val-every",
+        "6",
+        "--val-episodes",
+        "2",
+        "--checkpoint-every",
+        "6",
+    ]
     r = subprocess.run(_torchrun(runs, "--name", "d", *args), env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     err = _flat(r.stderr)
-    assert err.count("trainingrun") == 1 and _flat("on 2 rank(s) (torchrun, gloo") in err, r.stderr  # rank 0 speaks, alone
+    assert err.count("trainingrun") == 1 and _flat("on 2 rank(s) (torchrun, gloo") in err, (
+        r.stderr
+    )  # rank 0 speaks, alone
     assert sorted(p.name for p in runs.iterdir()) == ["d"]
     rows = list(read_metrics(runs / "d"))
     assert [x["step"] for x in rows if "train/success" in x] == [2, 4, 6, 8, 10, 12], rows  # one row per step
@@ -61,14 +74,16 @@ def test_two_ranks_train_log_once_and_resume_as_a_group(tmp_path: Path) -> None:
     assert ck["counters"]["episodes"] == 12 and ck["distributed"]["rank_episodes"] == [6, 6]
     assert sorted(p.name for p in (runs / "d" / "checkpoints").iterdir()) == ["ep0000006.pt", "ep0000012.pt",
                                                                                "last.pt"]  # fmt: skip
-    r = subprocess.run(_torchrun(runs, "--resume", "d", "--episodes", "16"), env=_env(), capture_output=True,
-                       text=True, timeout=300)  # fmt: skip
+    r = subprocess.run(_torchrun(runs, "--resume", "d", "--episodes", "16", "--serial", "--val-every", "2"),
+                       env=_env(), capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     assert _flat(f"resuming {runs / 'd'} at episode 12 on 2 rank(s)") in _flat(r.stderr), r.stderr
     ck2 = load_checkpoint(runs / "d")
     assert ck2["counters"]["episodes"] == 16 and ck2["distributed"]["rank_episodes"] == [8, 8]
     assert ck2["counters"]["updates"] > ck["counters"]["updates"]
-    assert [x["step"] for x in read_metrics(runs / "d") if "train/success" in x][-2:] == [14, 16]
+    rows = list(read_metrics(runs / "d"))
+    assert [x["step"] for x in rows if "train/success" in x][-2:] == [14, 16]
+    assert [x["step"] for x in rows if "val/success" in x] == [6, 12, 14, 16], rows
 
 
 def _one_line(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
