@@ -46,8 +46,8 @@ def test_torchrun_environment_wins():
 
 
 def test_slurm_environment_derives_address_and_port():
-    env = {"SLURM_PROCID": "3", "SLURM_NTASKS": "4", "SLURM_LOCALID": "1", "SLURM_JOB_NODELIST": "n[12-13]",
-           "SLURM_JOB_ID": "20005"}  # fmt: skip
+    env = {"SLURM_PROCID": "3", "SLURM_NTASKS": "4", "SLURM_STEP_NUM_TASKS": "4", "SLURM_LOCALID": "1",
+           "SLURM_JOB_NODELIST": "n[12-13]", "SLURM_JOB_ID": "20005"}  # fmt: skip
     launch = detect_launch(env)
     assert (launch.rank, launch.world_size, launch.local_rank, launch.source) == (3, 4, 1, "slurm")
     assert (launch.master_addr, launch.master_port) == ("n12", 20005)
@@ -70,6 +70,8 @@ def test_no_launcher_is_a_group_of_one():
         ({"RANK": "0", "WORLD_SIZE": "2"}, "MASTER_ADDR and MASTER_PORT"),
         ({"RANK": "x", "WORLD_SIZE": "2", "MASTER_ADDR": "h", "MASTER_PORT": "1"}, "RANK='x' is not an integer"),
         ({"SLURM_PROCID": "0", "SLURM_NTASKS": "1", "MASTER_PORT": "70000"}, "not a TCP port"),
+        # the batch script of a 2-task job (no SLURM_STEP_* variables): not started by srun
+        ({"SLURM_PROCID": "0", "SLURM_NTASKS": "2", "SLURM_JOB_NODELIST": "n1"}, "not under srun"),
     ],
 )
 def test_bad_launcher_environments_are_one_line_config_errors(env, words):

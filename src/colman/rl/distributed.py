@@ -106,7 +106,13 @@ def detect_launch(environ: Mapping[str, str] | None = None) -> Launch:
         )  # fmt: skip
     elif "SLURM_PROCID" in env and ("SLURM_STEP_NUM_TASKS" in env or "SLURM_NTASKS" in env):
         # inside an srun step SLURM_STEP_NUM_TASKS is the step's size; SLURM_NTASKS is the job's (the same with
-        # a plain `srun colman train --distributed`)
+        # a plain `srun colman train --distributed`). The batch script itself has no SLURM_STEP_* variables: there
+        # a job of several tasks is one process, which would wait for the others until the timeout.
+        if "SLURM_STEP_NUM_TASKS" not in env and _int(env, "SLURM_NTASKS") > 1:
+            raise ConfigError(
+                f"this job has {env['SLURM_NTASKS']} tasks but colman runs in the batch script, not under srun; "
+                "start it with `srun colman train --distributed ...` (or use jobs/train-multinode.sbatch)"
+            )
         world = _int(env, "SLURM_STEP_NUM_TASKS" if "SLURM_STEP_NUM_TASKS" in env else "SLURM_NTASKS")
         nodes = env.get("SLURM_STEP_NODELIST") or env.get("SLURM_JOB_NODELIST") or env.get("SLURM_NODELIST")
         addr = env.get("MASTER_ADDR") or first_host(nodes or "localhost")
