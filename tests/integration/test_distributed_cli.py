@@ -104,7 +104,6 @@ def test_bad_launches_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, m
     assert code == 2 and len(err) == 1 and "rank 3 of a group of 2" in err[0] and not runs.exists()
 
 
-@pytest.mark.slow
 def test_sigterm_stops_every_rank_at_one_update_and_rank_0_checkpoints(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     proc = subprocess.Popen(_torchrun(runs, "--name", "s", "--episodes", "100000", "--checkpoint-every", "40",
