@@ -342,7 +342,10 @@ class DistributedTrainer:
             if self.rank == 0:  # the model holds the last update the whole group applied: keep it
                 try:
                     self.checkpoint()
-                    self.progress.note(f"training failed at episode {self.done}; checkpoint written (--resume)")
+                    self.progress.note(
+                        f"training failed at episode {self.done} (on this rank or another: see every rank's log); "
+                        f"checkpoint written, continue with --resume {self.run.name}"  # type: ignore[union-attr]
+                    )
                 except Exception:  # pragma: no cover - do not hide the first error
                     pass
             raise
