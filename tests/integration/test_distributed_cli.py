@@ -120,3 +120,16 @@ def test_sigterm_stops_every_rank_at_one_update_and_rank_0_checkpoints(tmp_path:
     assert ck["counters"]["episodes"] > 40 and sum(ck["distributed"]["rank_episodes"]) == ck["counters"]["episodes"]
     assert any(r.get("perf/checkpoint") and r["step"] == ck["counters"]["episodes"] for r in read_metrics(runs / "s"))
     assert _flat(f"stopped by a signal at episode {ck['counters']['episodes']}") in _flat(err), err
+
+
+def test_furnlift_group_of_one_trains_and_eval_reads_its_checkpoint(tmp_path: Path) -> None:
+    """No launcher: a group of one, in this process, on FurnLift (the scene-shard path), then colman eval."""
+    runs = str(tmp_path / "runs")
+    tiny = ["--scenes", "FloorPlan201,FloorPlan202", "--max-agent-steps", "24", "--no-emissions", "--no-progress"]
+    assert main(["train", "--distributed", "--name", "f", "--episodes", "2", "--val-every", "0", "--runs-dir", runs,
+                 *tiny]) == 0  # fmt: skip
+    ck = load_checkpoint(tmp_path / "runs" / "f")
+    assert ck["counters"]["episodes"] == 2 and ck["distributed"]["world_size"] == 1
+    code = main(["eval", "--checkpoint", str(tmp_path / "runs" / "f" / "checkpoints" / "last.pt"), "--split", "val",
+                 "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs, "--name", "ev", "--no-emissions"])  # fmt: skip
+    assert code == 0
