@@ -8,6 +8,11 @@ simulator), against the CNN+SYNC model's forward+backward ceiling at the same ba
   start (no expert steps: the A3C loss on every rollout), measured between the first and last episode reports so
   process start-up is excluded.
 - trainer overhead without the simulator: the same worker loop in-process over a null environment (fixed frames).
+- the 2-core ceiling two ways: twice the 1-core figure (what the issue's goal, >= 0.65 of it, is stated against),
+  and two processes running the ceiling loop at the same time (what two cores of this machine give the model
+  while the other engineers' jobs and the memory system are shared: the attainable ceiling).
+Ceilings are the mean over several rollouts (like the trained figures, which are means over a run), not the best
+one: on a shared machine the best of a few is an optimistic outlier. The load average is reported before and after.
 Also: an estimate of the hours 100k training episodes take at the 2-worker rate.
 """
 
@@ -18,12 +23,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+import torch.multiprocessing as mp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import Bench, timeit  # noqa: E402
+from _common import Bench  # noqa: E402
 from colman.config import (  # noqa: E402
     A3CConfig,
     DaggerConfig,
@@ -43,11 +50,12 @@ from colman.tracking.logger import read_metrics  # noqa: E402
 from colman.tracking.run import open_run  # noqa: E402
 
 ROLLOUT = 50
-EPISODES = int(os.environ.get("COLMAN_BENCH_TRAIN_EPISODES", "8"))
+EPISODES = int(os.environ.get("COLMAN_BENCH_TRAIN_EPISODES", "12"))
+CEILING_ROLLOUTS = 4
 CAP = 200  # agent-steps per episode (100 joint steps: two rollouts each)
 
 
-def ceiling() -> float:
+def _ceiling_rollout() -> Any:
     torch.set_num_threads(1)
     model = FurnLiftPolicy(build_model(ModelConfig(encoder="cnn", head="sync")))
     frames = np.random.default_rng(0).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
@@ -63,7 +71,49 @@ def ceiling() -> float:
         model.model.zero_grad()
         torch.stack(terms).sum().backward()
 
-    return 2 * ROLLOUT / timeit(rollout, repeat=3, warmup=1)
+    return rollout
+
+
+def ceiling(rollouts: int = CEILING_ROLLOUTS) -> tuple[float, float]:
+    """(mean, best) agent-steps/s of the model's forward+backward on one thread."""
+    rollout = _ceiling_rollout()
+    rollout()
+    times = []
+    for _ in range(rollouts):
+        t0 = time.perf_counter()
+        rollout()
+        times.append(time.perf_counter() - t0)
+    return 2 * ROLLOUT * len(times) / sum(times), 2 * ROLLOUT / min(times)
+
+
+def _ceiling_child(barrier: Any, q: Any, rollouts: int) -> None:
+    rollout = _ceiling_rollout()
+    rollout()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for _ in range(rollouts):
+        rollout()
+    q.put(2 * ROLLOUT * rollouts / (time.perf_counter() - t0))
+
+
+def ceiling_concurrent(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
+    """Summed agent-steps/s of ``n`` processes running the ceiling loop at the same time (one thread each)."""
+    ctx = mp.get_context("spawn")
+    barrier, q = ctx.Barrier(n), ctx.Queue()
+    procs = [ctx.Process(target=_ceiling_child, args=(barrier, q, rollouts)) for _ in range(n)]
+    for p in procs:
+        p.start()
+    rates = [q.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
+def loadavg() -> float:
+    try:
+        return float(Path("/proc/loadavg").read_text().split()[0])
+    except OSError:
+        return float("nan")
 
 
 class NullEnv:
@@ -128,14 +178,20 @@ def trained_rate(workers: int, root: Path) -> tuple[float, float]:
 
 def main() -> None:
     b = Bench("train")
-    ceil1 = ceiling()
-    b.report("ceiling_cnn_sync_fwd_bwd_1core", ceil1, "agent-steps/s")
+    b.report("loadavg_1min_start", loadavg(), "runnable processes (2 cores)")
+    ceil1, best1 = ceiling()
+    b.report("ceiling_cnn_sync_fwd_bwd_1core", ceil1, "agent-steps/s (mean of rollouts)")
+    b.report("ceiling_cnn_sync_fwd_bwd_1core_best", best1, "agent-steps/s (best rollout)")
     b.compare("null_env_1worker", null_env_rate(), ceil1, "agent-steps/s")
     with tempfile.TemporaryDirectory() as tmp:
         r1, _ = trained_rate(1, Path(tmp))
         b.compare("furnlift_cnn_sync_1worker", r1, ceil1, "agent-steps/s")
-        r2, mean_len = trained_rate(2, Path(tmp))
+        conc2 = ceiling_concurrent(2)
+        b.report("ceiling_cnn_sync_fwd_bwd_2procs_concurrent", conc2, "agent-steps/s")
+        r2, _ = trained_rate(2, Path(tmp))
         b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
+        b.compare("furnlift_cnn_sync_2workers_vs_concurrent", r2, conc2, "agent-steps/s")
+    b.report("loadavg_1min_end", loadavg(), "runnable processes (2 cores)")
     b.report("hours_100k_episodes_at_500_agent_steps", 100_000 * 500 / r2 / 3600, "h (2 workers, episodes at the cap)")
     b.report("hours_100k_episodes_at_200_agent_steps", 100_000 * 200 / r2 / 3600, "h (2 workers)")
     b.save()

@@ -107,7 +107,9 @@ def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
         assert p.suffix == ".pt", p
         load_checkpoint(p)
     at_kill = load_checkpoint(last)["counters"]["episodes"]
-    assert at_kill >= 20 and at_kill % 10 == 0
+    # the counters at the moment of writing: in a hogwild pool another worker may have finished an episode since
+    # the one that made the count a multiple of 10 was reported
+    assert at_kill >= 20
     time.sleep(3)  # the orphaned workers notice their parent is gone and exit
     cmd = [a for a in _toy_cmd(runs) if a not in ("--name", "k")] + ["--resume", "k", "--episodes", str(at_kill + 30)]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)

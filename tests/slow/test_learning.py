@@ -2,8 +2,10 @@
 
 - toy lifting task, hogwild pool of 2 workers with validation: validation success goes from ~0 to a clear
   success rate and the imitation loss falls;
-- FurnLift on one static scene with a short episode cap (serial): the imitation loss falls (the CPU simulator is
-  too slow here for the policy alone to reach a clear success rate in minutes).
+- FurnLift, easy configuration of the real task (one static scene, starts within 3 joint steps of a valid goal pair,
+  ``--max-start-steps 3``, 20 joint steps per episode), CNN+SYNC, hogwild pool of 2 workers, ~3 minutes: the policy
+  evaluated alone (no expert) on 40 fixed episodes of the same configuration goes from ~0 untrained to a clear
+  success rate, and the imitation loss falls. Margins from measured runs in docs/train.md.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ from __future__ import annotations
 import pytest
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
-from colman.rl.a3c import train
+from colman.rl.a3c import Trainer, train
+from colman.rl.adapters import copy_weights
+from colman.rl.evaluate import mean_metrics, run_episodes
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import open_run
 
@@ -44,19 +48,40 @@ def test_toy_agents_learn_to_lift(tmp_path):
     assert sum(imit[-3:]) / 3 < 0.5 * sum(imit[:3]) / 3, imit
 
 
-def test_furnlift_imitation_loss_falls(tmp_path):
+def _success(trainer: Trainer, env, keys) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """The trainer's current shared model, alone on the fixed episodes (sampled actions, seeded per episode)."""
+    policy = trainer.problem.policy(trainer.problem.build_model())
+    copy_weights(policy.model, trainer.model, trainable_only=False)
+    return mean_metrics(run_episodes(env, policy, keys, seed=7))
+
+
+def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch):
+    monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))  # the fixed episodes are generated here
+    scene = "FloorPlan201"
     cfg = {
         "run": RunConfig(name="fl", runs_dir=str(tmp_path), seed=1),
         "sim": SimConfig(),
-        "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_agent_steps=60),
-        "model": ModelConfig(),
-        "train": A3CConfig(episodes=100, serial=True, checkpoint_every=1000, log_every=20, val_every=0, lr=1e-3),
-        # the expert leads most steps throughout (p ~ 0.9): the states stay those of expert-like trajectories, so
-        # the imitation loss measures learning, not a drift to the policy's own (harder) states
-        "dagger": DaggerConfig(warm_episodes=1_000_000),
+        "task": TaskConfig(scenes=scene, scene_type="static", max_start_steps=3, max_agent_steps=40),
+        "model": ModelConfig(encoder="cnn", head="sync"),
+        "train": A3CConfig(
+            episodes=800, workers=2, checkpoint_every=10_000, log_every=50, val_every=0, val_scenes=scene, lr=1e-3
+        ),  # fmt: skip
+        # expert-led for the first half (probability 0.9 decaying to 0 at episode 400), then the policy alone
+        "dagger": DaggerConfig(warm_episodes=400),
         "emissions": EmissionsConfig(emissions=False),
     }
-    with open_run("train", cfg) as run:
-        train(cfg, run, progress=False)
+    with open_run("train", cfg, tensorboard=False) as run:
+        trainer = Trainer(cfg, run, progress=False)
+        env = trainer.problem.make_env("val", 0, size=84)  # val = fixed episodes of the same easy configuration
+        keys = trainer.problem.eval_keys(env, "val", 40)
+        assert all(k.extra["optimal_joint_steps"] <= 3 for k in keys)
+        before = _success(trainer, env, keys)
+        result = trainer.train()
+        after = _success(trainer, env, keys)
+        env.close()
+    assert result.episodes == 800
     _, imit = _curves(tmp_path / "fl")
-    assert len(imit) == 5 and sum(imit[-3:]) / 3 < 0.85 * imit[0], imit  # measured: 2.12 -> 1.58-1.75
+    report = f"success {before['success']:.3f} -> {after['success']:.3f}; imitation {[round(x, 2) for x in imit]}"
+    assert before["success"] <= 0.15, report  # untrained: ~0 (measured 0.05-0.075)
+    assert after["success"] >= 0.45 and after["success"] >= before["success"] + 0.35, report  # measured 0.675-0.825
+    assert len(imit) == 16 and sum(imit[-4:]) / 4 < 0.8 * sum(imit[:2]) / 2, report  # measured 2.9-3.0 -> 1.4-1.9

@@ -52,6 +52,13 @@ class TaskConfig(ConfigBase):
         min=-10.0,
         max=10.0,
     )
+    max_start_steps: int = option(
+        0,
+        "Easy episodes (curricula, learning tests): start both agents at most this many joint steps (shortest "
+        "pose-graph paths) from a valid goal pose pair. 0 = off: starts drawn uniformly, as the paper does.",
+        min=0,
+        max=1000,
+    )
     pickup_height: float = option(
         1.0, "Metres the TV is raised on success (the anchors' PICK_UP_HEIGHT).", min=0.0, max=5.0, cli_hidden=True
     )

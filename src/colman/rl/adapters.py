@@ -84,6 +84,28 @@ class PolicyAdapter(Protocol):
         ...
 
 
+def rollout_terms(
+    policy: PolicyAdapter,
+    outs: Sequence[Any],
+    actions: Sequence[Sequence[int]],
+    components: Sequence[int | None],
+    joint: bool,
+) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+    """A rollout's log-probabilities, entropies, values ``[T, K]`` and (``joint``) joint log-probs ``[T, n, n]``.
+
+    An adapter with a ``rollout_terms`` method computes them over the T steps at once (FurnLift's models: one set
+    of small tensor ops and their backward, instead of one per step); others go step by step.
+    """
+    batched = getattr(policy, "rollout_terms", None)
+    if batched is not None:
+        return batched(outs, actions, components, joint)
+    lp = torch.stack([policy.log_prob(o, a, c) for o, a, c in zip(outs, actions, components, strict=True)])
+    ent = torch.stack([policy.entropy(o) for o in outs])
+    val = torch.stack([policy.values(o) for o in outs])
+    jl = torch.stack([policy.joint_log_probs(o) for o in outs]) if joint else None
+    return lp, ent, val, jl
+
+
 def detach(state: Any) -> Any:
     """Detach every tensor in a (nested tuple / list / dict) recurrent state."""
     if torch.is_tensor(state):

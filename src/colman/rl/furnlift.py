@@ -147,3 +147,33 @@ class FurnLiftPolicy:
         from colman.policies.distributions import joint_log_probs
 
         return joint_log_probs(out)[0]
+
+    def rollout_terms(
+        self, outs: Sequence[Any], actions: Sequence[Sequence[int]], components: Sequence[int | None], joint: bool
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """log_prob, entropy, values ``[T, K]`` and joint log-probs ``[T, n, n]`` of T batch-1 steps at once.
+
+        The same numbers as the per-step methods, from the T outputs concatenated along the batch.
+        """
+        from colman.policies.distributions import PolicyOutput, entropy, joint_entropy, joint_log_probs, log_prob
+
+        def cat(name: str) -> Tensor | None:
+            first = getattr(outs[0], name)
+            return None if first is None else torch.cat([getattr(o, name) for o in outs])
+
+        out = PolicyOutput(
+            outs[0].kind,
+            torch.cat([o.values for o in outs]),
+            (),
+            log_alpha=cat("log_alpha"),
+            log_pi=cat("log_pi"),
+            log_joint=cat("log_joint"),
+            shared_critic=outs[0].shared_critic,
+        )
+        comp = None if components[0] is None else torch.tensor(list(components))
+        lp = log_prob(out, torch.tensor([list(a) for a in actions]), comp)
+        if self.central:
+            lp, ent, val = lp[:, :1], joint_entropy(out)[:, None], out.values[:, :1]
+        else:
+            ent, val = entropy(out), out.values
+        return lp, ent, val, (joint_log_probs(out) if joint else None)

@@ -4,6 +4,12 @@ Every worker process holds the same optimiser object (inherited through ``torch.
 moment estimates and step counts are shared tensors, so a step taken by any worker updates the one state. As in
 the anchors, steps are not locked against each other (hogwild): two workers may interleave their updates.
 Defaults follow the anchors: betas (0.9, 0.999), eps 1e-3, amsgrad.
+
+Speed (bench/train.py): the step uses torch's fused Adam kernel (one pass over each tensor instead of ~8, about
+4x faster on the CNN+SYNC model's 4.35 M weights; it updates the shared tensors in place like the per-tensor path),
+and the gradient's inf-norm clip reads the gradients once and scales them only when the norm is over the limit
+(``torch.nn.utils.clip_grad_norm_`` always rescales, ~10x slower here). With FurnLift's short episodes a rollout
+can be a few joint steps, so these per-update costs matter.
 """
 
 from __future__ import annotations
@@ -26,8 +32,21 @@ class SharedAdam(torch.optim.Adam):
         weight_decay: float = 0.0,
         amsgrad: bool = True,
     ) -> None:
-        # foreach=False: the per-tensor path updates each state tensor in place, which is what sharing needs
-        super().__init__(params, lr=lr, betas=betas, eps=eps, weight_decay=weight_decay, amsgrad=amsgrad, foreach=False)
+        # fused (or, where the kernel is missing, the per-tensor path): both update each state tensor in place,
+        # which is what sharing needs
+        params = list(params)
+        fused = _fused_ok(params)
+        super().__init__(
+            params,
+            lr=lr,
+            betas=betas,
+            eps=eps,
+            weight_decay=weight_decay,
+            amsgrad=amsgrad,
+            foreach=False,
+            fused=fused or None,
+        )
+        self._fused = fused
         for group in self.param_groups:
             for p in group["params"]:
                 state = self.state[p]
@@ -48,6 +67,8 @@ class SharedAdam(torch.optim.Adam):
 
     def load_state_dict(self, state_dict: dict) -> None:  # type: ignore[override]
         super().load_state_dict(state_dict)
+        for group in self.param_groups:  # a checkpoint of an older colman stored foreach/fused flags: keep ours
+            group["foreach"], group["fused"] = False, self._fused or None
         self.share_memory()
 
     def steps_taken(self) -> int:
@@ -55,6 +76,29 @@ class SharedAdam(torch.optim.Adam):
         for state in self.state.values():
             return int(state["step"].item())
         return 0
+
+
+def _fused_ok(params: list[nn.Parameter]) -> bool:
+    """Whether torch's fused Adam kernel takes these parameters (floating point, on CPU or CUDA)."""
+    return all(p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params)
+
+
+def clip_grad_inf_norm_(params: Iterable[nn.Parameter], max_norm: float) -> float:
+    """Clip the gradients' infinity norm to ``max_norm`` in place; returns the norm before clipping.
+
+    The same result as ``torch.nn.utils.clip_grad_norm_(params, max_norm, norm_type=inf)`` (scale
+    ``max_norm / (norm + 1e-6)`` when that is below 1), reading the gradients once and writing them only when
+    they are clipped.
+    """
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return 0.0
+    norm = torch.stack([g.detach().abs().max() for g in grads]).max()
+    coef = max_norm / (float(norm) + 1e-6)
+    if coef < 1.0:
+        for g in grads:
+            g.detach().mul_(coef)
+    return float(norm)
 
 
 def trainable_parameters(model: nn.Module) -> list[nn.Parameter]:

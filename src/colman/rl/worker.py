@@ -20,11 +20,11 @@ import torch
 from torch import nn
 
 from colman.config import A3CConfig, DaggerConfig
-from colman.rl.adapters import PolicyAdapter, TrainEnv, copy_weights
+from colman.rl.adapters import PolicyAdapter, TrainEnv, copy_weights, rollout_terms
 from colman.rl.counters import Counters
 from colman.rl.dagger import combine, expert_probability, imitation_active, take_expert
 from colman.rl.losses import a3c_loss, imitation_loss
-from colman.rl.shared_optim import push_gradients
+from colman.rl.shared_optim import clip_grad_inf_norm_, push_gradients
 
 
 def episode_seed(run_seed: int, episode: int) -> int:
@@ -121,21 +121,21 @@ class Worker:
         p_expert = expert_probability(self.episode, self.dagger)
         use_imitation = imitation_active(self.episode, self.dagger)
 
-        log_probs, entropies, values, rewards, joint, experts, has_expert = [], [], [], [], [], [], []
+        outs, taken, components, rewards, experts, has_expert = [], [], [], [], [], []
         took_expert, done, info = False, False, {}
+        need_expert = p_expert > 0.0 or use_imitation  # the expert plans only when its action is used
         frames = self._frames
         for _ in range(self.cfg.rollout):
             out, state = self.local.forward(frames, state)
             actions, component = self.local.sample(out, self.gen)
-            expert = self.env.expert_actions()
+            expert = self.env.expert_actions() if need_expert else None
             if expert is not None and take_expert(p_expert, self.rng):
                 actions, took_expert = list(expert), True
                 self._expert_steps += 1
-            log_probs.append(self.local.log_prob(out, actions, component))
-            entropies.append(self.local.entropy(out))
-            values.append(self.local.values(out))
+            outs.append(out)
+            taken.append(list(actions))
+            components.append(component)
             if use_imitation:
-                joint.append(self.local.joint_log_probs(out))
                 experts.append(list(expert) if expert is not None else [0] * self.env.n_agents)
                 has_expert.append(expert is not None)
             frames, reward, done, info = self.env.step(actions)
@@ -144,6 +144,8 @@ class Worker:
             if done:
                 break
         self._frames, self._state = frames, state
+        # the per-step quantities of the losses, over the whole rollout at once (one set of small ops, not T)
+        log_probs, entropies, values, joint = rollout_terms(self.local, outs, taken, components, use_imitation)
 
         # ---- losses ----
         a3c_total, a3c_parts = None, None
@@ -155,9 +157,9 @@ class Worker:
                     nxt, _ = self.local.forward(frames, state)
                     bootstrap = self.local.values(nxt)
             parts = a3c_loss(
-                torch.stack(log_probs),
-                torch.stack(entropies),
-                torch.stack(values),
+                log_probs,
+                entropies,
+                values,
                 torch.stack(rewards),
                 bootstrap,
                 gamma=self.cfg.gamma,
@@ -168,10 +170,8 @@ class Worker:
             a3c_total = parts.total
             a3c_parts = {"policy": parts.policy, "value": parts.value, "entropy": parts.entropy}
         imitation = None
-        if joint and any(has_expert):
-            imitation = imitation_loss(
-                torch.stack(joint), torch.as_tensor(experts, dtype=torch.long), torch.as_tensor(has_expert)
-            )
+        if joint is not None and any(has_expert):
+            imitation = imitation_loss(joint, torch.as_tensor(experts, dtype=torch.long), torch.as_tensor(has_expert))
         loss = combine(a3c_total, a3c_parts, imitation, took_expert, self.dagger)
 
         # ---- update ----
@@ -180,7 +180,7 @@ class Worker:
             loss.total.backward()
             params = [p for p in self.local.model.parameters() if p.requires_grad]
             if self.cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip, norm_type=float("inf"))
+                clip_grad_inf_norm_(params, self.cfg.grad_clip)
             push_gradients(self.local.model, self.shared)
             self.optimizer.step()
             self.counters.add_update()

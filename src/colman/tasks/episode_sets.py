@@ -6,8 +6,9 @@ larger one) and never on the run's seed: every model is scored on the same episo
 
 The cache (``--episodes-dir``; default ``$COLMAN_CACHE_DIR/episodes``, else ``~/.cache/colman/episodes``) holds one
 file per backend, scene and scene type, named by a digest of what the episodes depend on (grid, visibility
-distance, camera horizon, FOV, minimum pickup distance, action set, seed). Each file also records a fingerprint of
-the scene as the backend builds it; if the scene changed since (a new simulator version), the file is regenerated.
+distance, camera horizon, FOV, minimum pickup distance, action set, seed, and ``max_start_steps`` when set).
+Each file also records a fingerprint of the scene as the backend builds it; if the scene changed since (a new
+simulator version), the file is regenerated.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def default_cache_dir() -> Path:
 
 def episode_key(sim: SimConfig, task: TaskConfig, episode_seed: int = 0) -> dict[str, Any]:
     """What a fixed episode depends on (besides the scene): files with another key are not reused."""
-    return {
+    key = {
         "version": VERSION,
         "backend": sim.backend,
         "scene_type": task.scene_type,
@@ -48,6 +49,9 @@ def episode_key(sim: SimConfig, task: TaskConfig, episode_seed: int = 0) -> dict
         "action_set": task.action_set,
         "episode_seed": episode_seed,
     }
+    if task.max_start_steps:  # easy episodes only; left out at 0 so the paper-sampling cache files keep their names
+        key["max_start_steps"] = task.max_start_steps
+    return key
 
 
 def episode_seed(scene: str, scene_type: str, index: int, base: int = 0) -> tuple[int, ...]:

@@ -10,7 +10,9 @@ AI2-THOR alike. Episode set-up (DESIGN.md section 4; the anchors' sampler read a
    are teleported there;
 3. ``GetPositionsObjectVisibleFrom`` the TV -> goal poses (on reachable cells, at the 4 rotations, at the camera
    horizon); the episode is kept when some goal pair >= ``min_pickup_distance`` apart is reachable by both agents,
-   otherwise new starts are drawn (``sample_tries`` times), then a new TV spot / scene.
+   otherwise new starts are drawn (``sample_tries`` times), then a new TV spot / scene. With
+   ``max_start_steps`` K > 0 (easy episodes, :mod:`colman.tasks.start_sampling`) the starts are drawn within K
+   joint steps of a random valid goal pair instead.
 
 A joint step runs the pickup rule of :mod:`colman.tasks.rules` on the state before the step; when it does not
 lift the TV, agent 0's action runs, then agent 1's (Pickups and Passes never reach the simulator).
@@ -33,6 +35,7 @@ from colman.tasks.expert import ExpertPlanner
 from colman.tasks.posegraph import ROTATIONS, Cell, PoseGraph, rotation_index
 from colman.tasks.rules import PASS, PICKUP, EpisodeCounters, RewardRules, StepOutcome, action_names, judge_step
 from colman.tasks.rules import pickup_conditions as _conditions
+from colman.tasks.start_sampling import near_goal_nodes
 
 TV = "Television"
 _TV_TRIES = 20
@@ -57,6 +60,8 @@ class FurnLiftTask:
         self.done = True
         self.counters = EpisodeCounters(2)
         self.last_outcome: StepOutcome | None = None
+        # static scene -> (key, pose graph, goal poses computed by the backend or None): see _build
+        self._memo: dict[str, tuple[Any, PoseGraph, list[list[float]] | None]] = {}
 
     # ---- reading the backend ----------------------------------------------------------------------
     def _event(self, i: int) -> Any:
@@ -142,11 +147,18 @@ class FurnLiftTask:
                 return True
         return False
 
-    def _build(self, points: list[dict[str, float]], goal_poses: Sequence[Sequence[float]] | None = None) -> None:
+    def _build(
+        self,
+        points: list[dict[str, float]],
+        goal_poses: Sequence[Sequence[float]] | None = None,
+        memo_scene: str | None = None,
+    ) -> None:
         """Grid, pose graph, goal poses and expert for the current TV placement.
 
         goal_poses: [[x, z, rotation], ...] stored with a fixed episode; None asks the backend
         (``GetPositionsObjectVisibleFrom``, by far the costliest call of an episode's set-up).
+        memo_scene: a static scene just reset (its own TV, agents not moved yet): the pose graph and goal poses
+        are the same every time, so they are kept per scene (keyed by the TV and the reachable cells) and reused.
         """
         p0 = points[0]
         self._origin = (
@@ -154,7 +166,15 @@ class FurnLiftTask:
             p0["z"] - round(p0["z"] / self.grid) * self.grid,
         )
         cells = {self.cell(p["x"], p["z"]) for p in points}
-        self.graph = PoseGraph(cells, self.actions)
+        key = (memo_scene, self.tv_id, frozenset(cells)) if memo_scene is not None else None
+        memo = self._memo.get(memo_scene) if memo_scene is not None else None
+        if memo is not None and memo[0] == key:
+            self.graph = memo[1]
+            goal_poses = memo[2] if goal_poses is None else goal_poses
+        else:
+            self.graph = PoseGraph(cells, self.actions)
+            memo = None
+        asked = goal_poses is None
         if goal_poses is None:
             ev = self._call("GetPositionsObjectVisibleFrom", objectId=self.tv_id)
             goal_poses = []
@@ -165,6 +185,9 @@ class FurnLiftTask:
                     continue
                 goal_poses.append([round(float(pose["x"]), 4), round(float(pose["z"]), 4), float(pose["rotation"])])
         self.goal_poses = [list(g) for g in goal_poses]
+        if memo_scene is not None and (memo is None or (asked and memo[2] is None)):
+            # only goal poses the backend computed are reused (a stored episode's may come from another version)
+            self._memo[memo_scene] = (key, self.graph, [list(g) for g in self.goal_poses] if asked else None)
         goals = []
         for x, z, rot in self.goal_poses:
             c = self.cell(x, z)
@@ -201,7 +224,7 @@ class FurnLiftTask:
             self.tv_id = tv_id
         else:
             self.tv_id = self._scene_tv(spec.scene)
-        self._build(self._reachable(), spec.extra.get("goals"))
+        self._build(self._reachable(), spec.extra.get("goals"), spec.scene if spec.scene_type == "static" else None)
         if not self._teleport(spec.agents):
             raise DataError(
                 f"episode {spec.index} of {spec.scene}: a start pose is not reachable any more; "
@@ -238,18 +261,28 @@ class FurnLiftTask:
             points = self._reachable()
             if len(points) < 2:
                 continue
-            self._build(points)  # before the agents move, as when the episode is replayed
+            # before the agents move, as when the episode is replayed
+            self._build(points, memo_scene=scene if self.task.scene_type == "static" else None)
+            near = self.task.max_start_steps
+            by_cell = {self.cell(p["x"], p["z"]): k for k, p in enumerate(points)} if near else {}
             for _ in range(self.task.sample_tries):
-                i, j = rng.choice(len(points), size=2, replace=False)
+                if near:  # easy episodes: starts within `near` joint steps of a valid goal pair
+                    nodes = near_goal_nodes(self.graph, self.expert.goals, self.expert.valid, near, rng)
+                    if nodes is None:
+                        continue
+                    picks = [(by_cell[self.graph.cell_of(n)], ROTATIONS[n % 4]) for n in nodes]
+                else:
+                    i, j = rng.choice(len(points), size=2, replace=False)
+                    picks = [(int(k), ROTATIONS[int(rng.integers(4))]) for k in (i, j)]
                 poses = [
                     {
                         "x": float(points[k]["x"]),
                         "y": float(points[k]["y"]),
                         "z": float(points[k]["z"]),
-                        "rotation": float(ROTATIONS[int(rng.integers(4))]),
+                        "rotation": float(rot),
                         "horizon": float(self.sim.horizon),
                     }
-                    for k in (i, j)
+                    for k, rot in picks
                 ]
                 if not self._teleport(poses):
                     continue
@@ -262,7 +295,7 @@ class FurnLiftTask:
                     seed=tuple(seed),
                 )
                 self._begin(spec)
-                if self.optimal_joint_steps is not None:
+                if self.optimal_joint_steps is not None and (not near or self.optimal_joint_steps <= near):
                     extra = {
                         "initial_manhattan_steps": self.initial_steps(),
                         "optimal_joint_steps": self.optimal_joint_steps,

@@ -1,0 +1,90 @@
+"""The trainer's fast paths give the same numbers as the plain ones: batched rollout terms, the inf-norm clip,
+the fused shared Adam (and a checkpoint of an older optimiser still loads into it)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from colman.config import ModelConfig
+from colman.policies.registry import build_model
+from colman.rl.adapters import rollout_terms
+from colman.rl.furnlift import FurnLiftPolicy
+from colman.rl.shared_optim import SharedAdam, clip_grad_inf_norm_
+
+
+class _PerStep:
+    """The same adapter with its batched method hidden: the worker's step-by-step fallback."""
+
+    def __init__(self, policy: FurnLiftPolicy) -> None:
+        self.p = policy
+
+    def __getattr__(self, name):  # type: ignore[no-untyped-def]
+        if name == "rollout_terms":
+            raise AttributeError(name)
+        return getattr(self.p, name)
+
+
+@pytest.mark.parametrize("head", ["sync", "central"])
+def test_batched_rollout_terms_equal_the_per_step_ones(head):
+    torch.manual_seed(0)
+    pol = FurnLiftPolicy(build_model(ModelConfig(head=head)))
+    gen = torch.Generator().manual_seed(1)
+    state, outs, acts, comps = pol.initial_state(), [], [], []
+    for t in range(3):
+        frames = np.random.default_rng(t).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
+        out, state = pol.forward(frames, state)
+        a, j = pol.sample(out, gen)
+        outs.append(out), acts.append(a), comps.append(j)
+    fast = rollout_terms(pol, outs, acts, comps, True)
+    slow = rollout_terms(_PerStep(pol), outs, acts, comps, True)  # type: ignore[arg-type]
+    k = 1 if head == "central" else 2
+    assert [tuple(x.shape) for x in fast] == [(3, k), (3, k), (3, k), (3, 5, 5)]
+    for x, y in zip(fast, slow, strict=True):
+        assert torch.equal(x, y)
+    # and the gradients through them agree
+    params = [p for p in pol.model.parameters() if p.requires_grad]
+    g1 = torch.autograd.grad(sum(x.sum() for x in fast), params, retain_graph=True, allow_unused=True)
+    g2 = torch.autograd.grad(sum(x.sum() for x in slow), params, allow_unused=True)
+    assert all((a is None and b is None) or torch.allclose(a, b, atol=1e-6) for a, b in zip(g1, g2, strict=True))
+
+
+@pytest.mark.parametrize("scale", [0.1, 10.0])
+def test_inf_norm_clip_matches_torch(scale):
+    torch.manual_seed(0)
+    a = [torch.nn.Parameter(torch.zeros(4, 3)), torch.nn.Parameter(torch.zeros(5))]
+    b = [torch.nn.Parameter(torch.zeros(4, 3)), torch.nn.Parameter(torch.zeros(5))]
+    for p, q in zip(a, b, strict=True):
+        p.grad = torch.randn_like(p) * scale
+        q.grad = p.grad.clone()
+    norm = clip_grad_inf_norm_(a, 3.0)
+    ref = torch.nn.utils.clip_grad_norm_(b, 3.0, norm_type=float("inf"))
+    assert norm == pytest.approx(float(ref))
+    for p, q in zip(a, b, strict=True):
+        assert torch.allclose(p.grad, q.grad, atol=1e-7)
+    assert max(float(p.grad.abs().max()) for p in a) <= 3.0 + 1e-5
+
+
+def test_fused_shared_adam_follows_torch_adam_and_loads_old_state():
+    torch.manual_seed(0)
+    w1 = torch.nn.Parameter(torch.randn(6, 4))
+    w2 = torch.nn.Parameter(w1.detach().clone())
+    ours = SharedAdam([w1], lr=0.01)
+    ref = torch.optim.Adam([w2], lr=0.01, eps=1e-3, amsgrad=True, foreach=False)
+    assert ours.param_groups[0]["fused"]
+    for k in range(5):
+        g = torch.randn(6, 4) * (k + 1)
+        w1.grad, w2.grad = g.clone(), g.clone()
+        ours.step()
+        ref.step()
+    assert torch.allclose(w1, w2, atol=1e-6) and ours.steps_taken() == 5
+    # the state of a per-tensor (non-fused) optimiser, as older checkpoints hold it, loads and stays fused + shared
+    w3 = torch.nn.Parameter(w1.detach().clone())
+    again = SharedAdam([w3], lr=0.01)
+    again.load_state_dict(ref.state_dict())
+    assert again.param_groups[0]["fused"] and not again.param_groups[0]["foreach"]
+    assert again.state[w3]["exp_avg"].is_shared() and again.steps_taken() == 5
+    w3.grad = torch.ones(6, 4)
+    again.step()
+    assert again.steps_taken() == 6
