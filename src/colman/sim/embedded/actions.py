@@ -20,8 +20,6 @@ from colman.classes import CLASSES
 from colman.sim.embedded.furniture import SMALL_SIZES
 from colman.sim.embedded.geometry import (
     AGENT_RADIUS,
-    components,
-    free_cells,
     local_to_world,
     rect_inside,
     rects_overlap,
@@ -158,10 +156,9 @@ def create_on_floor(c: EmbeddedController, agent: int, objectType: Any = None, p
             if obj is None:
                 continue
             obs = np.vstack([c.table.obstacles, np.asarray([obj.footprint])])
-            left = free_cells(np.asarray(rects), scene.walls, obs, c.grid)  # type: ignore[union-attr]
-            comps = components(left)
-            poses_ok = all((round(p.x / c.grid), round(p.z / c.grid)) in comps[0] for p in c.poses) if comps else False
-            if comps and len(comps[0]) >= 0.9 * (len(c.reachable_cells()) - 12) and poses_ok:
+            area, _ = c.free_area(obs)
+            poses_ok = all((round(p.x / c.grid), round(p.z / c.grid)) in area for p in c.poses) if area else False
+            if area and len(area) >= 0.9 * (len(c.reachable_cells()) - 12) and poses_ok:
                 break
             obj = None
         if obj is None:

@@ -64,6 +64,25 @@ class Rays:
         """The rows r0:r1 and columns c0:c1 of a broadcastable ray array."""
         return a[(slice(r0, r1) if a.shape[0] > 1 else slice(None)), (slice(c0, c1) if a.shape[1] > 1 else slice(None))]
 
+    def flat(self, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """dx, dy, dz of every pixel as flat (H * W,) arrays (made once per orientation), indexed row * W + col."""
+        f = self.__dict__.get("_flat")
+        if f is None:
+            f = tuple(
+                np.ascontiguousarray(np.broadcast_to(a, (height, width))).ravel() for a in (self.dx, self.dy, self.dz)
+            )
+            self.__dict__["_flat"] = f  # a frozen dataclass: a derived cache, not a field
+        return f  # type: ignore[return-value]
+
+    def signs(self, height: int, width: int) -> np.ndarray:
+        """Per pixel (flat, int8): bit a set where the ray's component along axis a (0 x, 1 y, 2 z) is > 0."""
+        sg = self.__dict__.get("_signs")
+        if sg is None:
+            dx, dy, dz = self.flat(height, width)
+            sg = (dx > 0).astype(np.int8) | ((dy > 0).astype(np.int8) << 1) | ((dz > 0).astype(np.int8) << 2)
+            self.__dict__["_signs"] = sg
+        return sg
+
     def full(self, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         shape = (height, width)
         return tuple(np.broadcast_to(a, shape) for a in (self.dx, self.dy, self.dz))  # type: ignore[return-value]
@@ -106,7 +125,8 @@ class Camera:
         if m == 0:
             return np.zeros((0, 4), dtype=np.int64)
         if m <= 8:  # for a few boxes plain Python beats numpy's per-call overhead
-            return np.asarray(self._project_few(lo.tolist(), hi.tolist(), origin, yaw, horizon), dtype=np.int64)
+            few = self._project_level if horizon == 0.0 else self._project_few
+            return np.asarray(few(lo.tolist(), hi.tolist(), origin, yaw, horizon), dtype=np.int64)
         return self._project_many(lo, hi, origin, yaw, horizon)
 
     def _project_many(self, lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, yaw: float, horizon: float
@@ -157,6 +177,53 @@ class Camera:
                 continue
             us = [(x * right[0] + y * right[1] + z * right[2]) / cz for (x, y, z), cz in zip(pts, czs, strict=True)]
             vs = [(x * up[0] + y * up[1] + z * up[2]) / cz for (x, y, z), cz in zip(pts, czs, strict=True)]
+            r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
+            r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
+            c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)
+            c1 = min(W, math.floor(max(us) * sx + (W / 2 - 0.5)) + 2)
+            out.append([r0, r1, c0, c1] if r0 < r1 and c0 < c1 else [0, 0, 0, 0])
+        return out
+
+    def _project_level(self, lo: list, hi: list, origin: np.ndarray, yaw: float, horizon: float) -> list:
+        """:meth:`_project_few` for a level camera: the same sums without the terms that are exactly zero.
+
+        Level, ``up`` is (0, 1, 0) and ``fwd``/``right`` have no y, so a corner's depth and u depend on its
+        x/z only and v is y / depth: 4 depths and 4 u per box instead of 8 of each, the same rectangles.
+        """
+        fwd, right, _ = basis(yaw, horizon)
+        f0, f2, r0_, r2 = float(fwd[0]), float(fwd[2]), float(right[0]), float(right[2])
+        W, H = self.width, self.height
+        sx, sy = W / (2 * self.tan_h), H / (2 * self.tan_v)
+        ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
+        out = []
+        for (lx, ly, lz), (hx, hy, hz) in zip(lo, hi, strict=True):
+            x0, x1, z0, z1 = lx - ox, hx - ox, lz - oz, hz - oz
+            xz = ((x0, z0), (x0, z1), (x1, z0), (x1, z1))
+            czs = [x * f0 + z * f2 for x, z in xz]
+            if max(czs) < NEAR:  # wholly behind the camera
+                out.append([0, 0, 0, 0])
+                continue
+            y0, y1 = ly - oy, hy - oy
+            cxs = [x * r0_ + z * r2 for x, z in xz]
+            if min(czs) < NEAR:  # reaches behind the camera: clip its 4 vertical faces' x/z edges at the near plane
+                us, zs = [], []
+                for a, b in ((0, 1), (0, 2), (1, 3), (2, 3)):  # corners differing in one of x, z
+                    za, zb = czs[a], czs[b]
+                    if za >= NEAR:
+                        us.append(cxs[a] / za)
+                        zs.append(za)
+                    if (za - NEAR) * (zb - NEAR) < 0:
+                        t = (NEAR - za) / (zb - za)
+                        zq = max(za + t * (zb - za), NEAR)
+                        us.append((cxs[a] + t * (cxs[b] - cxs[a])) / zq)
+                        zs.append(zq)
+                if czs[3] >= NEAR:
+                    us.append(cxs[3] / czs[3])
+                    zs.append(czs[3])
+                vs = [y0 / z for z in zs] + [y1 / z for z in zs]
+            else:
+                us = [cx / cz for cx, cz in zip(cxs, czs, strict=True)]
+                vs = [y0 / cz for cz in czs] + [y1 / cz for cz in czs]
             r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
             r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
             c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)

@@ -71,6 +71,8 @@ class EmbeddedController:
         self._configure(settings)
         self.cache = ViewCache(int(self.settings["cacheMB"]) * 2**20)
         self._last: MultiAgentEvent | None = None
+        self._snap: Snapshot | None = None
+        self._areas: dict[tuple, tuple] = {}
         self.scene: Scene | None = None
         if scene is not None:
             self.reset(scene, seed=seed)
@@ -158,11 +160,26 @@ class EmbeddedController:
     def reachable_cells(self) -> list[tuple[int, int]]:
         """Grid cells (i, j) of the largest connected free area (walls, furniture; not agents), sorted."""
         if self._reach is None:
-            cells = free_cells(np.asarray(self.scene.floor_rects), self.scene.walls, self.table.obstacles, self.grid)  # type: ignore[union-attr]
-            comps = components(cells)
-            self._reach = comps[0] if comps else set()
-            self._reach_sorted = sorted(self._reach)
+            self._reach, self._reach_sorted = self.free_area(self.table.obstacles)
         return self._reach_sorted
+
+    def free_area(self, obstacles: np.ndarray) -> tuple[set[tuple[int, int]], list[tuple[int, int]]]:
+        """The largest connected free area (and its cells sorted) with these obstacle footprints, memoised.
+
+        Episodes remove and place TVs, so the same few obstacle sets recur (the room without a TV, the room
+        with the TV on a cell seen before): each is solved once per controller.
+        """
+        scene = self.scene
+        key = (id(scene), scene.name, self.grid, obstacles.shape, obstacles.tobytes())  # type: ignore[union-attr]
+        hit = self._areas.get(key)
+        if hit is None or hit[0] is not scene:
+            cells = free_cells(np.asarray(scene.floor_rects), scene.walls, obstacles, self.grid)  # type: ignore[union-attr]
+            comps = components(cells)
+            area = comps[0] if comps else set()
+            if len(self._areas) >= 512:
+                self._areas.clear()
+            hit = self._areas[key] = (scene, area, sorted(area))
+        return hit[1], hit[2]
 
     def reachable_positions(self) -> list[dict[str, float]]:
         g = self.grid
@@ -199,8 +216,22 @@ class EmbeddedController:
         return {"lastAction": action, "lastActionSuccess": ok, "errorMessage": error, "actionReturn": ret}
 
     def _emit(self, agent: int) -> MultiAgentEvent:
-        snap = Snapshot(self.renderer, self.camera, self.cache, self.table, tuple(self.poses),
-                        self.settings["makeAgentsVisible"], self.settings["visibilityDistance"])  # fmt: skip
+        # A step that moved nobody (Pass, a failed move, a query) leaves the world as it was: the events share the
+        # last step's snapshot, and so its views (the poses are the same objects, the table and settings too).
+        snap = self._snap
+        if (
+            snap is None
+            or snap.table is not self.table
+            or snap.renderer is not self.renderer
+            or snap.camera is not self.camera
+            or snap.cache is not self.cache
+            or snap.visible_agents is not self.settings["makeAgentsVisible"]
+            or snap.visibility_distance != self.settings["visibilityDistance"]
+            or len(snap.poses) != len(self.poses)
+            or any(a is not b for a, b in zip(snap.poses, self.poses, strict=True))
+        ):
+            snap = self._snap = Snapshot(self.renderer, self.camera, self.cache, self.table, tuple(self.poses),
+                                         self.settings["makeAgentsVisible"], self.settings["visibilityDistance"])  # fmt: skip
         self._last = MultiAgentEvent(agent, [Event(snap, k, self.infos[k]) for k in range(len(self.poses))])
         return self._last
 
@@ -208,12 +239,17 @@ class EmbeddedController:
         """Run one action of one agent (``agentId``, default 0) and return every agent's event."""
         if self.scene is None:
             raise ConfigError("EmbeddedController.step before reset(scene); load a scene first")
-        args = dict(action) if isinstance(action, Mapping) else {"action": action}
-        args.update(kwargs)
-        name = args.pop("action", None)
+        if isinstance(action, str) or action is None:  # the usual call: no copy (kwargs is a fresh dict)
+            args = kwargs
+            name = args.pop("action", action)  # a keyword ``action`` wins, as it did through dict.update
+        else:
+            args = dict(action) if isinstance(action, Mapping) else {"action": action}
+            args.update(kwargs)
+            name = args.pop("action", None)
         agent = args.pop("agentId", 0)
-        for k in IGNORED:
-            args.pop(k, None)
+        if args and not IGNORED.isdisjoint(args):
+            for k in IGNORED.intersection(args):
+                del args[k]
         if not isinstance(agent, int) or not 0 <= agent < len(self.poses):
             self.infos[0] = self._info(str(name), False, f"agentId {agent!r} is not an agent of this scene "
                                        f"(0-{len(self.poses) - 1})", None)  # fmt: skip
@@ -231,7 +267,7 @@ class EmbeddedController:
             raise actions.ActionFailed(f"Invalid action: {name!r} is not an action of the embedded simulator "
                                        f"(known: {', '.join(sorted(HANDLERS))})")  # fmt: skip
         fn, allowed = handler
-        bad = sorted(set(args) - set(allowed))
+        bad = sorted(set(args) - set(allowed)) if args else None
         if bad:
             raise actions.ActionFailed(f"{name} got unknown argument(s) {', '.join(bad)}; it takes "
                                        f"{', '.join(allowed) or 'none'}")  # fmt: skip

@@ -88,12 +88,11 @@ class Event:
             view = self._get_view()
             if view.rgb is None:
                 image = self._base.rgb.copy()  # type: ignore[union-attr]
-                for rr, cc, rgb in self._hits:
-                    image[rr, cc] = rgb
-                view.rgb = image
-                self._frame = image
-            else:
-                self._frame = view.rgb.copy()
+                flat = image.reshape(-1, 3)
+                for ff, rgb in self._hits:
+                    flat[ff] = rgb
+                view.rgb = image  # the view may be shared by the next step's events (nobody moved)
+            self._frame = view.rgb.copy()
         return self._frame
 
     @property
@@ -110,21 +109,29 @@ class Event:
     def instance_counts(self) -> dict[str, int]:
         """objectId -> number of pixels it covers in this frame (only objects that are seen). colman extension."""
         if self._counts is None:
-            view = self._get_view()
-            t = self._snap.table
-            c = view.memo.get(("counts", t.full_key))
-            if c is None:
-                n = _object_counts(view, t)
-                c = view.memo[("counts", t.full_key)] = {t.objects[i].object_id: int(n[i]) for i in np.flatnonzero(n)}
-            self._counts = c
+            self._counts = self._present()[0]
         return self._counts
+
+    def _present(self) -> tuple[dict[str, int], dict[str, int]]:
+        """(objectId -> pixels, objectId -> buffer id) of the objects in view, in table order; memoised per view."""
+        view = self._get_view()
+        t = self._snap.table
+        key = ("counts", t.full_key)
+        hit = view.memo.get(key)
+        if hit is None:
+            n = _object_counts(view, t)
+            nz = np.flatnonzero(n)
+            oids = [t.object_ids[i] for i in nz.tolist()]
+            hit = view.memo[key] = (
+                dict(zip(oids, n[nz].tolist(), strict=True)),
+                dict(zip(oids, t.ids[nz].tolist(), strict=True)),
+            )
+        return hit
 
     @property
     def instance_masks(self) -> Mapping[str, np.ndarray]:
         if self._masks is None:
-            t = self._snap.table
-            present = {oid: int(t.ids[t.by_id[oid]]) for oid in self.instance_counts}
-            self._masks = InstanceMasks(self._get_view().ids, present)
+            self._masks = InstanceMasks(self._get_view().ids, self._present()[1])
         return self._masks
 
     @property
@@ -159,29 +166,48 @@ class Event:
         return self._metadata
 
     def _objects(self) -> list[dict[str, Any]]:
-        """metadata["objects"]; shared (read-only) by the events of one episode that see the same cached view.
+        """metadata["objects"]; its dicts are shared (read-only) by the events of one episode at the same spot.
 
-        The memo lives on the object table, so it goes when the table does (a new TV, a new scene) and the
+        An object's entry depends only on the agent's position (its distance) and on whether it is visible,
+        so each table keeps, per position, each object's entry as not visible and (made when first needed)
+        as visible, and a list is just a choice between the two per object. Lists of cached views are also
+        memoised by view and pose, so events that see the same cached view share one list.
+        The memos live on the object table, so they go when the table does (a new TV, a new scene) and the
         long-lived view cache never holds lists of dicts (which would also slow Python's garbage collector).
         """
         s = self._snap
         pose = s.poses[self._agent]
         view = self._get_view()
         shared = view is self._base
-        memo = s.table.objects_memo
-        key = (id(view), pose.key(), s.visibility_distance)
-        objects = memo.get(key) if shared else None
-        if objects is None:
-            dist = s.distances(pose)
-            visible = (_object_counts(view, s.table) > 0) & (dist <= s.visibility_distance)
-            objects = [
-                {**base, "visible": v, "distance": d}
-                for base, v, d in zip(s.table.meta_base, visible.tolist(), dist.tolist(), strict=True)
+        table = s.table
+        vd = s.visibility_distance
+        if shared:
+            fast = (id(view), pose.key(), vd)
+            objects = table.objects_memo.get(fast)
+            if objects is not None:
+                return objects
+        pos = (pose.x, pose.z, vd)
+        entries = table.entries.get(pos)
+        dist = s.distances(pose)
+        if entries is None:
+            hidden = [
+                {**base, "visible": False, "distance": d}
+                for base, d in zip(table.meta_base, dist.tolist(), strict=True)
             ]
-            if shared and len(memo) < 4096:
-                memo[key] = objects
-                s.table.memo_keep.append(view)  # keep the view alive while its id is a key
-        return objects
+            entries = (hidden, [None] * len(hidden))
+            if len(table.entries) < 8192:
+                table.entries[pos] = entries
+        hidden, shown = entries
+        visible = (_object_counts(view, table) > 0) & (dist <= vd)
+        vis = visible.tolist()
+        for i in np.flatnonzero(visible).tolist():
+            if shown[i] is None:
+                shown[i] = {**table.meta_base[i], "visible": True, "distance": hidden[i]["distance"]}
+        objects = [sh if v else hd for hd, sh, v in zip(hidden, shown, vis, strict=True)]
+        if shared and len(table.objects_memo) < 8192:
+            table.objects_memo[fast] = objects
+            table.memo_keep.append(view)  # keep the view alive while its id is a key
+        return objects  # type: ignore[return-value]
 
     def _build_metadata(self) -> dict[str, Any]:
         s = self._snap

@@ -15,8 +15,8 @@ cached) that the benchmark compares against and the tests use as the reference p
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -79,12 +79,6 @@ class View:
         )
 
 
-def _pick(a: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Values of a broadcastable ray array at pixel coordinates."""
-    v = a[rows if a.shape[0] > 1 else 0, cols if a.shape[1] > 1 else 0]
-    return v if np.ndim(v) else np.full(rows.shape, v, dtype=a.dtype)
-
-
 class Renderer:
     """Draws views of one room at one resolution. ``floor_rects`` (R, 4), ``wall_height`` metres.
 
@@ -100,7 +94,6 @@ class Renderer:
         self.floor_id = int(floor_id)
         self.palette = palette
         self.shell_ids = np.array([ID_WALL, ID_WALL, ID_CEIL, floor_id], dtype=np.int16)  # index = code + 4
-        self.sprites: dict[tuple, tuple | None] = {}
 
     # ---- the shell ------------------------------------------------------------------------------------------
     def shell(self, rays: Rays, o: np.ndarray, region: tuple[int, int, int, int] | None = None
@@ -182,14 +175,24 @@ class Renderer:
             np.copyto(face[r0 - R0 : r1 - R0, c0 - C0 : c1 - C0], axis, where=hit, casting="unsafe")
 
     # ---- ids, normals, colours ------------------------------------------------------------------------------
-    def shade_pixels(self, rays: Rays, o: np.ndarray, rows: np.ndarray, cols: np.ndarray, t: np.ndarray,
-                     face: np.ndarray, ids: np.ndarray) -> np.ndarray:  # fmt: skip
-        """RGB (N, 3) of pixels (rows, cols) with depth t, face axis and id."""
-        dx, dy, dz = (_pick(a, rows, cols) for a in (rays.dx, rays.dy, rays.dz))
-        px, py, pz = float(o[0]) + t * dx, float(o[1]) + t * dy, float(o[2]) + t * dz
-        d_axis = np.where(face == 0, dx, np.where(face == 1, dy, dz))
-        normal = face * 2 + (d_axis > 0)
+    def shade_pixels(self, rays: Rays, o: np.ndarray, flat: np.ndarray, t: np.ndarray, face: np.ndarray,
+                     ids: np.ndarray, plain: bool = False) -> np.ndarray:  # fmt: skip
+        """RGB (N, 3) of pixels (flat indices row * W + col) with depth t, face axis and id.
+
+        The same maths as :meth:`shade_frame`, pixel by pixel; ``plain`` as in :func:`shade` (the caller
+        knows every id has the PLAIN pattern).
+        """
+        fdx, fdy, fdz = rays.flat(self.cam.height, self.cam.width)
+        dy = np.take(fdy, flat)
+        py = float(o[1]) + t * dy
+        # the sign of the ray's component along the face's axis: (d_axis > 0) of shade_frame
+        positive = (np.take(rays.signs(self.cam.height, self.cam.width), flat) >> face) & 1
+        normal = face * 2 + positive
         pal = self.palette
+        if plain:
+            return shade(np.take(pal.base, ids, axis=0), None, normal, None, py, None, t, plain=True)  # type: ignore[arg-type]
+        dx, dz = np.take(fdx, flat), np.take(fdz, flat)
+        px, pz = float(o[0]) + t * dx, float(o[2]) + t * dz
         return shade(np.take(pal.base, ids, axis=0), np.take(pal.pattern, ids), normal, px, py, pz, t)
 
     def finish(self, rays: Rays, o: np.ndarray, t: np.ndarray, code: np.ndarray, face: np.ndarray, parts: Parts,
@@ -230,97 +233,138 @@ class Renderer:
         lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
         return lut[code + 4]
 
-    # ---- moving parts over a cached static view -------------------------------------------------------------
-    def composite(self, static: View, o: np.ndarray, yaw: float, horizon: float, moving: Parts, rgb: bool
-                  ) -> tuple[View, tuple | None]:  # fmt: skip
-        """The static view with ``moving`` parts drawn over it (copies only when something moving is in view)."""
-        if not len(moving):
-            return static, None
-        rects = self.cam.project_boxes(moving.lo, moving.hi, o, yaw, horizon)
-        if not (rects[:, 1] > rects[:, 0]).any():
-            return static, None
-        rays = self.cam.rays(yaw, horizon)
-        t = static.depth.copy()
-        code = np.full(t.shape, -1, dtype=np.int32)
-        face = np.zeros(t.shape, dtype=np.int8)
-        self.draw(rays, o, moving, rects, t, code, face)
-        rows, cols = np.nonzero(code >= 0)
-        if not len(rows):
-            return static, None
-        ids = static.ids.copy()
-        k = code[rows, cols]
-        ids[rows, cols] = moving.ids[k]
-        counts = np.bincount(ids.ravel(), minlength=len(self.palette.base))
-        view = View(ids, t, None, counts)
-        hits = (rays, rows, cols, t[rows, cols], face[rows, cols], moving.ids[k])
-        if rgb and static.rgb is not None:
-            self.add_rgb(view, static, o, hits)
-        return view, hits
+    # ---- moving parts and other agents: sprites pasted over a cached view with a depth test ---------------
+    def sprite_pixels(self, o: np.ndarray, yaw: float, horizon: float, parts: Parts,
+                      q: np.ndarray | None = None, plain: bool = False) -> Sprite | None:  # fmt: skip
+        """The pixels a few parts cover on an empty screen: (flat pixel index, depth, id, rgb), or None.
 
-    def add_rgb(self, view: View, static: View, o: np.ndarray, hits: tuple) -> None:
-        rays, rows, cols, t, face, ids = hits
-        image = static.rgb.copy()  # type: ignore[union-attr]
-        image[rows, cols] = self.shade_pixels(rays, o, rows, cols, t, face, ids)
-        view.rgb = image
-
-    # ---- other agents: cached sprites pasted with a depth test --------------------------------------------
-    def sprite(self, key: tuple, o: np.ndarray, yaw: float, horizon: float, make_parts: Callable[[], Parts],
-               cache: dict | None = None) -> tuple | None:  # fmt: skip
-        """Pixels (rows, cols, depth, ids, rgb) a few parts cover on an empty screen; cached under ``key``.
-
-        An agent's body looks the same from the same relative pose (its colours have no texture), so the key
-        is the relative pose and a sprite is reused wherever the pair of agents stands.
+        Only the projected rectangle of the parts' bounding box is slab-tested (all parts at once, see
+        :meth:`draw_few`), so a sprite costs O(its area). ``q`` = ``offsets(parts, o)`` when the caller has
+        it already; ``plain``: every part has the PLAIN pattern (:func:`shade`). Callers cache sprites: the
+        TV's per pose for one episode, other agents' by their offsets.
         """
-        cache = self.sprites if cache is None else cache
-        hit = cache.get(key, False)
-        if hit is not False:
-            return hit  # type: ignore[return-value]
-        parts = make_parts()
-        rects = self.cam.project_boxes(parts.lo, parts.hi, o, yaw, horizon)
-        live = rects[:, 1] > rects[:, 0]
-        out = None
-        if live.any():
-            r = rects[live]
-            region = (int(r[:, 0].min()), int(r[:, 1].max()), int(r[:, 2].min()), int(r[:, 3].max()))
-            h, w = region[1] - region[0], region[3] - region[2]
-            t = np.full((h, w), np.inf, dtype=np.float32)
-            code = np.full((h, w), -1, dtype=np.int32)
-            face = np.zeros((h, w), dtype=np.int8)
-            rays = self.cam.rays(yaw, horizon)
-            self.draw(rays, o, parts, rects, t, code, face, region=region)
-            rr, cc = np.nonzero(code >= 0)
-            if len(rr):
-                k = code[rr, cc]
-                rows, cols = rr + region[0], cc + region[2]
-                ids = parts.ids[k]
-                rgb = self.shade_pixels(rays, o, rows, cols, t[rr, cc], face[rr, cc], ids)
-                out = (rows, cols, t[rr, cc], ids, rgb)
-        if len(cache) > 50_000:
-            cache.clear()
-        cache[key] = out
-        return out
+        q = offsets(parts, o) if q is None else q
+        region = self.cam.project_boxes(q[0].min(axis=0, keepdims=True), q[1].max(axis=0, keepdims=True), _ORIGIN,
+                                        yaw, horizon)[0].tolist()  # fmt: skip
+        if region[1] <= region[0]:
+            return None
+        rays = self.cam.rays(yaw, horizon)
+        hit = self.draw_few(rays, q, region)
+        if hit is None:
+            return None
+        flat, depth, face, k = hit
+        ids = parts.ids[k]
+        rgb = self.shade_pixels(rays, o, flat, depth, face, ids, plain)
+        return Sprite(flat, depth, ids, rgb)
 
-    def paste(self, base: View, sprites: list[tuple], rgb: bool = False) -> tuple[View, list[tuple]]:
-        """``base`` with sprites drawn where they are nearer; returns the view and what to paste into its RGB."""
+    def draw_few(self, rays: Rays, q: np.ndarray, region: list[int]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
+        """What :meth:`draw` gives on an empty (infinitely far) buffer, for a few parts at once.
+
+        ``q`` (2, P, 3) are the parts' lo/hi corners minus the camera position as float32 (:func:`offsets`),
+        which is all of the geometry that :meth:`draw`'s float32 products see. Every part is slab-tested
+        over ``region`` (r0, r1, c0, c1), a conservative rectangle of them all (as :meth:`draw` relies on
+        each part's own rectangle being conservative, a part has no hits outside it), with those same
+        products, in one set of (P, h, w) array operations instead of P sets (a sprite's cost is numpy's
+        per-call overhead, not arithmetic); then parts replace what is there only where strictly nearer, in
+        order, which is the sequential z-buffer's rule, so the result is bit-identical. Returns (flat pixel
+        indices, depth, face axis, part index) of the covered pixels, or None.
+        """
+        R0, R1, C0, C1 = region
+        w = C1 - C0
+        q = q[:, :, :, None, None]
+        ix = rays.sub(rays.ix, R0, R1, C0, C1)
+        iz = rays.sub(rays.iz, R0, R1, C0, C1)
+        iy = rays.iy[R0:R1]
+        ax, bx, az, bz = q[0, :, 0] * ix, q[1, :, 0] * ix, q[0, :, 2] * iz, q[1, :, 2] * iz
+        ay, by = q[0, :, 1] * iy, q[1, :, 1] * iy
+        txn, tyn = np.minimum(ax, bx), np.minimum(ay, by)
+        xzn = np.maximum(txn, np.minimum(az, bz))
+        xzf = np.minimum(np.maximum(ax, bx), np.maximum(az, bz))
+        tn = np.maximum(xzn, tyn)
+        ok = tn <= np.minimum(xzf, np.maximum(ay, by))
+        ok &= tn > NEAR
+        tm = np.where(ok, tn, np.float32(np.inf))  # (P, h, w): depth of each part's valid hits
+        best, k = tm[0], None
+        for p in range(1, len(tm)):  # strictly nearer replaces: ties stay with the earlier part
+            nearer = tm[p] < best
+            best = np.where(nearer, tm[p], best)
+            k = np.where(nearer, p, 0 if k is None else k)
+        idx = np.flatnonzero(best < np.inf)
+        if not len(idx):
+            return None
+        rr, cc = np.divmod(idx, w)
+        kk = np.zeros(len(idx), dtype=np.intp) if k is None else k.ravel()[idx]
+        t = best.ravel()[idx]
+        # the face the ray entered by: y if the y slab was last to open (tn == tyn, i.e. tyn >= xzn), else x if
+        # the x slab was (xzn == txn, i.e. txn >= tzn), else z; the same test as draw(), on the winners only
+        ty = tyn[kk, rr if tyn.shape[1] > 1 else 0, cc if tyn.shape[2] > 1 else 0]
+        tx = txn[kk, rr if txn.shape[1] > 1 else 0, cc if txn.shape[2] > 1 else 0]
+        axis = np.where(t == ty, 1, np.where(t == tx, 0, 2)).astype(np.int8)
+        flat = (rr + R0) * self.cam.width + (cc + C0)
+        return flat, t, axis, kk
+
+    def paste(self, base: View, sprites: list[Sprite], rgb: bool = False) -> tuple[View, list[tuple]]:
+        """``base`` with sprites drawn where they are nearer (in list order); also returns what to paste into RGB.
+
+        Pixel counts are updated by the pixels that changed rather than recounted over the whole frame.
+        """
         depth, ids = base.depth.copy(), base.ids.copy()
+        flat_d, flat_i = depth.reshape(-1), ids.reshape(-1)
+        n = max(len(self.palette.base), len(base.counts))  # a cached view may predate objects created since
+        counts = None
         drawn = []
-        for rows, cols, t, sid, colours in sprites:
-            m = t < depth[rows, cols]
+        for sp in sprites:
+            m = sp.depth < flat_d[sp.flat]
             if not m.any():
                 continue
-            rr, cc = rows[m], cols[m]
-            depth[rr, cc] = t[m]
-            ids[rr, cc] = sid[m]
-            drawn.append((rr, cc, colours[m]))
-        if not drawn:
+            if m.all():
+                ff, tt, ss, col = sp.flat, sp.depth, sp.ids, sp.rgb
+            else:
+                ff, tt, ss, col = sp.flat[m], sp.depth[m], sp.ids[m], sp.rgb[m]
+            if counts is None:
+                counts = np.zeros(n, dtype=base.counts.dtype)
+                counts[: len(base.counts)] = base.counts
+            counts -= np.bincount(flat_i[ff], minlength=n)
+            counts += np.bincount(ss, minlength=n)
+            flat_d[ff] = tt
+            flat_i[ff] = ss
+            drawn.append((ff, col))
+        if counts is None:
             return base, []
-        counts = np.bincount(ids.ravel(), minlength=len(self.palette.base))
         image = None
         if rgb and base.rgb is not None:
             image = base.rgb.copy()
-            for rr, cc, col in drawn:
-                image[rr, cc] = col
+            flat_rgb = image.reshape(-1, 3)
+            for ff, col in drawn:
+                flat_rgb[ff] = col
         return View(ids, depth, image, counts), drawn
+
+
+_ORIGIN = np.zeros(3)
+
+
+def offsets(parts: Parts, o: np.ndarray) -> np.ndarray:
+    """(2, P, 3) float32: the parts' lo and hi corners minus the camera position ``o``.
+
+    The difference is taken in double precision and rounded to float32, which is what :meth:`Renderer.draw`
+    does (``(lx - ox) * ix`` with a Python float and a float32 array), so these are exactly the numbers its
+    slab tests multiply: two sets of parts with equal offsets are drawn identically from equal orientations.
+    """
+    return (np.stack([parts.lo, parts.hi]).astype(np.float64) - o).astype(np.float32)
+
+
+class Sprite(NamedTuple):
+    """Pixels of a few parts: flat pixel indices (row * W + col), depth, buffer id and RGB of each."""
+
+    flat: np.ndarray
+    depth: np.ndarray
+    ids: np.ndarray
+    rgb: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        return self.flat.nbytes + self.depth.nbytes + self.ids.nbytes + self.rgb.nbytes + 200
 
 
 _GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}

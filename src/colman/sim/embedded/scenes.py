@@ -59,9 +59,9 @@ class SceneObject:
         if not self.parts:
             raise DataError(f"object {self.object_id!r} has no geometry")
 
-    @property
+    @functools.cached_property
     def box(self) -> Box:
-        """Axis-aligned bounding box (x0, y0, z0, x1, y1, z1) of all parts."""
+        """Axis-aligned bounding box (x0, y0, z0, x1, y1, z1) of all parts (computed once: objects are immutable)."""
         return union_box(self.parts) if len(self.parts) > 1 else self.parts[0]
 
     @property

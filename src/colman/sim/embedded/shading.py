@@ -165,24 +165,30 @@ def shade(
     py: np.ndarray,
     pz: np.ndarray,
     depth: np.ndarray,
+    plain: bool = False,
 ) -> np.ndarray:
     """RGB uint8 (..., 3) of pixels with base colours (..., 3), patterns, face normals and world hit points.
 
     Works on any shape (a flat list of pixels or a whole frame). Patterns are looked up in baked tiles (one
     gather per pixel) rather than evaluated, which keeps a 224 x 224 frame near a millisecond.
+    ``plain=True`` says every pixel's pattern is PLAIN (the agents' bodies): its tile is 1 everywhere, so the
+    lookup is skipped (1 * x is x: the same colours) and ``px``/``pz`` are not used.
     """
-    face = normal >> 1  # 0: x face, 1: y face, 2: z face
-    u = np.where(face == 0, pz, px)
-    v = np.where(face == 1, pz, py)
-    ui = (u * _K).astype(np.int32)
-    ui &= TEX_RES - 1
-    vi = (v * _K).astype(np.int32)
-    vi &= TEX_RES - 1
-    vi += pattern_code * TEX_RES
-    vi *= TEX_RES
-    vi += ui
-    light = np.take(TEXTURES, vi)
-    light *= np.take(FACE_LIGHT, normal)
+    if plain:
+        light = np.take(FACE_LIGHT, normal)
+    else:
+        face = normal >> 1  # 0: x face, 1: y face, 2: z face
+        u = np.where(face == 0, pz, px)
+        v = np.where(face == 1, pz, py)
+        ui = (u * _K).astype(np.int32)
+        ui &= TEX_RES - 1
+        vi = (v * _K).astype(np.int32)
+        vi &= TEX_RES - 1
+        vi += pattern_code * TEX_RES
+        vi *= TEX_RES
+        vi += ui
+        light = np.take(TEXTURES, vi)
+        light *= np.take(FACE_LIGHT, normal)
     # light falls off with depth, and is a little darker low down (a cheap ambient occlusion)
     light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
     light *= 255.0

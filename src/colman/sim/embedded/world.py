@@ -18,9 +18,18 @@ import numpy as np
 
 from colman.sim.embedded.camera import Camera
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
-from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
+from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, Sprite, View, offsets
 from colman.sim.embedded.scenes import Scene, SceneObject
-from colman.sim.embedded.shading import AGENT_COLOURS, CLASS_STYLE, FLOOR_PATTERNS, PANEL, PLAIN, WALL
+from colman.sim.embedded.shading import (
+    AGENT_COLOURS,
+    CLASS_STYLE,
+    FLOOR_PATTERNS,
+    PANEL,
+    PLAIN,
+    TEX_RES,
+    TEXTURES,
+    WALL,
+)
 
 MAX_AGENTS = 4
 BODY_BASE, HEAD_BASE, VISOR_BASE = 3, 3 + MAX_AGENTS, 3 + 2 * MAX_AGENTS
@@ -77,6 +86,7 @@ def make_palette(scene: Scene, registry: list[SceneObject]) -> Palette:
     for a in range(MAX_AGENTS):
         c = np.asarray(AGENT_COLOURS[a])
         base[BODY_BASE + a], base[HEAD_BASE + a], base[VISOR_BASE + a] = c, np.minimum(c * 1.25, 1.0), (0.05,) * 3
+        pat[BODY_BASE + a] = pat[HEAD_BASE + a] = pat[VISOR_BASE + a] = PLAIN  # untextured (agent sprites rely on it)
     for k, o in enumerate(registry):
         rgb, p = CLASS_STYLE[o.object_type]
         if o.object_type == "Floor":
@@ -109,13 +119,14 @@ class ObjectTable:
         self.full_key = f"{self.static_key}+{hash(tuple((k, registry[k].parts) for k in mv))}"
         self.dist_cache: dict[tuple[float, float], np.ndarray] = {}
         self.layer_cache: dict[tuple, View] = {}  # static + moving objects, per pose (this table only)
-        self.sprite_cache: dict[tuple, tuple | None] = {}  # the moving objects' pixels per pose
         self.objects_memo: dict[tuple, list] = {}  # metadata["objects"] lists of cached views (events.py)
+        self.entries: dict[tuple, tuple[list, list]] = {}  # per position: objects' entries not visible / visible
         self.memo_keep: list[View] = []
         boxes = np.asarray([o.box for o in self.objects], dtype=float).reshape(-1, 6)
         self.footprints = boxes[:, [0, 2, 3, 5]]
         self.obstacles = np.asarray([o.footprint for o in self.objects if o.obstacle], dtype=float).reshape(-1, 4)
         self.by_id = {o.object_id: i for i, o in enumerate(self.objects)}
+        self.object_ids = [o.object_id for o in self.objects]
         self.meta_base = [_meta_base(o) for o in self.objects]
 
     def index(self, object_id: str) -> int | None:
@@ -144,7 +155,11 @@ def _meta_base(o: SceneObject) -> dict[str, Any]:
 
 
 class ViewCache:
-    """LRU of static views keyed by (static layout, resolution, pose), bounded in bytes."""
+    """LRU of static views keyed by (static layout, resolution, pose), bounded in bytes; and agent sprites.
+
+    ``agent_sprites`` holds other agents' bodies by the pair of poses (see :meth:`Snapshot.agent_sprite`); a
+    body does not depend on the room, so they outlive episodes and scenes (``SPRITE_BYTES``; cleared when full).
+    """
 
     def __init__(self, max_bytes: int) -> None:
         self.max_bytes = max_bytes
@@ -152,6 +167,8 @@ class ViewCache:
         self.data: OrderedDict[tuple, View] = OrderedDict()
         self.sizes: dict[tuple, int] = {}
         self.hits = self.misses = 0
+        self.agent_sprites: dict[tuple, Sprite | None] = {}
+        self.sprite_bytes = 0
 
     def get(self, key: tuple) -> View | None:
         v = self.data.get(key)
@@ -174,23 +191,48 @@ class ViewCache:
             old, _ = self.data.popitem(last=False)
             self.bytes -= self.sizes.pop(old)
 
+    def put_sprite(self, key: tuple, sprite: Sprite | None) -> None:
+        n = 100 if sprite is None else sprite.nbytes
+        if self.sprite_bytes + n > SPRITE_BYTES:
+            self.agent_sprites.clear()
+            self.sprite_bytes = 0
+        self.agent_sprites[key] = sprite
+        self.sprite_bytes += n
+
     def clear(self) -> None:
         self.data.clear()
         self.sizes.clear()
         self.bytes = 0
+        self.agent_sprites.clear()
+        self.sprite_bytes = 0
 
 
-@dataclass(frozen=True)
+#: Where agent sprites are shaded from: only the eye height matters to an untextured body's colours (the
+#: texture lookup of PLAIN is 1 everywhere), so any x/z gives the same pixels as the camera's own.
+_SHADE_EYE = np.array([0.0, CAMERA_HEIGHT, 0.0])
+assert (
+    float(np.min(TEXTURES[: TEX_RES * TEX_RES])) == float(np.max(TEXTURES[: TEX_RES * TEX_RES])) == 1.0 and PLAIN == 0
+)
+
+#: Bytes of other-agent sprites a controller keeps (84x84: a few thousand relative poses need ~10 MB).
+SPRITE_BYTES = 64 * 2**20
+
+
 class Snapshot:
     """Everything an event needs to compute its frame and metadata later: the world at the time of the step."""
 
-    renderer: Renderer
-    camera: Camera
-    cache: ViewCache
-    table: ObjectTable
-    poses: tuple[Pose, ...]
-    visible_agents: bool
-    visibility_distance: float
+    __slots__ = ("renderer", "camera", "cache", "table", "poses", "visible_agents", "visibility_distance", "views")
+
+    def __init__(self, renderer: Renderer, camera: Camera, cache: ViewCache, table: ObjectTable,
+                 poses: tuple[Pose, ...], visible_agents: bool, visibility_distance: float) -> None:  # fmt: skip
+        self.renderer = renderer
+        self.camera = camera
+        self.cache = cache
+        self.table = table
+        self.poses = poses
+        self.visible_agents = visible_agents
+        self.visibility_distance = visibility_distance
+        self.views: dict[int, tuple[View, View, list[tuple]]] = {}  # per agent, once computed (see view_for)
 
     def static_view(self, pose: Pose) -> View:
         """The view of everything that does not move, from the cache or rendered now."""
@@ -206,7 +248,8 @@ class Snapshot:
 
         Kept per object table (that is, per episode: a new TV makes a new table), so per-episode layers
         never push the long-lived static views out of the LRU; a pose whose view shows no moving object
-        reuses the static view itself.
+        reuses the static view itself. The moving objects are drawn as a sprite at their true place (their
+        texture depends on it) and pasted with a depth test, so the layer costs O(the TV's screen area).
         """
         key = (self.camera, pose.key())
         layers = self.table.layer_cache
@@ -215,16 +258,41 @@ class Snapshot:
             view = static = self.static_view(pose)
             moving = self.table.moving_parts
             if len(moving):
-                sp = self.renderer.sprite(key, pose.eye(), pose.rotation, pose.horizon, lambda: moving,
-                                          cache=self.table.sprite_cache)  # fmt: skip
+                sp = self.renderer.sprite_pixels(pose.eye(), pose.rotation, pose.horizon, moving)
                 if sp is not None:
                     view, _ = self.renderer.paste(static, [sp], rgb=True)
             if len(layers) < 4096:
                 layers[key] = view
         return view
 
+    def agent_sprite(self, j: int, cam: Pose, other: Pose) -> Sprite | None:
+        """Agent j's body seen from ``cam``: exactly what a full render draws, cached by what determines it.
+
+        A body's pixels depend only on the camera orientation and on its boxes' float32 offsets from the
+        camera (:func:`~colman.sim.embedded.render.offsets`), and its colours on those and the eye height:
+        bodies are plain (untextured) and the same colour in every room. So the sprite is keyed by the
+        offsets' bytes: the same relative pose gives the same key wherever the pair stands (unless float32
+        rounds the offsets differently there, in which case it is drawn again), and the frame is always
+        bit-identical to drawing everything at once.
+        """
+        parts = agent_parts(j, other)
+        q = offsets(parts, cam.eye())
+        key = (self.camera, j, cam.rotation, cam.horizon, q.tobytes())
+        store = self.cache.agent_sprites
+        sp = store.get(key, False)
+        if sp is False:
+            sp = self.renderer.sprite_pixels(_SHADE_EYE, cam.rotation, cam.horizon, parts, q=q, plain=True)
+            self.cache.put_sprite(key, sp)
+        return sp  # type: ignore[return-value]
+
     def view_for(self, agent: int) -> tuple[View, View, list[tuple]]:
-        """(final view, the cached view under it, the other agents' pixels to paste into its RGB)."""
+        """(final view, the cached view under it, the other agents' pixels to paste into its RGB), memoised."""
+        v = self.views.get(agent)
+        if v is None:
+            v = self.views[agent] = self._view_for(agent)
+        return v
+
+    def _view_for(self, agent: int) -> tuple[View, View, list[tuple]]:
         pose = self.poses[agent]
         base = self.layered_view(pose)
         if not self.visible_agents or len(self.poses) == 1:
@@ -234,8 +302,7 @@ class Snapshot:
         for j, p in enumerate(self.poses):
             if j == agent or not _may_see(pose, p, tan_h):
                 continue
-            key = (j, round((p.x - pose.x) * 1000), round((p.z - pose.z) * 1000), pose.key()[2:], p.key()[2])
-            sp = self.renderer.sprite(key, pose.eye(), pose.rotation, pose.horizon, lambda j=j, p=p: agent_parts(j, p))
+            sp = self.agent_sprite(j, pose, p)
             if sp is not None:
                 sprites.append(sp)
         if not sprites:
