@@ -34,6 +34,40 @@ def _object_counts(view: View, table: ObjectTable) -> np.ndarray:
     return n
 
 
+def _boxes(ids: np.ndarray, present: dict[str, int]) -> dict[str, tuple[int, int, int, int]]:
+    """Mask bounding boxes of the present objects (objectId -> buffer id), in buffer id order, without a sort.
+
+    One histogram of (id, row) and one of (id, column) pairs say which rows and columns each id occupies;
+    the first and last of each are the box.
+    """
+    if not present:
+        return {}
+    H, W = ids.shape
+    flat = ids.ravel().astype(np.intp)
+    n = int(flat.max()) + 1
+    rows, cols = _grid(H, W)
+    by_row = np.bincount(flat * H + rows, minlength=n * H).reshape(n, H)
+    by_col = np.bincount(flat * W + cols, minlength=n * W).reshape(n, W)
+    order = sorted(present.items(), key=lambda kv: kv[1])
+    want = np.array([b for _, b in order], dtype=np.intp)
+    r, c = by_row[want] > 0, by_col[want] > 0
+    r0, r1 = r.argmax(axis=1), H - 1 - r[:, ::-1].argmax(axis=1)
+    c0, c1 = c.argmax(axis=1), W - 1 - c[:, ::-1].argmax(axis=1)
+    boxes = zip(c0.tolist(), r0.tolist(), c1.tolist(), r1.tolist(), strict=True)
+    return {oid: box for (oid, _), box in zip(order, boxes, strict=True)}
+
+
+_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _grid(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column index of every pixel, flat (H * W,), made once per size."""
+    g = _GRIDS.get((H, W))
+    if g is None:
+        g = _GRIDS[(H, W)] = np.divmod(np.arange(H * W, dtype=np.intp), W)
+    return g
+
+
 class InstanceMasks(Mapping[str, np.ndarray]):
     """objectId -> (H, W) bool mask, for the objects with at least one pixel; masks are made on first access."""
 
@@ -138,24 +172,12 @@ class Event:
     def instance_detections2D(self) -> Mapping[str, tuple[int, int, int, int]]:
         """objectId -> (x1, y1, x2, y2) = (col min, row min, col max, row max) of its mask, inclusive."""
         if self._boxes is None:
-            ids = self._get_view().ids
-            t = self._snap.table
-            wanted = {int(t.ids[t.by_id[oid]]): oid for oid in self.instance_counts}
-            flat = ids.ravel()
-            order = np.argsort(flat, kind="stable")
-            vals = flat[order]
-            starts = np.flatnonzero(np.r_[True, vals[1:] != vals[:-1]])
-            ends = np.r_[starts[1:], len(vals)]
-            W = ids.shape[1]
-            out: dict[str, tuple[int, int, int, int]] = {}
-            for s0, s1 in zip(starts, ends, strict=True):
-                oid = wanted.get(int(vals[s0]))
-                if oid is None:
-                    continue
-                pix = order[s0:s1]
-                r, c = pix // W, pix % W
-                out[oid] = (int(c.min()), int(r.min()), int(c.max()), int(r.max()))
-            self._boxes = out
+            view = self._get_view()
+            key = ("boxes", self._snap.table.full_key)
+            boxes = view.memo.get(key)
+            if boxes is None:
+                boxes = view.memo[key] = _boxes(view.ids, self._present()[1])
+            self._boxes = boxes
         return self._boxes
 
     # ---- metadata -------------------------------------------------------------------------------------------
@@ -204,7 +226,7 @@ class Event:
             if shown[i] is None:
                 shown[i] = {**table.meta_base[i], "visible": True, "distance": hidden[i]["distance"]}
         objects = [sh if v else hd for hd, sh, v in zip(hidden, shown, vis, strict=True)]
-        if shared and len(table.objects_memo) < 8192:
+        if shared and len(table.objects_memo) < 8192 and s.cache.max_bytes > 0:  # cacheMB=0: keep no views alive
             table.objects_memo[fast] = objects
             table.memo_keep.append(view)  # keep the view alive while its id is a key
         return objects  # type: ignore[return-value]

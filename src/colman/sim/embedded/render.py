@@ -15,6 +15,7 @@ cached) that the benchmark compares against and the tests use as the reference p
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -60,6 +61,11 @@ class Palette:
 
     base: np.ndarray
     pattern: np.ndarray
+
+    @functools.cached_property
+    def columns(self) -> np.ndarray:
+        """The base colours by channel, (3, N) contiguous (what :func:`shade` gathers from)."""
+        return np.ascontiguousarray(self.base.T)
 
 
 @dataclass
@@ -190,15 +196,15 @@ class Renderer:
         normal = face * 2 + positive
         pal = self.palette
         if plain:
-            return shade(np.take(pal.base, ids, axis=0), None, normal, None, py, None, t, plain=True)  # type: ignore[arg-type]
+            return shade(pal.columns, ids, None, normal, None, py, None, t, plain=True)
         dx, dz = np.take(fdx, flat), np.take(fdz, flat)
         px, pz = float(o[0]) + t * dx, float(o[2]) + t * dz
-        return shade(np.take(pal.base, ids, axis=0), np.take(pal.pattern, ids), normal, px, py, pz, t)
+        return shade(pal.columns, ids, np.take(pal.pattern, ids), normal, px, py, pz, t)
 
     def finish(self, rays: Rays, o: np.ndarray, t: np.ndarray, code: np.ndarray, face: np.ndarray, parts: Parts,
                rgb: bool = True) -> View:  # fmt: skip
         lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
-        ids = lut[code + 4]
+        ids = np.take(lut, code + 4)
         counts = np.bincount(ids.ravel(), minlength=len(self.palette.base))
         image = None
         if rgb:
@@ -208,10 +214,10 @@ class Renderer:
     def shade_frame(self, rays: Rays, o: np.ndarray, t: np.ndarray, face: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """RGB (H, W, 3) of a whole frame; the same maths as :meth:`shade_pixels`, on broadcast rays."""
         px, py, pz = float(o[0]) + t * rays.dx, float(o[1]) + t * rays.dy, float(o[2]) + t * rays.dz
-        d_axis = np.where(face == 0, rays.dx, np.where(face == 1, rays.dy, rays.dz))
-        normal = face * 2 + (d_axis > 0)
+        # (d_axis > 0): the sign of the ray's component along the face's axis, from bits made once per orientation
+        normal = face * 2 + ((rays.signs(*t.shape).reshape(t.shape) >> face) & 1)
         pal = self.palette
-        return shade(np.take(pal.base, ids, axis=0), np.take(pal.pattern, ids), normal, px, py, pz, t)
+        return shade(pal.columns, ids, np.take(pal.pattern, ids), normal, px, py, pz, t)
 
     def render(self, o: np.ndarray, yaw: float, horizon: float, parts: Parts, rgb: bool = True) -> View:
         """A full view of ``parts`` from camera position ``o`` (x, y, z)."""

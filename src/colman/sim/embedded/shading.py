@@ -158,21 +158,24 @@ _K = TEX_RES / TILE_METRES
 
 
 def shade(
-    base: np.ndarray,
-    pattern_code: np.ndarray,
+    columns: np.ndarray,
+    ids: np.ndarray,
+    pattern_code: np.ndarray | None,
     normal: np.ndarray,
-    px: np.ndarray,
+    px: np.ndarray | None,
     py: np.ndarray,
-    pz: np.ndarray,
+    pz: np.ndarray | None,
     depth: np.ndarray,
     plain: bool = False,
 ) -> np.ndarray:
-    """RGB uint8 (..., 3) of pixels with base colours (..., 3), patterns, face normals and world hit points.
+    """RGB uint8 (..., 3) of pixels with buffer ids, patterns, face normals and world hit points.
 
-    Works on any shape (a flat list of pixels or a whole frame). Patterns are looked up in baked tiles (one
-    gather per pixel) rather than evaluated, which keeps a 224 x 224 frame near a millisecond.
-    ``plain=True`` says every pixel's pattern is PLAIN (the agents' bodies): its tile is 1 everywhere, so the
-    lookup is skipped (1 * x is x: the same colours) and ``px``/``pz`` are not used.
+    ``columns`` (3, N) are the palette's base colours by channel (``Palette.columns``). Works on any shape (a
+    flat list of pixels or a whole frame). Patterns are looked up in baked tiles (one gather per pixel)
+    rather than evaluated, which keeps a 224 x 224 frame near a millisecond. ``plain=True`` says every pixel's
+    pattern is PLAIN (the agents' bodies): its tile is 1 everywhere, so the lookup is skipped (1 * x is x: the
+    same colours) and ``pattern_code``, ``px`` and ``pz`` are not used. Colours are made one channel at a time
+    (the same float32 products as ``base * light[..., None]``, without numpy's slow 3-long inner loops).
     """
     if plain:
         light = np.take(FACE_LIGHT, normal)
@@ -192,6 +195,10 @@ def shade(
     # light falls off with depth, and is a little darker low down (a cheap ambient occlusion)
     light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
     light *= 255.0
-    rgb = base * light[..., None]
-    np.minimum(rgb, 255.0, out=rgb)
-    return rgb.astype(np.uint8)
+    out = np.empty((*light.shape, 3), dtype=np.uint8)
+    for k in range(3):
+        channel = np.take(columns[k], ids)
+        channel *= light
+        np.minimum(channel, 255.0, out=channel)
+        out[..., k] = channel  # truncates to uint8 as astype does
+    return out

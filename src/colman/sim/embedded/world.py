@@ -18,7 +18,7 @@ import numpy as np
 
 from colman.sim.embedded.camera import Camera
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
-from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, Sprite, View, offsets
+from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, Sprite, View
 from colman.sim.embedded.scenes import Scene, SceneObject
 from colman.sim.embedded.shading import (
     AGENT_COLOURS,
@@ -48,23 +48,44 @@ class Pose:
     horizon: float
 
     def key(self) -> tuple[int, int, int, int]:
-        return (round(self.x * 1000), round(self.z * 1000), round(self.rotation * 1000) % 360000,
-                round(self.horizon * 1000))  # fmt: skip
+        k = self.__dict__.get("_key")  # derived values are cached on the (immutable) pose, not fields
+        if k is None:
+            k = self.__dict__["_key"] = (round(self.x * 1000), round(self.z * 1000),
+                                         round(self.rotation * 1000) % 360000, round(self.horizon * 1000))  # fmt: skip
+        return k
 
     def eye(self) -> np.ndarray:
-        return np.array([self.x, CAMERA_HEIGHT, self.z])
+        """The camera position (x, CAMERA_HEIGHT, z); one read-only array per pose."""
+        e = self.__dict__.get("_eye")
+        if e is None:
+            e = self.__dict__["_eye"] = np.array([self.x, CAMERA_HEIGHT, self.z])
+            e.flags.writeable = False
+        return e
+
+
+def _body(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """An agent body's boxes at ``pose``: lo/hi (2, 3, 3) float32, and the same as float64; cached on the pose."""
+    b = pose.__dict__.get("_body")
+    if b is None:
+        x, z, h = pose.x, pose.z, BODY_HALF
+        a = np.radians(pose.rotation)
+        fx, fz = np.sin(a), np.cos(a)
+        vx, vz = x + fx * (h - 0.02), z + fz * (h - 0.02)
+        lohi = np.array([[[x - h, 0.0, z - h], [x - h * 0.8, 1.36, z - h * 0.8], [vx - 0.05, 1.47, vz - 0.05]],
+                         [[x + h, 1.36, z + h], [x + h * 0.8, 1.62, z + h * 0.8], [vx + 0.05, 1.55, vz + 0.05]]],
+                        np.float32)  # fmt: skip
+        lohi.flags.writeable = False
+        b = pose.__dict__["_body"] = (lohi, lohi.astype(np.float64))
+    return b
+
+
+_AGENT_IDS = [np.array([BODY_BASE + j, HEAD_BASE + j, VISOR_BASE + j], np.int16) for j in range(MAX_AGENTS)]
 
 
 def agent_parts(agent: int, pose: Pose) -> Parts:
     """An agent's body as three boxes: torso, head, and a dark visor on the side it faces."""
-    x, z, h = pose.x, pose.z, BODY_HALF
-    a = np.radians(pose.rotation)
-    fx, fz = np.sin(a), np.cos(a)
-    vx, vz = x + fx * (h - 0.02), z + fz * (h - 0.02)
-    lo = np.array([[x - h, 0.0, z - h], [x - h * 0.8, 1.36, z - h * 0.8], [vx - 0.05, 1.47, vz - 0.05]], np.float32)
-    hi = np.array([[x + h, 1.36, z + h], [x + h * 0.8, 1.62, z + h * 0.8], [vx + 0.05, 1.55, vz + 0.05]], np.float32)
-    ids = np.array([BODY_BASE + agent, HEAD_BASE + agent, VISOR_BASE + agent], np.int16)
-    return Parts(lo, hi, ids)
+    lohi, _ = _body(pose)
+    return Parts(lohi[0], lohi[1], _AGENT_IDS[agent])
 
 
 def object_parts(objects: list[SceneObject], ids: list[int]) -> Parts:
@@ -116,9 +137,16 @@ class ObjectTable:
         )
         mv = [k for k in present if k in moving]
         self.moving_parts = object_parts([registry[k] for k in mv], [OBJ_BASE + k for k in mv])
+        self.moving_lohi64 = np.stack([self.moving_parts.lo, self.moving_parts.hi]).astype(np.float64)
+        self.moving_circle: tuple[float, float, float] | None = None  # centre x, z and radius holding them
+        if len(self.moving_parts):
+            lo, hi = self.moving_parts.lo.min(axis=0).tolist(), self.moving_parts.hi.max(axis=0).tolist()
+            cx, cz = (lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2
+            self.moving_circle = (cx, cz, math.hypot(hi[0] - lo[0], hi[2] - lo[2]) / 2 + 0.02)
         self.full_key = f"{self.static_key}+{hash(tuple((k, registry[k].parts) for k in mv))}"
         self.dist_cache: dict[tuple[float, float], np.ndarray] = {}
         self.layer_cache: dict[tuple, View] = {}  # static + moving objects, per pose (this table only)
+        self.layer_bytes = 0  # of the layers that are not the static view itself
         self.objects_memo: dict[tuple, list] = {}  # metadata["objects"] lists of cached views (events.py)
         self.entries: dict[tuple, tuple[list, list]] = {}  # per position: objects' entries not visible / visible
         self.memo_keep: list[View] = []
@@ -252,17 +280,23 @@ class Snapshot:
         texture depends on it) and pasted with a depth test, so the layer costs O(the TV's screen area).
         """
         key = (self.camera, pose.key())
-        layers = self.table.layer_cache
+        table = self.table
+        layers = table.layer_cache
         view = layers.get(key)
         if view is None:
             view = static = self.static_view(pose)
-            moving = self.table.moving_parts
-            if len(moving):
-                sp = self.renderer.sprite_pixels(pose.eye(), pose.rotation, pose.horizon, moving)
+            if table.moving_circle is not None and _may_see(pose, *table.moving_circle, self.camera.tan_h):
+                eye = pose.eye()
+                q = (table.moving_lohi64 - eye).astype(np.float32)  # = offsets(moving parts, eye)
+                sp = self.renderer.sprite_pixels(eye, pose.rotation, pose.horizon, table.moving_parts, q=q)
                 if sp is not None:
                     view, _ = self.renderer.paste(static, [sp], rgb=True)
-            if len(layers) < 4096:
+            # per-episode layers get a quarter of the view cache's budget (none with cacheMB=0: a static view kept
+            # here would be kept alive too)
+            n = 0 if view is static else view.nbytes
+            if self.cache.max_bytes > 0 and table.layer_bytes + n <= self.cache.max_bytes // 4:
                 layers[key] = view
+                table.layer_bytes += n
         return view
 
     def agent_sprite(self, j: int, cam: Pose, other: Pose) -> Sprite | None:
@@ -275,12 +309,13 @@ class Snapshot:
         rounds the offsets differently there, in which case it is drawn again), and the frame is always
         bit-identical to drawing everything at once.
         """
-        parts = agent_parts(j, other)
-        q = offsets(parts, cam.eye())
+        lohi, lohi64 = _body(other)
+        q = (lohi64 - cam.eye()).astype(np.float32)  # = offsets(agent_parts(j, other), cam.eye())
         key = (self.camera, j, cam.rotation, cam.horizon, q.tobytes())
         store = self.cache.agent_sprites
         sp = store.get(key, False)
         if sp is False:
+            parts = Parts(lohi[0], lohi[1], _AGENT_IDS[j])
             sp = self.renderer.sprite_pixels(_SHADE_EYE, cam.rotation, cam.horizon, parts, q=q, plain=True)
             self.cache.put_sprite(key, sp)
         return sp  # type: ignore[return-value]
@@ -300,7 +335,7 @@ class Snapshot:
         tan_h = self.camera.tan_h
         sprites = []
         for j, p in enumerate(self.poses):
-            if j == agent or not _may_see(pose, p, tan_h):
+            if j == agent or not _may_see(pose, p.x, p.z, BODY_REACH, tan_h):
                 continue
             sp = self.agent_sprite(j, pose, p)
             if sp is not None:
@@ -324,16 +359,23 @@ class Snapshot:
         return d
 
 
-def _may_see(cam: Pose, other: Pose, tan_h: float) -> bool:
-    """False only if the other agent's body is surely outside the camera's view (a cheap 2D wedge test)."""
+#: Radius (m) around an agent's centre that holds its whole body (torso, head, visor), for :func:`_may_see`.
+BODY_REACH = BODY_HALF * 1.5 + 0.02
+
+
+def _may_see(cam: Pose, x: float, z: float, r: float, tan_h: float) -> bool:
+    """False only if a vertical cylinder (centre x, z, radius r) is surely outside the view (a cheap 2D wedge test).
+
+    Level, a point's screen column depends only on its x/z, so a circle wholly outside the horizontal field of
+    view (or behind the camera) has no pixel at any height.
+    """
     if cam.horizon != 0.0:
         return True  # a pitched camera widens at the top and bottom; just draw
     a = math.radians(cam.rotation)
     fx, fz = math.sin(a), math.cos(a)
     rx, rz = fz, -fx
-    dx, dz = other.x - cam.x, other.z - cam.z
+    dx, dz = x - cam.x, z - cam.z
     f, lat = dx * fx + dz * fz, dx * rx + dz * rz
-    r = BODY_HALF * 1.5 + 0.02
     if f + r < 0.0:
         return False
     return abs(lat) - r * math.sqrt(1.0 + tan_h * tan_h) <= f * tan_h
