@@ -104,6 +104,8 @@ def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
     for p in (runs / "k" / "checkpoints").iterdir():  # never a torn file: every checkpoint loads
+        if p.name.startswith(".") and p.suffix == ".tmp":
+            continue  # the killed writer's temporary file (the target it was replacing is intact); resume removes it
         assert p.suffix == ".pt", p
         load_checkpoint(p)
     at_kill = load_checkpoint(last)["counters"]["episodes"]
@@ -116,6 +118,7 @@ def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
     assert r.returncode == 0, r.stderr
     assert f"resuming {runs / 'k'} at episode {at_kill}" in " ".join(r.stderr.split())
     assert load_checkpoint(last)["counters"]["episodes"] == at_kill + 30
+    assert not list((runs / "k").rglob(".*.tmp")), "resume left a killed writer's temporary file behind"
 
 
 def test_a_crashed_worker_is_replaced_and_the_run_completes(tmp_path):

@@ -80,3 +80,13 @@ def test_torn_metric_line_is_skipped(tmp_path):
     p = tmp_path / "metrics.jsonl"
     p.write_text(json.dumps({"step": 1, "a": 1.0}) + "\n" + '{"step": 2, "a"')
     assert [r["step"] for r in read_metrics(p)] == [1]
+
+
+def test_resume_removes_temporary_files_of_killed_writers(tmp_path):
+    with open_run("train", configs(tmp_path)) as run:
+        (run.dir / "checkpoints").mkdir()
+        (run.dir / "checkpoints" / "last.pt").write_bytes(b"intact")
+        (run.dir / "checkpoints" / ".last.pt.abc123.tmp").write_bytes(b"torn")
+    with open_run("train", configs(tmp_path), resume=True) as run:
+        assert sorted(p.name for p in (run.dir / "checkpoints").iterdir()) == ["last.pt"]
+        assert (run.dir / "checkpoints" / "last.pt").read_bytes() == b"intact"

@@ -67,6 +67,23 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[A
         raise
 
 
+def is_stale_temp(path: Path) -> bool:
+    """Whether ``path`` is a temporary file left by a writer killed inside :func:`atomic_open`."""
+    return path.name.startswith(".") and path.name.endswith(".tmp") and path.is_file()
+
+
+def remove_stale_temps(root: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temporary files killed writers left under ``root`` (call only when no writer is live,
+    e.g. when a run is resumed); returns what was removed. The targets themselves were never touched."""
+    removed = []
+    for p in Path(root).rglob(".*.tmp"):
+        if is_stale_temp(p):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+                removed.append(p)
+    return removed
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     with atomic_open(path, "wb") as fh:
         fh.write(data)

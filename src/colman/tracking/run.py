@@ -28,7 +28,7 @@ from typing import Any
 import colman
 from colman.config.core import ConfigBase
 from colman.errors import ColmanError, RunExistsError
-from colman.tracking.atomic import atomic_write_json, atomic_write_text
+from colman.tracking.atomic import atomic_write_json, atomic_write_text, remove_stale_temps
 from colman.tracking.logger import MetricLogger
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
@@ -198,6 +198,8 @@ def open_run(
             )
     run_dir.mkdir(parents=True, exist_ok=True)
     if resume:
+        # a job killed mid-write (kill -9, node failure) leaves its temporary file next to the intact target
+        remove_stale_temps(run_dir)
         history = run_dir / "resumes.jsonl"
         with open(history, "a", encoding="utf-8") as fh:
             fh.write(
