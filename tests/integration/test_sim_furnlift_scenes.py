@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from colman.config import SimConfig
@@ -59,5 +60,6 @@ def test_render_rooms_script_writes_pngs(tmp_path):
     from PIL import Image
 
     views = Image.open(tmp_path / "FloorPlan230_views.png")
-    assert views.size == (48 * 2 + 8, 48) and len(set(views.getdata())) > 50
+    colours = {tuple(px) for px in np.asarray(views.convert("RGB")).reshape(-1, 3)}
+    assert views.size == (48 * 2 + 8, 48) and len(colours) > 50
     assert (tmp_path / "FloorPlan230_map.png").stat().st_size > 100
