@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import open_clip
 import pytest
 import torch
@@ -15,17 +13,7 @@ from colman.policies import build_model, load_model_checkpoint, save_model_check
 TINY = "colman-tiny-test"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def tiny_clip(tmp_path_factory: pytest.TempPathFactory) -> str:
-    d = tmp_path_factory.mktemp("open_clip_cfg")
-    cfg = {
-        "embed_dim": 64,
-        "vision_cfg": {"image_size": 64, "layers": 2, "width": 64, "patch_size": 16, "head_width": 32},
-        "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 64, "heads": 2, "layers": 2},
-    }
-    (d / f"{TINY}.json").write_text(json.dumps(cfg))
-    open_clip.add_model_config(d)
-    return TINY
+pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
 
 
 @pytest.mark.parametrize(
