@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# fixed evaluation episodes are cached per test session, never in the user's ~/.cache/colman
+if "COLMAN_CACHE_DIR" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="colman-test-cache-")
+    os.environ["COLMAN_CACHE_DIR"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
 import json  # noqa: E402
 
