@@ -121,12 +121,14 @@ class Event:
         if self._frame is None:
             view = self._get_view()
             if view.rgb is None:
+                # built from the cached view and the pasted pixels, not kept on the view: each event owns its frame
                 image = self._base.rgb.copy()  # type: ignore[union-attr]
                 flat = image.reshape(-1, 3)
                 for ff, rgb in self._hits:
                     flat[ff] = rgb
-                view.rgb = image  # the view may be shared by the next step's events (nobody moved)
-            self._frame = view.rgb.copy()
+                self._frame = image
+            else:
+                self._frame = view.rgb.copy()
         return self._frame
 
     @property

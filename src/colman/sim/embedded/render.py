@@ -7,8 +7,9 @@ object, of the door, or of another agent's body) is slab-tested only inside its 
 and kept where it is nearer than what is already there (a z-buffer). Ids, depth and colours come out of one
 final pass that finds each pixel's face normal and shades it (:mod:`colman.sim.embedded.shading`).
 
-:class:`Renderer` also *composites*: it takes a cached view of the static parts and adds a few moving parts
-(the TV, the other agents) by testing only their rectangles against the cached depth.
+:class:`Renderer` also *composites* (:mod:`colman.sim.embedded.sprites`): it draws a few moving parts (the TV,
+the other agents) alone as sprites, then pastes them over a cached view of the static parts where they are
+nearer; the result is bit-identical to drawing everything at once.
 :func:`render_naive` is the simple straightforward renderer (every part tested on every pixel, nothing
 cached) that the benchmark compares against and the tests use as the reference picture.
 """
@@ -17,12 +18,12 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
 from colman.sim.embedded.camera import NEAR, Camera, Rays
-from colman.sim.embedded.shading import shade
+from colman.sim.embedded.shading import Work, shade
+from colman.sim.embedded.sprites import SpriteDrawing
 
 # shell codes in the part buffer (parts are >= 0)
 WALL_Z, WALL_X, CEIL, FLOOR = -4, -3, -2, -1
@@ -85,7 +86,7 @@ class View:
         )
 
 
-class Renderer:
+class Renderer(SpriteDrawing):
     """Draws views of one room at one resolution. ``floor_rects`` (R, 4), ``wall_height`` metres.
 
     Buffers while drawing: ``t`` depth (float32), ``code`` shell code or part index (int32), and ``axis``, the
@@ -100,6 +101,7 @@ class Renderer:
         self.floor_id = int(floor_id)
         self.palette = palette
         self.shell_ids = np.array([ID_WALL, ID_WALL, ID_CEIL, floor_id], dtype=np.int16)  # index = code + 4
+        self.works: dict[tuple[int, ...], Work] = {}  # shading scratch arrays per frame shape
 
     # ---- the shell ------------------------------------------------------------------------------------------
     def shell(self, rays: Rays, o: np.ndarray, region: tuple[int, int, int, int] | None = None
@@ -213,11 +215,23 @@ class Renderer:
 
     def shade_frame(self, rays: Rays, o: np.ndarray, t: np.ndarray, face: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """RGB (H, W, 3) of a whole frame; the same maths as :meth:`shade_pixels`, on broadcast rays."""
-        px, py, pz = float(o[0]) + t * rays.dx, float(o[1]) + t * rays.dy, float(o[2]) + t * rays.dz
+        w = self.works.get(t.shape)
+        if w is None:
+            w = self.works[t.shape] = Work(t.shape)
+        # o + t * d (the product first, as the expression evaluates), into reused buffers
+        px, py, pz = (np.multiply(t, d, out=w.f32(n)) for d, n in ((rays.dx, "px"), (rays.dy, "py"), (rays.dz, "pz")))
+        px += float(o[0])
+        py += float(o[1])
+        pz += float(o[2])
         # (d_axis > 0): the sign of the ray's component along the face's axis, from bits made once per orientation
-        normal = face * 2 + ((rays.signs(*t.shape).reshape(t.shape) >> face) & 1)
+        positive = np.right_shift(rays.signs(*t.shape).reshape(t.shape), face, out=w.get("positive", np.int8))
+        positive &= 1
+        normal = np.multiply(face, 2, out=w.get("normal", np.int8))
+        normal += positive
         pal = self.palette
-        return shade(pal.columns, ids, np.take(pal.pattern, ids), normal, px, py, pz, t)
+        ids_i = ids.astype(np.intp)
+        pattern = np.take(pal.pattern, ids_i, out=w.get("pattern", pal.pattern.dtype), mode="clip")
+        return shade(pal.columns, ids_i, pattern, normal, px, py, pz, t, work=w)
 
     def render(self, o: np.ndarray, yaw: float, horizon: float, parts: Parts, rgb: bool = True) -> View:
         """A full view of ``parts`` from camera position ``o`` (x, y, z)."""
@@ -238,149 +252,6 @@ class Renderer:
         self.draw(rays, o, parts, rects, t, code, face, region=region)
         lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
         return lut[code + 4]
-
-    # ---- moving parts and other agents: sprites pasted over a cached view with a depth test ---------------
-    def sprite_pixels(self, o: np.ndarray, yaw: float, horizon: float, parts: Parts,
-                      q: np.ndarray | None = None, plain: bool = False) -> Sprite | None:  # fmt: skip
-        """The pixels a few parts cover on an empty screen: (flat pixel index, depth, id, rgb), or None.
-
-        Only the projected rectangle of the parts' bounding box is slab-tested (all parts at once, see
-        :meth:`draw_few`), so a sprite costs O(its area). ``q`` = ``offsets(parts, o)`` when the caller has
-        it already; ``plain``: every part has the PLAIN pattern (:func:`shade`). Callers cache sprites: the
-        TV's per pose for one episode, other agents' by their offsets.
-        """
-        q = offsets(parts, o) if q is None else q
-        region = self.cam.project_boxes(q[0].min(axis=0, keepdims=True), q[1].max(axis=0, keepdims=True), _ORIGIN,
-                                        yaw, horizon)[0].tolist()  # fmt: skip
-        if region[1] <= region[0]:
-            return None
-        rays = self.cam.rays(yaw, horizon)
-        hit = self.draw_few(rays, q, region)
-        if hit is None:
-            return None
-        flat, depth, face, k = hit
-        ids = parts.ids[k]
-        rgb = self.shade_pixels(rays, o, flat, depth, face, ids, plain)
-        return Sprite(flat, depth, ids, rgb)
-
-    def draw_few(self, rays: Rays, q: np.ndarray, region: list[int]
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
-        """What :meth:`draw` gives on an empty (infinitely far) buffer, for a few parts at once.
-
-        ``q`` (2, P, 3) are the parts' lo/hi corners minus the camera position as float32 (:func:`offsets`),
-        which is all of the geometry that :meth:`draw`'s float32 products see. Every part is slab-tested
-        over ``region`` (r0, r1, c0, c1), a conservative rectangle of them all (as :meth:`draw` relies on
-        each part's own rectangle being conservative, a part has no hits outside it), with those same
-        products, in one set of (P, h, w) array operations instead of P sets (a sprite's cost is numpy's
-        per-call overhead, not arithmetic); then parts replace what is there only where strictly nearer, in
-        order, which is the sequential z-buffer's rule, so the result is bit-identical. Returns (flat pixel
-        indices, depth, face axis, part index) of the covered pixels, or None.
-        """
-        R0, R1, C0, C1 = region
-        w = C1 - C0
-        q = q[:, :, :, None, None]
-        ix = rays.sub(rays.ix, R0, R1, C0, C1)
-        iz = rays.sub(rays.iz, R0, R1, C0, C1)
-        iy = rays.iy[R0:R1]
-        ax, bx, az, bz = q[0, :, 0] * ix, q[1, :, 0] * ix, q[0, :, 2] * iz, q[1, :, 2] * iz
-        ay, by = q[0, :, 1] * iy, q[1, :, 1] * iy
-        txn, tyn = np.minimum(ax, bx), np.minimum(ay, by)
-        xzn = np.maximum(txn, np.minimum(az, bz))
-        xzf = np.minimum(np.maximum(ax, bx), np.maximum(az, bz))
-        tn = np.maximum(xzn, tyn)
-        ok = tn <= np.minimum(xzf, np.maximum(ay, by))
-        ok &= tn > NEAR
-        tm = np.where(ok, tn, np.float32(np.inf))  # (P, h, w): depth of each part's valid hits
-        best, k = tm[0], None
-        for p in range(1, len(tm)):  # strictly nearer replaces: ties stay with the earlier part
-            nearer = tm[p] < best
-            best = np.where(nearer, tm[p], best)
-            k = np.where(nearer, p, 0 if k is None else k)
-        idx = np.flatnonzero(best < np.inf)
-        if not len(idx):
-            return None
-        rr, cc = np.divmod(idx, w)
-        kk = np.zeros(len(idx), dtype=np.intp) if k is None else k.ravel()[idx]
-        t = best.ravel()[idx]
-        # the face the ray entered by: y if the y slab was last to open (tn == tyn, i.e. tyn >= xzn), else x if
-        # the x slab was (xzn == txn, i.e. txn >= tzn), else z; the same test as draw(), on the winners only
-        ty = tyn[kk, rr if tyn.shape[1] > 1 else 0, cc if tyn.shape[2] > 1 else 0]
-        tx = txn[kk, rr if txn.shape[1] > 1 else 0, cc if txn.shape[2] > 1 else 0]
-        axis = np.where(t == ty, 1, np.where(t == tx, 0, 2)).astype(np.int8)
-        flat = (rr + R0) * self.cam.width + (cc + C0)
-        return flat, t, axis, kk
-
-    def paste(self, base: View, sprites: list[Sprite], rgb: bool = False) -> tuple[View, list[tuple]]:
-        """``base`` with sprites drawn where they are nearer (in list order); also returns what to paste into RGB.
-
-        Pixel counts are updated by the pixels that changed rather than recounted over the whole frame.
-        """
-        depth, ids = base.depth.copy(), base.ids.copy()
-        flat_d, flat_i = depth.reshape(-1), ids.reshape(-1)
-        n = max(len(self.palette.base), len(base.counts))  # a cached view may predate objects created since
-        counts = None
-        drawn = []
-        for sp in sprites:
-            m = sp.depth < flat_d[sp.flat]
-            if not m.any():
-                continue
-            if m.all():
-                ff, tt, ss, col = sp.flat, sp.depth, sp.ids, sp.rgb
-            else:
-                ff, tt, ss, col = sp.flat[m], sp.depth[m], sp.ids[m], sp.rgb[m]
-            if counts is None:
-                counts = np.zeros(n, dtype=base.counts.dtype)
-                counts[: len(base.counts)] = base.counts
-            counts -= np.bincount(flat_i[ff], minlength=n)
-            counts += np.bincount(ss, minlength=n)
-            flat_d[ff] = tt
-            flat_i[ff] = ss
-            drawn.append((ff, col))
-        if counts is None:
-            return base, []
-        image = None
-        if rgb and base.rgb is not None:
-            image = base.rgb.copy()
-            flat_rgb = image.reshape(-1, 3)
-            for ff, col in drawn:
-                flat_rgb[ff] = col
-        return View(ids, depth, image, counts), drawn
-
-
-_ORIGIN = np.zeros(3)
-
-
-def offsets(parts: Parts, o: np.ndarray) -> np.ndarray:
-    """(2, P, 3) float32: the parts' lo and hi corners minus the camera position ``o``.
-
-    The difference is taken in double precision and rounded to float32, which is what :meth:`Renderer.draw`
-    does (``(lx - ox) * ix`` with a Python float and a float32 array), so these are exactly the numbers its
-    slab tests multiply: two sets of parts with equal offsets are drawn identically from equal orientations.
-    """
-    return (np.stack([parts.lo, parts.hi]).astype(np.float64) - o).astype(np.float32)
-
-
-class Sprite(NamedTuple):
-    """Pixels of a few parts: flat pixel indices (row * W + col), depth, buffer id and RGB of each."""
-
-    flat: np.ndarray
-    depth: np.ndarray
-    ids: np.ndarray
-    rgb: np.ndarray
-
-    @property
-    def nbytes(self) -> int:
-        return self.flat.nbytes + self.depth.nbytes + self.ids.nbytes + self.rgb.nbytes + 200
-
-
-_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _grid(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
-    g = _GRIDS.get((H, W))
-    if g is None:
-        g = _GRIDS[(H, W)] = np.divmod(np.arange(H * W), W)
-    return g
 
 
 def render_naive(renderer: Renderer, o: np.ndarray, yaw: float, horizon: float, parts: Parts) -> View:

@@ -167,6 +167,7 @@ def shade(
     pz: np.ndarray | None,
     depth: np.ndarray,
     plain: bool = False,
+    work: Work | None = None,
 ) -> np.ndarray:
     """RGB uint8 (..., 3) of pixels with buffer ids, patterns, face normals and world hit points.
 
@@ -176,29 +177,64 @@ def shade(
     pattern is PLAIN (the agents' bodies): its tile is 1 everywhere, so the lookup is skipped (1 * x is x: the
     same colours) and ``pattern_code``, ``px`` and ``pz`` are not used. Colours are made one channel at a time
     (the same float32 products as ``base * light[..., None]``, without numpy's slow 3-long inner loops).
+    ``work`` (a :class:`Work` of this shape) holds the temporaries between calls: freeing a frame's worth of
+    them every frame makes the C allocator hand the memory back and fault it in again (hundreds of page
+    faults per 224 x 224 frame). Every operation is the same with or without it (``out=`` changes no value).
     """
+    w = work or Work(depth.shape)
+    ids = ids.astype(np.intp, copy=False)  # np.take would convert the indices on every call
     if plain:
-        light = np.take(FACE_LIGHT, normal)
+        light = np.take(FACE_LIGHT, normal, out=w.f32("light"), mode="clip")
     else:
-        face = normal >> 1  # 0: x face, 1: y face, 2: z face
-        u = np.where(face == 0, pz, px)
-        v = np.where(face == 1, pz, py)
-        ui = (u * _K).astype(np.int32)
+        face = np.right_shift(normal, 1, out=w.get("face", normal.dtype))  # 0: x face, 1: y face, 2: z face
+        u = w.f32("u")
+        np.copyto(u, px)
+        np.copyto(u, pz, where=np.equal(face, 0, out=w.get("m", bool)))
+        v = w.f32("v")
+        np.copyto(v, py)
+        np.copyto(v, pz, where=np.equal(face, 1, out=w.get("m", bool)))
+        ui, vi = w.get("ui", np.int32), w.get("vi", np.int32)
+        np.copyto(ui, np.multiply(u, _K, out=u), casting="unsafe")  # truncation, as astype(np.int32)
         ui &= TEX_RES - 1
-        vi = (v * _K).astype(np.int32)
+        np.copyto(vi, np.multiply(v, _K, out=v), casting="unsafe")
         vi &= TEX_RES - 1
-        vi += pattern_code * TEX_RES
+        vi += np.multiply(pattern_code, TEX_RES, out=w.get("pat", np.int32))
         vi *= TEX_RES
         vi += ui
-        light = np.take(TEXTURES, vi)
-        light *= np.take(FACE_LIGHT, normal)
-    # light falls off with depth, and is a little darker low down (a cheap ambient occlusion)
-    light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
+        light = np.take(TEXTURES, vi, out=w.f32("light"), mode="clip")  # indices are in range: "clip" = "raise"
+        light *= np.take(FACE_LIGHT, normal, out=w.f32("fl"), mode="clip")
+    # light falls off with depth, and is a little darker low down (a cheap ambient occlusion):
+    # light *= (0.82 + 0.18 * min(py, 1)) / (1 + 0.035 * depth), in float32 as that expression is evaluated
+    low = np.minimum(py, 1.0, out=w.f32("low"))
+    np.multiply(0.18, low, out=low)
+    low += 0.82
+    far = np.multiply(0.035, depth, out=w.f32("far"))
+    far += 1.0
+    light *= np.divide(low, far, out=low)
     light *= 255.0
     out = np.empty((*light.shape, 3), dtype=np.uint8)
+    channel = w.f32("channel")
     for k in range(3):
-        channel = np.take(columns[k], ids)
+        np.take(columns[k], ids, out=channel, mode="clip")
         channel *= light
         np.minimum(channel, 255.0, out=channel)
         out[..., k] = channel  # truncates to uint8 as astype does
     return out
+
+
+class Work:
+    """Scratch arrays of one shape, reused between frames (see :func:`shade`)."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.shape = tuple(shape)
+        self.arrays: dict[tuple[str, np.dtype], np.ndarray] = {}
+
+    def get(self, name: str, dtype: type | np.dtype) -> np.ndarray:
+        key = (name, np.dtype(dtype))
+        a = self.arrays.get(key)
+        if a is None:
+            a = self.arrays[key] = np.empty(self.shape, dtype=dtype)
+        return a
+
+    def f32(self, name: str) -> np.ndarray:
+        return self.get(name, np.float32)

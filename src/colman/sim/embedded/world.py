@@ -18,7 +18,7 @@ import numpy as np
 
 from colman.sim.embedded.camera import Camera
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
-from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, Sprite, View
+from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
 from colman.sim.embedded.scenes import Scene, SceneObject
 from colman.sim.embedded.shading import (
     AGENT_COLOURS,
@@ -30,6 +30,7 @@ from colman.sim.embedded.shading import (
     TEXTURES,
     WALL,
 )
+from colman.sim.embedded.sprites import Sprite
 
 MAX_AGENTS = 4
 BODY_BASE, HEAD_BASE, VISOR_BASE = 3, 3 + MAX_AGENTS, 3 + 2 * MAX_AGENTS
