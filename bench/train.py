@@ -8,6 +8,7 @@ simulator), against the CNN+SYNC model's forward+backward ceiling at the same ba
   start (no expert steps: the A3C loss on every rollout), measured between the first and last episode reports so
   process start-up is excluded.
 - trainer overhead without the simulator: the same worker loop in-process over a null environment (fixed frames).
+- the trained figures again without the imitation loss (the expert never plans): the expert's share of the time.
 - the 2-core ceiling two ways: twice the 1-core figure (what the issue's goal, >= 0.65 of it, is stated against),
   and two processes running the ceiling loop at the same time (what two cores of this machine give the model
   while the other engineers' jobs and the memory system are shared: the attainable ceiling).
@@ -155,22 +156,26 @@ def null_env_rate() -> float:
     return 2 * CAP / (time.perf_counter() - t0)
 
 
-def trained_rate(workers: int, root: Path) -> tuple[float, float]:
-    """(agent-steps/s between the first and last episode reports, mean agent-steps per episode)."""
+def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[float, float]:
+    """(agent-steps/s between the first and last episode reports, mean agent-steps per episode).
+
+    expert=False: no imitation loss, so the expert never plans (isolates the expert's cost).
+    """
+    name = f"w{workers}" + ("" if expert else "-noexpert")
     cfg = {
-        "run": RunConfig(name=f"w{workers}", runs_dir=str(root), seed=1),
+        "run": RunConfig(name=name, runs_dir=str(root), seed=1),
         "sim": SimConfig(),
         "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
         "model": ModelConfig(encoder="cnn", head="sync"),
         "train": A3CConfig(
             episodes=EPISODES, workers=workers, serial=False, log_every=1, val_every=0, checkpoint_every=10_000
         ),  # fmt: skip
-        "dagger": DaggerConfig(warm_episodes=0),
+        "dagger": DaggerConfig(warm_episodes=0, imitation_coef=1.0 if expert else 0.0),
         "emissions": EmissionsConfig(emissions=False),
     }
     with open_run("train", cfg, tensorboard=False) as run:
         Trainer(cfg, run, progress=False).train()
-    rows = [r for r in read_metrics(root / f"w{workers}") if "train/ep_length" in r]
+    rows = [r for r in read_metrics(root / name) if "train/ep_length" in r]
     steps = [r["train/ep_length"] for r in rows]
     t = [r["time"] for r in rows]
     return sum(steps[1:]) / max(t[-1] - t[0], 1e-9), sum(steps) / len(steps)
@@ -191,9 +196,16 @@ def main() -> None:
         r2, _ = trained_rate(2, Path(tmp))
         b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
         b.compare("furnlift_cnn_sync_2workers_vs_concurrent", r2, conc2, "agent-steps/s")
+        # the same without the expert (imitation off): what the trainer and simulator cost without its planning
+        r1x, _ = trained_rate(1, Path(tmp), expert=False)
+        b.compare("furnlift_cnn_sync_1worker_no_expert", r1x, ceil1, "agent-steps/s")
+        r2x, _ = trained_rate(2, Path(tmp), expert=False)
+        b.compare("furnlift_cnn_sync_2workers_no_expert", r2x, 2 * ceil1, "agent-steps/s")
+        b.compare("furnlift_cnn_sync_2workers_no_expert_vs_concurrent", r2x, conc2, "agent-steps/s")
     b.report("loadavg_1min_end", loadavg(), "runnable processes (2 cores)")
     b.report("hours_100k_episodes_at_500_agent_steps", 100_000 * 500 / r2 / 3600, "h (2 workers, episodes at the cap)")
     b.report("hours_100k_episodes_at_200_agent_steps", 100_000 * 200 / r2 / 3600, "h (2 workers)")
+    b.report("hours_100k_episodes_at_500_agent_steps_no_expert", 100_000 * 500 / r2x / 3600, "h (2 workers, no expert)")
     b.save()
 
 
