@@ -6,6 +6,10 @@ Figures (each baseline is measured in the same run, on the same episodes):
   replayed without any planning (so the ratio is the whole cost of the expert's planning);
 - eval.expert_call_us against one joint step (``env.step``): the expert's call includes reading both agents'
   TV visibility, which makes the embedded simulator render the views it computes lazily.
+- eval.expert_offpath_call_us: the expert's planning alone (``ExpertPlanner.actions_for``) on training-like
+  trajectories (each step a random joint action with probability 0.9, else the expert's; 150 joint steps), so
+  most states are off the expert's path, against the old planner (a forward search per new pose, the full
+  joint-pose search re-run whenever the agents obstruct each other, no per-state cache) on the same states.
 Short by default (2 scenes x 10 episodes); ``COLMAN_BENCH_EPISODES`` changes the count per scene.
 """
 
@@ -17,12 +21,64 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import Bench  # noqa: E402
 from colman.config import SimConfig, TaskConfig  # noqa: E402
 from colman.tasks.env import FurnLiftEnv  # noqa: E402
 from colman.tasks.episode_sets import fixed_episodes  # noqa: E402
+from colman.tasks.expert import ExpertPlanner  # noqa: E402
+from colman.tasks.joint_plan import joint_plan  # noqa: E402
+
+
+class _OldPlanner(ExpertPlanner):
+    """The planner before the cheap paths: the baseline of eval.expert_offpath_call_us."""
+
+    def to_goals(self, node: int) -> np.ndarray:
+        if node not in self._from:
+            self._from[node] = self.graph.distances_from(node)[self.goals].astype(np.int64)
+        return self._from[node]
+
+    def _to_target(self, target: int, blocked=None) -> np.ndarray:
+        key = (target, blocked)
+        if key not in self._to:
+            self._to[key] = self.graph.distances_to([target], [blocked] if blocked is not None else [])
+        return self._to[key]
+
+    def _joint_search(self, nodes):
+        return joint_plan(self.graph, self.goals, self.valid, nodes)
+
+    def actions_for(self, nodes, conditions_hold: bool) -> tuple[str, str]:
+        self._memo.clear()
+        return super().actions_for(nodes, conditions_hold)
+
+
+def offpath(env: FurnLiftEnv, episodes: int, steps: int = 150, seed: int = 0) -> tuple[float, float, int]:
+    """Mean seconds per planner call (new, old) over training-like trajectories, and the number of calls."""
+    rng = np.random.default_rng(seed)
+    task = env.task
+    new, old = [], []
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        base = task.expert
+        legacy = _OldPlanner(base.graph, base.goals.tolist(), task.task.min_pickup_distance, base.actions)
+        for _ in range(steps):
+            if not env.agents:
+                break
+            nodes = [task.agent_node(i) for i in range(2)]
+            hold = task.conditions().hold
+            t0 = time.perf_counter()
+            acts = base.actions_for(nodes, hold)
+            t1 = time.perf_counter()
+            legacy.actions_for(nodes, hold)
+            old.append(time.perf_counter() - t1)
+            new.append(t1 - t0)
+            if rng.random() < 0.9:
+                acts = tuple(task.actions[int(rng.integers(len(task.actions)))] for _ in range(2))
+            env.step({f"agent_{i}": env.action_names.index(a) for i, a in enumerate(acts)})
+    return sum(new) / len(new), sum(old) / len(old), len(new)
 
 
 def main() -> None:
@@ -65,6 +121,11 @@ def main() -> None:
     b.compare("expert_call_us", 1e6 * sum(calls) / len(calls), 1e6 * sum(steps) / len(steps), "us")
     b.report("expert_success", success / len(eps), "fraction")
     b.report("expert_projected_1000_episodes_s", 1000 * t_expert / len(eps), "s")
+    env.close()
+    env = FurnLiftEnv(SimConfig(), TaskConfig(scenes=",".join(scenes)), frames=False)
+    t_new, t_old, n_calls = offpath(env, int(os.environ.get("COLMAN_BENCH_OFFPATH_EPISODES", "6")))
+    b.compare("expert_offpath_call_us", 1e6 * t_new, 1e6 * t_old, "us")
+    b.report("expert_offpath_calls", n_calls, "calls")
     env.close()
     b.save()
 

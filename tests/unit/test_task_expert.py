@@ -182,5 +182,5 @@ def test_joint_plan_reaches_the_joint_optimum_when_agents_obstruct_each_other(wa
     start_nodes = [g.node(c, r) for c, r in starts]
     best = _joint_optimum(g, goal_nodes, start_nodes, 8)
     assert _run(g, goal_nodes, start_nodes, 8) == best
-    monkeypatch.setattr(expert_mod, "joint_plan", lambda *a, **k: None)  # the local rule alone loses a step
+    monkeypatch.setattr(expert_mod, "joint_plan_bounded", lambda *a, **k: None)  # the local rule alone loses a step
     assert _run(g, goal_nodes, start_nodes, 8) == local_steps == best + 1

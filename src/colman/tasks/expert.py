@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from colman.tasks.joint_plan import joint_plan
+from colman.tasks.joint_plan import joint_plan_bounded
 from colman.tasks.posegraph import UNREACHABLE, Cell, PoseGraph, step_cell
 from colman.tasks.rules import PASS, PICKUP
 
@@ -51,18 +51,30 @@ class ExpertPlanner:
         self._pairs: dict[tuple[int, int], tuple[int, int] | None] = {}  # (node0, node1) -> best pair
         self._plan: dict[tuple[int, int], tuple[str, str]] | None = None  # joint plan while agents obstruct
         self._safe: dict[tuple[int, int], tuple[int, int]] = {}  # joint state -> pair it reaches unobstructed
+        self._memo: dict[tuple[int, int], tuple[str, str]] = {}  # joint state -> the action given there
+        self._each: np.ndarray | None = None  # (goals, nodes) steps from every node to each goal, on first use
+
+    def to_each_goal(self) -> np.ndarray:
+        """(goals, nodes) steps from every node to each goal pose: one batched search per episode (or per scene)."""
+        if self._each is None:
+            self._each = self.graph.distances_to_each(self.goals)
+        return self._each
 
     # ---- distances --------------------------------------------------------------------------------
     def to_goals(self, node: int) -> np.ndarray:
         """Steps from ``node`` to each goal pose (UNREACHABLE where none)."""
-        if node not in self._from:
-            self._from[node] = self.graph.distances_from(node)[self.goals].astype(np.int64)
+        if node not in self._from:  # a column of the goal distance maps: no search per pose
+            self._from[node] = self.to_each_goal()[:, node].astype(np.int64)
         return self._from[node]
 
     def _to_target(self, target: int, blocked: Cell | None = None) -> np.ndarray:
         key = (target, blocked)
         if key not in self._to:
-            self._to[key] = self.graph.distances_to([target], [blocked] if blocked is not None else [])
+            i = self._goal_pos.get(target) if blocked is None else None
+            if i is not None:  # a goal pose's map is a row of the batched search
+                self._to[key] = self.to_each_goal()[i]
+            else:
+                self._to[key] = self.graph.distances_to([target], [blocked] if blocked is not None else [])
         return self._to[key]
 
     def pair_costs(self, nodes: Sequence[int]) -> np.ndarray:
@@ -106,6 +118,7 @@ class ExpertPlanner:
         self.valid[i, j] = False
         self._pairs.clear()
         self._safe.clear()
+        self._memo.clear()
         return True
 
     # ---- actions ----------------------------------------------------------------------------------
@@ -171,6 +184,10 @@ class ExpertPlanner:
         self._safe.update((s, pair) for s in path)
         return False
 
+    def _joint_search(self, nodes: Sequence[int]) -> dict[tuple[int, int], tuple[str, str]] | None:
+        """The joint-pose search, bounded (see :func:`colman.tasks.joint_plan.joint_plan_bounded`)."""
+        return joint_plan_bounded(self.graph, self.goals, self.valid, nodes, self.to_each_goal())
+
     def actions_for(self, nodes: Sequence[int], conditions_hold: bool) -> tuple[str, str]:
         """The expert's joint action in the state where the agents stand on ``nodes``."""
         if conditions_hold:
@@ -178,6 +195,16 @@ class ExpertPlanner:
         if self.drop_pair(nodes):  # standing on a valid pair without the conditions: that pair fails here
             self._plan = None
         state = (int(nodes[0]), int(nodes[1]))
+        if state not in self._memo:
+            self._memo[state] = self._actions(state)
+        return self._memo[state]
+
+    def _actions(self, state: tuple[int, int]) -> tuple[str, str]:
+        """actions_for without the per-state cache. The action it gives in a state starts a shortest joint path from
+        there (a joint plan's, or the per-agent paths' when they do not obstruct; the local rule where the bounded
+        search gave up), whatever state came before, so caching it per joint state changes nothing the agents do.
+        The cache is cleared when a goal pair is dropped."""
+        nodes = state
         if self._plan is not None:
             if state in self._plan:
                 return self._plan[state]
@@ -189,7 +216,7 @@ class ExpertPlanner:
         acts, clear = self._local(nodes, pair)
         if not clear or self._conflict_ahead(state, pair):
             # one agent is (or will be) in the other's way: search the joint poses for the true shortest way
-            self._plan = joint_plan(self.graph, self.goals, self.valid, nodes)
+            self._plan = self._joint_search(nodes)
             if self._plan is not None and state in self._plan:
                 return self._plan[state]
         return acts

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from colman.tasks.posegraph import PoseGraph
+from colman.tasks.posegraph import UNREACHABLE, PoseGraph
 from colman.tasks.rules import PASS
 
 #: The largest joint state space searched (states); beyond it the expert keeps its local rule.
@@ -79,3 +79,106 @@ def joint_plan(
         plan[(p // n, p % n)] = (names[a // k], names[a % k])
         node = p
     return plan
+
+
+#: Joint states the bounded search may generate (all its passes together) before it gives up.
+BUDGET = 200_000
+
+
+def _within(to_goal: np.ndarray, valid: np.ndarray, a0: np.ndarray, a1: np.ndarray, t: int) -> np.ndarray:
+    """Per joint state (a0[i], a1[i]): some valid goal pair is at most ``t`` steps away for *both* agents.
+
+    That is the lower bound h(s) = min over valid pairs of max(d0, d1) (each agent alone on the pose graph, which
+    ignores blocking, so it never overestimates) compared with ``t``, as a matrix product over goal sets.
+    """
+    near0 = to_goal[:, a0] <= t  # (goals, states)
+    near1 = (to_goal[:, a1] <= t).astype(np.float32)
+    partner = (valid.astype(np.float32) @ near1) > 0  # goal i of agent 0 has a valid partner near agent 1
+    return (near0 & partner).any(axis=0)
+
+
+def lower_bound(to_goal: np.ndarray, valid: np.ndarray, start: Sequence[int]) -> int | None:
+    """min over valid pairs of max(d0, d1) from ``start`` (None: no valid pair reachable by both)."""
+    d0 = to_goal[:, int(start[0])].astype(np.int64)
+    d1 = to_goal[:, int(start[1])].astype(np.int64)
+    cost = np.maximum(d0[:, None], d1[None, :])
+    ok = valid & (d0[:, None] < UNREACHABLE) & (d1[None, :] < UNREACHABLE)
+    return int(cost[ok].min()) if ok.any() else None
+
+
+def joint_plan_bounded(
+    graph: PoseGraph,
+    goals: np.ndarray,
+    valid: np.ndarray,
+    start: Sequence[int],
+    to_goal: np.ndarray,
+    budget: int = BUDGET,
+) -> dict[tuple[int, int], tuple[str, str]] | None:
+    """The same shortest joint path as :func:`joint_plan`, searching only joint states that can still make it.
+
+    to_goal: ``graph.distances_to_each(goals)``. Iterative deepening on the joint-step bound B, from the per-agent
+    lower bound h(start) up: a pass is the breadth-first search of :func:`joint_plan` that drops every state s
+    reached after g steps with g + h(s) > B. h never overestimates, so no state of a path of length <= B is
+    dropped and the first pass that reaches a valid pair finds a shortest joint path (the same length as the full
+    search; among equally short paths it may pick another). Obstructions cost the agents a step or two over h, so
+    a pass or two over a few hundred states replaces a search of ~10^6; where the agents would need a long detour
+    the passes grow, and past ``budget`` generated states the search gives up (None) and the expert keeps its
+    local rule, so no call costs more than a bounded amount.
+    """
+    n = graph.n
+    h0 = lower_bound(to_goal, valid, start) if goals.size else None
+    if h0 is None:
+        return None
+    names = (PASS, *graph.actions)
+    k = len(names)
+    ident = np.arange(n, dtype=np.int64)
+    succ = np.vstack([ident] + [np.where(graph.succ[i, :n] == n, ident, graph.succ[i, :n]) for i in range(k - 1)])
+    cell = ident // 4
+    s = int(start[0]) * n + int(start[1])
+    combos = np.arange(k * k, dtype=np.uint8)
+    spent = 0
+    bound = h0
+    while spent <= budget:
+        parent: dict[int, tuple[int, int]] = {s: (s, 0)}
+        frontier = np.array([s], dtype=np.int64)
+        target, pruned, g = None, False, 0
+        while frontier.size:
+            f0, f1 = frontier // n, frontier % n
+            hit = _within(to_goal, valid, f0, f1, 0)
+            if hit.any():
+                target = int(frontier[int(np.argmax(hit))])
+                break
+            if g == bound:
+                pruned = True
+                break
+            m0 = succ[:, f0]  # (k, F)
+            m0 = np.where(cell[m0] == cell[f1][None, :], f0[None, :], m0)  # blocked by agent 1 where it stands
+            m1 = succ[:, f1]
+            blocked = cell[m1][None, :, :] == cell[m0][:, None, :]  # (k0, k1, F): agent 0 where it moved to
+            m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
+            key = (m0[:, None, :] * n + m1).reshape(-1)
+            par = np.broadcast_to(frontier, (k * k, frontier.size)).reshape(-1)
+            hw = np.broadcast_to(combos[:, None], (k * k, frontier.size)).reshape(-1)
+            spent += key.size
+            key, first = np.unique(key, return_index=True)  # first occurrence: deterministic parent
+            par, hw = par[first], hw[first]
+            new = np.fromiter((int(x) not in parent for x in key), dtype=bool, count=key.size)
+            key, par, hw = key[new], par[new], hw[new]
+            ok = _within(to_goal, valid, key // n, key % n, bound - g - 1)
+            pruned = pruned or not ok.all()
+            for x, p, a in zip(key.tolist(), par.tolist(), hw.tolist(), strict=True):
+                parent[x] = (p, a)
+            frontier = key[ok]
+            g += 1
+        if target is not None:
+            plan: dict[tuple[int, int], tuple[str, str]] = {}
+            node = target
+            while node != s:
+                p, a = parent[node]
+                plan[(p // n, p % n)] = (names[a // k], names[a % k])
+                node = p
+            return plan
+        if not pruned:  # the whole reachable joint space was searched: no valid pair can be reached
+            return None
+        bound += 1
+    return None

@@ -120,3 +120,42 @@ class PoseGraph:
     def distances_to(self, targets: Sequence[int], blocked_cells: Sequence[Cell] = ()) -> np.ndarray:
         """Steps from every node to the nearest of ``targets``, optionally treating some cells as walls."""
         return self._bfs(self.pred, targets, blocked_cells)
+
+    def distances_to_each(self, targets: Sequence[int]) -> np.ndarray:
+        """(len(targets), n) steps from every node to each target: one breadth-first search for all targets at once.
+
+        The searches run together on bit sets (one bit per target, packed in bytes): a level ORs the successors'
+        bits, so the cost is that of one search on rows of ``len(targets) / 8`` bytes instead of ``len(targets)``
+        searches (the expert needs every goal pose's distance map for its joint-pose search). Cached per target
+        set: a static scene's graph outlives its episodes.
+        """
+        key = tuple(int(t) for t in targets)
+        cache: dict[tuple[int, ...], np.ndarray] = self.__dict__.setdefault("_to_each", {})
+        if key in cache:
+            return cache[key]
+        g = len(key)
+        dist = np.full((g, self.n), UNREACHABLE, dtype=np.int32)
+        if g:
+            width = (g + 7) // 8
+            seen = np.zeros((self.n + 1, width), dtype=np.uint8)  # row n: the sink, never set
+            bits = np.packbits(np.eye(g, dtype=bool), axis=1)  # target k's own bit
+            frontier = np.zeros_like(seen)
+            np.bitwise_or.at(frontier, np.asarray(key), bits)
+            seen |= frontier
+            rows = np.nonzero(frontier[: self.n].any(axis=1))[0]
+            d = 0
+            while rows.size:
+                hit = np.unpackbits(frontier[rows], axis=1, count=g).astype(bool)  # (rows, g)
+                r, k = np.nonzero(hit)
+                dist[k, rows[r]] = d
+                d += 1
+                nxt = np.zeros_like(seen)
+                for ai in range(len(self.actions)):  # a node is one step from the targets its successors reach
+                    nxt[: self.n] |= frontier[self.succ[ai, : self.n]]
+                nxt &= ~seen
+                seen |= nxt
+                frontier = nxt
+                rows = np.nonzero(frontier[: self.n].any(axis=1))[0]
+        dist.setflags(write=False)
+        cache[key] = dist
+        return dist

@@ -1,0 +1,93 @@
+"""The expert's cheap paths: batched goal distance maps, the bounded joint search, the per-state cache."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from colman.tasks.expert import ExpertPlanner
+from colman.tasks.joint_plan import joint_plan, joint_plan_bounded, lower_bound
+from colman.tasks.posegraph import PoseGraph
+from colman.tasks.rules import ACTION_SETS, PASS
+
+CODE = ACTION_SETS["code"]
+PAPER = ACTION_SETS["paper"]
+
+
+def _cluttered(seed: int, actions=CODE) -> tuple[PoseGraph, list[int]]:
+    rng = np.random.default_rng(seed)
+    cells = [(x, z) for x in range(9) for z in range(5) if rng.random() > 0.2]
+    g = PoseGraph(cells, actions)
+    goals = sorted(int(x) for x in rng.choice(g.n, 10, replace=False))
+    return g, goals
+
+
+def _walk(graph: PoseGraph, start, plan) -> int:
+    """Joint steps along a plan under the blocking rule (agent 0 first), checking it stays on the plan."""
+    state, steps = tuple(start), 0
+    while state in plan:
+        nodes = list(state)
+        for i, a in enumerate(plan[state]):
+            nxt = nodes[i] if a == PASS else graph.successor(nodes[i], a)
+            if nxt is not None and nxt // 4 != nodes[1 - i] // 4:
+                nodes[i] = nxt
+        state, steps = tuple(nodes), steps + 1
+    return steps
+
+
+def test_batched_goal_distances_equal_one_search_per_goal():
+    for actions in (CODE, PAPER):
+        g, goals = _cluttered(3, actions)
+        each = g.distances_to_each(goals)
+        assert each.shape == (len(goals), g.n)
+        assert np.array_equal(each, np.stack([g.distances_to([t]) for t in goals]))
+        assert g.distances_to_each(goals) is each  # cached with the graph
+    g = PoseGraph([(x, 0) for x in range(3)], CODE)
+    # hand-worked: from (0, 0) facing +z to (2, 0) facing +x: RotateRight, MoveAhead, MoveAhead
+    assert g.distances_to_each([g.node((2, 0), 1)])[0, g.node((0, 0), 0)] == 3
+
+
+def test_bounded_joint_search_is_as_short_as_the_full_one():
+    checked = found = 0
+    for seed in range(6):
+        g, goals = _cluttered(seed)
+        goal_arr = np.asarray(goals, dtype=np.int64)
+        cells = np.asarray([g.cell_of(t) for t in goals])
+        valid = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2) >= 6
+        each = g.distances_to_each(goals)
+        rng = np.random.default_rng(seed)
+        for _ in range(8):
+            a, b = rng.choice(len(g.cells), 2, replace=False)
+            start = [int(a) * 4 + int(rng.integers(4)), int(b) * 4 + int(rng.integers(4))]
+            full = joint_plan(g, goal_arr, valid, start)
+            fast = joint_plan_bounded(g, goal_arr, valid, start, each)
+            assert (full is None) == (fast is None)
+            checked += 1
+            if full is not None:
+                found += 1
+                assert _walk(g, start, fast) == _walk(g, start, full) == len(full)
+                assert len(fast) >= lower_bound(each, valid, start)
+    assert checked == 48 and found > 30
+
+
+def test_bounded_joint_search_gives_up_past_its_budget():
+    g = PoseGraph([(x, 0) for x in range(10)], CODE)  # a corridor: the agents can never pass each other
+    goals = np.asarray([g.node((9, 0), 1), g.node((0, 0), 3)], dtype=np.int64)
+    valid = np.array([[False, True], [False, False]])  # agent 0 must reach x=9, agent 1 x=0
+    start = [g.node((2, 0), 1), g.node((6, 0), 3)]
+    each = g.distances_to_each(goals)
+    assert joint_plan(g, goals, valid, start) is None  # impossible under blocking
+    assert joint_plan_bounded(g, goals, valid, start, each) is None  # the whole joint space searched: none
+    assert joint_plan_bounded(g, goals, valid, start, each, budget=50) is None  # gave up early
+
+
+def test_expert_caches_its_action_per_joint_state_and_forgets_it_when_a_pair_fails():
+    g = PoseGraph([(x, 0) for x in range(10)], CODE)
+    goals = [g.node((0, 0), 1), g.node((9, 0), 0), g.node((9, 0), 3)]
+    p = ExpertPlanner(g, goals, 8, CODE)
+    s = [g.node((0, 0), 1), g.node((9, 0), 3)]
+    first = p.actions_for(s, False)  # the pair (0,0)-(9,0 facing 270) fails here: dropped, re-planned
+    assert first == (PASS, "RotateRight") and p._memo[tuple(s)] == first
+    assert p.actions_for(s, False) == first
+    assert p.drop_pair([g.node((0, 0), 1), g.node((9, 0), 0)]) and not p._memo
+    # now only the swapped pairs are left: the cached action is not reused, agent 0 heads for x=9 at once
+    assert p.actions_for(s, False) == ("MoveAhead", "MoveAhead") != first
