@@ -121,6 +121,8 @@ def create_on_floor(c: EmbeddedController, agent: int, objectType: Any = None, p
     scene = c.scene
     rects = [tuple(r) for r in scene.floor_rects]  # type: ignore[union-attr]
 
+    taken = {o.object_id for o in c.registry}  # the registry does not change while candidates are tried
+
     def candidate(x: float, z: float, yw: float) -> SceneObject | None:
         parts = [local_to_world(p, x, z, yw) for p in local]  # type: ignore[arg-type]
         b = union_box(parts)
@@ -133,7 +135,6 @@ def create_on_floor(c: EmbeddedController, agent: int, objectType: Any = None, p
             if not _agents_clear(c, fp, AGENT_RADIUS):
                 return None
         oid = make_object_id(objectType, ((b[0] + b[3]) / 2, (b[1] + b[4]) / 2, (b[2] + b[5]) / 2))
-        taken = {o.object_id for o in c.registry}
         k = 2
         base = oid
         while oid in taken:

@@ -97,6 +97,11 @@ class Camera:
     fov: float = 90.0
 
     @functools.cached_property
+    def key(self) -> tuple[int, int, float]:
+        """(width, height, fov): what cache keys hold (hashing a tuple is cheaper than the dataclass's hash)."""
+        return (self.width, self.height, self.fov)
+
+    @functools.cached_property
     def tan_v(self) -> float:
         return math.tan(math.radians(self.fov) / 2)
 

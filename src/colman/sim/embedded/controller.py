@@ -219,17 +219,22 @@ class EmbeddedController:
         # A step that moved nobody (Pass, a failed move, a query) leaves the world as it was: the events share the
         # last step's snapshot, and so its views (the poses are the same objects, the table and settings too).
         snap = self._snap
-        if (
-            snap is None
-            or snap.table is not self.table
-            or snap.renderer is not self.renderer
-            or snap.camera is not self.camera
-            or snap.cache is not self.cache
-            or snap.visible_agents is not self.settings["makeAgentsVisible"]
-            or snap.visibility_distance != self.settings["visibilityDistance"]
-            or len(snap.poses) != len(self.poses)
-            or any(a is not b for a, b in zip(snap.poses, self.poses, strict=True))
-        ):
+        same = (
+            snap is not None
+            and snap.table is self.table
+            and snap.renderer is self.renderer
+            and snap.camera is self.camera
+            and snap.cache is self.cache
+            and snap.visible_agents is self.settings["makeAgentsVisible"]
+            and snap.visibility_distance == self.settings["visibilityDistance"]
+            and len(snap.poses) == len(self.poses)
+        )
+        if same:
+            for a, b in zip(snap.poses, self.poses, strict=True):
+                if a is not b:
+                    same = False
+                    break
+        if not same:
             snap = self._snap = Snapshot(self.renderer, self.camera, self.cache, self.table, tuple(self.poses),
                                          self.settings["makeAgentsVisible"], self.settings["visibilityDistance"])  # fmt: skip
         self._last = MultiAgentEvent(agent, [Event(snap, k, self.infos[k]) for k in range(len(self.poses))])

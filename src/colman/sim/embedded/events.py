@@ -214,10 +214,9 @@ class Event:
         entries = table.entries.get(pos)
         dist = s.distances(pose)
         if entries is None:
-            hidden = [
-                {**base, "visible": False, "distance": d}
-                for base, d in zip(table.meta_base, dist.tolist(), strict=True)
-            ]
+            hidden = [e.copy() for e in table.hidden_template()]  # {**base, "visible": False, "distance": 0.0}
+            for e, d in zip(hidden, dist.tolist(), strict=True):
+                e["distance"] = d
             entries = (hidden, [None] * len(hidden))
             if len(table.entries) < 8192:
                 table.entries[pos] = entries

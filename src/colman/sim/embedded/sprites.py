@@ -113,8 +113,11 @@ class SpriteDrawing:
             else:
                 ff, tt, ss, col = sp.flat[m], sp.depth[m], sp.ids[m], sp.rgb[m]
             if counts is None:
-                counts = np.zeros(n, dtype=base.counts.dtype)
-                counts[: len(base.counts)] = base.counts
+                if n == len(base.counts):
+                    counts = base.counts.copy()
+                else:
+                    counts = np.zeros(n, dtype=base.counts.dtype)
+                    counts[: len(base.counts)] = base.counts
             counts -= np.bincount(flat_i[ff], minlength=n)
             counts += np.bincount(ss, minlength=n)
             flat_d[ff] = tt

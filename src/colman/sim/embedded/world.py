@@ -9,6 +9,7 @@ for an episode never invalidates the cache; the static views are cached per disc
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -55,6 +56,14 @@ class Pose:
                                          round(self.rotation * 1000) % 360000, round(self.horizon * 1000))  # fmt: skip
         return k
 
+    def forward(self) -> tuple[float, float]:
+        """(sin, cos) of the yaw: the x/z direction the pose faces (math.sin/cos, for the wedge test)."""
+        f = self.__dict__.get("_fwd")
+        if f is None:
+            a = math.radians(self.rotation)
+            f = self.__dict__["_fwd"] = (math.sin(a), math.cos(a))
+        return f
+
     def eye(self) -> np.ndarray:
         """The camera position (x, CAMERA_HEIGHT, z); one read-only array per pose."""
         e = self.__dict__.get("_eye")
@@ -70,7 +79,7 @@ def _body(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     if b is None:
         x, z, h = pose.x, pose.z, BODY_HALF
         a = np.radians(pose.rotation)
-        fx, fz = np.sin(a), np.cos(a)
+        fx, fz = float(np.sin(a)), float(np.cos(a))  # numpy's sin/cos (as ever), as Python floats (a faster array)
         vx, vz = x + fx * (h - 0.02), z + fz * (h - 0.02)
         lohi = np.array([[[x - h, 0.0, z - h], [x - h * 0.8, 1.36, z - h * 0.8], [vx - 0.05, 1.47, vz - 0.05]],
                          [[x + h, 1.36, z + h], [x + h * 0.8, 1.62, z + h * 0.8], [vx + 0.05, 1.55, vz + 0.05]]],
@@ -161,8 +170,21 @@ class ObjectTable:
     def index(self, object_id: str) -> int | None:
         return self.by_id.get(object_id)
 
+    def hidden_template(self) -> list[dict[str, Any]]:
+        """Each object's entry as not visible at distance 0 (copied per position: a dict copy beats ``{**base}``)."""
+        t = self.__dict__.get("_hidden")
+        if t is None:
+            t = self._hidden = [{**b, "visible": False, "distance": 0.0} for b in self.meta_base]
+        return t
 
+
+@functools.lru_cache(maxsize=8192)
 def _meta_base(o: SceneObject) -> dict[str, Any]:
+    """An object's metadata without ``visible``/``distance``, made once per object (objects are immutable).
+
+    It is never handed out itself: entries are ``{**base, "visible": ..., "distance": ...}`` copies, so only
+    its nested dicts (position, bounding box) are shared, as they already were between events.
+    """
     b = o.box
     cx, cy, cz = o.center
     corners = [[x, y, z] for x in (b[3], b[0]) for y in (b[4], b[1]) for z in (b[5], b[2])]
@@ -265,7 +287,7 @@ class Snapshot:
 
     def static_view(self, pose: Pose) -> View:
         """The view of everything that does not move, from the cache or rendered now."""
-        key = (self.table.static_key, self.camera, pose.key())
+        key = (self.table.static_key, self.camera.key, pose.key())
         view = self.cache.get(key)
         if view is None:
             view = self.renderer.render(pose.eye(), pose.rotation, pose.horizon, self.table.static_parts, rgb=True)
@@ -280,7 +302,7 @@ class Snapshot:
         reuses the static view itself. The moving objects are drawn as a sprite at their true place (their
         texture depends on it) and pasted with a depth test, so the layer costs O(the TV's screen area).
         """
-        key = (self.camera, pose.key())
+        key = (self.camera.key, pose.key())
         table = self.table
         layers = table.layer_cache
         view = layers.get(key)
@@ -312,7 +334,7 @@ class Snapshot:
         """
         lohi, lohi64 = _body(other)
         q = (lohi64 - cam.eye()).astype(np.float32)  # = offsets(agent_parts(j, other), cam.eye())
-        key = (self.camera, j, cam.rotation, cam.horizon, q.tobytes())
+        key = (self.camera.key, j, cam.rotation, cam.horizon, q.tobytes())
         store = self.cache.agent_sprites
         sp = store.get(key, False)
         if sp is False:
@@ -372,8 +394,7 @@ def _may_see(cam: Pose, x: float, z: float, r: float, tan_h: float) -> bool:
     """
     if cam.horizon != 0.0:
         return True  # a pitched camera widens at the top and bottom; just draw
-    a = math.radians(cam.rotation)
-    fx, fz = math.sin(a), math.cos(a)
+    fx, fz = cam.forward()
     rx, rz = fz, -fx
     dx, dz = x - cam.x, z - cam.z
     f, lat = dx * fx + dz * fz, dx * rx + dz * rz
