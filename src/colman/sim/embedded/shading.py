@@ -179,10 +179,34 @@ def shade(
     (the same float32 products as ``base * light[..., None]``, without numpy's slow 3-long inner loops).
     ``work`` (a :class:`Work` of this shape) holds the temporaries between calls: freeing a frame's worth of
     them every frame makes the C allocator hand the memory back and fault it in again (hundreds of page
-    faults per 224 x 224 frame). Every operation is the same with or without it (``out=`` changes no value).
+    faults per 224 x 224 frame). The two paths are the same operations (``out=`` changes no value); the
+    tests check that a sprite's pixels equal the frame's.
     """
-    w = work or Work(depth.shape)
     ids = ids.astype(np.intp, copy=False)  # np.take would convert the indices on every call
+    if work is None:  # a few pixels (a sprite): plain expressions, fewer calls than filling scratch arrays
+        if plain:
+            light = np.take(FACE_LIGHT, normal)
+        else:
+            face = normal >> 1
+            ui = (np.where(face == 0, pz, px) * _K).astype(np.int32)  # type: ignore[operator]
+            ui &= TEX_RES - 1
+            vi = (np.where(face == 1, pz, py) * _K).astype(np.int32)
+            vi &= TEX_RES - 1
+            vi += pattern_code * TEX_RES  # type: ignore[operator]
+            vi *= TEX_RES
+            vi += ui
+            light = np.take(TEXTURES, vi)
+            light *= np.take(FACE_LIGHT, normal)
+        light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
+        light *= 255.0
+        out = np.empty((*light.shape, 3), dtype=np.uint8)
+        for k in range(3):
+            channel = np.take(columns[k], ids)
+            channel *= light
+            np.minimum(channel, 255.0, out=channel)
+            out[..., k] = channel
+        return out
+    w = work
     if plain:
         light = np.take(FACE_LIGHT, normal, out=w.f32("light"), mode="clip")
     else:
