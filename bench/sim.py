@@ -3,7 +3,10 @@
 Both are measured against the simple straightforward renderer (``render_naive``: every part slab-tested on
 every pixel, nothing cached) in the same run, so the ratio shows what the caches and the design buy.
 Rates use process CPU time (one process, OMP_NUM_THREADS=1), so other load on the machine inflates them less
-than wall time would; wall-time rates are saved alongside.
+than wall time would; wall-time rates are saved alongside. FurnLift: each joint step both agents act, agent
+0's success flag is read after its step and both agents' frame, masks and metadata after agent 1's; a new TV
+(remove, place, teleport both agents) every 250 joint steps, all inside the timing. Collection: the timed
+positions differ from the warm-up ones (no frame is served from a cache).
 
     OMP_NUM_THREADS=1 python bench/sim.py            # about a minute
 """
@@ -100,10 +103,10 @@ def labelled(e) -> None:  # noqa: ANN001
     _ = e.instance_counts, e.instance_detections2D
 
 
-def collection(c: EmbeddedController, positions: int, naive: bool = False) -> int:
+def collection(c: EmbeddedController, positions: int, naive: bool = False, seed: int = 1) -> int:
     """Agent 0 visits positions and turns 12 x 30 degrees (agent 1 stands still, in the room)."""
     cells = c.reachable_cells()
-    rng = random.Random(1)
+    rng = random.Random(seed)
     frames = 0
     for _ in range(positions):
         i, j = rng.choice(cells)
@@ -139,8 +142,11 @@ def main() -> int:
     clock = Clock()
     nb = furnlift_naive(base, 60, seed=3)
     naive_cpu, naive_wall = clock.rates(nb)
+    sprites = getattr(c.cache, "agent_sprites", None)  # (absent before the sprite cache moved to the view cache)
     bench.compare("furnlift84.agent_steps_per_s", warm_cpu, naive_cpu, "agent-steps/s/core", wall=warm_wall,
-                  baseline_wall=naive_wall, cache_mb=c.cache.bytes / 2**20)  # fmt: skip
+                  baseline_wall=naive_wall, cache_mb=c.cache.bytes / 2**20,
+                  agent_sprites=None if sprites is None else len(sprites),
+                  agent_sprite_mb=None if sprites is None else c.cache.sprite_bytes / 2**20)  # fmt: skip
     bench.report("furnlift84.first_2000_joint_steps", cold_cpu, "agent-steps/s/core", wall=cold_wall)
     t0 = time.process_time()
     tv = c.scene.television.object_id
@@ -151,7 +157,7 @@ def main() -> int:
     # ---- collection at 224x224, 30 degree turns --------------------------------------------------------------
     c = EmbeddedController(scene=SCENE, seed=0, width=224, height=224, rotateStepDegrees=30.0, cacheMB=0,
                            visibilityDistance=1.5)  # fmt: skip
-    collection(c, 3)
+    collection(c, 3, seed=0)  # warm-up at other positions than the timed ones
     clock = Clock()
     n = collection(c, 25)
     col_cpu, col_wall = clock.rates(n)
