@@ -265,7 +265,7 @@ assert (
     float(np.min(TEXTURES[: TEX_RES * TEX_RES])) == float(np.max(TEXTURES[: TEX_RES * TEX_RES])) == 1.0 and PLAIN == 0
 )
 
-#: Bytes of other-agent sprites a controller keeps (84x84: a few thousand relative poses need ~10 MB).
+#: Bytes of other-agent sprites a controller keeps (84x84: ~190 pixels, ~3 kB a sprite; 20,000 sprites ~60 MB).
 SPRITE_BYTES = 64 * 2**20
 
 
