@@ -36,7 +36,11 @@ class SimConfig(ConfigBase):
         True, "Agents see each other's bodies (the anchors' visible_agents; False for the 'noimplicit' variants)."
     )
     cache_mb: int = option(
-        256, "Embedded backend: megabytes of rendered static views kept per process (0 = none).", min=0, max=65536
+        256,
+        "Embedded backend: megabytes of rendered static views kept per process (0 = none); training over the 20 "
+        "training rooms re-renders less with 1024-2048 per worker.",
+        min=0,
+        max=65536,
     )
     thor_build: str | None = option(None, "AI2-THOR: path to a prefetched Unity build executable or release folder.")
     thor_commit: str | None = option(
