@@ -21,7 +21,10 @@ from colman.config.sim import SimConfig  # noqa: E402
 from colman.data.collect import collect_dataset, collection_sim  # noqa: E402
 
 SCENES = "FloorPlan201,FloorPlan202,FloorPlan203,FloorPlan204"
-POSITIONS = int(os.environ.get("COLMAN_BENCH_POSITIONS", "16"))
+# Positions per scene. Each scene costs a fixed set-up (layout, furnishing, reachability, static geometry) that a
+# real collection spreads over many positions (COLMAN's 400k frames from 20 rooms are ~1,700 positions per room);
+# with 16 positions per room that set-up is a third of the time, so the default measures 64 (3,072 frames, ~15 s).
+POSITIONS = int(os.environ.get("COLMAN_BENCH_POSITIONS", "64"))
 
 
 def sim_only(cfg: CollectConfig, frames: int) -> float:
