@@ -20,6 +20,15 @@ from colman.tasks.rules import PASS
 MAX_STATES = 16_000_000
 
 
+def _single_agent_moves(graph: PoseGraph) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    """(action names with Pass first, successor table [k, n] where a blocked move stays put, cell of each pose)."""
+    n = graph.n
+    names = (PASS, *graph.actions)
+    ident = np.arange(n, dtype=np.int64)
+    moves = [np.where(graph.succ[i, :n] == n, ident, graph.succ[i, :n]) for i in range(len(names) - 1)]
+    return names, np.vstack([ident, *moves]), ident // 4
+
+
 def joint_plan(
     graph: PoseGraph, goals: np.ndarray, valid: np.ndarray, start: Sequence[int]
 ) -> dict[tuple[int, int], tuple[str, str]] | None:
@@ -31,11 +40,8 @@ def joint_plan(
     n = graph.n
     if n * n > MAX_STATES or goals.size == 0:
         return None
-    names = (PASS, *graph.actions)
+    names, succ, cell = _single_agent_moves(graph)
     k = len(names)
-    ident = np.arange(n, dtype=np.int64)
-    succ = np.vstack([ident] + [np.where(graph.succ[i, :n] == n, ident, graph.succ[i, :n]) for i in range(k - 1)])
-    cell = ident // 4
     goal_index = np.full(n, -1, dtype=np.int64)
     goal_index[goals] = np.arange(goals.size)
     parent = np.full(n * n, -1, dtype=np.int32 if n * n < 2**31 else np.int64)
@@ -129,11 +135,8 @@ def joint_plan_bounded(
     h0 = lower_bound(to_goal, valid, start) if goals.size else None
     if h0 is None:
         return None
-    names = (PASS, *graph.actions)
+    names, succ, cell = _single_agent_moves(graph)
     k = len(names)
-    ident = np.arange(n, dtype=np.int64)
-    succ = np.vstack([ident] + [np.where(graph.succ[i, :n] == n, ident, graph.succ[i, :n]) for i in range(k - 1)])
-    cell = ident // 4
     s = int(start[0]) * n + int(start[1])
     combos = np.arange(k * k, dtype=np.uint8)
     spent = 0

@@ -182,11 +182,7 @@ class Camera:
                 continue
             us = [(x * right[0] + y * right[1] + z * right[2]) / cz for (x, y, z), cz in zip(pts, czs, strict=True)]
             vs = [(x * up[0] + y * up[1] + z * up[2]) / cz for (x, y, z), cz in zip(pts, czs, strict=True)]
-            r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
-            r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
-            c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)
-            c1 = min(W, math.floor(max(us) * sx + (W / 2 - 0.5)) + 2)
-            out.append([r0, r1, c0, c1] if r0 < r1 and c0 < c1 else [0, 0, 0, 0])
+            out.append(_pixel_rect(us, vs, sx, sy, W, H))
         return out
 
     def _project_level(self, lo: list, hi: list, origin: np.ndarray, yaw: float, horizon: float) -> list:
@@ -229,11 +225,7 @@ class Camera:
             else:
                 us = [cx / cz for cx, cz in zip(cxs, czs, strict=True)]
                 vs = [y0 / cz for cz in czs] + [y1 / cz for cz in czs]
-            r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
-            r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
-            c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)
-            c1 = min(W, math.floor(max(us) * sx + (W / 2 - 0.5)) + 2)
-            out.append([r0, r1, c0, c1] if r0 < r1 and c0 < c1 else [0, 0, 0, 0])
+            out.append(_pixel_rect(us, vs, sx, sy, W, H))
         return out
 
     @staticmethod
@@ -274,3 +266,12 @@ def _rays(cam: Camera, yaw: float, horizon: float) -> Rays:
 
     dx, dy, dz = comp(0), comp(1), comp(2)
     return Rays(dx, dy, dz, _safe_inv(dx), _safe_inv(dy), _safe_inv(dz), fwd, right, up)
+
+
+def _pixel_rect(us: list[float], vs: list[float], sx: float, sy: float, W: int, H: int) -> list[int]:
+    """[r0, r1, c0, c1] covering projected points (u, v) with a one-pixel margin, clipped; all zeros if empty."""
+    r0 = max(0, math.floor(-max(vs) * sy + (H / 2 - 0.5)) - 1)
+    r1 = min(H, math.floor(-min(vs) * sy + (H / 2 - 0.5)) + 2)
+    c0 = max(0, math.floor(min(us) * sx + (W / 2 - 0.5)) - 1)
+    c1 = min(W, math.floor(max(us) * sx + (W / 2 - 0.5)) + 2)
+    return [r0, r1, c0, c1] if r0 < r1 and c0 < c1 else [0, 0, 0, 0]
