@@ -200,3 +200,25 @@ def test_tv_removal_creation_visible_from_and_lift(c):
     assert ev.events[0].get_object(new)["position"]["y"] == pytest.approx(centre["y"] + 1.0)
     spot = c.step(action="CreateObjectOnFloor", objectType="Box", position={"x": -3, "z": -3})
     assert not spot.metadata["lastActionSuccess"]
+
+
+def test_a_created_tv_keeps_the_scene_tvs_shape_however_many_came_before():
+    """The template is the scene's own TV, not the last placed copy (whose rounding would drift)."""
+    c = EmbeddedController(scene="FloorPlan207", seed=0, width=32, height=32)
+
+    def size(o: dict) -> tuple[float, float, float]:
+        """Width, height, depth in the TV's own frame (a quarter turn swaps x and z)."""
+        x, y, z = (round(o["axisAlignedBoundingBox"]["size"][k], 6) for k in "xyz")
+        return (x, y, z) if o["rotation"]["y"] in (0.0, 180.0) else (z, y, x)
+
+    sizes = set()
+    for seed in range(40):
+        c.step(action="DisableAllObjectsOfType", objectType="Television")
+        ev = c.step(action="CreateObjectOnFloor", objectType="Television", seed=seed)
+        assert ev.metadata["lastActionSuccess"], ev.metadata["errorMessage"]
+        (tv,) = [o for o in ev.metadata["objects"] if o["objectType"] == "Television"]
+        sizes.add(size(tv))
+    own = next(o for o in c.scene.objects if o.object_type == "Television")
+    b = own.box
+    x, y, z = (round(hi - lo, 6) for lo, hi in zip(b[:3], b[3:], strict=True))
+    assert sizes == {(x, y, z) if own.rotation in (0.0, 180.0) else (z, y, x)}  # all the scene TV's shape

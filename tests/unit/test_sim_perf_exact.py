@@ -96,12 +96,12 @@ def test_agents_close_together_and_pitched_cameras_equal_the_naive_render():
         _check_exact(c, c.step(action=act, agentId=rng.randrange(3)))
 
 
-def test_agent_sprites_are_keyed_by_their_float32_offsets():
-    """The same relative pose at another spot with equal offsets reuses the sprite; the frame stays exact."""
+def test_agent_sprites_depend_only_on_the_relative_pose():
+    """On the grid a body's float32 offsets are exact: one sprite per relative pose serves every spot, exactly."""
     c = EmbeddedController(scene="FloorPlan201", seed=0, width=48, height=48)
     cells = set(c.reachable_cells())
     pairs = [((i, j), (i, j + 2)) for i, j in sorted(cells) if (i, j + 2) in cells and (i, j + 1) in cells]
-    used = []
+    grown, keys = [], set()
     for a, b in pairs:
         ev0 = c.step(action="TeleportFull", position={"x": a[0] * 0.25, "y": 0.9, "z": a[1] * 0.25}, rotation=0)
         ev1 = c.step(action="TeleportFull", position={"x": b[0] * 0.25, "y": 0.9, "z": b[1] * 0.25}, rotation=180,
@@ -109,16 +109,14 @@ def test_agent_sprites_are_keyed_by_their_float32_offsets():
         if not (ev0.metadata["lastActionSuccess"] and ev1.metadata["lastActionSuccess"]):
             continue
         before = len(c.cache.agent_sprites)
-        _check_exact(c, ev1)
-        q = offsets(agent_parts(1, ev1.events[0]._snap.poses[1]), ev1.events[0]._snap.poses[0].eye())
-        used.append((q.tobytes(), len(c.cache.agent_sprites) - before))
-        if len(used) >= 12:
+        assert _check_exact(c, ev1) > 0  # each agent sees the other, and the frames equal a full render
+        grown.append(len(c.cache.agent_sprites) - before)
+        poses = ev1.events[0]._snap.poses
+        keys.add(offsets(agent_parts(1, poses[1]), poses[0].eye()).tobytes())
+        if len(grown) >= 12:
             break
-    seen: set[bytes] = set()
-    for key, grew in used:
-        assert grew == (0 if key in seen else 1)  # one sprite per distinct offsets, shared by equal ones
-        seen.add(key)
-    assert len(seen) < len(used)  # some spots shared a sprite
+    assert len(grown) == 12 and len(keys) == 1  # the same offsets at twelve different spots
+    assert grown == [2] + [0] * 11  # two sprites (each agent's view of the other), then only cache hits
 
 
 @pytest.mark.parametrize("horizon", [0.0, 30.0, -20.0])

@@ -71,17 +71,21 @@ def _object_index(c: EmbeddedController, object_id: Any) -> int:
 
 
 def _template(c: EmbeddedController, object_type: str) -> list[tuple[float, ...]]:
-    """Local-frame boxes (front +z, on y = 0) of the last object of this type the room had, or a class box."""
-    for o in reversed(c.registry):
-        if o.object_type == object_type:
-            b = o.box
-            cx, cz = (b[0] + b[3]) / 2, (b[2] + b[5]) / 2
-            inv = (-o.rotation) % 360.0
-            out = []
-            for p in o.parts:
-                q = local_to_world((p[0] - cx, p[1] - b[1], p[2] - cz, p[3] - cx, p[4] - b[1], p[5] - cz), 0, 0, inv)
-                out.append(q)
-            return out
+    """Local-frame boxes (front +z, on y = 0) of the scene's own object of this type (its last one), or else of the
+    first one created since the reset, or else a class box.
+
+    Always taken from the same object, so a TV placed after a thousand others has the shape of the first: a
+    template taken from the last placed copy would drift by the rounding of every placement before it.
+    """
+    own = [o for o in c.scene.objects if o.object_type == object_type]  # type: ignore[union-attr]
+    created = (o for o in c.registry[len(c.scene.objects) :] if o.object_type == object_type)  # type: ignore[union-attr]
+    o = own[-1] if own else next(created, None)
+    if o is not None:
+        b = o.box
+        cx, cz = (b[0] + b[3]) / 2, (b[2] + b[5]) / 2
+        inv = (-o.rotation) % 360.0
+        return [local_to_world((p[0] - cx, p[1] - b[1], p[2] - cz, p[3] - cx, p[4] - b[1], p[5] - cz), 0, 0, inv)
+                for p in o.parts]  # fmt: skip
     w, d, h = SMALL_SIZES.get(object_type, (0.5, 0.5, 0.5))
     return [(-w / 2, 0.0, -d / 2, w / 2, h, d / 2)]
 

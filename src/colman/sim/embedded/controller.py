@@ -22,13 +22,13 @@ from colman.sim.embedded import actions
 from colman.sim.embedded.camera import Camera
 from colman.sim.embedded.events import Event, MultiAgentEvent
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE, components, free_cells, free_points, yaw_vectors
+from colman.sim.embedded.metadata import MOVING_TYPES
 from colman.sim.embedded.render import Renderer
 from colman.sim.embedded.rng import StableRandom
 from colman.sim.embedded.scenes import Scene, load_scene
 from colman.sim.embedded.world import (
     AGENT_Y,
     MAX_AGENTS,
-    MOVING_TYPES,
     OBJ_BASE,
     ObjectTable,
     Pose,
@@ -141,6 +141,8 @@ class EmbeddedController:
 
     def _set_table(self, table: ObjectTable) -> None:
         old = getattr(self, "table", None)
+        if old is not None:
+            table.share_static(old)
         self.table = table
         if (
             old is None

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from colman.sim.embedded.metadata import entries_at
 from colman.sim.embedded.render import View
 from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, ObjectTable, Snapshot
 
@@ -91,6 +92,59 @@ class InstanceMasks(Mapping[str, np.ndarray]):
 
     def __contains__(self, key: object) -> bool:
         return key in self._present
+
+
+class Metadata(dict):
+    """An event's metadata: a plain ``dict`` whose ``"objects"`` list is made when first used.
+
+    The objects' ``visible`` flags need the agent's view, so a step whose metadata is read only for
+    ``lastActionSuccess`` or the agent's pose (what a task reads of the acting agent's event) renders nothing.
+    Any use that can see ``"objects"`` (indexing it, ``get``, ``in``, iteration, ``len``, ``items``, ``==``,
+    ``json.dumps``, ``dict(md)``, pickling, copying) makes it first, so the dict always looks complete.
+    """
+
+    __slots__ = ("_make",)
+
+    def __init__(self, items: dict[str, Any], make: Any) -> None:
+        super().__init__(items)
+        self._make = make
+
+    def _full(self) -> Metadata:
+        make = self._make
+        if make is not None:
+            self._make = None
+            dict.__setitem__(self, "objects", make())
+        return self
+
+    def __missing__(self, key: str) -> Any:
+        if key == "objects" and self._make is not None:
+            return dict.__getitem__(self._full(), key)
+        raise KeyError(key)
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        if key == "objects":
+            self._make = None
+        dict.__setitem__(self, key, value)
+
+    def __reduce__(self) -> tuple:
+        return (dict, (dict.copy(self._full()),))  # pickles and copies as the plain dict it stands for
+
+
+def _completing(name: str) -> Any:
+    method = getattr(dict, name)
+
+    def call(self: Metadata, *args: Any, **kwargs: Any) -> Any:
+        return method(self._full(), *args, **kwargs)
+
+    call.__name__ = name
+    call.__doc__ = method.__doc__
+    return call
+
+
+for _name in ("get", "__contains__", "__iter__", "__reversed__", "__len__", "keys", "values", "items", "copy",
+              "__repr__", "__eq__", "__ne__", "__or__", "__ror__", "__ior__", "pop", "popitem", "setdefault",
+              "update", "__delitem__", "clear"):  # fmt: skip
+    setattr(Metadata, _name, _completing(_name))
 
 
 class Event:
@@ -190,14 +244,12 @@ class Event:
         return self._metadata
 
     def _objects(self) -> list[dict[str, Any]]:
-        """metadata["objects"]; its dicts are shared (read-only) by the events of one episode at the same spot.
+        """metadata["objects"]: a choice per object between its entries at this position (see metadata.py).
 
-        An object's entry depends only on the agent's position (its distance) and on whether it is visible,
-        so each table keeps, per position, each object's entry as not visible and (made when first needed)
-        as visible, and a list is just a choice between the two per object. Lists of cached views are also
-        memoised by view and pose, so events that see the same cached view share one list.
-        The memos live on the object table, so they go when the table does (a new TV, a new scene) and the
-        long-lived view cache never holds lists of dicts (which would also slow Python's garbage collector).
+        Lists of cached views are also memoised by view and pose, so events that see the same cached view
+        share one list. The memos live on the object table, so they go when the table does (a new TV, a new
+        scene) and the long-lived view cache never holds lists of dicts (which would also slow Python's
+        garbage collector).
         """
         s = self._snap
         pose = s.poses[self._agent]
@@ -210,23 +262,15 @@ class Event:
             objects = table.objects_memo.get(fast)
             if objects is not None:
                 return objects
-        pos = (pose.x, pose.z, vd)
-        entries = table.entries.get(pos)
         dist = s.distances(pose)
-        if entries is None:
-            hidden = [e.copy() for e in table.hidden_template()]  # {**base, "visible": False, "distance": 0.0}
-            for e, d in zip(hidden, dist.tolist(), strict=True):
-                e["distance"] = d
-            entries = (hidden, [None] * len(hidden))
-            if len(table.entries) < 8192:
-                table.entries[pos] = entries
-        hidden, shown = entries
+        e = entries_at(table, (pose.x, pose.z, vd), dist)
         visible = (_object_counts(view, table) > 0) & (dist <= vd)
         vis = visible.tolist()
+        shown = e.shown
         for i in np.flatnonzero(visible).tolist():
             if shown[i] is None:
-                shown[i] = {**table.meta_base[i], "visible": True, "distance": hidden[i]["distance"]}
-        objects = [sh if v else hd for hd, sh, v in zip(hidden, shown, vis, strict=True)]
+                e.shown_entry(table, i)
+        objects = [sh if v else hd for hd, sh, v in zip(e.hidden, shown, vis, strict=True)]
         if shared and len(table.objects_memo) < 8192 and s.cache.max_bytes > 0:  # cacheMB=0: keep no views alive
             table.objects_memo[fast] = objects
             table.memo_keep.append(view)  # keep the view alive while its id is a key
@@ -235,17 +279,16 @@ class Event:
     def _build_metadata(self) -> dict[str, Any]:
         s = self._snap
         pose = s.poses[self._agent]
-        objects = self._objects()
         agent = {
             "position": {"x": pose.x, "y": AGENT_Y, "z": pose.z},
             "rotation": {"x": 0.0, "y": pose.rotation, "z": 0.0},
             "cameraHorizon": pose.horizon,
             "isStanding": True,
         }
-        md = dict(self._info)
-        md.update(
+        md = Metadata(self._info, self._objects)
+        dict.update(
+            md,
             agent=agent,
-            objects=objects,
             agentId=self._agent,
             screenWidth=s.camera.width,
             screenHeight=s.camera.height,

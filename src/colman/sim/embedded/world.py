@@ -9,7 +9,6 @@ for an episode never invalidates the cache; the static views are cached per disc
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ import numpy as np
 
 from colman.sim.embedded.camera import Camera
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
+from colman.sim.embedded.metadata import Entries, StaticEntries, meta_base
 from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
 from colman.sim.embedded.scenes import Scene, SceneObject
 from colman.sim.embedded.shading import (
@@ -38,8 +38,13 @@ BODY_BASE, HEAD_BASE, VISOR_BASE = 3, 3 + MAX_AGENTS, 3 + 2 * MAX_AGENTS
 OBJ_BASE = 3 + 3 * MAX_AGENTS
 CAMERA_HEIGHT = 1.5  # metres (AI2-THOR's default agent: about 1.5 m)
 AGENT_Y = 0.9  # the y AI2-THOR reports for a standing agent's position (body centre)
-BODY_HALF = AGENT_BLOCK_DISTANCE / 2  # bodies never overlap when agents do not block each other
-MOVING_TYPES = frozenset({"Television"})  # drawn over the cache: the task removes and places TVs every episode
+#: Half the side of an agent's torso: 7/64 m, just under AGENT_BLOCK_DISTANCE / 2 (bodies never overlap when agents
+#: do not block each other). The body's x/z sizes are dyadic (k / 256 m), so on the 0.25 m grid a body's float32
+#: offsets from a camera are exact and depend only on the relative pose: the same sprite serves everywhere.
+BODY_HALF = 7 / 64
+HEAD_HALF = 11 / 128  # ~0.8 of the torso
+VISOR_AHEAD, VISOR_HALF = 23 / 256, 13 / 256  # the visor's centre sits just inside the torso's front face
+assert BODY_HALF <= AGENT_BLOCK_DISTANCE / 2
 
 
 @dataclass(frozen=True)
@@ -77,12 +82,12 @@ def _body(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     """An agent body's boxes at ``pose``: lo/hi (2, 3, 3) float32, and the same as float64; cached on the pose."""
     b = pose.__dict__.get("_body")
     if b is None:
-        x, z, h = pose.x, pose.z, BODY_HALF
+        x, z, h, g, v = pose.x, pose.z, BODY_HALF, HEAD_HALF, VISOR_HALF
         a = np.radians(pose.rotation)
         fx, fz = float(np.sin(a)), float(np.cos(a))  # numpy's sin/cos (as ever), as Python floats (a faster array)
-        vx, vz = x + fx * (h - 0.02), z + fz * (h - 0.02)
-        lohi = np.array([[[x - h, 0.0, z - h], [x - h * 0.8, 1.36, z - h * 0.8], [vx - 0.05, 1.47, vz - 0.05]],
-                         [[x + h, 1.36, z + h], [x + h * 0.8, 1.62, z + h * 0.8], [vx + 0.05, 1.55, vz + 0.05]]],
+        vx, vz = x + fx * VISOR_AHEAD, z + fz * VISOR_AHEAD
+        lohi = np.array([[[x - h, 0.0, z - h], [x - g, 1.36, z - g], [vx - v, 1.47, vz - v]],
+                         [[x + h, 1.36, z + h], [x + g, 1.62, z + g], [vx + v, 1.55, vz + v]]],
                         np.float32)  # fmt: skip
         lohi.flags.writeable = False
         b = pose.__dict__["_body"] = (lohi, lohi.astype(np.float64))
@@ -158,14 +163,27 @@ class ObjectTable:
         self.layer_cache: dict[tuple, View] = {}  # static + moving objects, per pose (this table only)
         self.layer_bytes = 0  # of the layers that are not the static view itself
         self.objects_memo: dict[tuple, list] = {}  # metadata["objects"] lists of cached views (events.py)
-        self.entries: dict[tuple, tuple[list, list]] = {}  # per position: objects' entries not visible / visible
+        self.entries: dict[tuple, Entries] = {}  # per position: objects' metadata entries (metadata.py)
+        self.static_rows = [i for i, k in enumerate(present) if k not in moving]
+        self.moving_rows = [i for i, k in enumerate(present) if k in moving]
+        self.moving_last = self.static_rows == list(range(len(static)))
+        self.static_of = [-1] * len(present)  # row -> index among the static rows (-1: a moving object)
+        for j, r in enumerate(self.static_rows):
+            self.static_of[r] = j
+        # shared with the next table if it has the same static objects (see share_static)
+        self.static_entries = StaticEntries(tuple(registry[k] for k in static))
         self.memo_keep: list[View] = []
         boxes = np.asarray([o.box for o in self.objects], dtype=float).reshape(-1, 6)
         self.footprints = boxes[:, [0, 2, 3, 5]]
         self.obstacles = np.asarray([o.footprint for o in self.objects if o.obstacle], dtype=float).reshape(-1, 4)
         self.by_id = {o.object_id: i for i, o in enumerate(self.objects)}
         self.object_ids = [o.object_id for o in self.objects]
-        self.meta_base = [_meta_base(o) for o in self.objects]
+        self.meta_base = [meta_base(o) for o in self.objects]
+
+    def share_static(self, old: ObjectTable) -> None:
+        """Take over ``old``'s static objects' metadata entries if this table has the same static objects."""
+        if old.scene is self.scene and old.static_entries.objects == self.static_entries.objects:
+            self.static_entries = old.static_entries
 
     def index(self, object_id: str) -> int | None:
         return self.by_id.get(object_id)
@@ -176,33 +194,6 @@ class ObjectTable:
         if t is None:
             t = self._hidden = [{**b, "visible": False, "distance": 0.0} for b in self.meta_base]
         return t
-
-
-@functools.lru_cache(maxsize=8192)
-def _meta_base(o: SceneObject) -> dict[str, Any]:
-    """An object's metadata without ``visible``/``distance``, made once per object (objects are immutable).
-
-    It is never handed out itself: entries are ``{**base, "visible": ..., "distance": ...}`` copies, so only
-    its nested dicts (position, bounding box) are shared, as they already were between events.
-    """
-    b = o.box
-    cx, cy, cz = o.center
-    corners = [[x, y, z] for x in (b[3], b[0]) for y in (b[4], b[1]) for z in (b[5], b[2])]
-    return {
-        "objectId": o.object_id,
-        "objectType": o.object_type,
-        "name": o.object_id.split("|")[0] + "_" + o.object_id.split("|", 1)[-1].replace("|", "_"),
-        "position": {"x": cx, "y": cy, "z": cz},
-        "rotation": {"x": 0.0, "y": o.rotation, "z": 0.0},
-        "axisAlignedBoundingBox": {
-            "center": {"x": cx, "y": cy, "z": cz},
-            "size": {"x": b[3] - b[0], "y": b[4] - b[1], "z": b[5] - b[2]},
-            "cornerPoints": corners,
-        },
-        "parentReceptacles": [o.parent] if o.parent else [],
-        "pickupable": False,
-        "moveable": o.object_type in MOVING_TYPES,
-    }
 
 
 class ViewCache:

@@ -1,0 +1,124 @@
+"""Embedded metadata: ``objects`` is made only when used, looks complete to every reader, and is shared safely."""
+
+from __future__ import annotations
+
+import copy
+import json
+import pickle
+
+import pytest
+
+from colman.sim.embedded import EmbeddedController
+
+SCENE = "FloorPlan207"
+
+
+@pytest.fixture()
+def ctrl() -> EmbeddedController:
+    return EmbeddedController(scene=SCENE, seed=0, width=40, height=40)
+
+
+def _reference(scene: str = SCENE) -> list[dict]:
+    c = EmbeddedController(scene=scene, seed=0, width=40, height=40)
+    c.step(action="RotateLeft")
+    return copy.deepcopy(c.step(action="Pass").metadata["objects"])
+
+
+def test_reading_the_success_flag_renders_nothing(ctrl):
+    ev = ctrl.step(action="RotateLeft")
+    md = ev.metadata
+    assert md["lastActionSuccess"] is True and md["agent"]["rotation"]["y"] in (0.0, 90.0, 180.0, 270.0)
+    assert ev.events[0]._view is None  # no frame was drawn for these reads
+    objects = md["objects"]
+    assert ev.events[0]._view is not None and len(objects) > 20
+    assert md["objects"] is objects  # made once
+
+
+@pytest.mark.parametrize(
+    "read",
+    [
+        lambda md: json.loads(json.dumps(md))["objects"],
+        lambda md: dict(md)["objects"],
+        lambda md: {**md}["objects"],
+        lambda md: pickle.loads(pickle.dumps(md))["objects"],
+        lambda md: copy.deepcopy(md)["objects"],
+        lambda md: copy.copy(md)["objects"],
+        lambda md: md.copy()["objects"],
+        lambda md: ({} | md)["objects"],
+        lambda md: (md | {})["objects"],
+        lambda md: md.get("objects"),
+        lambda md: dict(md.items())["objects"],
+        lambda md: list(md.values())[list(md).index("objects")],
+        lambda md: (lambda **kw: kw["objects"])(**md),
+    ],
+    ids=[
+        "json",
+        "dict",
+        "unpack",
+        "pickle",
+        "deepcopy",
+        "copy",
+        "dict.copy",
+        "ror",
+        "or",
+        "get",
+        "items",
+        "values",
+        "kwargs",
+    ],  # fmt: skip
+)
+def test_every_way_of_reading_metadata_sees_the_objects(ctrl, read):
+    ctrl.step(action="RotateLeft")
+    md = ctrl.step(action="Pass").metadata
+    got = read(md)
+    assert [o["objectId"] for o in got] == [o["objectId"] for o in _reference()]
+    assert [o["visible"] for o in got] == [o["visible"] for o in _reference()]
+
+
+def test_membership_length_and_equality_count_the_objects(ctrl):
+    md = ctrl.step(action="Pass").metadata
+    assert "objects" in md
+    md2 = ctrl.step(action="Pass").metadata
+    assert len(md2) == len(dict(md2)) and "objects" in list(md2.keys())
+    md3 = ctrl.step(action="Pass").metadata
+    plain = dict(md3)
+    assert md3 == plain and plain == md3 and not (md3 != plain)
+    assert type(pickle.loads(pickle.dumps(md3))) is dict  # pickles as the plain dict it stands for
+
+
+def test_setting_objects_replaces_the_lazy_list(ctrl):
+    md = ctrl.step(action="Pass").metadata
+    md["objects"] = []
+    assert md["objects"] == [] and ctrl.last_event.events[0]._view is None
+
+
+def _new_episode(c: EmbeddedController, seed: int) -> None:
+    c.step(action="DisableAllObjectsOfType", objectType="Television")
+    assert c.step(action="CreateObjectOnFloor", objectType="Television", seed=seed).metadata["lastActionSuccess"]
+
+
+def _comparable(objects: list[dict]) -> list[dict]:
+    """Entries without the TV's id and name (a TV placed where an earlier one stood gets a ``|2`` suffix)."""
+    return [{k: v for k, v in o.items() if o["objectType"] != "Television" or k not in ("objectId", "name")}
+            for o in objects]  # fmt: skip
+
+
+def test_entries_do_not_depend_on_the_episodes_before(ctrl):
+    """Static objects' entries are shared across episodes; an event reads the same as in a fresh controller."""
+    for seed in range(3):  # episodes with the TV placed elsewhere each time, each visiting a few positions
+        _new_episode(ctrl, seed)
+        for a in ("MoveAhead", "RotateLeft", "MoveAhead", "RotateRight", "MoveAhead"):
+            ctrl.step(action=a).metadata["objects"]
+    shared = ctrl.table.static_entries
+    poses = [(p.x, p.z, p.rotation) for p in ctrl.poses]
+    _new_episode(ctrl, 7)
+    assert ctrl.table.static_entries is shared and len(shared.by_pos) >= 3  # the new episode reuses them
+    got = [ctrl.step(action=a).metadata["objects"] for a in ("RotateLeft", "MoveAhead", "RotateLeft")]
+
+    fresh = EmbeddedController(scene=SCENE, seed=0, width=40, height=40)
+    for agent, (x, z, yaw) in enumerate(poses):  # the same poses as when the TV was placed: the same TV spot
+        fresh.step(action="TeleportFull", position={"x": x, "y": 0.9, "z": z}, rotation=yaw, horizon=0, agentId=agent)
+    _new_episode(fresh, 7)
+    want = [fresh.step(action=a).metadata["objects"] for a in ("RotateLeft", "MoveAhead", "RotateLeft")]
+    assert [_comparable(g) for g in got] == [_comparable(w) for w in want]
+    assert any(o["visible"] for g in got for o in g)
