@@ -2,7 +2,7 @@
 
 An :class:`Event` keeps a :class:`~colman.sim.embedded.world.Snapshot` of the world (object table and agent
 poses) and computes what is asked for on first access, then caches it: the id buffer and visibility (for
-``metadata``), the RGB frame, depth, instance masks and 2D boxes. A step whose frame nobody reads costs no
+``metadata["objects"]``; the rest of the metadata needs no view), the RGB frame, depth, instance masks and 2D boxes. A step whose frame nobody reads costs no
 rendering at all; reading an old event later still shows the world as it was at its step.
 
 Treat arrays and metadata as read-only: the nested metadata dicts of an object (position, bounding box) are
