@@ -28,6 +28,7 @@ def test_reading_the_success_flag_renders_nothing(ctrl):
     ev = ctrl.step(action="RotateLeft")
     md = ev.metadata
     assert md["lastActionSuccess"] is True and md["agent"]["rotation"]["y"] in (0.0, 90.0, 180.0, 270.0)
+    assert md.get("lastActionSuccess") is True and md.get("nothing", 3) == 3 and "objects" in md
     assert ev.events[0]._view is None  # no frame was drawn for these reads
     objects = md["objects"]
     assert ev.events[0]._view is not None and len(objects) > 20

@@ -99,8 +99,9 @@ class Metadata(dict):
 
     The objects' ``visible`` flags need the agent's view, so a step whose metadata is read only for
     ``lastActionSuccess`` or the agent's pose (what a task reads of the acting agent's event) renders nothing.
-    Any use that can see ``"objects"`` (indexing it, ``get``, ``in``, iteration, ``len``, ``items``, ``==``,
-    ``json.dumps``, ``dict(md)``, pickling, copying) makes it first, so the dict always looks complete.
+    Any use that can see ``"objects"`` (indexing or ``get`` of that key, iteration, ``len``, ``items``, ``==``,
+    ``json.dumps``, ``dict(md)``, pickling, copying) makes it first, so the dict always looks complete; ``get``
+    of another key and ``"objects" in md`` do not need it.
     """
 
     __slots__ = ("_make",)
@@ -126,6 +127,14 @@ class Metadata(dict):
             self._make = None
         dict.__setitem__(self, key, value)
 
+    def get(self, key: str, default: Any = None) -> Any:
+        if key == "objects":
+            self._full()
+        return dict.get(self, key, default)
+
+    def __contains__(self, key: object) -> bool:
+        return (key == "objects" and self._make is not None) or dict.__contains__(self, key)
+
     def __reduce__(self) -> tuple:
         return (dict, (dict.copy(self._full()),))  # pickles and copies as the plain dict it stands for
 
@@ -141,7 +150,7 @@ def _completing(name: str) -> Any:
     return call
 
 
-for _name in ("get", "__contains__", "__iter__", "__reversed__", "__len__", "keys", "values", "items", "copy",
+for _name in ("__iter__", "__reversed__", "__len__", "keys", "values", "items", "copy",
               "__repr__", "__eq__", "__ne__", "__or__", "__ror__", "__ior__", "pop", "popitem", "setdefault",
               "update", "__delitem__", "clear"):  # fmt: skip
     setattr(Metadata, _name, _completing(_name))
