@@ -44,7 +44,7 @@ def _env() -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": "1", "COLMAN_DIST_BACKEND": "gloo", "PYTHONUNBUFFERED": "1"}
 
 
-def test_two_ranks_train_log_once_and_resume_as_a_group(tmp_path: Path) -> None:
+def test_two_ranks_train_log_once_and_resume_as_a_group(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     runs = tmp_path / "runs"
     # validation in its own process on rank 0 here; inline (--serial) after the resume
     args = [
@@ -74,6 +74,12 @@ def test_two_ranks_train_log_once_and_resume_as_a_group(tmp_path: Path) -> None:
     assert ck["counters"]["episodes"] == 12 and ck["distributed"]["rank_episodes"] == [6, 6]
     assert sorted(p.name for p in (runs / "d" / "checkpoints").iterdir()) == ["ep0000006.pt", "ep0000012.pt",
                                                                                "last.pt"]  # fmt: skip
+    # resuming without --distributed would train on as a hogwild run: refused, the run untouched
+    before = (runs / "d" / "checkpoints" / "last.pt").read_bytes()
+    code, err = _one_line(["train", "--resume", "d", "--runs-dir", str(runs), "--episodes", "16", "--no-emissions",
+                           "--no-progress"], capsys)  # fmt: skip
+    assert code == 2 and len(err) == 1 and "--distributed --resume d" in err[0], err
+    assert (runs / "d" / "checkpoints" / "last.pt").read_bytes() == before
     r = subprocess.run(_torchrun(runs, "--resume", "d", "--episodes", "16", "--serial", "--val-every", "2"),
                        env=_env(), capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]

@@ -83,6 +83,11 @@ def run_training(
             raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
         configs = resumed_configs(stored["configs"], configs)
         configs["run"] = configs["run"].replace(name=resume)
+        if configs["train"].distributed:  # type: ignore[attr-defined]  # (it cannot be changed on resume)
+            raise ConfigError(
+                f"run {resume} was trained with --distributed; resume it the same way, under torchrun or srun: "
+                f"colman train --distributed --resume {resume}"
+            )
     problem = configs["train"].problem  # type: ignore[attr-defined]
     with open_run("train", configs, resume=bool(resume), default_name=default_run_name(configs)) as run:
         trainer = Trainer(configs, run, problem=problem, progress=progress)
