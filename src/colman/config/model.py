@@ -28,7 +28,11 @@ class ModelConfig(ConfigBase):
         choices=("marginal", "sync", "central"),
     )
     mixture: int = option(2, "SYNC: number of mixture components m.", min=1, max=64)
-    comm: bool = option(True, "TBONE talk/reply communication between the agents (--no-comm: each hears itself).")
+    comm: bool = option(
+        True,
+        "TBONE talk/reply communication between the agents (--no-comm: each hears itself); marginal and SYNC heads "
+        "only: the central model sees both frames and has no messages.",
+    )
     clip_model: str = option("ViT-B-32", "CLIP: open_clip model name.")
     clip_pretrained: str = option(
         "none", "CLIP: none (random init), an open_clip tag such as openai (downloads), or a local weights file."
