@@ -134,3 +134,33 @@ def test_paper_experiment_configs_load_and_name_their_experiment():
         cfgs = build_configs(SECTIONS, load_config_file(f))
         as_dicts = {k: v.to_dict() for k, v in cfgs.items()}
         assert experiment_name(as_dicts) == f.stem
+
+
+@pytest.mark.parametrize(
+    "name, content, fragment",
+    [
+        ("list.json", b"[1, 2]", "must hold tables"),
+        ("scalar.json", b"3", "must hold tables"),
+        ("binary.toml", b"\xff\xfe\x00garbage\x80", "is not UTF-8 text"),
+        ("latin1.json", '{"sim": {"size": "\xe9"}}'.encode("latin-1"), "is not UTF-8 text"),
+    ],
+)
+def test_config_file_of_the_wrong_kind_is_a_config_error(tmp_path, name, content, fragment):
+    """A JSON list/scalar or a binary file given to --config: one ConfigError line, not an internal error."""
+    p = tmp_path / name
+    p.write_bytes(content)
+    with pytest.raises(ConfigError) as e:
+        load_config_file(p)
+    assert fragment in str(e.value) and str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_config_file_that_is_a_folder_says_so(tmp_path):
+    with pytest.raises(ConfigError, match="is a folder, not a file"):
+        load_config_file(tmp_path)
+
+
+@pytest.mark.parametrize("field", ["fov", "grid_size"])
+def test_nan_is_refused_for_numbers(field):
+    """NaN passes every < / > bound check; it must be refused, or it reaches the simulator or CodeCarbon."""
+    with pytest.raises(ConfigError, match="not a number"):
+        SimConfig(**{field: float("nan")})

@@ -107,6 +107,8 @@ def _coerce(name: str, tp: Any, value: Any, section: str) -> Any:
     if base is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"config value {where} must be a number, got {value!r}")
+        if value != value:  # NaN passes every min/max comparison, so it would slip through the bounds
+            raise ConfigError(f"config value {where} is NaN (not a number); give a number")
         return float(value)
     if base is str:
         if not isinstance(value, str):
@@ -177,13 +179,25 @@ class ConfigBase:
 def load_config_file(path: str | Path) -> dict[str, dict[str, Any]]:
     """Read a TOML or JSON config file into {section: {key: value}}; errors name the file and the fix."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"config file {p} is a folder, not a file; give --config a .toml or .json file")
     if not p.is_file():
         raise ConfigError(f"config file {p} does not exist; check the path given to --config")
-    text = p.read_text(encoding="utf-8")
+    kind = "JSON" if p.suffix == ".json" else "TOML"
     try:
-        data = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {p} is not UTF-8 text; give --config a {kind} file") from None
+    except OSError as e:
+        raise ConfigError(
+            f"config file {p} cannot be read ({e.strerror or e}); check the path given to --config"
+        ) from None
+    try:
+        data = json.loads(text) if kind == "JSON" else tomllib.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
-        raise ConfigError(f"config file {p} is not valid {'JSON' if p.suffix == '.json' else 'TOML'}: {e}") from None
+        raise ConfigError(f"config file {p} is not valid {kind}: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f'config file {p} must hold tables such as {{"sim": {{...}}}}, not a {type(data).__name__}')
     for key, value in data.items():
         if not isinstance(value, dict):
             raise ConfigError(f"config file {p}: top-level key {key!r} must be a table such as [{key}]")
