@@ -134,3 +134,37 @@ def test_prefetch_finds_cached_ai2thor_build(tmp_path: Path) -> None:
     (build / "metadata.json").write_text('{"server_types": ["FIFO"]}')
     record = fetch_ai2thor(tmp_path, "CloudRendering", commit)
     assert record["cached"] is True and record["path"] == str(build) and record["bytes"] > 0
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--ai2thor-platform", "X"], "--ai2thor-platform 'X'"),
+        (["--no-ai2thor", "--clip", "ViT-B-32:openai", "--clip", "ViT-B-32:nosuchtag"], "ViT-B-32:nosuchtag"),
+        (["--clip", "NoSuchModel:openai"], "NoSuchModel:openai"),
+    ],
+)
+def test_prefetch_refuses_bad_values_before_it_writes_or_downloads(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], needle: str
+) -> None:
+    """Every value is checked before the cache folder is made and before the (long) AI2-THOR download starts."""
+    cache = tmp_path / "c"
+    assert main(["hpc-prefetch", "--cache", str(cache), *args]) == 2
+    assert needle in _one_error_line(capsys)
+    assert not cache.exists()
+
+
+@pytest.mark.parametrize("where", ["afile", "afile/sub"])
+def test_prefetch_cache_under_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str], where: str) -> None:
+    (tmp_path / "afile").write_text("keep")
+    assert main(["hpc-prefetch", "--cache", str(tmp_path / where), "--no-ai2thor"]) == 2
+    assert "is a file" in _one_error_line(capsys)
+    assert (tmp_path / "afile").read_text() == "keep"
+
+
+def test_pack_out_under_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "afile").write_text("keep")
+    assert main(["hpc-pack", "--out", str(tmp_path / "afile" / "bundle")]) == 2
+    assert "is a file" in _one_error_line(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+    assert (tmp_path / "afile").read_text() == "keep"

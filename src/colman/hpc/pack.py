@@ -22,7 +22,7 @@ import colman
 from colman.config.hpc import HpcConfig
 from colman.errors import ConfigError, RunExistsError
 from colman.hpc import render, wheel
-from colman.hpc.validate import clip_spec
+from colman.hpc.validate import clip_spec, folder_target
 from colman.tracking.atomic import atomic_open, atomic_write_text
 
 JOBS = ("collect", "finetune-clip", "train", "eval", "train-multinode")
@@ -137,7 +137,13 @@ def write_bundle(cfg: HpcConfig, *, python: str = sys.executable) -> Bundle:
             "colman is not running from a source checkout, so there is no wheel to build; pass --wheel "
             "FILE.whl; nothing was written"
         )
-    out.parent.mkdir(parents=True, exist_ok=True)
+    folder_target(out.parent, "--out")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(
+            f"cannot create {out.parent} ({e.strerror or e}); choose another --out; nothing was written"
+        ) from None
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         if given is not None:

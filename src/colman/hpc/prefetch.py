@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from colman.errors import BackendError, ConfigError
-from colman.hpc.validate import clip_spec, commit_id
+from colman.hpc.validate import clip_spec, commit_id, folder_target
 from colman.tracking.atomic import atomic_write_json
 
 PLATFORMS = ("CloudRendering", "Linux64")
@@ -57,18 +57,25 @@ def fetch_ai2thor(cache: Path, platform: str, commit: str) -> dict[str, Any]:
     return {"path": str(target), "url": build.url, "cached": False, "bytes": _size(target)}
 
 
-def fetch_clip(cache: Path, spec: str) -> dict[str, Any]:
-    """Download open_clip weights MODEL:TAG into the cache, the way open_clip itself would."""
+def _known_clip_weights(model: str, tag: str) -> dict[str, Any]:
+    """open_clip's pretrained config of MODEL:TAG; a ConfigError when open_clip has no such weights."""
     import open_clip
-    from open_clip import pretrained as pt
 
-    model, tag = clip_spec(spec)
     cfg = open_clip.get_pretrained_cfg(model, tag)
     if not cfg:
         raise ConfigError(
             f"open_clip has no pretrained weights {model}:{tag}; pick one of "
             "`python -c 'import open_clip; print(open_clip.list_pretrained())'`"
         )
+    return dict(cfg)
+
+
+def fetch_clip(cache: Path, spec: str) -> dict[str, Any]:
+    """Download open_clip weights MODEL:TAG into the cache, the way open_clip itself would."""
+    from open_clip import pretrained as pt
+
+    model, tag = clip_spec(spec)
+    cfg = _known_clip_weights(model, tag)
     hub = bool(cfg.get("hf_hub")) and pt.has_hf_hub()
     cache_dir = cache / "hf" / "hub" if hub else cache / "clip"
     try:
@@ -101,14 +108,21 @@ def prefetch(
     say: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Fill ``cache`` and write ``cache/prefetch.json``; returns that record."""
+    # Refuse every bad value before the cache folder is made and before the first (long) download.
+    if with_ai2thor and platform not in PLATFORMS:
+        raise ConfigError(f"--ai2thor-platform {platform!r} is not one of {', '.join(PLATFORMS)}")
     for spec in clip:
-        clip_spec(spec)  # refuse bad values before downloading anything
+        _known_clip_weights(*clip_spec(spec))
     if commit is None:
         from ai2thor import _builds
 
         commit = str(_builds.COMMIT_ID)
     commit_id(commit)
-    cache.mkdir(parents=True, exist_ok=True)
+    folder_target(cache, "--cache")
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"cannot create --cache {cache} ({e.strerror or e}); choose another folder") from None
     record: dict[str, Any] = {"created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "clip": []}
     if with_ai2thor:
         say(f"prefetch: AI2-THOR {platform} build {commit} ...")
