@@ -26,6 +26,17 @@ class RunConfig(ConfigBase):
     runs_dir: str = option("runs", "Folder that holds the run directories.")
     seed: int = option(1, "Master random seed of the run.", min=0)
 
+    def validate(self) -> None:
+        # Checked here, when the command line is parsed, because creating the run directory under a file fails
+        # only later, with an OSError that is not a user error (an "internal error" line instead of exit 2).
+        runs = Path(self.runs_dir).expanduser()
+        for p in (runs, *runs.parents):
+            if p.exists():
+                if not p.is_dir():
+                    which = "is a file" if p == runs else f"lies under {p}, which is a file"
+                    raise ConfigError(f"run.runs_dir {self.runs_dir} {which}; pass --runs-dir with a folder")
+                break
+
 
 @dataclass(frozen=True)
 class EmissionsConfig(ConfigBase):
