@@ -223,3 +223,50 @@ def test_custom_car_factor(tmp_path, capsys):
     make_run(tmp_path, "r", configs=train_configs(), rows=[row("s", 1, 2.0)])
     assert main(["emissions", "report", str(tmp_path), "-f", "json", "--car-kg-per-km", "0.2"]) == 0
     assert json.loads(capsys.readouterr().out)["total"]["car_km"] == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("target", ["runs/cnn-d/emissions.csv", "runs/cnn-d/config.json", "runs/cnn-d/tb/x.json"])
+@pytest.mark.parametrize("flag", ["-o", "--plot"])
+def test_report_never_overwrites_a_file_of_a_run(tmp_path, capsys, monkeypatch, target, flag):
+    """`-o runs/x/emissions.csv` used to replace the run's measurements with the report, silently."""
+    monkeypatch.chdir(tmp_path)
+    paper_runs(tmp_path / "runs")
+    path = tmp_path / target
+    if flag == "--plot":
+        path = path.with_suffix(".png")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"precious")
+    assert main(["emissions", "report", "runs", "-f", "csv", flag, str(path.relative_to(tmp_path))]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "run" in err[0], err
+    assert path.read_bytes() == b"precious"
+
+
+@pytest.mark.parametrize("flag", ["-o", "--plot"])
+def test_report_target_that_is_a_folder_or_under_a_file(tmp_path, capsys, monkeypatch, flag):
+    monkeypatch.chdir(tmp_path)
+    paper_runs(tmp_path / "runs")
+    (tmp_path / "folder.png").mkdir()
+    (tmp_path / "afile").write_text("keep")
+    for target, needle in (("folder.png", "is a folder"), ("afile/t.png", "is a file")):
+        assert main(["emissions", "report", "runs", flag, target]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: ") and needle in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "folder.png", "runs"]
+    assert list((tmp_path / "folder.png").iterdir()) == []
+
+
+def test_report_output_and_plot_must_differ(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    paper_runs(tmp_path / "runs")
+    assert main(["emissions", "report", "runs", "-o", "t.png", "--plot", "t.png"]) == 2
+    assert "same file" in capsys.readouterr().err
+    assert not (tmp_path / "t.png").exists()
+
+
+def test_report_may_write_new_files_next_to_runs(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    paper_runs(tmp_path / "runs")
+    assert main(["emissions", "report", "runs", "-f", "markdown", "-o", "runs/table3.md"]) == 0
+    assert main(["emissions", "report", "runs", "-f", "markdown", "-o", "runs/table3.md"]) == 0  # a report again
+    assert (tmp_path / "runs" / "table3.md").read_text().startswith("| Run |")

@@ -290,6 +290,31 @@ def build_report(paths: Sequence[str | Path], *, car_kg_per_km: float = ICE_CAR_
     return EmissionsReport(runs, skipped, car_kg_per_km)
 
 
+def check_target(target: Path, flag: str, run_dirs: Sequence[Path]) -> None:
+    """Refuse an output file that would replace a run's own file, or that cannot be a file (before writing).
+
+    ``-o runs/x/emissions.csv`` would otherwise replace the measurements the report is made from.
+    """
+    if target.is_dir():
+        raise ConfigError(f"{flag} {target} is a folder; give a file name such as {target / 'emissions.md'}")
+    for p in target.parents:
+        if p.exists():
+            if not p.is_dir():
+                raise ConfigError(f"{flag} {target} cannot be written: {p} is a file, not a folder")
+            break
+    if not target.exists():
+        return
+    resolved = target.resolve()
+    for d in run_dirs:
+        if d.resolve() in resolved.parents:
+            raise ConfigError(
+                f"{flag} {target} is a file of run {d}; colman never overwrites a run's files: write the report "
+                "elsewhere"
+            )
+    if (target.parent / "config.json").is_file() and target.name in (EMISSIONS_CSV, "emissions.json", "config.json"):
+        raise ConfigError(f"{flag} {target} is a file of run {target.parent}; write the report elsewhere")
+
+
 def emissions_report(
     paths: Sequence[str | Path],
     *,
@@ -307,7 +332,13 @@ def emissions_report(
         raise ConfigError(f"--format {fmt!r} is not one of {', '.join(FORMATS)}; pass one of those")
     if plot is not None and Path(plot).suffix.lower() not in PLOT_SUFFIXES:
         raise ConfigError(f"--plot {plot} must end in {', '.join(PLOT_SUFFIXES)}")
+    if plot is not None and output is not None and Path(plot).absolute() == Path(output).absolute():
+        raise ConfigError(f"-o and --plot name the same file {output}; give two different files")
     report = build_report(paths, car_kg_per_km=car_kg_per_km)
+    run_dirs = [r.path for r in report.runs] + [s.path for s in report.skipped if (s.path / "config.json").is_file()]
+    for flag, target in (("-o", output), ("--plot", plot)):
+        if target is not None:
+            check_target(Path(target), flag, run_dirs)
     if not report.runs:
         why = "; ".join(f"{s.path.name or s.path}: {s.reason}" for s in report.skipped[:5]) or "nothing found"
         more = f" (and {len(report.skipped) - 5} more)" if len(report.skipped) > 5 else ""
