@@ -63,10 +63,27 @@ def make_plan(cfg: CollectConfig, sim: SimConfig, seed: int, scenes: list[str]) 
         "size": cfg.frame_size,
         "image_format": cfg.image_format,
         "backend": sim.backend,
-        "sim": {
-            k: getattr(sim, k) for k in ("agents", "grid_size", "rotate_step", "horizon", "fov", "visibility_distance")
-        },
+        "sim": {k: getattr(sim, k) for k in _PLAN_SIM_FIELDS + _PLAN_SIM_BACKEND.get(sim.backend, ())},
     }
+
+
+#: The simulator settings that change what a frame shows or how it is labelled (a resume must match them).
+_PLAN_SIM_FIELDS = ("agents", "grid_size", "rotate_step", "horizon", "fov", "visibility_distance", "visible_agents")
+_PLAN_SIM_BACKEND = {"ai2thor": ("thor_render_size", "thor_quality")}
+#: Values of plan settings that manifests written before they were recorded were collected with.
+_PLAN_SIM_DEFAULTS = {"visible_agents": True, "thor_render_size": 300, "thor_quality": "Very Low"}
+
+
+def plan_differences(stored: dict[str, Any], plan: dict[str, Any]) -> list[str]:
+    """The plan keys in which a dataset's stored plan differs from this command's (empty: it can be resumed)."""
+    stored = dict(stored)
+    if isinstance(stored.get("sim"), dict) and isinstance(plan.get("sim"), dict):
+        sim = dict(stored["sim"])
+        for k in plan["sim"]:
+            if k not in sim and k in _PLAN_SIM_DEFAULTS:
+                sim[k] = _PLAN_SIM_DEFAULTS[k]
+        stored["sim"] = sim
+    return sorted(k for k in set(plan) | set(stored) if plan.get(k) != stored.get(k))
 
 
 def make_split(cfg: CollectConfig, scenes: list[str]) -> dict[str, Any]:
@@ -85,7 +102,7 @@ def open_dataset(out: Path, plan: dict[str, Any], split: dict[str, Any]) -> dict
     """The manifest to continue: a new one, or the existing one when its plan matches (resume)."""
     if (out / ds.MANIFEST).is_file():
         manifest = ds.read_manifest(out)
-        diff = sorted(k for k in set(plan) | set(manifest["plan"]) if plan.get(k) != manifest["plan"].get(k))
+        diff = plan_differences(manifest["plan"], plan)
         if manifest.get("split") != split:
             diff.append("split")
         if diff:
@@ -309,6 +326,8 @@ def collect_dataset(
     sim = collection_sim(sim, cfg)
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
+    if out.exists() and not out.is_dir():
+        raise DataError(f"{out} is a file, not a folder; pass --out with a new or dataset folder")
     if out.is_dir() and not (out / ds.MANIFEST).is_file() and any(p.name != LOCK for p in out.iterdir()):
         raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
     with _locked(out):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -10,21 +11,40 @@ from typing import Any
 from colman.config.collect import CollectConfig
 from colman.config.sim import SimConfig
 from colman.data import dataset as ds
-from colman.data.collect import CollectResult, collect_dataset, collection_sim, make_plan, make_split, open_dataset
-from colman.errors import DataError
+from colman.data.collect import (
+    CollectResult,
+    collect_dataset,
+    collection_sim,
+    make_plan,
+    make_split,
+    open_dataset,
+    plan_differences,
+)
+from colman.errors import DataError, RunExistsError
 
 
 def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = print) -> CollectResult:
     """``colman collect``: collect inside a run (run dir, config.json, metrics, emissions); the dataset goes to
-    ``--out`` or RUN_DIR/dataset."""
+    ``--out`` or RUN_DIR/dataset.
+
+    Running the same command again resumes (the docs' promise): with ``--name`` of an existing collect run, that run
+    is reopened (``resumes.jsonl``) and its dataset continued; collect has no ``--resume`` option of its own.
+    """
     from colman.tracking.run import open_run
 
     cfg: CollectConfig = configs["collect"]
     sim: SimConfig = configs["sim"]
-    _precheck(cfg, sim, configs["run"].seed)  # fail on bad settings before a run directory is made
-    with open_run("collect", configs, default_name="collect") as run:
+    resume = _existing_collect_run(configs["run"])
+    default_out = Path(configs["run"].runs_dir) / configs["run"].name / "dataset" if resume else None
+    # fail on bad settings before a run directory is made (or an existing one is reopened)
+    _precheck(cfg, sim, configs["run"].seed, Path(cfg.out) if cfg.out else default_out)
+    with open_run("collect", configs, default_name="collect", resume=resume) as run:
         out = Path(cfg.out) if cfg.out else run.path("dataset")
-        res = collect_dataset(cfg, sim, seed=configs["run"].seed, out=out, log=log)
+        try:
+            res = collect_dataset(cfg, sim, seed=configs["run"].seed, out=out, log=log)
+        except KeyboardInterrupt:  # Ctrl-C / SIGTERM: finished shards are on disk; say how to continue
+            log(f"collection interrupted; finished shards are kept in {out}: {_resume_hint(configs, out)}")
+            raise
         run.log(
             0,
             {
@@ -35,7 +55,7 @@ def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = prin
             },
         )
         run.write_json("collect.json", {"out": str(out.resolve()), **res.__dict__, "frames_per_s": res.frames_per_s})
-    state = "complete" if res.complete else "unfinished (run the same command again to resume)"
+    state = "complete" if res.complete else f"unfinished ({_resume_hint(configs, out)})"
     log(
         f"{out}: {res.frames_total} frames, {state}; this run collected {res.frames_new} frames in "
         f"{res.seconds:.1f} s ({res.frames_per_s:.0f} frames/s); run directory {run.dir}"
@@ -43,21 +63,48 @@ def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = prin
     return res
 
 
-def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int) -> None:
+def _resume_hint(configs: Mapping[str, Any], out: Path) -> str:
+    if configs["collect"].out or configs["run"].name:
+        return "resume it by running the same command again"
+    return f"resume it by running the same command again with --out {out}"  # a new run would get a new dataset
+
+
+def _existing_collect_run(run_cfg: Any) -> bool:
+    """Whether ``--name`` names an existing collect run (then it is resumed); RunExistsError for another kind."""
+    from colman.tracking.run import check_run_name
+
+    if not run_cfg.name:
+        return False
+    d = Path(run_cfg.runs_dir) / check_run_name(run_cfg.name)
+    if not d.is_dir() or not any(d.iterdir()):
+        return False
+    try:
+        kind = json.loads((d / "config.json").read_text(encoding="utf-8")).get("kind")
+    except (OSError, ValueError, AttributeError):
+        kind = None
+    if kind != "collect":
+        what = f"a {kind} run" if isinstance(kind, str) else "not a collect run"
+        raise RunExistsError(f"run {d} already exists ({what}); choose another --name")
+    return True
+
+
+def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -> None:
     """Every check collect_dataset makes before collecting, without writing anything."""
     from colman.tasks.scenes import resolve_scenes
 
     sim = collection_sim(sim, cfg)
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
-    if cfg.out and Path(cfg.out).exists():
-        out = Path(cfg.out)
-        if (out / ds.MANIFEST).is_file():
-            manifest = ds.read_manifest(out)
-            if manifest["plan"] != plan or manifest.get("split") != split:
-                open_dataset(out, plan, split)  # raises, naming what differs
-        elif any(p.name != ".collect.lock" for p in out.iterdir()):
-            raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
+    if out is None or not out.exists():
+        return
+    if not out.is_dir():
+        raise DataError(f"{out} is a file, not a folder; pass --out with a new or dataset folder")
+    if (out / ds.MANIFEST).is_file():
+        manifest = ds.read_manifest(out)
+        if plan_differences(manifest["plan"], plan) or manifest.get("split") != split:
+            open_dataset(out, plan, split)  # raises, naming what differs
+    elif any(p.name != ".collect.lock" for p in out.iterdir()):
+        raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
 
 
 def verify_command(root: str | os.PathLike[str], log: Callable[[str], None] = print) -> ds.VerifyReport:

@@ -1,0 +1,117 @@
+"""Audit findings on ``colman collect`` as a user runs it: resuming a named run, a file as --out, the options that
+change the frames but were not part of the resume check."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from colman.cli.app import main
+from colman.config.collect import CollectConfig
+from colman.config.sim import SimConfig
+from colman.data import dataset as ds
+from colman.data.collect import collect_dataset
+
+SCENES = "FloorPlan201,FloorPlan202,FloorPlan203"
+
+
+def _args(tmp_path, *extra: str) -> list[str]:
+    return ["collect", "--scenes", SCENES, "--positions-per-scene", "1", "--size", "32", "--serial", "--no-progress",
+            "--runs-dir", str(tmp_path / "runs"), "--no-emissions", *extra]  # fmt: skip
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_rerunning_a_named_collection_resumes_its_dataset(tmp_path, capsys, monkeypatch):
+    """The docs' resume ("run the same command again") with --name and the default --out RUN_DIR/dataset: it used
+    to fail with "pass --resume", an option collect does not have."""
+    import colman.data.commands as commands
+
+    def stop_after_one(msg):
+        if msg[0] == "shard":
+            raise KeyboardInterrupt  # Ctrl-C after the first finished shard
+
+    def interrupted(*a, **kw):
+        return collect_dataset(*a, **{**kw, "on_event": stop_after_one})
+
+    monkeypatch.setattr(commands, "collect_dataset", interrupted)
+    assert main(_args(tmp_path, "--name", "c")) == 130
+    monkeypatch.setattr(commands, "collect_dataset", collect_dataset)
+    said = capsys.readouterr()
+    assert "running the same command again" in said.out + said.err  # the interrupted run says how to resume
+    data = tmp_path / "runs" / "c" / "dataset"
+    assert len(ds.read_manifest(data)["shards"]) == 1
+    capsys.readouterr()
+    assert main(_args(tmp_path, "--name", "c")) == 0
+    m = ds.read_manifest(data)
+    assert m["complete"] and len(m["shards"]) == 3
+    assert (tmp_path / "runs" / "c" / "resumes.jsonl").is_file()
+    # with other options it is refused before anything is written, naming what differs
+    capsys.readouterr()
+    before = (data / ds.MANIFEST).read_bytes()
+    assert main(_args(tmp_path, "--name", "c", "--turns", "4")) == 2
+    line = _one_error_line(capsys)
+    assert "turns" in line and "--resume" not in line
+    assert (data / ds.MANIFEST).read_bytes() == before
+
+
+def test_a_run_of_another_command_is_not_taken_over(tmp_path, capsys):
+    other = tmp_path / "runs" / "t"
+    other.mkdir(parents=True)
+    (other / "config.json").write_text(json.dumps({"kind": "train"}))
+    assert main(_args(tmp_path, "--name", "t")) == 2
+    line = _one_error_line(capsys)
+    assert "already exists" in line and "--resume" not in line and "--name" in line
+    assert sorted(p.name for p in other.iterdir()) == ["config.json"]
+
+
+def test_a_file_as_out_is_a_one_line_error(tmp_path, capsys):
+    f = tmp_path / "notes.txt"
+    f.write_text("mine")
+    assert main(_args(tmp_path, "--out", str(f))) == 2
+    assert "--out" in _one_error_line(capsys)
+    assert f.read_text() == "mine"
+
+
+def test_resume_with_other_visible_agents_is_refused(tmp_path):
+    """--no-visible-agents changes every frame with the static agent in view; it must be part of the plan."""
+    cfg = CollectConfig(scenes=SCENES, positions_per_scene=1, frame_size=32, serial=True, progress=False)
+    out = tmp_path / "d"
+    collect_dataset(cfg, SimConfig(visible_agents=False), seed=1, out=out, log=lambda s: None)
+    assert ds.read_manifest(out)["plan"]["sim"]["visible_agents"] is False
+    with pytest.raises(Exception, match="sim differ"):
+        collect_dataset(cfg, SimConfig(), seed=1, out=out, log=lambda s: None)
+
+
+def test_a_dataset_from_before_visible_agents_was_recorded_still_resumes(tmp_path):
+    cfg = CollectConfig(scenes=SCENES, positions_per_scene=1, frame_size=32, serial=True, progress=False)
+    out = tmp_path / "d"
+    collect_dataset(cfg, SimConfig(), seed=1, out=out, log=lambda s: None)
+    m = ds.read_manifest(out)
+    del m["plan"]["sim"]["visible_agents"]  # as colman wrote it before
+    m["shards"] = m["shards"][:1]
+    m["complete"] = False
+    ds.write_manifest(out, m)
+    res = collect_dataset(cfg, SimConfig(), seed=1, out=out, log=lambda s: None)
+    assert res.complete and res.frames_total == 36
+
+
+def test_an_interrupted_unnamed_collection_names_the_out_to_resume_with(tmp_path, capsys, monkeypatch):
+    """Without --name and --out the dataset is in a generated run's folder: the same command would start a new
+    run and a new dataset, so the hint must name --out."""
+    import colman.data.commands as commands
+
+    def stop(msg):
+        if msg[0] == "shard":
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(commands, "collect_dataset", lambda *a, **kw: collect_dataset(*a, **{**kw, "on_event": stop}))
+    assert main(_args(tmp_path)) == 130
+    (run,) = (tmp_path / "runs").iterdir()
+    assert f"--out {run / 'dataset'}" in capsys.readouterr().out
