@@ -104,3 +104,30 @@ def test_missing_data_and_offline_openai_fail_in_one_line(setup, tmp_path):
     )
     assert "internet" in line and "--pretrained" in line
     assert not (tmp_path / "runs" / "openai").exists()
+
+
+def test_existing_run_name_and_a_file_as_data_are_one_line_errors(setup, tmp_path, capsys):
+    """finetune-clip has no --resume: a taken --name must not tell the user to pass one; a file as --data is not
+    'missing'."""
+    root, cfg, data = setup
+    taken = tmp_path / "runs" / "taken"
+    taken.mkdir(parents=True)
+    (taken / "config.json").write_text("{}")
+    assert main(_args(tmp_path, cfg, data, "taken", "--epochs", "1")) == 2
+    err = capsys.readouterr().err
+    assert "already exists" in err and "--resume" not in err and "--pretrained" in err
+    assert sorted(p.name for p in taken.iterdir()) == ["config.json"]
+    assert main(_args(tmp_path, cfg, data / "manifest.json", "file", "--epochs", "1")) == 2
+    err = capsys.readouterr().err
+    assert "not a folder" in err and not (tmp_path / "runs" / "file").exists()
+
+
+def test_an_unfinished_dataset_is_named_as_such(setup, tmp_path, capsys):
+    root, cfg, _ = setup
+    data = write_synthetic_dataset(tmp_path / "part", scenes=3, frames_per_scene=8, frames_per_shard=8)
+    m = json.loads((data / "manifest.json").read_text())
+    m["complete"] = False  # as an interrupted colman collect leaves it
+    (data / "manifest.json").write_text(json.dumps(m))
+    assert main(_args(tmp_path, cfg, data, "part", "--epochs", "1")) == 0
+    notes = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("note:")]
+    assert len(notes) == 1 and "unfinished" in notes[0] and "colman collect" in notes[0]

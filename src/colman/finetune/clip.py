@@ -32,7 +32,7 @@ from colman.classes import CLASSES, prompts
 from colman.config.finetune import FinetuneConfig
 from colman.data.dataset import manifest_digest
 from colman.data.reader import FrameIndex, ImageStore, open_index
-from colman.errors import ConfigError, DataError
+from colman.errors import ConfigError, DataError, RunExistsError
 from colman.finetune.metrics import soft_cross_entropy, split_metrics
 from colman.finetune.models import build_model, preprocess_batch, preprocess_cfg
 from colman.finetune.towers import TowerSplit, logits
@@ -145,12 +145,7 @@ def finetune_clip(
     index: the dataset's frame index when the caller has already opened (and verified) it.
     built: the result of :func:`~colman.finetune.models.build_model` when the caller has already built the model.
     """
-    if not cfg.dataset:
-        raise ConfigError("finetune-clip needs a dataset; pass --data DIR (a folder written by colman collect)")
-    if not Path(cfg.dataset).is_dir():
-        raise DataError(
-            f"dataset folder {cfg.dataset} does not exist; pass --data with a folder written by colman collect"
-        )
+    _check_data_folder(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = _device(cfg.device)
@@ -160,6 +155,11 @@ def finetune_clip(
     for s in ("train", "val", "test"):
         if counts[s] == 0:
             raise DataError(f"the {s} split of {cfg.dataset} is empty ({counts}); collect more scenes or frames")
+    if not index.manifest.get("complete", False):
+        log(
+            f"note: {cfg.dataset} is unfinished (its colman collect was interrupted); training on the "
+            f"{len(index)} labelled frames collected so far (resume the collection to get all of them)"
+        )
     log(
         f"data: {counts['train']} train, {counts['val']} val, {counts['test']} test frames ({index.unlabelled} unlabelled left out)"
     )
@@ -271,6 +271,16 @@ def finetune_clip(
     return FinetuneResult(ckpt_path, best["epoch"], metrics)
 
 
+def _check_data_folder(cfg: FinetuneConfig) -> None:
+    if not cfg.dataset:
+        raise ConfigError("finetune-clip needs a dataset; pass --data DIR (a folder written by colman collect)")
+    p = Path(cfg.dataset)
+    if p.exists() and not p.is_dir():
+        raise DataError(f"--data {p} is a file, not a folder; pass --data with a folder written by colman collect")
+    if not p.is_dir():
+        raise DataError(f"dataset folder {p} does not exist; pass --data with a folder written by colman collect")
+
+
 def _checkpoint_meta(cfg: FinetuneConfig, name: str, pre: dict[str, Any], source: str, index: FrameIndex) -> dict[str, Any]:  # fmt: skip
     """The self-describing part of the checkpoint: everything needed to rebuild and use the encoder."""
     import open_clip
@@ -301,12 +311,15 @@ def run_finetune(configs: Mapping[str, Any], log: Callable[[str], None] = print)
     from colman.tracking.run import open_run
 
     cfg: FinetuneConfig = configs["finetune"]
-    if not cfg.dataset:
-        raise ConfigError("finetune-clip needs a dataset; pass --data DIR (a folder written by colman collect)")
-    if not Path(cfg.dataset).is_dir():
-        raise DataError(
-            f"dataset folder {cfg.dataset} does not exist; pass --data with a folder written by colman collect"
-        )
+    _check_data_folder(cfg)
+    run_cfg = configs["run"]
+    if run_cfg.name:  # open_run would suggest --resume, which finetune-clip does not have
+        d = Path(run_cfg.runs_dir) / run_cfg.name
+        if d.exists() and any(d.iterdir()):
+            raise RunExistsError(
+                f"run {d} already exists; choose another --name (finetune-clip does not resume: to continue from "
+                f"that run's model pass --pretrained {d / CHECKPOINT})"
+            )
     index = open_index(cfg.dataset, verify=True, checksums=cfg.verify, split_by=cfg.split_by)  # refuse bad data first
     seed = configs["run"].seed
     built = build_model(cfg.model, cfg.pretrained, seed)  # a missing download fails before a run directory exists
