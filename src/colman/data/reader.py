@@ -92,7 +92,12 @@ def open_index(
     if split_by == "scene" and manifest["split"]["by"] != "scene":
         from colman.data.splits import scene_split
 
-        manifest["split"] = {**manifest["split"], "by": "scene", "scenes": scene_split(manifest["plan"]["scenes"])}
+        seed = int(manifest["split"].get("seed", 0))  # the dataset's --split-seed, as collect would have used it
+        manifest["split"] = {
+            **manifest["split"],
+            "by": "scene",
+            "scenes": scene_split(manifest["plan"]["scenes"], seed),
+        }
     classes = manifest.get("classes", list(CLASSES))
     if list(classes) != list(CLASSES):
         raise DataError(f"{root} was labelled with another class list ({len(classes)} classes); collect it again")
