@@ -23,7 +23,8 @@ class CollectConfig(ConfigBase):
     )
     positions_per_scene: int = option(
         100,
-        "Positions the moving agent visits per scene, each giving TURNS frames (0 = every reachable position).",
+        "Positions the moving agent visits per scene, each giving TURNS frames (0, or more than a scene has: every "
+        "reachable position but one).",
         min=0,
         max=100_000,
     )
