@@ -131,3 +131,25 @@ def test_an_unfinished_dataset_is_named_as_such(setup, tmp_path, capsys):
     assert main(_args(tmp_path, cfg, data, "part", "--epochs", "1")) == 0
     notes = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("note:")]
     assert len(notes) == 1 and "unfinished" in notes[0] and "colman collect" in notes[0]
+
+
+def test_interrupt_while_scoring_the_best_model_keeps_it(setup, tmp_path, monkeypatch):
+    """Ctrl-C/SIGTERM after the last epoch, while the best model's val/test scores are computed (minutes for a big
+    split), used to lose the whole training: the best state was only in memory."""
+    import colman.finetune.clip as ft
+
+    root, cfg, data = setup
+    real, calls = ft.evaluate, []
+
+    def evaluate(*a, **kw):
+        calls.append(1)
+        if len(calls) == 4:  # start model, epoch 1, epoch 2, then the best model's val: interrupted
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(ft, "evaluate", evaluate)
+    assert main(_args(tmp_path, cfg, data, "late", "--epochs", "2", "--freeze", "1")) == 130
+    ck = torch.load(tmp_path / "runs" / "late" / "clip_best.pt", map_location="cpu", weights_only=True)
+    rows = [json.loads(ln) for ln in (tmp_path / "runs" / "late" / "metrics.jsonl").read_text().splitlines()]
+    val = {r["step"]: r["val/loss"] for r in rows if "val/loss" in r and r["step"] > 0}
+    assert ck["epoch"] == min(val, key=val.get) and ck["metrics"]["val"]["loss"] == pytest.approx(min(val.values()))

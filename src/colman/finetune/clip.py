@@ -244,12 +244,13 @@ def finetune_clip(
                 f"epoch {epoch}: train loss {row['train/loss']:.4f}"
                 + (f", val loss {row['val/loss']:.4f} mAP {row['val/map']:.3f}" if "val/loss" in row else "")
             )
+        # scoring the best model can take minutes on big splits: an interrupt there must keep it too
+        model.load_state_dict(best_state)
+        val, test = (evaluate(model, feats, r, targets, eval_bs) for r in (val_rows, test_rows))
     except KeyboardInterrupt:  # keep the best model so far
         if unsaved:
             save_best()
         raise
-    model.load_state_dict(best_state)
-    val, test = (evaluate(model, feats, r, targets, eval_bs) for r in (val_rows, test_rows))
     run.log(cfg.epochs, {f"test/{k}": v for k, v in test.items() if k in ("loss", "top1", "top5", "map")})
     metrics = {
         "best_epoch": best["epoch"],
