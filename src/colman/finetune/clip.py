@@ -247,6 +247,9 @@ def finetune_clip(
         # scoring the best model can take minutes on big splits: an interrupt there must keep it too
         model.load_state_dict(best_state)
         val, test = (evaluate(model, feats, r, targets, eval_bs) for r in (val_rows, test_rows))
+        final = {**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": {"val": val, "test": test}}
+        atomic_torch_save(final, ckpt_path)
+        unsaved = False
     except KeyboardInterrupt:  # keep the best model so far
         if unsaved:
             save_best()
@@ -262,9 +265,6 @@ def finetune_clip(
         "trainable_parameters": n_train_params,
         "data": meta["data"],
     }
-    atomic_torch_save(
-        {**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": {"val": val, "test": test}}, ckpt_path
-    )
     atomic_write_json(run.path("metrics.json"), metrics)
     log(
         f"best epoch {best['epoch']}: val loss {val['loss']:.4f} mAP {val['map']:.3f}; test loss {test['loss']:.4f} top1 {test['top1']:.3f} top5 {test['top5']:.3f} mAP {test['map']:.3f}"
