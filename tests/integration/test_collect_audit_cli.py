@@ -115,3 +115,15 @@ def test_an_interrupted_unnamed_collection_names_the_out_to_resume_with(tmp_path
     assert main(_args(tmp_path)) == 130
     (run,) = (tmp_path / "runs").iterdir()
     assert f"--out {run / 'dataset'}" in capsys.readouterr().out
+
+
+def test_a_named_collect_run_of_another_dataset_is_not_reopened(tmp_path, capsys):
+    assert main(_args(tmp_path, "--name", "c", "--out", str(tmp_path / "a"))) == 0
+    capsys.readouterr()
+    before = sorted(p.name for p in (tmp_path / "runs" / "c").iterdir())
+    assert main(_args(tmp_path, "--name", "c", "--out", str(tmp_path / "b"))) == 2
+    line = _one_error_line(capsys)
+    assert "already exists" in line and str(tmp_path / "a") in line and not (tmp_path / "b").exists()
+    assert sorted(p.name for p in (tmp_path / "runs" / "c").iterdir()) == before
+    assert main(_args(tmp_path, "--name", "c", "--out", str(tmp_path / "a"))) == 0  # the same command: resumed
+    assert "this run collected 0 frames" in capsys.readouterr().out

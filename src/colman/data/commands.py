@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Callable, Mapping
@@ -34,7 +35,7 @@ def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = prin
 
     cfg: CollectConfig = configs["collect"]
     sim: SimConfig = configs["sim"]
-    resume = _existing_collect_run(configs["run"])
+    resume = _existing_collect_run(configs["run"], cfg)
     default_out = Path(configs["run"].runs_dir) / configs["run"].name / "dataset" if resume else None
     # fail on bad settings before a run directory is made (or an existing one is reopened)
     _precheck(cfg, sim, configs["run"].seed, Path(cfg.out) if cfg.out else default_out)
@@ -69,8 +70,9 @@ def _resume_hint(configs: Mapping[str, Any], out: Path) -> str:
     return f"resume it by running the same command again with --out {out}"  # a new run would get a new dataset
 
 
-def _existing_collect_run(run_cfg: Any) -> bool:
-    """Whether ``--name`` names an existing collect run (then it is resumed); RunExistsError for another kind."""
+def _existing_collect_run(run_cfg: Any, cfg: CollectConfig) -> bool:
+    """Whether ``--name`` names an existing collect run of the same ``--out`` (then it is resumed); RunExistsError
+    for a run of another command or of another dataset."""
     from colman.tracking.run import check_run_name
 
     if not run_cfg.name:
@@ -78,13 +80,24 @@ def _existing_collect_run(run_cfg: Any) -> bool:
     d = Path(run_cfg.runs_dir) / check_run_name(run_cfg.name)
     if not d.is_dir() or not any(d.iterdir()):
         return False
-    try:
-        kind = json.loads((d / "config.json").read_text(encoding="utf-8")).get("kind")
-    except (OSError, ValueError, AttributeError):
-        kind = None
+    recorded: Any = None
+    with contextlib.suppress(OSError, ValueError):
+        recorded = json.loads((d / "config.json").read_text(encoding="utf-8"))
+    recorded = recorded if isinstance(recorded, dict) else {}
+    kind = recorded.get("kind")
+    collect_cfg = (recorded.get("configs") or {}).get("collect")
+    out = collect_cfg.get("out") if isinstance(collect_cfg, dict) else None
     if kind != "collect":
         what = f"a {kind} run" if isinstance(kind, str) else "not a collect run"
         raise RunExistsError(f"run {d} already exists ({what}); choose another --name")
+    same = (out is None and cfg.out is None) or (
+        out is not None and cfg.out is not None and Path(out).resolve() == Path(cfg.out).resolve()
+    )
+    if not same:
+        raise RunExistsError(
+            f"run {d} already exists and collected {out or 'its own RUN_DIR/dataset'}; choose another --name "
+            f"(the same command with --out {out or d / 'dataset'} resumes it)"
+        )
     return True
 
 
