@@ -49,14 +49,26 @@ def _given(cfg: ConfigBase) -> dict[str, Any]:
     return out
 
 
-def resumed_configs(stored: Mapping[str, Mapping[str, Any]], given: Mapping[str, ConfigBase]) -> dict[str, ConfigBase]:
-    """The stored configs of a run plus the allowed changes passed now; a forbidden change is a ConfigError."""
+def resumed_configs(
+    stored: Mapping[str, Mapping[str, Any]],
+    given: Mapping[str, ConfigBase],
+    explicit: Mapping[str, set[str]] | None = None,
+) -> dict[str, ConfigBase]:
+    """The stored configs of a run plus the allowed changes passed now; a forbidden change is a ConfigError.
+
+    A change is a field whose value differs from the class default, or a field named in ``explicit``
+    ({section: field names} given on the command line): ``--episodes 100000`` on resume must count even though
+    100000 is the default.
+    """
     out: dict[str, ConfigBase] = {}
     for section, cfg in given.items():
         base = dict(stored.get(section) or {})
         known = {f.name for f in dataclasses.fields(cfg)}  # type: ignore[arg-type]
         base = {k: v for k, v in base.items() if k in known}  # fields added since the run started: defaults
-        for name, value in _given(cfg).items():
+        changes = _given(cfg)
+        for name in sorted((explicit or {}).get(section, set()) & known):
+            changes.setdefault(name, getattr(cfg, name))
+        for name, value in changes.items():
             if name in RESUME_MAY_CHANGE.get(section, set()):
                 base[name] = value
             elif base.get(name, value) != value:
@@ -69,10 +81,45 @@ def resumed_configs(stored: Mapping[str, Mapping[str, Any]], given: Mapping[str,
     return out
 
 
+def _check_resumable(run_dir: Any, name: str, episodes: int) -> None:
+    """Refuse, before anything is written, a resume that would not continue the run.
+
+    Without ``checkpoints/last.pt`` a run starts again from episode 0: fine when it stopped before training
+    (a SIGTERM while the model was built: a requeued SLURM job must still start), but a run that has logged
+    training episodes and lost them (killed before its first checkpoint) would get a second copy of its logged
+    steps in metrics.jsonl and TensorBoard. With ``--episodes`` at or below the episodes already trained there is
+    nothing to do, and the checkpoints would be rewritten.
+    """
+    from colman.rl.checkpoint import load_checkpoint
+    from colman.tracking.logger import read_metrics
+
+    last = run_dir / "checkpoints" / "last.pt"
+    if not last.is_file():
+        if any(int(r.get("step", 0)) > 0 for r in read_metrics(run_dir)):
+            raise ConfigError(
+                f"run {name} logged training episodes but has no checkpoint to continue from (it was killed "
+                f"before its first --checkpoint-every); start it again under a new --name"
+            )
+        return
+    done = int(load_checkpoint(last)["counters"].get("episodes", 0))
+    if episodes <= done:
+        raise ConfigError(
+            f"run {name} has trained {done} episodes already (--episodes {episodes}); "
+            f"pass --episodes N with N > {done} to train it further"
+        )
+
+
 def run_training(
-    configs: dict[str, ConfigBase], *, resume: str | None = None, progress: bool = True
+    configs: dict[str, ConfigBase],
+    *,
+    resume: str | None = None,
+    progress: bool = True,
+    explicit: Mapping[str, set[str]] | None = None,
 ) -> tuple[TrainResult, str]:
-    """Train a new run, or continue run ``resume``; returns the result and the run directory."""
+    """Train a new run, or continue run ``resume``; returns the result and the run directory.
+
+    ``explicit``: {section: field names} the user passed (see :func:`resumed_configs`).
+    """
     run_cfg = configs["run"]
     console = Console(stderr=True)
     if resume:
@@ -81,13 +128,14 @@ def run_training(
         stored = read_run_config(Path(run_cfg.runs_dir) / resume)  # type: ignore[attr-defined]
         if stored.get("kind") != "train":
             raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
-        configs = resumed_configs(stored["configs"], configs)
+        configs = resumed_configs(stored["configs"], configs, explicit)
         configs["run"] = configs["run"].replace(name=resume)
         if configs["train"].distributed:  # type: ignore[attr-defined]  # (it cannot be changed on resume)
             raise ConfigError(
                 f"run {resume} was trained with --distributed; resume it the same way, under torchrun or srun: "
                 f"colman train --distributed --resume {resume}"
             )
+        _check_resumable(Path(run_cfg.runs_dir) / resume, resume, configs["train"].episodes)  # type: ignore[attr-defined]
     problem = configs["train"].problem  # type: ignore[attr-defined]
     with open_run("train", configs, resume=bool(resume), default_name=default_run_name(configs)) as run:
         trainer = Trainer(configs, run, problem=problem, progress=progress)
