@@ -22,7 +22,9 @@ from colman.tasks.episodes import EpisodeSpec
 def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec, observer: Any = None) -> dict[str, Any]:
     """Play one episode to its end; returns its record (scene, index and every metric).
 
-    ``observer`` (recordings, :mod:`colman.evaluation.recording`) only reads: ``begin(env, spec, infos)``,
+    An agent with an ``episode_metrics()`` method adds its entries to the record (a checkpoint policy: the
+    joint-policy diagnostics of DESIGN.md section 5). ``observer`` (recordings, :mod:`colman.evaluation.recording`)
+    only reads: ``begin(env, spec, infos)``,
     ``step(env, actions, rewards, infos)`` after each joint step, ``end(env, record)``.
     """
     obs, infos = env.reset(options={"episode": spec})
@@ -37,6 +39,9 @@ def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec, observer: Any
         if any(term.values()) or any(trunc.values()):
             record = infos[env.possible_agents[0]]["episode"]
             record = {"scene": spec.scene, "scene_type": spec.scene_type, "index": spec.index, **record}
+            extra = getattr(agent, "episode_metrics", None)  # agents with a joint policy: its diagnostics
+            if extra is not None:
+                record.update(extra())
             if observer is not None:
                 observer.end(env, record)
             return record

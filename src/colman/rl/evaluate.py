@@ -1,7 +1,8 @@
 """Score a policy on fixed evaluation episodes (validation during training, ``colman eval --checkpoint``).
 
 No learning and no expert: the policy acts alone, sampling from its joint policy with a generator seeded per
-episode (deterministic, so two runs of the same checkpoint give the same numbers), or greedily.
+episode (deterministic, so two runs of the same checkpoint give the same numbers), or greedily. Each episode's
+metrics include the joint-policy diagnostics (invalid probability mass, distance to rank one) as step means.
 """
 
 from __future__ import annotations
@@ -14,19 +15,55 @@ import torch
 from colman.rl.adapters import PolicyAdapter, TrainEnv
 
 
+class JointDiagnostics:
+    """The joint-policy diagnostics of DESIGN.md section 5 over one episode: the means over its joint steps of the
+    invalid probability mass (exactly one agent picks up) and of the L1 distance to the product of the marginals."""
+
+    def __init__(self, pickup_index: int) -> None:
+        self.pickup = pickup_index
+        self.invalid = 0.0
+        self.low_rank = 0.0
+        self.steps = 0
+
+    def add(self, joint_log_probs: torch.Tensor) -> None:
+        """One step's joint policy, log space, ``[n, n]``."""
+        from colman.evaluation.metrics import dist_to_low_rank, invalid_prob_mass
+
+        p = joint_log_probs.detach().double().exp().cpu().numpy()
+        self.invalid += invalid_prob_mass(p, self.pickup)
+        self.low_rank += dist_to_low_rank(p)
+        self.steps += 1
+
+    def metrics(self) -> dict[str, float]:
+        if self.steps == 0:
+            return {}
+        return {"invalid_prob_mass": self.invalid / self.steps, "dist_to_low_rank": self.low_rank / self.steps}
+
+
+def diagnostics_for(env: Any, policy: Any) -> JointDiagnostics | None:
+    """Diagnostics when the env says which action is Pickup and the policy has a two-agent joint distribution."""
+    pickup = getattr(env, "pickup_index", None)
+    if pickup is None or getattr(env, "n_agents", 2) != 2 or not hasattr(policy, "joint_log_probs"):
+        return None
+    return JointDiagnostics(int(pickup))
+
+
 def run_episode(env: TrainEnv, policy: PolicyAdapter, key: Any, *, seed: int, greedy: bool = False) -> dict[str, float]:
-    """One evaluation episode; returns the env's episode metrics."""
+    """One evaluation episode; returns the env's episode metrics (plus the joint-policy diagnostics)."""
     gen = torch.Generator().manual_seed(seed)
     frames = env.reset_eval(key)
     state = policy.initial_state()
     policy.model.eval()
+    diag = diagnostics_for(env, policy)
     with torch.no_grad():
         while True:
             out, state = policy.forward(frames, state)
+            if diag is not None:
+                diag.add(policy.joint_log_probs(out))
             actions = policy.greedy(out) if greedy else policy.sample(out, gen)[0]
             frames, _, done, info = env.step(actions)
             if done:
-                return dict(info)
+                return {**dict(info), **(diag.metrics() if diag is not None else {})}
 
 
 def run_episodes(

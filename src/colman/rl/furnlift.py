@@ -79,6 +79,11 @@ class FurnLiftTrainEnv:
     def expert_actions(self) -> list[int] | None:
         return self.env.expert_action_indices()
 
+    @property
+    def pickup_index(self) -> int:
+        """Index of Pickup in the action set (the invalid-probability-mass diagnostic)."""
+        return list(self.env.action_names).index("Pickup")
+
     def eval_keys(self, split: str, n: int | None) -> list[Any]:
         """The first ``n`` fixed episodes of the split, taken round-robin over its scenes (all 200 per scene: None)."""
         from colman.tasks.episode_sets import fixed_episodes

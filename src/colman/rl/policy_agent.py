@@ -3,7 +3,8 @@
 ``colman eval --checkpoint PATH`` (or ``--agent checkpoint --checkpoint PATH``) scores the checkpoint on the fixed
 episode sets with the evaluator's own machinery (same episodes, same tables as the expert and random agents).
 The policy samples from its joint policy with a generator seeded per episode, as during validation, so a
-checkpoint always gets the same numbers; frames are rendered at the model's input size.
+checkpoint always gets the same numbers; frames are rendered at the model's input size. Each episode record
+also gets the joint-policy diagnostics (invalid probability mass, distance to rank one; means over its steps).
 """
 
 from __future__ import annotations
@@ -53,20 +54,30 @@ class CheckpointAgent:
         self.gen = torch.Generator()
         self.agents: list[str] = []
         self.episodes = int(ck["counters"].get("episodes", 0))
+        self.diag: Any = None
 
     def reset(self, env: Any, episode: Any) -> None:
+        from colman.rl.evaluate import JointDiagnostics
         from colman.tasks.scenes import scene_number
 
         self.agents = list(env.possible_agents)
         self.state = self.policy.initial_state()
         self.gen.manual_seed(self.seed * 1_000_003 + scene_number(episode.scene) * 10_007 + max(episode.index, 0))
+        names = list(env.action_names)
+        self.diag = JointDiagnostics(names.index("Pickup")) if len(self.agents) == 2 and "Pickup" in names else None
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
         frames = np.stack([observations[a]["rgb"] for a in self.agents])
         with torch.no_grad():
             out, self.state = self.policy.forward(frames, self.state)
+            if self.diag is not None:
+                self.diag.add(self.policy.joint_log_probs(out))
             actions, _ = self.policy.sample(out, self.gen)
         return {a: int(x) for a, x in zip(self.agents, actions, strict=True)}
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The joint-policy diagnostics of the episode that just ended (means over its joint steps)."""
+        return self.diag.metrics() if self.diag is not None else {}
 
 
 def prepare_checkpoint_eval(configs: dict[str, ConfigBase]) -> dict[str, ConfigBase]:

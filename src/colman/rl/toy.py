@@ -28,6 +28,7 @@ class ToyLiftEnv:
 
     n_agents = 2
     n_actions = 5
+    pickup_index = PICKUP
 
     def __init__(self, length: int = 6, max_joint_steps: int = 30) -> None:
         self.length, self.max_steps = length, max_joint_steps
