@@ -94,6 +94,7 @@ class Trainer:
         self.replaced = 0
         self.val_rounds: list[dict[str, Any]] = []
         self.last_checkpoint: Path | None = None
+        self._last_snap: dict[str, int] = {}
 
     @property
     def last_path(self) -> Path:
@@ -105,14 +106,25 @@ class Trainer:
         self.window.rows.append(log)
         self.recent.append(float(log.metrics.get("success", 0.0)))
         if self.done % self.cfg.log_every == 0:  # type: ignore[attr-defined]
-            metrics = self.window.flush()
-            metrics["perf/workers"] = float(self.n_workers)
-            metrics["perf/agent_steps_total"] = float(self.counters.agent_steps)
-            self.run.log(self.done, metrics)
+            self._log_window()
         self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent))
         if self.done >= self.next_ckpt:
             self.checkpoint()
             self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every  # type: ignore[attr-defined]
+
+    def _log_window(self) -> None:
+        """Log the means over the episodes since the last train/* row (none: nothing to log).
+
+        Called every ``log_every`` episodes, and when the run ends or is interrupted between two of those, so
+        that every training episode is in exactly one row (a resumed run starts a new window after the
+        checkpoint's episode count, which is the step of that last row).
+        """
+        if not self.window.rows:
+            return
+        metrics = self.window.flush()
+        metrics["perf/workers"] = float(self.n_workers)
+        metrics["perf/agent_steps_total"] = float(self.counters.agent_steps)
+        self.run.log(self.done, metrics)
 
     def _on_val(self, report: dict[str, Any]) -> None:
         metrics = {f"val/{k}": v for k, v in report["metrics"].items()}
@@ -120,8 +132,14 @@ class Trainer:
         self.val_rounds.append(report)
 
     def checkpoint(self) -> Path:
-        """Write ep<N>.pt and last.pt (atomically) with the current model, optimiser, counters and RNG states."""
+        """Write ep<N>.pt and last.pt (atomically) with the current model, optimiser, counters and RNG states.
+
+        Nothing is written when the last checkpoint already holds these counters (the periodic checkpoint of the
+        final episode is the end-of-run one): no update happened since, so it would be the same file again.
+        """
         snap = self.counters.snapshot()
+        if self.last_checkpoint is not None and snap == self._last_snap:
+            return self.last_checkpoint
         ep = self.run.path("checkpoints", f"ep{snap['episodes']:07d}.pt")
         save_checkpoint(
             [ep, self.last_path],
@@ -132,7 +150,7 @@ class Trainer:
             problem=self.problem.name,
         )
         self.run.log(snap["episodes"], {"perf/checkpoint": 1.0}, checkpoint=str(ep.name))
-        self.last_checkpoint = ep
+        self.last_checkpoint, self._last_snap = ep, snap
         return ep
 
     # ---- serial mode -------------------------------------------------------------------------------------------
@@ -236,7 +254,23 @@ class Trainer:
                 if p.is_alive():
                     p.terminate()
                     p.join(timeout=5)
+            self._drain(q)
             q.close()
+
+    def _drain(self, q: Any) -> None:
+        """Take the reports still queued after the workers stopped (Ctrl-C / SIGTERM): their episodes are counted
+        complete in the checkpoint, so they are logged too, not lost."""
+        while True:
+            try:
+                kind, payload = q.get(timeout=0.05)
+            except queue_mod.Empty:
+                return
+            except Exception:  # a report torn by a terminated process: nothing more can be read
+                return
+            if kind == "episode":
+                self._on_episode(EpisodeLog(**payload))
+            elif kind == "val":
+                self._on_val(payload)
 
     # ---- entry -------------------------------------------------------------------------------------------------
     def train(self) -> TrainResult:
@@ -252,8 +286,10 @@ class Trainer:
                     else:
                         self._run_pool()
         except KeyboardInterrupt:  # SIGINT, and SIGTERM through open_run: keep what was learned
+            self._log_window()
             self.checkpoint()
             raise
+        self._log_window()
         ckpt = self.checkpoint()
         snap = self.counters.snapshot()
         return TrainResult(

@@ -50,6 +50,8 @@ def checkpoint_or_compare(configs: dict[str, Any], runs: list[str] | None, compa
     if compare:
         if not runs:
             raise ConfigError("--compare needs at least one run: colman eval --compare RUN1 RUN2 ...")
+        if plot is not None and plot.exists() and not plot.is_dir():
+            raise ConfigError(f"--plot {plot} is a file; give a folder for fig5.png, fig6.png and fig7.png")
         from rich.console import Console
 
         from colman.rl.compare import compare_runs, compare_table, resolve_run
