@@ -60,3 +60,32 @@ def test_resume_honours_an_explicit_option_equal_to_its_default():
         resumed_configs(  # an explicit --lr 1e-4 (the default) on a run trained with 1e-3 is a change
             {"train": A3CConfig(lr=1e-3).to_dict()}, {"train": A3CConfig()}, {"train": {"lr"}}
         )
+
+
+def test_episode_loss_means_are_over_the_rollouts_each_loss_was_applied_to(monkeypatch):
+    import colman.rl.worker as worker_mod
+    from colman.config import DaggerConfig
+    from colman.rl.counters import Counters
+    from colman.rl.shared_optim import SharedAdam
+
+    seen = []
+    real = worker_mod.combine
+
+    def spy(*args, **kwargs):
+        out = real(*args, **kwargs)
+        seen.append(dict(out.parts))
+        return out
+
+    monkeypatch.setattr(worker_mod, "combine", spy)
+    torch.manual_seed(0)
+    shared = ToySyncModel()
+    w = worker_mod.Worker(0, ToyLiftEnv(), ToyPolicy(ToySyncModel()), shared, SharedAdam(shared.parameters(), lr=1e-3),
+                          Counters(n_slots=1), A3CConfig(rollout=1), DaggerConfig(expert_prob=0.5, warm_episodes=1000),
+                          run_seed=1, total_episodes=1)  # fmt: skip
+    log = w.run_episode()
+    assert log is not None
+    with_a3c = [p for p in seen if "policy" in p]
+    assert 0 < len(with_a3c) < len(seen)  # one-step rollouts: some took the expert's action, some did not
+    # the policy loss is the mean over the rollouts it was applied to, not diluted by the expert rollouts
+    assert log.losses["policy"] == pytest.approx(sum(p["policy"] for p in with_a3c) / len(with_a3c))
+    assert log.losses["imitation"] == pytest.approx(sum(p["imitation"] for p in seen) / len(seen))

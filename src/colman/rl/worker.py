@@ -70,7 +70,7 @@ class Worker:
         self._steps = 0
         self._expert_steps = 0
         self._loss_sums: dict[str, float] = {}
-        self._loss_n = 0
+        self._loss_n: dict[str, int] = {}  # per loss: the rollouts it was applied to
         self.gen = torch.Generator()
         self.rng = random.Random()
         self.on_start: Any = None  # called with the episode index once it is claimed (test hooks)
@@ -89,12 +89,14 @@ class Worker:
         self._frames = self.env.reset(seed)
         self._state = self.local.initial_state()
         self.episode, self._steps, self._expert_steps = e, 0, 0
-        self._loss_sums, self._loss_n = {}, 0
+        self._loss_sums, self._loss_n = {}, {}
         return True
 
     def _end_episode(self, info: dict[str, float]) -> EpisodeLog:
         assert self.episode is not None
-        losses = {k: v / max(self._loss_n, 1) for k, v in self._loss_sums.items()}
+        # each loss's mean over the rollouts it was applied to (A3C skips rollouts with expert steps: dividing by
+        # every rollout would shrink loss/policy by the warm start's expert share)
+        losses = {k: v / self._loss_n[k] for k, v in self._loss_sums.items()}
         log = EpisodeLog(
             episode=self.episode,
             metrics=dict(info),
@@ -186,7 +188,7 @@ class Worker:
             self.counters.add_update()
         for k, v in loss.parts.items():
             self._loss_sums[k] = self._loss_sums.get(k, 0.0) + v
-        self._loss_n += 1
+            self._loss_n[k] = self._loss_n.get(k, 0) + 1
         if done:
             return True, self._end_episode(info)
         return True, None
