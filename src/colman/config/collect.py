@@ -46,7 +46,7 @@ class CollectConfig(ConfigBase):
     )
     image_format: str = option(
         "raw",
-        "How frames are stored: raw uint8 arrays (fastest, memory-mappable) or PNG (compress level 1, ~3x smaller).",
+        "How frames are stored: raw uint8 arrays (fastest, memory-mappable) or PNG (compress level 1; ~8x smaller at 224 px on the embedded rooms).",
         choices=("raw", "png"),
     )
     split_by: str = option(

@@ -56,7 +56,7 @@ def _image_suffix(encoding: str) -> str:
 
 # ---- writing ------------------------------------------------------------------------------------------------------
 def encode_png(frame: np.ndarray, level: int = 1) -> bytes:
-    """One frame as PNG bytes (zlib level 1: fast, still ~3x smaller than raw for rendered rooms)."""
+    """One frame as PNG bytes (zlib level 1: fast, still 4-8x smaller than raw for the embedded rooms)."""
     from PIL import Image
 
     buf = io.BytesIO()
