@@ -153,3 +153,18 @@ def test_interrupt_while_scoring_the_best_model_keeps_it(setup, tmp_path, monkey
     rows = [json.loads(ln) for ln in (tmp_path / "runs" / "late" / "metrics.jsonl").read_text().splitlines()]
     val = {r["step"]: r["val/loss"] for r in rows if "val/loss" in r and r["step"] > 0}
     assert ck["epoch"] == min(val, key=val.get) and ck["metrics"]["val"]["loss"] == pytest.approx(min(val.values()))
+
+
+def test_a_file_backed_trunk_cache_gives_the_same_run_and_is_removed(setup, tmp_path, monkeypatch):
+    """Above 4 GiB the trunk cache is a memory-mapped file in the run directory (ViT-B-32 tokens of 400k frames
+    are tens of GB): it must train the same and not be left behind."""
+    import colman.finetune.clip as ft
+
+    root, cfg, data = setup
+    assert main(_args(tmp_path, cfg, data, "mem", "--epochs", "1", "--freeze", "1")) == 0
+    monkeypatch.setattr(ft, "_MEMORY_CACHE_BYTES", 0)
+    assert main(_args(tmp_path, cfg, data, "file", "--epochs", "1", "--freeze", "1")) == 0
+    runs = tmp_path / "runs"
+    a, b = (json.loads((runs / n / "metrics.json").read_text()) for n in ("mem", "file"))
+    assert a["test"]["loss"] == pytest.approx(b["test"]["loss"], abs=1e-6)
+    assert not (runs / "file" / "cache").exists()

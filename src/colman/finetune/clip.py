@@ -16,6 +16,7 @@ metrics of the best model -> metrics.json, TensorBoard, checkpoint.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import time
@@ -60,6 +61,7 @@ class _Features:
         self.cached = cfg.cache and split.cached
         self.plain = not cfg.cache
         self.cache_seconds = 0.0
+        self.cache_file: Path | None = None
         if self.cached:
             t0 = time.perf_counter()
             self._build_cache(index, cfg, run_dir, log)
@@ -79,6 +81,7 @@ class _Features:
             path = run_dir / "cache" / "image_trunk.npy"
             path.parent.mkdir(parents=True, exist_ok=True)
             self.image_cache: Any = np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=shape)
+            self.cache_file = path
             log(f"trunk cache: {nbytes / 2**30:.1f} GiB in {path}")
         else:
             self.image_cache = np.empty(shape, dtype=dtype)
@@ -87,6 +90,15 @@ class _Features:
             sel = rows[k : k + bs]
             self.image_cache[sel] = self.split.image_trunk(self._images(sel)).float().cpu().numpy().astype(dtype)
         self.text_cache = self.split.text_trunk(self.tokens)
+
+    def close(self) -> None:
+        """Drop a file-backed trunk cache (tens of GB for big models and datasets; recomputed by any new run)."""
+        if self.cache_file is not None:
+            self.image_cache = None
+            self.cache_file.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                self.cache_file.parent.rmdir()
+            self.cache_file = None
 
     def image(self, rows: np.ndarray) -> torch.Tensor:
         if self.cached:
@@ -254,6 +266,8 @@ def finetune_clip(
         if unsaved:
             save_best()
         raise
+    finally:
+        feats.close()
     run.log(cfg.epochs, {f"test/{k}": v for k, v in test.items() if k in ("loss", "top1", "top5", "map")})
     metrics = {
         "best_epoch": best["epoch"],
