@@ -140,7 +140,7 @@ def evaluate(model: torch.nn.Module, feats: _Features, rows: np.ndarray, targets
     text = feats.text()
     out = [logits(model, feats.image(rows[k : k + batch]), text).float().cpu() for k in range(0, len(rows), batch)]
     lg = torch.cat(out) if out else torch.zeros(0, len(CLASSES))
-    return split_metrics(lg, targets[rows])
+    return split_metrics(lg, targets[rows].cpu())  # the logits were gathered on the CPU (targets may be on CUDA)
 
 
 def finetune_clip(
