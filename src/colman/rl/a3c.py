@@ -119,12 +119,13 @@ class Trainer:
         that every training episode is in exactly one row (a resumed run starts a new window after the
         checkpoint's episode count, which is the step of that last row).
         """
-        if not self.window.rows:
+        n = len(self.window.rows)
+        if n == 0:
             return
         metrics = self.window.flush()
         metrics["perf/workers"] = float(self.n_workers)
         metrics["perf/agent_steps_total"] = float(self.counters.agent_steps)
-        self.run.log(self.done, metrics)
+        self.run.log(self.done, metrics, window=n)  # window: how many episodes the means are over (jsonl only)
 
     def _on_val(self, report: dict[str, Any]) -> None:
         metrics = {f"val/{k}": v for k, v in report["metrics"].items()}

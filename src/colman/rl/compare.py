@@ -55,10 +55,14 @@ def run_rows(run_dir: Path) -> list[dict[str, Any]]:
             if any(k.startswith(prefix + "/") for k in r):
                 last[prefix] = (int(r["step"]), r)
     rows = []
+    log_every = int((cfg.get("configs", {}).get("train") or {}).get("log_every", 0) or 0)
     for prefix in ("train", "val"):
         if prefix in last:
             step, r = last[prefix]
             row = {"run": label, "source": f"{prefix} @ {step} ep"}
+            window = r.get("window") if prefix == "train" else None
+            if isinstance(window, int) and window < log_every:  # the run's last, partial log window
+                row["source"] += f" (mean of last {window})"
             for key, _ in COLUMNS:
                 v = r.get(f"{prefix}/{key}")
                 row[key] = None if v is None else (float(v), None)
