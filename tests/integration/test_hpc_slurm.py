@@ -298,3 +298,14 @@ def test_real_train_preempted_checkpoints_and_resumes(slurm: SlurmCluster, bundl
     slurm.wait(job, timeout=120)
     resumes = (run / "resumes.jsonl").read_text()
     assert "--resume" in resumes and f"train-{job}" in resumes
+
+
+def test_submitted_from_the_jobs_folder(slurm: SlurmCluster, bundle: Bundle, stand_in: str) -> None:
+    """`cd jobs && sbatch train.sbatch` used to fail with no log at all (logs/ relative to jobs/ does not exist);
+    now SLURM's log lands in the bundle's logs/ (through jobs/logs -> ../logs) and the job runs from the bundle."""
+    job = slurm.sbatch("train.sbatch", "--episodes", "3", cwd=bundle.dir / "jobs", env=_env(stand_in))
+    (rec,) = slurm.wait(job)
+    log = _log(bundle, "train", job)
+    assert rec["JobState"] == "COMPLETED", f"{rec}\n{log}\n{slurm.logs(job)}"
+    call = json.loads((bundle.dir / "runs" / f"train-{job}" / "call-0-0.json").read_text())
+    assert call["argv"][:3] == ["train", "--runs-dir", str(bundle.dir / "runs")]

@@ -72,6 +72,9 @@ def test_tarball_matches_folder(bundle: Bundle) -> None:
     for rel in bundle.files:
         assert f"bundle/{rel}" in members, rel
     assert members["bundle/jobs/train.sbatch"].mode & 0o100
+    # jobs/logs -> ../logs: SLURM's log lands in logs/ also when sbatch is run from inside jobs/
+    assert members["bundle/jobs/logs"].issym() and members["bundle/jobs/logs"].linkname == "../logs"
+    assert (bundle.dir / "jobs" / "logs").resolve() == (bundle.dir / "logs").resolve()
 
 
 def test_def_file_structure(bundle: Bundle) -> None:

@@ -163,6 +163,9 @@ def write_bundle(cfg: HpcConfig, *, python: str = sys.executable) -> Bundle:
             _write(staging / rel, text, 0o755 if executable else 0o644)
         for folder in ("logs", "runs", "data", "cache"):
             (staging / folder).mkdir()
+        # `cd jobs && sbatch train.sbatch` makes SLURM open jobs/logs/...: without this link the job fails before
+        # its first line runs, and leaves no log anywhere to say why.
+        os.symlink("../logs", staging / "jobs" / "logs")
         manifest = {
             "colman_version": colman.__version__,
             "git_revision": revision,

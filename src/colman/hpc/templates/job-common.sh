@@ -10,6 +10,12 @@ say() { echo "colman-job: $(date '+%F %T') $*" >&2; }
 
 # ---- where things are: the bundle (submit from it), its runs/ and cache/, the container image -------------
 BUNDLE=${COLMAN_BUNDLE:-${SLURM_SUBMIT_DIR:-$PWD}}
+# Submitted from inside jobs/ (cd jobs && sbatch train.sbatch): the bundle is the folder above. SLURM's log went to
+# jobs/logs, which the bundle links to ../logs.
+if [ -z "${COLMAN_BUNDLE:-}" ] && [ ! -f "$BUNDLE/colman-bundle.json" ] && [ -f "$BUNDLE/../colman-bundle.json" ] \
+  && [ "${BUNDLE##*/}" = jobs ]; then
+  BUNDLE=$(cd "$BUNDLE/.." && pwd)
+fi
 [ -f "$BUNDLE/colman-bundle.json" ] || die "$BUNDLE is not a colman bundle (no colman-bundle.json); submit from the bundle folder (cd BUNDLE && sbatch jobs/NAME.sbatch) or set COLMAN_BUNDLE"
 cd "$BUNDLE"
 RUNS_DIR=${COLMAN_RUNS_DIR:-$BUNDLE/runs}
