@@ -83,6 +83,9 @@ def test_resume_refusals_write_nothing_and_explicit_defaults_count(tmp_path, cap
     assert [r["step"] for r in read_metrics(run) if "checkpoint" in r] == [3]
     before = {p.name: p.read_bytes() for p in (run / "checkpoints").iterdir()}
     metrics = (run / "metrics.jsonl").read_bytes()
+    # a toy checkpoint is no FurnLift policy: one line, no eval run (it was an internal error after creating one)
+    code, err = _one_line(["eval", "--checkpoint", str(run), "--runs-dir", str(runs), "--name", "ev"], capsys)
+    assert code == 2 and len(err) == 1 and "toy" in err[0] and not (runs / "ev").exists(), err
     for episodes in ("3", "2"):  # nothing left to train: refused, nothing rewritten
         code, err = _one_line([*base, "--resume", "t", "--episodes", episodes], capsys)
         assert code == 2 and len(err) == 1 and "trained 3 episodes already" in err[0], err

@@ -93,6 +93,15 @@ def prepare_checkpoint_eval(configs: dict[str, ConfigBase]) -> dict[str, ConfigB
     out = dict(configs)
     if ev.agent != "checkpoint":  # type: ignore[attr-defined]
         out["eval"] = ev.replace(agent="checkpoint")
+    from colman.errors import ConfigError
+    from colman.rl.checkpoint import load_checkpoint
+
+    problem = load_checkpoint(str(ev.checkpoint)).get("problem", "furnlift")  # type: ignore[attr-defined]
+    if problem != "furnlift":  # its model does not read FurnLift frames: refuse before a run directory exists
+        raise ConfigError(
+            f"checkpoint {ev.checkpoint} was trained on the {problem!r} problem (trainer tests), not FurnLift; "  # type: ignore[attr-defined]
+            f"colman eval scores FurnLift policies"
+        )
     policy, train_cfgs, _ = load_policy(str(ev.checkpoint))  # type: ignore[attr-defined]
     size = getattr(policy.model, "input_size", None)
     if size and "sim" in out:
