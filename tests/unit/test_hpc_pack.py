@@ -190,3 +190,31 @@ def test_container_mode_without_apptainer_fails_clearly(bundle: Bundle, tmp_path
     local.write_text(text)
     proc = subprocess.run(["bash", str(local)], capture_output=True, text=True, env=env)
     assert proc.returncode == 2 and "neither apptainer nor singularity" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "job, args, needle",
+    [
+        ("train", ["--episodes", "5", "--name", "mine"], "COLMAN_RUN_NAME"),
+        ("train", ["--name=mine"], "COLMAN_RUN_NAME"),
+        ("train", ["--resume", "old"], "COLMAN_RUN_NAME"),
+        ("eval", ["--runs-dir", "/elsewhere"], "COLMAN_RUNS_DIR"),
+        ("collect", ["--seed", "5"], "COLMAN_SEED"),
+        ("collect", ["--out", "data/x"], "COLMAN_DATA_DIR"),
+        ("train-multinode", ["--name", "x"], "COLMAN_RUN_NAME"),
+    ],
+)
+def test_job_refuses_options_it_sets_itself(
+    bundle: Bundle, tmp_path: Path, job: str, args: list[str], needle: str
+) -> None:
+    """`sbatch jobs/train.sbatch --name mine` ran once and then failed on its requeue ("run mine exists"), and
+    `collect.sbatch --seed 5` gave every array task the same seed (identical shards): both are refused at once."""
+    env = {**os.environ, "COLMAN_BUNDLE": str(bundle.dir), "COLMAN_NO_CONTAINER": "1", "COLMAN_BIN": "/bin/true"}
+    env.update(COLMAN_RUNS_DIR=str(tmp_path / "runs"), COLMAN_DATA_DIR=str(tmp_path / "data"))
+    text = (bundle.dir / f"jobs/{job}.sbatch").read_text().replace("MODULES=(apptainer/1.3.4 cuda/12.4)", "MODULES=()")
+    local = tmp_path / "job.sbatch"
+    local.write_text(text)
+    proc = subprocess.run(["bash", str(local), *args], capture_output=True, text=True, env=env, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "colman-job: error:" in proc.stderr and needle in proc.stderr
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())

@@ -10,6 +10,8 @@
 
 @@COMMON@@
 
+own_options --name --runs-dir --seed --out -- "$@"
+
 TASK=${SLURM_ARRAY_TASK_ID:-0}
 RUN_NAME=${COLMAN_RUN_NAME:-collect-${SLURM_ARRAY_JOB_ID:-${SLURM_JOB_ID:-local}}}-$TASK
 SEED=$(( ${COLMAN_SEED:-1} + TASK ))

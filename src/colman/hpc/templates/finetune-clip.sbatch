@@ -8,6 +8,8 @@
 
 @@COMMON@@
 
+own_options --name --runs-dir -- "$@"
+
 RUN_NAME=${COLMAN_RUN_NAME:-finetune-clip-${SLURM_JOB_ID:-local}}
 run_args "$RUN_NAME" fresh
 rc=0

@@ -74,6 +74,30 @@ else
   COLMAN=("$RUNTIME" exec ${GPU_ARGS[@]+"${GPU_ARGS[@]}"} "${BIND_ARGS[@]}" --pwd "$BUNDLE" "$SIF" colman)
 fi
 
+# ---- options the job script sets itself: the same on every (re)start of the job, so not in the arguments -----
+# own_options OPT... -- ARGS...: refuse ARGS that give one of OPT (as "--opt value" or "--opt=value").
+own_options() {
+  local own=() a o hint
+  while [ "$#" -gt 0 ] && [ "$1" != -- ]; do own+=("$1"); shift; done
+  [ "$#" -gt 0 ] && shift
+  for a in "$@"; do
+    for o in "${own[@]}"; do
+      case "$a" in
+        "$o" | "$o"=*)
+          case "$o" in
+            --name | --resume) hint="set COLMAN_RUN_NAME=NAME (sbatch --export=ALL,COLMAN_RUN_NAME=NAME); a requeued job resumes its run by itself" ;;
+            --runs-dir) hint="set COLMAN_RUNS_DIR=DIR" ;;
+            --seed) hint="set COLMAN_SEED=N (task i gets N + i)" ;;
+            --out) hint="set COLMAN_DATA_DIR=DIR (task i writes DIR/<run name>)" ;;
+            *) hint="leave it out" ;;
+          esac
+          die "$o is set by this job script (it must stay the same when SLURM requeues the job); $hint"
+          ;;
+      esac
+    done
+  done
+}
+
 # ---- the run: one name per job, kept across requeues, so a requeued job continues its work -----------------
 # run_args NAME resume: --name NAME for a new run, --resume NAME when it exists (a requeued `colman train`).
 # run_args NAME fresh:  commands without --resume (collect, finetune-clip, eval) start run NAME, or NAME-r1,

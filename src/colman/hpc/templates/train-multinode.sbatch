@@ -9,6 +9,8 @@
 
 @@COMMON@@
 
+own_options --name --resume --runs-dir -- "$@"
+
 MASTER_ADDR=$(scontrol show hostnames "${SLURM_JOB_NODELIST:-localhost}" | head -n 1)
 MASTER_PORT=${MASTER_PORT:-$(( 20000 + ${SLURM_JOB_ID:-0} % 20000 ))}
 WORLD_SIZE=${SLURM_NTASKS:-1}

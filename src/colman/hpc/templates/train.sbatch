@@ -7,6 +7,8 @@
 
 @@COMMON@@
 
+own_options --name --resume --runs-dir -- "$@"
+
 RUN_NAME=${COLMAN_RUN_NAME:-train-${SLURM_JOB_ID:-local}}
 run_args "$RUN_NAME" resume
 rc=0
