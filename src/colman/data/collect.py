@@ -83,6 +83,10 @@ def plan_differences(stored: dict[str, Any], plan: dict[str, Any]) -> list[str]:
             if k not in sim and k in _PLAN_SIM_DEFAULTS:
                 sim[k] = _PLAN_SIM_DEFAULTS[k]
         stored["sim"] = sim
+    # every scene is planned on its own: the order of --scenes only decides which is collected first
+    if isinstance(stored.get("scenes"), list) and isinstance(plan.get("scenes"), list):
+        if sorted(stored["scenes"]) == sorted(plan["scenes"]):
+            stored["scenes"] = plan["scenes"]
     return sorted(k for k in set(plan) | set(stored) if plan.get(k) != stored.get(k))
 
 
