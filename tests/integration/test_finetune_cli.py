@@ -115,8 +115,11 @@ def test_existing_run_name_and_a_file_as_data_are_one_line_errors(setup, tmp_pat
     (taken / "config.json").write_text("{}")
     assert main(_args(tmp_path, cfg, data, "taken", "--epochs", "1")) == 2
     err = capsys.readouterr().err
-    assert "already exists" in err and "--resume" not in err and "--pretrained" in err
+    assert "already exists" in err and "--resume" not in err and "--pretrained" not in err  # it has no model
     assert sorted(p.name for p in taken.iterdir()) == ["config.json"]
+    (taken / "clip_best.pt").write_bytes(b"a model")
+    assert main(_args(tmp_path, cfg, data, "taken", "--epochs", "1")) == 2
+    assert f"--pretrained {taken / 'clip_best.pt'}" in capsys.readouterr().err
     assert main(_args(tmp_path, cfg, data / "manifest.json", "file", "--epochs", "1")) == 2
     err = capsys.readouterr().err
     assert "not a folder" in err and not (tmp_path / "runs" / "file").exists()

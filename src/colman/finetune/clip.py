@@ -331,10 +331,12 @@ def run_finetune(configs: Mapping[str, Any], log: Callable[[str], None] = print)
     if run_cfg.name:  # open_run would suggest --resume, which finetune-clip does not have
         d = Path(run_cfg.runs_dir) / run_cfg.name
         if d.exists() and any(d.iterdir()):
-            raise RunExistsError(
-                f"run {d} already exists; choose another --name (finetune-clip does not resume: to continue from "
-                f"that run's model pass --pretrained {d / CHECKPOINT})"
+            hint = (
+                f" (finetune-clip does not resume: to continue from that run's model pass --pretrained {d / CHECKPOINT})"
+                if (d / CHECKPOINT).is_file()
+                else ""
             )
+            raise RunExistsError(f"run {d} already exists; choose another --name{hint}")
     index = open_index(cfg.dataset, verify=True, checksums=cfg.verify, split_by=cfg.split_by)  # refuse bad data first
     seed = configs["run"].seed
     built = build_model(cfg.model, cfg.pretrained, seed)  # a missing download fails before a run directory exists
