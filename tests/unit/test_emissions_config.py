@@ -45,6 +45,7 @@ def test_environment_sits_between_defaults_and_file_and_cli(monkeypatch):
         ("COLMAN_PUE", "9", "emissions.pue = 9.0 is above its maximum"),
         ("COLMAN_COUNTRY_ISO_CODE", "XXX", "'XXX' is not a country CodeCarbon has an energy mix for"),
         ("COLMAN_TRACKING_MODE", "gpu", "is not one of machine, process"),
+        ("COLMAN_MEASURE_SECS", "nan", "is NaN"),
     ],
 )
 def test_bad_environment_values_are_config_errors(monkeypatch, name, value, fragment):
@@ -52,6 +53,8 @@ def test_bad_environment_values_are_config_errors(monkeypatch, name, value, frag
     with pytest.raises(ConfigError) as e:
         build_configs([EmissionsConfig])
     assert fragment in str(e.value)
+    assert name in str(e.value)  # the user set it in a job script, not on the command line: say where it came from
+    assert "\n" not in str(e.value)
 
 
 def test_country_code_is_checked_and_normalised():

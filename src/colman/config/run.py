@@ -88,7 +88,17 @@ class EmissionsConfig(ConfigBase):
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None = None, **overrides: Any) -> EmissionsConfig:
         """Defaults <- environment (``COLMAN_<FIELD>``) <- ``data`` (a config file table) <- ``overrides`` (CLI)."""
-        return super().from_dict({**_from_environment(), **dict(data or {})}, **overrides)
+        env = _from_environment()
+        try:
+            return super().from_dict({**env, **dict(data or {})}, **overrides)
+        except ConfigError as e:
+            # A value from the environment was set in a job script or a shell profile: say so, or the user looks
+            # for it on the command line ("pass --pue ...") in vain.
+            used = [k for k in env if k not in (data or {}) and k not in overrides]
+            culprit = [k for k in used if f"emissions.{k} " in str(e) or f"{_env_name(k)}=" in str(e)]
+            if culprit and _env_name(culprit[0]) not in str(e):
+                raise ConfigError(f"{e} (the value comes from environment variable {_env_name(culprit[0])})") from None
+            raise
 
 
 def _env_name(field_name: str) -> str:
