@@ -127,3 +127,20 @@ def test_a_named_collect_run_of_another_dataset_is_not_reopened(tmp_path, capsys
     assert sorted(p.name for p in (tmp_path / "runs" / "c").iterdir()) == before
     assert main(_args(tmp_path, "--name", "c", "--out", str(tmp_path / "a"))) == 0  # the same command: resumed
     assert "this run collected 0 frames" in capsys.readouterr().out
+
+
+def test_a_killed_manifest_write_leaves_nothing_in_the_way(tmp_path):
+    """kill -9 while the manifest was written leaves its temporary file next to it (or alone, for the very first
+    write): the folder must still resume, and the temporary file go."""
+    cfg = CollectConfig(scenes=SCENES, positions_per_scene=1, frame_size=32, serial=True, progress=False)
+    first = tmp_path / "first"
+    first.mkdir()
+    (first / ".collect.lock").write_text("")
+    (first / ".manifest.json.k1ll.tmp").write_text('{"format": "colm')
+    assert collect_dataset(cfg, SimConfig(), seed=1, out=first, log=lambda s: None).complete
+    later = tmp_path / "later"
+    collect_dataset(cfg, SimConfig(), seed=1, out=later, log=lambda s: None)
+    (later / ".manifest.json.k1ll.tmp").write_text("{")
+    assert collect_dataset(cfg, SimConfig(), seed=1, out=later, log=lambda s: None).complete
+    for d in (first, later):
+        assert sorted(p.name for p in d.iterdir()) == [".collect.lock", "manifest.json", "shards"]

@@ -31,6 +31,16 @@ Emit = Callable[[tuple[Any, ...]], None]
 LOCK = ".collect.lock"
 
 
+def is_foreign(out: Path) -> bool:
+    """Whether folder ``out`` holds anything but what a collection killed before its first manifest leaves (the
+    lock file, a half-written manifest's temporary file): then it is not ours to fill."""
+    return any(p.name != LOCK and not _manifest_temp(p) for p in out.iterdir())
+
+
+def _manifest_temp(p: Path) -> bool:
+    return p.name.startswith(f".{ds.MANIFEST}.") and p.name.endswith(".tmp") and p.is_file()
+
+
 @dataclass
 class CollectResult:
     out: Path
@@ -115,7 +125,7 @@ def open_dataset(out: Path, plan: dict[str, Any], split: dict[str, Any]) -> dict
                 "it, or choose another --out"
             )
         return manifest
-    if out.exists() and any(p.name != LOCK for p in out.iterdir()):
+    if out.exists() and is_foreign(out):
         raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
     manifest = {
         "format": ds.FORMAT,
@@ -142,6 +152,9 @@ def adopt_finished(out: Path, manifest: dict[str, Any]) -> int:
     """Add shards whose files were finished after the manifest was last written (checked, never rewritten)."""
     known = {e["name"] for e in manifest["shards"]}
     adopted = 0
+    for tmp in out.iterdir():  # a manifest write killed half-way (kill -9); the manifest itself is intact
+        if _manifest_temp(tmp):
+            tmp.unlink(missing_ok=True)
     shards_dir = out / ds.SHARDS
     if not shards_dir.is_dir():
         return 0
@@ -332,7 +345,7 @@ def collect_dataset(
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
     if out.exists() and not out.is_dir():
         raise DataError(f"{out} is a file, not a folder; pass --out with a new or dataset folder")
-    if out.is_dir() and not (out / ds.MANIFEST).is_file() and any(p.name != LOCK for p in out.iterdir()):
+    if out.is_dir() and not (out / ds.MANIFEST).is_file() and is_foreign(out):
         raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
     with _locked(out):
         return _collect(cfg, sim, plan, split, scenes, out, on_event, log, t0)

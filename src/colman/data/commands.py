@@ -16,6 +16,7 @@ from colman.data.collect import (
     CollectResult,
     collect_dataset,
     collection_sim,
+    is_foreign,
     make_plan,
     make_split,
     open_dataset,
@@ -116,7 +117,7 @@ def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -
         manifest = ds.read_manifest(out)
         if plan_differences(manifest["plan"], plan) or manifest.get("split") != split:
             open_dataset(out, plan, split)  # raises, naming what differs
-    elif any(p.name != ".collect.lock" for p in out.iterdir()):
+    elif is_foreign(out):
         raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
 
 
