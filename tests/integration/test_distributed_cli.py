@@ -80,6 +80,11 @@ def test_two_ranks_train_log_once_and_resume_as_a_group(tmp_path: Path, capsys: 
                            "--no-progress"], capsys)  # fmt: skip
     assert code == 2 and len(err) == 1 and "--distributed --resume d" in err[0], err
     assert (runs / "d" / "checkpoints" / "last.pt").read_bytes() == before
+    # with --distributed, the same refusals as a hogwild resume: nothing left to train (12 <= 12 done)
+    code, err = _one_line(["train", "--distributed", "--resume", "d", "--runs-dir", str(runs), "--episodes", "12",
+                           "--no-emissions", "--no-progress"], capsys)  # fmt: skip
+    assert code == 2 and len(err) == 1 and "trained 12 episodes already" in err[0], err
+    assert (runs / "d" / "checkpoints" / "last.pt").read_bytes() == before
     r = subprocess.run(_torchrun(runs, "--resume", "d", "--episodes", "16", "--serial", "--val-every", "2"),
                        env=_env(), capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]

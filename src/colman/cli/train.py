@@ -46,7 +46,7 @@ def register(app: typer.Typer) -> None:
         if configs["train"].distributed:  # type: ignore[attr-defined]  # one rank of torchrun / srun
             from colman.rl.distributed import run_distributed
 
-            run_distributed(dict(configs), resume=resume, progress=not no_progress)
+            run_distributed(dict(configs), resume=resume, progress=not no_progress, explicit=_explicit_fields(ctx))
             return
         from colman.rl.session import run_training
 

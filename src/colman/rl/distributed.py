@@ -218,18 +218,21 @@ def process_group(launch: Launch, backend: str) -> Iterator[Group]:
         dist.destroy_process_group()
 
 
-def _resolved_configs(configs: dict[str, ConfigBase], resume: str | None) -> dict[str, ConfigBase]:
+def _resolved_configs(
+    configs: dict[str, ConfigBase], resume: str | None, explicit: Mapping[str, set[str]] | None = None
+) -> dict[str, ConfigBase]:
     """The configs of the run (a resumed run keeps its stored ones, as ``colman train --resume`` does)."""
     if not resume:
         return configs
-    from colman.rl.session import resumed_configs
+    from colman.rl.session import check_resumable, resumed_configs
     from colman.tracking.run import read_run_config
 
     stored = read_run_config(Path(configs["run"].runs_dir) / resume)  # type: ignore[attr-defined]
     if stored.get("kind") != "train":
         raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
-    out = resumed_configs(stored["configs"], configs)
+    out = resumed_configs(stored["configs"], configs, explicit)
     out["run"] = out["run"].replace(name=resume)
+    check_resumable(Path(configs["run"].runs_dir) / resume, resume, out["train"].episodes)  # type: ignore[attr-defined]
     return out
 
 
@@ -239,6 +242,7 @@ def run_distributed(
     resume: str | None = None,
     progress: bool = True,
     on_update: Callable[[int, nn.Module], None] | None = None,
+    explicit: Mapping[str, set[str]] | None = None,
 ) -> tuple[Any, str | None]:
     """Train (or resume) as one rank of the group; returns the TrainResult and, on rank 0, the run directory.
 
@@ -258,7 +262,7 @@ def run_distributed(
         box: dict[str, Any] = {}
 
         def start_run() -> dict[str, dict[str, Any]]:
-            resolved = _resolved_configs(dict(configs), resume)
+            resolved = _resolved_configs(dict(configs), resume, explicit)
             box["run"] = stack.enter_context(
                 open_run(
                     "train",

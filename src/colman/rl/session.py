@@ -81,7 +81,7 @@ def resumed_configs(
     return out
 
 
-def _check_resumable(run_dir: Any, name: str, episodes: int) -> None:
+def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
     """Refuse, before anything is written, a resume that would not continue the run.
 
     Without ``checkpoints/last.pt`` a run starts again from episode 0: fine when it stopped before training
@@ -135,7 +135,7 @@ def run_training(
                 f"run {resume} was trained with --distributed; resume it the same way, under torchrun or srun: "
                 f"colman train --distributed --resume {resume}"
             )
-        _check_resumable(Path(run_cfg.runs_dir) / resume, resume, configs["train"].episodes)  # type: ignore[attr-defined]
+        check_resumable(Path(run_cfg.runs_dir) / resume, resume, configs["train"].episodes)  # type: ignore[attr-defined]
     problem = configs["train"].problem  # type: ignore[attr-defined]
     with open_run("train", configs, resume=bool(resume), default_name=default_run_name(configs)) as run:
         trainer = Trainer(configs, run, problem=problem, progress=progress)
