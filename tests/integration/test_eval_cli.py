@@ -93,4 +93,5 @@ def test_an_existing_run_is_not_overwritten(tmp_path):
     (run / "results.json").write_text("keep me")
     r = _cli(tmp_path, "--name", "taken", "--episodes", "1", "--scenes", "FloorPlan221")
     assert r.returncode == 2 and "already exists" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert "--resume" not in r.stderr and "another --name" in r.stderr  # eval has no --resume to suggest
     assert (run / "results.json").read_text() == "keep me" and sorted(p.name for p in run.iterdir()) == ["results.json"]

@@ -193,9 +193,12 @@ def open_run(
             name = generated_name(default_name or kind, root)
         run_dir = root / name
         if run_dir.exists() and any(run_dir.iterdir()):
-            raise RunExistsError(
-                f"run {run_dir} already exists; pass --resume to continue it, or choose another --name"
-            )
+            how = (
+                "pass --resume to continue it, or choose another --name"
+                if kind == "train"
+                else ("choose another --name, or move it away if it is not needed")
+            )  # only train has --resume (collect resumes by itself; see data/commands.py)
+            raise RunExistsError(f"run {run_dir} already exists; {how}")
     run_dir.mkdir(parents=True, exist_ok=True)
     if resume:
         # a job killed mid-write (kill -9, node failure) leaves its temporary file next to the intact target
