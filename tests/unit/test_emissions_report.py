@@ -270,3 +270,21 @@ def test_report_may_write_new_files_next_to_runs(tmp_path, capsys, monkeypatch):
     assert main(["emissions", "report", "runs", "-f", "markdown", "-o", "runs/table3.md"]) == 0
     assert main(["emissions", "report", "runs", "-f", "markdown", "-o", "runs/table3.md"]) == 0  # a report again
     assert (tmp_path / "runs" / "table3.md").read_text().startswith("| Run |")
+
+
+def test_distributed_runs_are_flagged_as_one_node_only(tmp_path, capsys):
+    """Only rank 0 tracks a `train --distributed` run (docs/distributed.md), so over several nodes its figures are
+    one node's: the report says so (stderr note, JSON field, a footnote under the Markdown table)."""
+    cfg = train_configs()
+    cfg["train"] = {"distributed": True}
+    make_run(tmp_path, "dp", configs=cfg, rows=[row("s", 2, 1.0)])
+    make_run(tmp_path, "hogwild", configs=train_configs(), rows=[row("s", 1, 0.5)])
+    assert main(["emissions", "report", str(tmp_path), "-f", "json"]) == 0
+    out, err = capsys.readouterr()
+    runs = {r["run"]: r for r in json.loads(out)["runs"]}
+    assert runs["dp"]["distributed"] is True and runs["hogwild"]["distributed"] is False
+    assert "dp" in err and "rank 0" in err and "hogwild" not in err
+    assert main(["emissions", "report", str(tmp_path), "-f", "markdown"]) == 0
+    md = capsys.readouterr().out
+    (foot,) = [ln for ln in md.splitlines() if "rank 0" in ln]
+    assert "dp" in foot and "hogwild" not in foot

@@ -143,6 +143,8 @@ class RunEmissions:
     sessions: int
     totals: Totals
     countries: tuple[str, ...] = ()
+    # `train --distributed`: only rank 0 tracks (docs/distributed.md), so over several nodes this is one node's share
+    distributed: bool = False
 
 
 @dataclass(frozen=True)
@@ -195,7 +197,12 @@ class EmissionsReport:
         return out
 
     def notes(self) -> list[str]:
-        return [f"note: skipped {s.path}: {s.reason}" for s in self.skipped]
+        return [f"note: skipped {s.path}: {s.reason}" for s in self.skipped] + [
+            f"note: {r.path} is a distributed training run: CodeCarbon ran on rank 0 only, so over several nodes "
+            "its figures are rank 0's node alone"
+            for r in self.runs
+            if r.distributed
+        ]
 
 
 # ---- reading runs ---------------------------------------------------------------------------------------------
@@ -247,7 +254,9 @@ def read_run(run_dir: Path) -> RunEmissions | Skipped:
     else:
         experiment, group = kind, kind
     countries = tuple(sorted({r.get("country_iso_code", "") for r in rows} - {""}))
-    return RunEmissions(run_dir.name, run_dir, kind, experiment, group, sessions, totals, countries)
+    train = configs.get("train")
+    distributed = kind == "train" and isinstance(train, Mapping) and train.get("distributed") is True
+    return RunEmissions(run_dir.name, run_dir, kind, experiment, group, sessions, totals, countries, distributed)
 
 
 def find_runs(paths: Sequence[str | Path]) -> tuple[list[Path], list[Skipped]]:

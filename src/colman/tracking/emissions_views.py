@@ -47,6 +47,16 @@ def factor_note(report: EmissionsReport) -> str:
     return f"Car km = kg CO2eq / {report.car_kg_per_km:.4g} kg CO2 per km ({CAR_FACTOR_SOURCE})"
 
 
+def distributed_note(report: EmissionsReport) -> str | None:
+    """The footnote for `train --distributed` runs, whose figures are rank 0's node only (None when there are none)."""
+    names = [r.name for _, runs, _ in report.groups() for r in runs if r.distributed]
+    if not names:
+        return None
+    return (
+        f"Distributed training runs ({', '.join(names)}): measured on rank 0's node only; other nodes are not included"
+    )
+
+
 def to_json(report: EmissionsReport) -> dict[str, Any]:
     f = report.car_kg_per_km
 
@@ -59,6 +69,7 @@ def to_json(report: EmissionsReport) -> dict[str, Any]:
             "group": r.group,
             "sessions": r.sessions,
             "countries": list(r.countries),
+            "distributed": r.distributed,
             **r.totals.as_dict(f),
         }
 
@@ -92,6 +103,7 @@ def to_csv(report: EmissionsReport) -> str:
         "kg_co2eq",
         "car_km",
         "countries",
+        "distributed",
         "path",
     ]
     w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n", extrasaction="ignore")
@@ -109,7 +121,8 @@ def to_markdown(report: EmissionsReport) -> str:
         for r in runs:
             lines.append("| " + " | ".join([r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km)]) + " |")
     lines.append("| " + " | ".join(["**Total**", "", *_cells(report.total, report.car_kg_per_km)]) + " |")
-    return "\n".join(lines) + f"\n\n{factor_note(report)}\n"
+    dist = distributed_note(report)
+    return "\n".join(lines) + f"\n\n{factor_note(report)}\n" + (f"\n{dist}\n" if dist else "")
 
 
 def to_table(report: EmissionsReport, width: int = 120) -> str:
@@ -128,6 +141,9 @@ def to_table(report: EmissionsReport, width: int = 120) -> str:
     console = Console(file=io.StringIO(), width=width, color_system=None, legacy_windows=False)
     console.print(table)
     console.print(factor_note(report), soft_wrap=True)
+    dist = distributed_note(report)
+    if dist:
+        console.print(dist, soft_wrap=True)
     return console.file.getvalue()  # type: ignore[attr-defined]
 
 
