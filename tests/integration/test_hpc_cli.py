@@ -168,3 +168,27 @@ def test_pack_out_under_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "is a file" in _one_error_line(capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
     assert (tmp_path / "afile").read_text() == "keep"
+
+
+def test_sigterm_during_pack_leaves_nothing(tmp_path: Path) -> None:
+    """SIGTERM (kill, scancel) in the middle of a pack used to leave the hidden staging folder behind."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "colman.cli.app", "hpc-pack", "--out", str(tmp_path / "b")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".b.*.partial")):
+        assert proc.poll() is None and time.monotonic() < deadline, "the pack ended before its staging folder appeared"
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the pack finished before the signal arrived")
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

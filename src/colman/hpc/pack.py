@@ -6,15 +6,19 @@ an interrupted or failed pack leaves nothing behind and an existing bundle is ne
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tarfile
 import tempfile
+import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,8 +125,33 @@ def _write(path: Path, text: str, mode: int) -> None:
     os.chmod(path, mode)
 
 
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    """SIGTERM (kill, scancel) raises KeyboardInterrupt, so the clean-up below runs as it does for Ctrl-C.
+
+    Without it the process dies at once and leaves the hidden staging folder (or a bundle without its tarball).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def write_bundle(cfg: HpcConfig, *, python: str = sys.executable) -> Bundle:
     """Write the bundle described by ``cfg``; see docs/hpc-pack.md for what it holds."""
+    with _sigterm_unwinds():
+        return _write_bundle(cfg, python=python)
+
+
+def _write_bundle(cfg: HpcConfig, *, python: str) -> Bundle:
     out = Path(cfg.out).expanduser().absolute()
     tarball = out.with_name(out.name + ".tar.gz")
     for p in (out, tarball):
