@@ -126,3 +126,21 @@ def test_checkpoint_eval_reports_joint_diagnostics_and_plot_to_a_file_is_refused
     target.write_bytes(b"mine")
     code, err = _one_line(["eval", "--compare", "f", "--plot", str(target), "--runs-dir", runs], capsys)
     assert code == 2 and len(err) == 1 and "--plot" in err[0] and target.read_bytes() == b"mine"
+
+
+def test_resume_after_a_kill_moves_the_rows_past_the_checkpoint_and_logs_each_step_once(tmp_path, capsys):
+    """A job killed after its last checkpoint logged steps the resumed run does again: each step ends with one row."""
+    runs = tmp_path / "runs"
+    base = ["train", "--config", str(_toy(tmp_path)), "--runs-dir", str(runs), "--log-every", "2", "--val-every", "0",
+            "--checkpoint-every", "4", "--serial", "--no-emissions", "--no-progress"]  # fmt: skip
+    assert main([*base, "--name", "k", "--episodes", "4"]) == 0
+    run = runs / "k"
+    assert _train_rows(run) == [2, 4]
+    with open(run / "metrics.jsonl", "a") as fh:  # what a job killed (kill -9) at episode 7 had logged since then
+        for step in (6, 6):
+            fh.write(json.dumps({"step": step, "time": 0.0, "train/success": 0.5, "window": 2}) + "\n")
+        fh.write('{"step": 7, "train/succ')
+    assert main([*base, "--resume", "k", "--episodes", "8"]) == 0
+    assert _train_rows(run) == [2, 4, 6, 8]  # one row per log step, in order
+    moved = (run / "metrics.rewound.jsonl").read_text().splitlines()
+    assert len(moved) == 3 and moved[-1] == '{"step": 7, "train/succ'  # kept aside, nothing deleted

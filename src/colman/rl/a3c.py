@@ -82,6 +82,7 @@ class Trainer:
                 self.optimizer.load_state_dict(ck["optimizer"])
             start = {k: int(ck["counters"].get(k, 0)) for k in start}
             set_rng_states(ck["rng"])
+            run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
         self.start = start
         self.n_workers = 1 if self.cfg.serial else (self.cfg.workers or os.cpu_count() or 1)  # type: ignore[attr-defined]
         self.ctx = mp.get_context("spawn")

@@ -115,6 +115,7 @@ class DistributedTrainer:
             set_rng_states(ck["rng"])
             counters = {k: int(ck["counters"].get(k, 0)) for k in counters}
             ranks = ck.get("distributed")
+            self.run.rewind(counters["episodes"])  # rows a killed job logged after this checkpoint come again
         return {
             "model": trainable_state_dict(self.model),
             "optimizer": self.optimizer.state_dict(),

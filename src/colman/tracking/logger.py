@@ -2,26 +2,67 @@
 
 Keys are namespaced like the paper's curves: ``train/success``, ``val/md_spl``, ``loss/policy``, ``perf/steps_per_s``.
 The JSONL file is append-only and flushed per line, so a killed job loses at most the line being written;
-readers skip a torn last line.
+readers skip a torn line. A resumed job first rewinds to its checkpoint (:meth:`~MetricLogger.rewind`): the rows a killed
+job logged after its last checkpoint are logged again by the resumed one, so they move to metrics.rewound.jsonl
+(kept, not lost) and TensorBoard hides their events (``purge_step``); each step then has one row.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
+
+from colman.tracking.atomic import atomic_write_text
 
 
 class MetricLogger:
     def __init__(self, run_dir: str | Path, *, tensorboard: bool = True) -> None:
         self.dir = Path(run_dir)
         self.jsonl_path = self.dir / "metrics.jsonl"
+        _end_torn_line(self.jsonl_path)
         self._fh = open(self.jsonl_path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for the run
         self._tb_enabled = tensorboard
         self._tb: Any = None
+        self._purge_step: int | None = None
+
+    def rewind(self, step: int) -> int:
+        """Move the rows logged after ``step`` (and torn lines) to metrics.rewound.jsonl; returns how many.
+
+        For a resumed run, ``step`` is its checkpoint's: the rows after it belong to training that the
+        checkpoint does not hold (the job was killed later), which the resumed run does again and logs again.
+        The moved rows are appended (and synced) to metrics.rewound.jsonl before metrics.jsonl is replaced
+        atomically, so no row is ever lost; TensorBoard's writer is opened with ``purge_step`` = step + 1.
+        """
+        self._fh.flush()
+        keep, moved = [], []
+        with open(self.jsonl_path, encoding="utf-8") as fh:
+            for line in fh:
+                if not line.strip():
+                    continue
+                try:
+                    later = int(json.loads(line).get("step", 0)) > step
+                except (json.JSONDecodeError, AttributeError, TypeError, ValueError):
+                    later = True  # a torn line (a killed writer): kept with the moved rows, out of the metrics
+                (moved if later else keep).append(line if line.endswith("\n") else line + "\n")
+        if not moved:
+            return 0
+        with open(self.dir / "metrics.rewound.jsonl", "a", encoding="utf-8") as out:
+            out.writelines(moved)
+            out.flush()
+            os.fsync(out.fileno())
+        self._fh.close()
+        atomic_write_text(self.jsonl_path, "".join(keep))
+        self._fh = open(self.jsonl_path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for the run
+        self._purge_step = step + 1
+        if self._tb is not None:  # opened already: reopen it with the purge
+            self._tb.close()
+            self._tb = None
+        return len(moved)
 
     @property
     def tensorboard(self) -> Any:
@@ -29,11 +70,11 @@ class MetricLogger:
         if self._tb is None and self._tb_enabled:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(log_dir=str(self.dir / "tb"))
+            self._tb = SummaryWriter(log_dir=str(self.dir / "tb"), purge_step=self._purge_step)
         return self._tb
 
     def log(self, step: int, metrics: Mapping[str, float], **extra: Any) -> None:
-        """Record ``metrics`` (key -> number) at ``step`` (episodes for train/val, updates for loss)."""
+        """Record ``metrics`` (key -> number) at ``step`` (training episodes, for every key of a training run)."""
         clean = {k: float(v) for k, v in metrics.items() if v is not None}
         row = {"step": int(step), "time": time.time(), **extra, **clean}
         self._fh.write(json.dumps(row) + "\n")
@@ -55,6 +96,19 @@ class MetricLogger:
         if self._tb is not None:
             self._tb.close()
             self._tb = None
+
+
+def _end_torn_line(path: Path) -> None:
+    """End a torn last line (a writer killed mid-line) so the next row does not glue onto it and become unreadable."""
+    try:
+        with open(path, "rb+") as fh:
+            size = fh.seek(0, os.SEEK_END)
+            if size:
+                fh.seek(size - 1)
+                if fh.read(1) != b"\n":
+                    fh.write(b"\n")
+    except FileNotFoundError:
+        pass
 
 
 def read_metrics(path: str | Path) -> Iterator[dict[str, Any]]:

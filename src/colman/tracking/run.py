@@ -60,6 +60,10 @@ class Run:
         if self.logger is not None:
             self.logger.log(step, metrics, **extra)
 
+    def rewind(self, step: int) -> int:
+        """A resumed run's metrics go back to its checkpoint's ``step`` (see :meth:`MetricLogger.rewind`)."""
+        return self.logger.rewind(step) if self.logger is not None else 0
+
     def write_json(self, relpath: str, obj: Any) -> Path:
         p = self.path(relpath)
         atomic_write_json(p, obj)
