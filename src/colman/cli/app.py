@@ -70,7 +70,21 @@ _USAGE = _exception_classes("UsageError")
 _CLICK = _exception_classes("ClickException")
 
 
-_INTERRUPTED = "interrupted: what was written so far is kept (resume with --resume where the command has it)"
+_INTERRUPTED = "interrupted: what was written so far is kept"
+#: How each long job continues after an interruption (the commands' own pages say more).
+_CONTINUE = {
+    "train": "continue it with colman train --resume RUN (the run's name)",
+    "collect": "run the same collect command again to continue the dataset",
+    "finetune-clip": "the best epoch so far (if one finished) is in the run's clip_best.pt; finetune-clip has no "
+    "resume (start again, or from it with --pretrained)",
+    "eval": "eval has no resume: run it again",
+}
+
+
+def _interrupted_line(args: list[str]) -> str:
+    command = next((a for a in args if not a.startswith("-")), "")
+    how = _CONTINUE.get(command)
+    return f"{_INTERRUPTED}; {how}" if how else _INTERRUPTED
 
 
 def _usage_line(e: BaseException) -> str:
@@ -94,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         # (KeyboardInterrupt) into Exit(130) before we could catch it.
         code = rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
         if code == 130:
-            typer.echo(_INTERRUPTED, err=True)
+            typer.echo(_interrupted_line(args), err=True)
     except ColmanError as e:
         if debug:
             raise
@@ -112,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         e.show()
         code = getattr(e, "exit_code", 1)
     except (KeyboardInterrupt, *_ABORT):
-        typer.echo(_INTERRUPTED, err=True)
+        typer.echo(_interrupted_line(args), err=True)
         code = 130
     except Exception as e:  # an internal error: still one line unless --debug
         if debug:
