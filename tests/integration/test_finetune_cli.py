@@ -171,3 +171,22 @@ def test_a_file_backed_trunk_cache_gives_the_same_run_and_is_removed(setup, tmp_
     a, b = (json.loads((runs / n / "metrics.json").read_text()) for n in ("mem", "file"))
     assert a["test"]["loss"] == pytest.approx(b["test"]["loss"], abs=1e-6)
     assert not (runs / "file" / "cache").exists()
+
+
+def test_the_start_model_is_kept_when_no_epoch_beats_it(setup, capsys):
+    root, cfg, data = setup
+    assert main(_args(root, cfg, data, "good", "--epochs", "8", "--freeze", "1")) == 0  # a start model worth keeping
+    capsys.readouterr()
+    args = _args(root, cfg, data, "worse", "--epochs", "2", "--freeze", "1", "--pretrained",
+                 str(root / "runs" / "good" / "clip_best.pt"))  # fmt: skip
+    args[args.index("--lr") + 1] = "10"  # steps this size wreck it
+    assert main(args) == 0
+    assert "holds the start model (epoch 0)" in " ".join(capsys.readouterr().out.split())
+    run = root / "runs" / "worse"
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["best_epoch"] == 0 and all(not h["val/loss"] < m["initial"]["val"]["loss"] for h in m["history"])
+    ck = torch.load(run / "clip_best.pt", map_location="cpu", weights_only=True)
+    assert ck["epoch"] == 0 and ck["metrics"]["val"]["loss"] == pytest.approx(m["initial"]["val"]["loss"])
+    start = torch.load(root / "runs" / "good" / "clip_best.pt", map_location="cpu", weights_only=True)
+    for k, v in start["state_dict"].items():  # the start model's weights, unchanged
+        torch.testing.assert_close(ck["state_dict"][k], v)

@@ -202,7 +202,8 @@ def finetune_clip(
     initial = evaluate(model, feats, val_rows, targets, eval_bs)
     run.log(0, {f"val/{k}": v for k, v in initial.items() if k in ("loss", "top1", "top5", "map")})
     log(f"epoch 0 (start model): val loss {initial['loss']:.4f} top1 {initial['top1']:.3f} mAP {initial['map']:.3f}")
-    best: dict[str, Any] = {"loss": math.inf, "epoch": 0, "val": initial}
+    # the start model is a candidate too: if no epoch beats its val loss, fine-tuning only hurt, and it is the best
+    best: dict[str, Any] = {"loss": initial["loss"], "epoch": 0, "val": initial}
     best_state = copy.deepcopy({k: v.detach().cpu() for k, v in model.state_dict().items()})
     history: list[dict[str, Any]] = []
     ckpt_path = run.path(CHECKPOINT)
@@ -280,6 +281,8 @@ def finetune_clip(
         "data": meta["data"],
     }
     atomic_write_json(run.path("metrics.json"), metrics)
+    if best["epoch"] == 0:
+        log("no epoch beat the start model's val loss: the checkpoint holds the start model (epoch 0)")
     log(
         f"best epoch {best['epoch']}: val loss {val['loss']:.4f} mAP {val['map']:.3f}; test loss {test['loss']:.4f} top1 {test['top1']:.3f} top5 {test['top5']:.3f} mAP {test['map']:.3f}"
     )
