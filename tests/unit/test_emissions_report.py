@@ -288,3 +288,16 @@ def test_distributed_runs_are_flagged_as_one_node_only(tmp_path, capsys):
     md = capsys.readouterr().out
     (foot,) = [ln for ln in md.splitlines() if "rank 0" in ln]
     assert "dp" in foot and "hogwild" not in foot
+
+
+def test_plot_of_runs_without_energy_warns_nothing(tmp_path):
+    """A run whose meters read 0 kWh: the energy chart has no bars, and matplotlib must not warn on stderr."""
+    import warnings
+
+    from colman.tracking.emissions_views import plot_report
+
+    make_run(tmp_path, "r", kind="eval", configs={"emissions": {"emissions": True}}, rows=[row("s", 0, 0.0)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot_report(build_report([tmp_path]), tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 0

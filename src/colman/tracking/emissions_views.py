@@ -183,7 +183,8 @@ def plot_report(report: EmissionsReport, path: str | Path) -> Path:
         bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
     ax_e.set_ylabel("energy (kWh)")
     ax_e.set_title("Energy by component")
-    ax_e.legend(fontsize="small")
+    if ax_e.get_legend_handles_labels()[0]:  # no bars at all (every meter read 0): no legend, and no warning
+        ax_e.legend(fontsize="small")
     groups = sorted({g for g, _ in ordered}, key=group_key)
     colours = {g: f"C{i + 3}" for i, g in enumerate(groups)}  # C0-C2 are the energy components
     for g in groups:
