@@ -301,3 +301,15 @@ def test_plot_of_runs_without_energy_warns_nothing(tmp_path):
         warnings.simplefilter("error")
         plot_report(build_report([tmp_path]), tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 0
+
+
+def test_truncated_row_is_damaged_not_zero(tmp_path, capsys):
+    """A row cut short (a writer killed mid-line, not colman's atomic one) must not count its missing kWh as 0."""
+    d = make_run(tmp_path, "cut", configs=train_configs(), rows=[row("s1", 1, 0.5, cpu=1.0)])
+    text = (d / "emissions.csv").read_text()
+    (d / "emissions.csv").write_text(text + "x,s2,7200,0.9\n")  # header order: timestamp, project, run_id, duration...
+    make_run(tmp_path, "ok", configs=train_configs(), rows=[row("s1", 1, 0.5, cpu=1.0)])
+    assert main(["emissions", "report", str(tmp_path), "-f", "json"]) == 0
+    out, err = capsys.readouterr()
+    assert [r["run"] for r in json.loads(out)["runs"]] == ["ok"]
+    assert "cut" in err and "truncated" in err

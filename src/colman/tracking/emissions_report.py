@@ -243,6 +243,14 @@ def read_run(run_dir: Path) -> RunEmissions | Skipped:
         return Skipped(run_dir, f"{EMISSIONS_CSV} lacks column(s) {', '.join(missing)}; it is not CodeCarbon's")
     if not rows:
         return Skipped(run_dir, f"{EMISSIONS_CSV} has no rows (the job stopped before its first measurement)")
+    for i, r in enumerate(rows):
+        # csv gives None for the fields a short row lacks (and a None key for extra ones): never count them as 0
+        if None in r or any(r.get(c) is None for c in _NEEDED):
+            return Skipped(
+                run_dir,
+                f"{EMISSIONS_CSV} row {i + 1} is truncated or has extra fields (its writer was cut short); fix or "
+                "remove that row",
+            )
     try:
         totals, sessions = session_totals(rows, str(path))
     except DataError as e:
