@@ -104,6 +104,7 @@ own_options() {
 #                       NAME-r2, ... after a requeue (collect then resumes its dataset folder, given by --out).
 run_args() {
   local name=$1 k=0
+  RUN_MODE=$2
   if [ -f "$RUNS_DIR/$name/config.json" ]; then
     if [ "$2" = resume ]; then
       say "run $name exists: resuming it (restart ${SLURM_RESTART_COUNT:-0})"
@@ -124,6 +125,7 @@ run_args() {
 # After USR1 the job requeues itself (same job id, same run name) and the next start resumes the run.
 CHILD=0
 REQUEUE=0
+RUN_MODE=fresh
 # shellcheck disable=SC2317  # called from the traps below
 on_signal() {
   say "received SIG$1; asking colman to checkpoint and stop"
@@ -157,7 +159,11 @@ finish() {
   fi
   say "colman exited with status $1"
   if [ "$REQUEUE" = 1 ] && [ -n "${SLURM_JOB_ID:-}" ]; then
-    say "requeueing job $SLURM_JOB_ID; the next start continues from $RUN_DIR"
+    if [ "$RUN_MODE" = resume ]; then
+      say "requeueing job $SLURM_JOB_ID; the next start resumes $RUN_DIR"
+    else
+      say "requeueing job $SLURM_JOB_ID; the next start is a new run next to $RUN_DIR (this command has no --resume)"
+    fi
     scontrol requeue "$SLURM_JOB_ID" || die "scontrol requeue $SLURM_JOB_ID failed; resubmit it to continue"
     # SLURM now ends this start of the job itself; exiting first would race the requeue (the restart can fail).
     trap 'exit 0' TERM
