@@ -79,6 +79,17 @@ def test_a_file_as_out_is_a_one_line_error(tmp_path, capsys):
     assert f.read_text() == "mine"
 
 
+def test_an_out_under_a_file_and_a_file_to_verify_are_one_line_errors(tmp_path, capsys):
+    f = tmp_path / "notes.txt"
+    f.write_text("mine")
+    assert main(_args(tmp_path, "--out", str(f / "data"))) == 2
+    line = _one_error_line(capsys)
+    assert "--out" in line and "is a file, not a folder" in line
+    assert f.read_text() == "mine" and not (tmp_path / "runs").exists()  # no run directory either
+    assert main(["collect", "--verify", str(f)]) == 2
+    assert "is a file, not a folder" in _one_error_line(capsys)
+
+
 def test_resume_with_other_visible_agents_is_refused(tmp_path):
     """--no-visible-agents changes every frame with the static agent in view; it must be part of the plan."""
     cfg = CollectConfig(scenes=SCENES, positions_per_scene=1, frame_size=32, serial=True, progress=False)

@@ -69,3 +69,24 @@ def test_out_that_is_a_folder_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "is a folder" in err and len(err.splitlines()) == 1
     assert keep.read_bytes() == b"old"
+
+
+@pytest.mark.parametrize("name", ["notes.txt", "view.jpg", "notes.txt/x.png"])
+def test_out_must_be_a_png_name_that_can_be_written_and_never_replaces_other_data(tmp_path, capsys, name):
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "view.jpg").write_bytes(b"jpeg data")
+    assert main(["scene", "show", "FloorPlan226", "--views", "0", "--out", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert (tmp_path / "notes.txt").read_text() == "mine" and (tmp_path / "view.jpg").read_bytes() == b"jpeg data"
+
+
+def test_out_that_exists_and_is_not_a_png_is_refused(tmp_path, capsys):
+    fake = tmp_path / "map.png"
+    fake.write_text("not a picture")
+    assert main(["scene", "show", "FloorPlan226", "--views", "0", "--out", str(fake)]) == 2
+    assert "not a PNG" in capsys.readouterr().err and fake.read_text() == "not a picture"
+    good = tmp_path / "good.png"
+    assert main(["scene", "show", "FloorPlan226", "--views", "0", "--out", str(good)]) == 0
+    assert main(["scene", "show", "FloorPlan226", "--views", "0", "--out", str(good)]) == 0  # a PNG is replaced
+    assert Image.open(good).size[0] > 0

@@ -23,6 +23,7 @@ from colman.data.collect import (
     plan_differences,
 )
 from colman.errors import DataError, RunExistsError
+from colman.paths import folder_target
 
 
 def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = print) -> CollectResult:
@@ -109,6 +110,8 @@ def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -
     sim = collection_sim(sim, cfg)
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
+    if out is not None and not out.exists():
+        folder_target(out, "--out")  # a path under a file: one line now, not a NotADirectoryError later
     if out is None or not out.exists():
         return
     if not out.is_dir():
@@ -124,7 +127,8 @@ def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -
 def verify_command(root: str | os.PathLike[str], log: Callable[[str], None] = print) -> ds.VerifyReport:
     """``colman collect --verify DIR``: check every shard; print problems and notes; DataError if corrupted."""
     if not Path(root).is_dir():
-        raise DataError(f"dataset folder {root} does not exist; pass --verify with a folder written by colman collect")
+        what = "is a file, not a folder" if Path(root).exists() else "does not exist"
+        raise DataError(f"dataset folder {root} {what}; pass --verify with a folder written by colman collect")
     rep = ds.verify_dataset(root)
     for p in rep.problems:
         log(f"problem: {p}")

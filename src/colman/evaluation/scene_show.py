@@ -37,6 +37,7 @@ from colman.evaluation.topdown import (
     map_from_metadata,
     map_from_scene,
 )
+from colman.paths import file_target
 from colman.tracking.atomic import atomic_write_bytes
 
 ROTATIONS = (0.0, 90.0, 180.0, 270.0)
@@ -201,6 +202,9 @@ def show_scene(scene: str, sim: SimConfig, *, out: str | Path | None = None, vie
     target = Path(out) if out is not None else Path(f"{scene}.png")
     if target.is_dir():
         raise ConfigError(f"--out {target} is a folder; give a file name such as {target / (scene + '.png')}")
+    file_target(target, "--out", ".png")
+    if target.exists() and target.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n":  # replace a picture, never other data
+        raise ConfigError(f"--out {target} exists and is not a PNG picture; choose another file name")
     from colman.sim import make_backend
 
     backend = make_backend(sim.replace(agents=1, size=view_size))

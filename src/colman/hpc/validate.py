@@ -9,9 +9,9 @@ written, so quoting never has to make something dangerous harmless.
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 from colman.errors import ConfigError
+from colman.paths import folder_target  # noqa: F401 - re-exported (pack, prefetch)
 
 # SLURM partition/account/QOS names: letters, digits, _ . + -, comma-separated lists allowed for partitions.
 _SLURM_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}$")
@@ -124,19 +124,3 @@ def commit_id(value: str) -> str:
     if not _COMMIT.match(value):
         raise _refuse("--ai2thor-commit", value, "a hexadecimal git commit id")
     return value
-
-
-def folder_target(path: Path, flag: str) -> Path:
-    """A folder we are about to create (or fill): refuse it when it, or the first existing path above it, is a file.
-
-    ``mkdir(parents=True)`` would otherwise fail half-way with FileExistsError/NotADirectoryError (an internal
-    error), or only after the first downloads.
-    """
-    for p in (path, *path.parents):
-        if p.exists() or p.is_symlink():
-            if p.is_dir():
-                break
-            if p == path:
-                raise ConfigError(f"{flag} {path} is a file, not a folder; give a folder; nothing was written")
-            raise ConfigError(f"{flag} {path} cannot be made: {p} is a file, not a folder; nothing was written")
-    return path
