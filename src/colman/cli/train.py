@@ -43,6 +43,10 @@ def register(app: typer.Typer) -> None:
         extra=EXTRA,
     )
     def train(configs: Configs, resume: str | None = None, no_progress: bool = False, ctx: Any = None) -> None:
+        if resume is not None and not resume.strip():  # '' would otherwise start a new run
+            from colman.errors import ConfigError
+
+            raise ConfigError("--resume needs the name of the run to continue (a folder in --runs-dir)")
         if configs["train"].distributed:  # type: ignore[attr-defined]  # one rank of torchrun / srun
             from colman.rl.distributed import run_distributed
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from colman.config.core import ConfigBase, option
+from colman.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,14 @@ class A3CConfig(ConfigBase):
         choices=("furnlift", "toy"),
         cli_hidden=True,
     )
+
+    def validate(self) -> None:
+        from colman.tasks.scenes import resolve_scenes  # light module: a bad name stops the command before training
+
+        try:
+            resolve_scenes(self.val_scenes)
+        except ConfigError as e:
+            raise ConfigError(f"train.val_scenes (--val-scenes): {e}") from None
 
 
 @dataclass(frozen=True)

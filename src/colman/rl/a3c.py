@@ -20,6 +20,7 @@ from typing import Any
 
 import torch
 import torch.multiprocessing as mp
+from torch import nn
 
 from colman.config.core import ConfigBase
 from colman.rl.adapters import copy_weights
@@ -62,16 +63,22 @@ class _Window:
         return out
 
 
+def build_seeded_model(configs: dict[str, ConfigBase], problem: str = "furnlift") -> nn.Module:
+    """The run's initial model, seeded by the run seed (a bad encoder setting fails here, before any run exists)."""
+    torch.manual_seed(configs["run"].seed)  # type: ignore[attr-defined]
+    return Problem(problem, configs).build_model()
+
+
 class Trainer:
     """One training run inside an open :class:`~colman.tracking.run.Run`."""
 
-    def __init__(self, configs: dict[str, ConfigBase], run: Run, *, problem: str = "furnlift", progress: bool = True):
+    def __init__(self, configs: dict[str, ConfigBase], run: Run, *, problem: str = "furnlift", progress: bool = True,
+                 model: nn.Module | None = None) -> None:  # fmt: skip
+        """``model``: the run's model from :func:`build_seeded_model` (built before the run directory was made)."""
         self.configs, self.run = configs, run
         self.cfg = configs["train"]
         self.problem = Problem(problem, configs)
-        seed = configs["run"].seed  # type: ignore[attr-defined]
-        torch.manual_seed(seed)
-        self.model = self.problem.build_model()
+        self.model = model if model is not None else build_seeded_model(configs, problem)
         self.model.share_memory()
         self.optimizer = SharedAdam(trainable_parameters(self.model), lr=self.cfg.lr)  # type: ignore[attr-defined]
         start = {"episodes": 0, "agent_steps": 0, "updates": 0}

@@ -15,7 +15,7 @@ from rich.console import Console
 
 from colman.config.core import ConfigBase
 from colman.errors import ConfigError
-from colman.rl.a3c import Trainer, TrainResult
+from colman.rl.a3c import Trainer, TrainResult, build_seeded_model
 from colman.tracking.run import open_run, read_run_config
 
 #: Fields a resumed run may change.
@@ -137,8 +137,9 @@ def run_training(
             )
         check_resumable(Path(run_cfg.runs_dir) / resume, resume, configs["train"].episodes)  # type: ignore[attr-defined]
     problem = configs["train"].problem  # type: ignore[attr-defined]
+    model = build_seeded_model(configs, problem)  # a bad model setting stops here: no run directory is made
     with open_run("train", configs, resume=bool(resume), default_name=default_run_name(configs)) as run:
-        trainer = Trainer(configs, run, problem=problem, progress=progress)
+        trainer = Trainer(configs, run, problem=problem, progress=progress, model=model)
         if resume:
             console.print(f"resuming {run.dir} at episode {trainer.done} of {configs['train'].episodes}")  # type: ignore[attr-defined]
         else:
