@@ -78,9 +78,12 @@ def _cli(tmp_path, *args: str) -> subprocess.CompletedProcess:
         (["--split", "train"], "train"),
         (["--episodes", "0"], "minimum"),
         (["--episodes-file", "nope.json"], "does not exist"),
+        (["--episodes-dir", "notes.txt"], "is a file"),
+        (["--episodes-dir", "notes.txt/sets"], "is a file"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
+    (tmp_path / "notes.txt").write_text("mine")
     r = _cli(tmp_path, *args)
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr and words in r.stderr

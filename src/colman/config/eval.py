@@ -61,6 +61,12 @@ class EvalConfig(ConfigBase):
             from colman.tasks.scenes import resolve_scenes
 
             resolve_scenes(self.only_scenes)
+        if self.episodes_dir:
+            from pathlib import Path
+
+            from colman.paths import folder_target
+
+            folder_target(Path(self.episodes_dir).expanduser(), "--episodes-dir")  # not a file, nor under one
 
     @property
     def default_episodes(self) -> int:
