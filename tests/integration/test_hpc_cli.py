@@ -190,5 +190,5 @@ def test_sigterm_during_pack_leaves_nothing(tmp_path: Path) -> None:
     if proc.returncode == 0:
         pytest.skip("the pack finished before the signal arrived")
     assert proc.returncode == 130, err
-    assert "Traceback" not in err
+    assert "Traceback" not in err and "nothing was written" in err.strip().splitlines()[-1]
     assert list(tmp_path.iterdir()) == []

@@ -19,7 +19,7 @@ from colman.errors import ColmanError
 app = typer.Typer(
     name="colman",
     help="Collaborative multi-agent visual navigation (FurnLift): collect, finetune-clip, train, eval, emissions, "
-    "hpc-pack.",
+    "hpc-pack, hpc-prefetch, scene.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
@@ -83,6 +83,8 @@ _CONTINUE = {
 
 def _interrupted_line(args: list[str]) -> str:
     command = next((a for a in args if not a.startswith("-")), "")
+    if command == "hpc-pack":  # it writes its bundle in a staging folder that an interrupt removes
+        return "interrupted: the unfinished bundle was removed; nothing was written"
     how = _CONTINUE.get(command)
     return f"{_INTERRUPTED}; {how}" if how else _INTERRUPTED
 
