@@ -42,12 +42,13 @@ def test_furnlift_train_resume_eval_smoke(tmp_path, capsys):
     assert steps == [1, 2, 3]  # the resumed run continues the episode count
     names = sorted(p.name for p in (tmp_path / "runs" / "smoke" / "checkpoints").iterdir())
     assert names == ["ep0000001.pt", "ep0000002.pt", "ep0000003.pt", "last.pt"]
-    code = main(["eval", "--checkpoint", str(tmp_path / "runs" / "smoke" / "checkpoints" / "ep0000003.pt"),
-                 "--split", "val", "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs,
-                 "--name", "ev", "--scene-type", "static", "--no-emissions"])  # fmt: skip
-    assert code == 0
+    ev_args = ["eval", "--checkpoint", str(tmp_path / "runs" / "smoke" / "checkpoints" / "ep0000003.pt"),
+               "--split", "val", "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs, "--no-emissions"]  # fmt: skip
+    assert main([*ev_args, "--name", "ev"]) == 0  # scored on the scene type it was trained on (static) by default
     res = json.loads((tmp_path / "runs" / "ev" / "results.json").read_text())
-    assert res["episodes"] == 1 and "checkpoint" in res["agent"]
+    assert res["episodes"] == 1 and "checkpoint" in res["agent"] and res["scene_type"] == "static"
+    assert main([*ev_args, "--name", "ev-d", "--scene-type", "dynamic"]) == 0  # or on the other kind, if asked
+    assert json.loads((tmp_path / "runs" / "ev-d" / "results.json").read_text())["scene_type"] == "dynamic"
     figs = tmp_path / "figs"
     assert main(["eval", "--compare", "smoke", "ev", "--plot", str(figs), "--runs-dir", runs]) == 0
     from colman.rl.compare import compare_runs

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from colman.cli.options import Configs, config_command
+from colman.cli.options import Configs, Given, config_command
 from colman.config import EmissionsConfig, RecordConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
 from colman.rl.eval_cli import EVAL_EXTRA  # --compare RUN..., --plot DIR (training issue)
@@ -26,11 +26,15 @@ def register(app: typer.Typer) -> None:
         extra=EVAL_EXTRA,
     )
     def evaluate(
-        configs: Configs, runs: list[str] | None = None, compare: bool = False, plot: Path | None = None
+        configs: Configs,
+        runs: list[str] | None = None,
+        compare: bool = False,
+        plot: Path | None = None,
+        given: Given | None = None,
     ) -> None:
         from colman.evaluation.runner import run_evaluation
         from colman.rl.eval_cli import checkpoint_or_compare
 
-        configs = checkpoint_or_compare(configs, runs, compare, plot)  # training issue: --checkpoint, --compare
+        configs = checkpoint_or_compare(configs, runs, compare, plot, given)  # --checkpoint, --compare
         if configs is not None:
             run_evaluation(configs)

@@ -21,6 +21,7 @@ from colman.config.core import ConfigBase, _strip_optional, build_configs, field
 from colman.errors import ConfigError
 
 Configs = dict[str, ConfigBase]
+Given = dict[str, set[str]]  # {section: field names} set on the command line or in the --config file
 
 
 def _flag(name: str) -> str:
@@ -80,7 +81,9 @@ def config_command(
 
     ``extra`` are additional typer parameters (arguments or options that are not config fields, such as
     ``--resume``); they are passed to ``fn`` by name. ``hidden_fields`` are config field names to leave off
-    this command's CLI (they stay settable through ``--config``).
+    this command's CLI (they stay settable through ``--config``). If ``fn`` takes a ``given`` parameter it
+    receives {section: field names} that the command line or the ``--config`` file set, whatever their value
+    (a resume must honour ``--episodes 100000`` although that is the default).
     """
 
     def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -107,6 +110,7 @@ def config_command(
             )
         )
         extra_names = [p.name for p in extra]
+        wants_given = "given" in inspect.signature(fn).parameters
         params = (
             [p for p in extra if p.kind != inspect.Parameter.KEYWORD_ONLY]
             + params
@@ -125,6 +129,12 @@ def config_command(
                 overrides.setdefault(section, {})[field_name] = list(value) if isinstance(value, tuple) else value
             file_data = load_config_file(config_file) if config_file else None
             configs = build_configs(sections, file_data, overrides, source=str(config_file or "config"))
+            if wants_given:
+                given: dict[str, set[str]] = {s: set(f) for s, f in overrides.items()}
+                for section, fields in (file_data or {}).items():
+                    if isinstance(fields, dict):
+                        given.setdefault(section, set()).update(fields)
+                extras["given"] = given
             return fn(configs, **extras)
 
         command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import inspect
-from typing import Any
 
 import typer
 
-from colman.cli.options import Configs, config_command
+from colman.cli.options import Configs, Given, config_command
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 
 SECTIONS = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConfig, EmissionsConfig)
@@ -24,7 +23,6 @@ EXTRA = [
         ),
         annotation=str | None,
     ),
-    inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context),  # what was given
     inspect.Parameter(
         "no_progress",
         inspect.Parameter.KEYWORD_ONLY,
@@ -42,7 +40,9 @@ def register(app: typer.Typer) -> None:
         help="Train a FurnLift policy with hogwild A3C and a DAgger warm start; checkpoints, --resume, TensorBoard.",
         extra=EXTRA,
     )
-    def train(configs: Configs, resume: str | None = None, no_progress: bool = False, ctx: Any = None) -> None:
+    def train(
+        configs: Configs, resume: str | None = None, no_progress: bool = False, given: Given | None = None
+    ) -> None:
         if resume is not None and not resume.strip():  # '' would otherwise start a new run
             from colman.errors import ConfigError
 
@@ -50,22 +50,8 @@ def register(app: typer.Typer) -> None:
         if configs["train"].distributed:  # type: ignore[attr-defined]  # one rank of torchrun / srun
             from colman.rl.distributed import run_distributed
 
-            run_distributed(dict(configs), resume=resume, progress=not no_progress, explicit=_explicit_fields(ctx))
+            run_distributed(dict(configs), resume=resume, progress=not no_progress, explicit=given)
             return
         from colman.rl.session import run_training
 
-        run_training(dict(configs), resume=resume, progress=not no_progress, explicit=_explicit_fields(ctx))
-
-
-def _explicit_fields(ctx: Any) -> dict[str, set[str]]:
-    """{section: field names} given on the command line (options default to None = not given), so that a resume
-    honours e.g. ``--episodes 100000`` although it equals the default."""
-    import dataclasses
-
-    params = getattr(ctx, "params", None) or {}
-    out: dict[str, set[str]] = {}
-    for cls in SECTIONS:
-        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-            if params.get(f.metadata.get("cli") or f.name) is not None:
-                out.setdefault(cls.section, set()).add(f.name)
-    return out
+        run_training(dict(configs), resume=resume, progress=not no_progress, explicit=given)

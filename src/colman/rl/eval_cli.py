@@ -10,6 +10,7 @@ Kept here so that ``colman/cli/evaluate.py`` (the task engineer's) only wires th
 from __future__ import annotations
 
 import inspect
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +42,13 @@ EVAL_EXTRA = [
 ]
 
 
-def checkpoint_or_compare(configs: dict[str, Any], runs: list[str] | None, compare: bool, plot: Path | None) -> Any:
+def checkpoint_or_compare(
+    configs: dict[str, Any],
+    runs: list[str] | None,
+    compare: bool,
+    plot: Path | None,
+    given: Mapping[str, set[str]] | None = None,
+) -> Any:
     """Handle --compare/--plot (returns None: done) or prepare a --checkpoint evaluation (returns the configs)."""
     if runs and not compare:
         raise ConfigError(f"unexpected argument {runs[0]!r}; to compare runs pass --compare RUN1 RUN2 ...")
@@ -69,4 +76,4 @@ def checkpoint_or_compare(configs: dict[str, Any], runs: list[str] | None, compa
         return configs  # expert / random: do not pay for importing torch and the models
     from colman.rl.policy_agent import prepare_checkpoint_eval
 
-    return prepare_checkpoint_eval(dict(configs))
+    return prepare_checkpoint_eval(dict(configs), given)

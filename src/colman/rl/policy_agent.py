@@ -80,10 +80,16 @@ class CheckpointAgent:
         return self.diag.metrics() if self.diag is not None else {}
 
 
-def prepare_checkpoint_eval(configs: dict[str, ConfigBase]) -> dict[str, ConfigBase]:
+def prepare_checkpoint_eval(
+    configs: dict[str, ConfigBase], given: Mapping[str, set[str]] | None = None
+) -> dict[str, ConfigBase]:
     """For ``colman eval --checkpoint``: use the checkpoint agent, render at the model's input size, and take the
     task rules the policy was trained with (its action set, episode cap, pickup distance) so its action indices mean
-    the same thing. Registers the agent with the evaluator."""
+    the same thing. Registers the agent with the evaluator.
+
+    The scene type (static: the scene's own TV; dynamic: a TV placed at random) is the training run's too, as the
+    paper scores its static models on static scenes, unless ``given`` ({section: fields} the user set) names
+    ``task.scene_type`` (``--scene-type`` scores a model on the other kind)."""
     from colman.evaluation.agents import register_agent
 
     ev = configs["eval"]
@@ -113,4 +119,6 @@ def prepare_checkpoint_eval(configs: dict[str, ConfigBase]) -> dict[str, ConfigB
             max_agent_steps=t.max_agent_steps,  # type: ignore[attr-defined]
             min_pickup_distance=t.min_pickup_distance,  # type: ignore[attr-defined]
         )
+        if "scene_type" not in (given or {}).get("task", set()):
+            out["task"] = out["task"].replace(scene_type=t.scene_type)  # type: ignore[attr-defined]
     return out
