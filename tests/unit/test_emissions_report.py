@@ -80,6 +80,14 @@ def test_experiment_names_are_the_papers(encoder, text, scene, extra, expected):
     assert experiment_name(configs) == expected
 
 
+def test_agents_that_cannot_see_each_other_are_marked():
+    configs = train_configs("cnn", False, "dynamic")
+    configs["sim"] = {"visible_agents": False}
+    assert experiment_name(configs) == "CNN-D-noimplicit"
+    configs["sim"] = {"visible_agents": True}
+    assert experiment_name(configs) == "CNN-D"
+
+
 def test_experiment_name_without_sections():
     assert experiment_name({"model": {"encoder": "clip", "text": True}}) == "CLIP-WT"
     assert experiment_name({}) == ""

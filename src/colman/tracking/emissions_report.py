@@ -51,7 +51,8 @@ def experiment_name(configs: Mapping[str, Mapping[str, Any]]) -> str:
     """The paper's name of an experiment, from a run's ``configs`` (``config.json["configs"]``).
 
     CNN-S, CNN-D, CLIP-S-WOT, CLIP-D-WOT, CLIP-D-WT: encoder, scene type (S/D), and for CLIP with (WT) or without
-    (WOT) text features. Variants the paper did not run get a suffix (``-marginal``, ``-central``, ``-nocomm``),
+    (WOT) text features. Variants the paper did not run get a suffix (``-marginal``, ``-central``, ``-nocomm``,
+    ``-noimplicit`` for ``--no-visible-agents``),
     so that they are never confused with its five experiments. Missing sections leave their part out.
     """
     model = configs.get("model") or {}
@@ -68,6 +69,8 @@ def experiment_name(configs: Mapping[str, Mapping[str, Any]]) -> str:
         parts.append(str(head))
     if model.get("comm") is False:
         parts.append("nocomm")
+    if (configs.get("sim") or {}).get("visible_agents") is False:
+        parts.append("noimplicit")  # the anchors' name for agents that cannot see each other
     return "-".join(parts)
 
 
