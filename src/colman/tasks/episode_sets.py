@@ -124,7 +124,8 @@ def load_episodes(
     data = read_episode_file(path)
     key = data["key"]
     mine = episode_key(sim, task, key.get("episode_seed", 0))
-    for k in ("backend", "scene_type", "grid_size", "visibility_distance", "horizon", "min_pickup_distance"):
+    # what the start poses and the stored goal poses depend on (fov too: the goals are where the TV is visible)
+    for k in ("backend", "scene_type", "grid_size", "visibility_distance", "horizon", "fov", "min_pickup_distance"):
         if k in key and key[k] != mine[k]:
             flag = "--" + k.replace("_", "-")
             raise DataError(
