@@ -14,6 +14,7 @@ evaluation sets); without it a new episode is drawn in a random scene of the con
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping
 from typing import Any
 
@@ -109,7 +110,7 @@ class FurnLiftEnv(ParallelEnv):
     def step(self, actions: Mapping[str, int]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
             raise RuntimeError("step() after the episode ended; call reset()")
-        names = [self.action_names[int(actions[a])] for a in AGENTS]
+        names = [self._action_name(actions, a) for a in AGENTS]
         out = self.task.step(names)
         obs = self._observations()
         rewards = {a: float(out.rewards[i]) for i, a in enumerate(AGENTS)}
@@ -156,6 +157,22 @@ class FurnLiftEnv(ParallelEnv):
     def episode(self) -> EpisodeSpec | None:
         """The spec of the current episode (store it to replay the episode with reset(options={"episode": ...}))."""
         return None if self._task is None else self._task.spec
+
+    def _action_name(self, actions: Mapping[str, Any], agent: str) -> str:
+        """The action name of ``actions[agent]``; ValueError for anything but an index in range (a -1 used to
+        mean the last action, Pickup, and 2.7 RotateRight, without a word)."""
+        if agent not in actions:
+            raise ValueError(f"step() needs an action for each of {', '.join(AGENTS)}; {agent} has none")
+        n = len(self.action_names)
+        try:
+            k = operator.index(actions[agent])
+        except TypeError:
+            k = -1
+        if not 0 <= k < n:
+            raise ValueError(
+                f"action {actions[agent]!r} of {agent} is not an integer in 0..{n - 1} ({self.action_names})"
+            )
+        return self.action_names[k]
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         if not self._frames:
