@@ -43,9 +43,9 @@ def clip_preprocess(frames: torch.Tensor, cfg: dict[str, Any], device: torch.dev
         elif resize_mode == "longest":
             s = size / max(h, w)
             out_hw = (max(1, round(h * s)), max(1, round(w * s)))
-        else:
-            s = size / min(h, w)
-            out_hw = (max(size, round(h * s)), max(size, round(w * s)))
+        else:  # torchvision's Resize(size): the short side becomes size, the long side int(size * long / short)
+            long = int(size * max(h, w) / min(h, w))  # truncated, not rounded, as torchvision does
+            out_hw = (size, long) if h <= w else (long, size)
         x = nn.functional.interpolate(x, size=out_hw, mode=mode, antialias=mode in ("bilinear", "bicubic"))
         x = x.clamp_(0.0, 1.0)  # bicubic overshoots; PIL's uint8 resize clamps too
         h, w = out_hw
