@@ -14,7 +14,8 @@ class ModelConfig(ConfigBase):
 
     encoder: str = option(
         "cnn",
-        "Visual encoder: the 4-layer CNN on 84x84, or a frozen CLIP image encoder at 224x224.",
+        "Visual encoder: the 4-layer CNN on 84x84, or a frozen CLIP image encoder at its model's input size "
+        "(224x224 for ViT-B-32).",
         choices=("cnn", "clip"),
     )
     text: bool = option(
