@@ -31,7 +31,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from colman.errors import DataError
+from colman.errors import ConfigError, DataError
+from colman.tasks.scenes import resolve_scenes
 from colman.tracking.atomic import atomic_write_json
 
 FORMAT = "colman-furnlift-episodes"
@@ -61,10 +62,23 @@ class EpisodeSpec:
         try:
             known = {"scene", "scene_type", "agents", "tv", "index", "seed"}
             agents = tuple({k: float(v) for k, v in a.items()} for a in d["agents"])
-            if d["scene_type"] not in ("static", "dynamic") or len(agents) < 1:
-                raise ValueError("bad scene type or no agents")
+            if d["scene_type"] not in ("static", "dynamic"):
+                raise ValueError(f"scene type {d['scene_type']!r}")
+            if len(agents) != 2:
+                raise ValueError(f"{len(agents)} start poses, FurnLift has 2 agents")
             for a in agents:
-                _ = a["x"], a["z"], a["rotation"]
+                _ = a["x"], a["y"], a["z"], a["rotation"]  # what the replay teleports the agents to
+            try:
+                resolve_scenes([str(d["scene"])])
+            except ConfigError:
+                raise ValueError(f"scene {d['scene']!r} is not a FurnLift living room") from None
+            goals = d.get("goals")
+            if goals is not None and not (
+                isinstance(goals, list) and all(isinstance(g, list | tuple) and len(g) == 3 for g in goals)
+            ):
+                raise ValueError("goals must be a list of [x, z, rotation]")
+            for g in goals or ():
+                _ = [float(v) for v in g]
             tv = d.get("tv")
             if tv is not None:
                 tv = {k: {c: float(x) for c, x in tv[k].items()} for k in ("position", "rotation")}
@@ -120,8 +134,10 @@ def read_episode_file(path: str | Path) -> dict[str, Any]:
     episodes = data.get("episodes")
     if not isinstance(episodes, list):
         raise DataError(f"episode file {p} has no episode list; regenerate it")
-    return {
-        "key": data.get("key", {}),
-        "scene_digests": dict(data.get("scene_digests") or {}),
-        "episodes": [EpisodeSpec.from_dict(e) for e in episodes],
-    }
+    specs = []
+    for k, e in enumerate(episodes):
+        try:
+            specs.append(EpisodeSpec.from_dict(e))
+        except DataError as err:
+            raise DataError(f"{p}, entry {k}: {err}") from None
+    return {"key": data.get("key", {}), "scene_digests": dict(data.get("scene_digests") or {}), "episodes": specs}
