@@ -76,3 +76,15 @@ def test_a_damaged_entry_in_a_file_names_the_file_and_the_entry(task, tmp_path):
     p.write_text(json.dumps(data))
     with pytest.raises(DataError, match=r"set\.json, entry 1: episode entry is malformed \(KeyError: 'y'\)"):
         read_episode_file(p)
+
+
+def test_sample_tries_is_part_of_the_cache_key_when_not_at_its_default(tmp_path):
+    # [task] sample_tries = 1 keeps other starts than the default 10 (9 of 150 val episodes differed), but both read
+    # the same cache file: the fixed set was whichever setting had filled the cache first
+    sim = SimConfig(size=16)
+    default = episode_sets.episode_key(sim, TaskConfig())
+    one = episode_sets.episode_key(sim, TaskConfig(sample_tries=1))
+    assert "sample_tries" not in default and one["sample_tries"] == 1  # default cache file names are unchanged
+    assert episode_sets.cache_path(tmp_path, one, "FloorPlan221") != episode_sets.cache_path(
+        tmp_path, default, "FloorPlan221"
+    )

@@ -6,7 +6,8 @@ larger one) and never on the run's seed: every model is scored on the same episo
 
 The cache (``--episodes-dir``; default ``$COLMAN_CACHE_DIR/episodes``, else ``~/.cache/colman/episodes``) holds one
 file per backend, scene and scene type, named by a digest of what the episodes depend on (grid, visibility
-distance, camera horizon, FOV, minimum pickup distance, action set, seed, and ``max_start_steps`` when set).
+distance, camera horizon, FOV, minimum pickup distance, action set, seed, and ``max_start_steps`` and
+``sample_tries`` when not at their defaults).
 Each file also records a fingerprint of the scene as the backend builds it; if the scene changed since (a new
 simulator version), the file is regenerated.
 """
@@ -51,6 +52,9 @@ def episode_key(sim: SimConfig, task: TaskConfig, episode_seed: int = 0) -> dict
     }
     if task.max_start_steps:  # easy episodes only; left out at 0 so the paper-sampling cache files keep their names
         key["max_start_steps"] = task.max_start_steps
+    default_tries = TaskConfig.__dataclass_fields__["sample_tries"].default
+    if task.sample_tries != default_tries:  # it changes which starts are kept; left out at the default, as above
+        key["sample_tries"] = task.sample_tries
     return key
 
 
