@@ -195,7 +195,8 @@ class FurnLiftTask:
                 goals.append(self.graph.node(c, rotation_index(rot)))
         self.expert = ExpertPlanner(self.graph, goals, self.task.min_pickup_distance, self.actions)
         tv = self._tv_object()["position"]
-        self.tv_xz = (round(float(tv["x"]), 2), round(float(tv["z"]), 2))  # the anchors round the TV centre so
+        # the anchors round the TV centre to 2 decimals before MD-SPL's m and the final distance are measured from it
+        self.tv_xz = (round(float(tv["x"]), 2), round(float(tv["z"]), 2))
 
     def _begin(self, spec: EpisodeSpec) -> None:
         self.spec = spec
