@@ -60,11 +60,13 @@ def _open_clip() -> Any:
 
 @contextlib.contextmanager
 def _quiet_and_seeded(seed: int) -> Iterator[None]:
-    """Build under a fixed seed without touching the caller's RNG; hide open_clip's 'initialized randomly' warning."""
+    """Build under a fixed seed without touching the caller's RNG; hide open_clip's log lines (its 'initialized
+    randomly' warning, its failed-download error: the caller raises one ColmanError line instead)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         previous = logging.root.manager.disable
-        logging.disable(logging.WARNING)
+        # ERROR too: open_clip logs a failed download before raising, and colman turns that into its own one line
+        logging.disable(logging.ERROR)
         try:
             yield
         finally:
@@ -160,7 +162,8 @@ def load_clip(model_name: str, pretrained: str = "none", checkpoint: str | None 
             with _quiet_and_seeded(CLIP_INIT_SEED):
                 model = oc.create_model(model_name, pretrained=p)
         except Exception as e:  # open_clip raises RuntimeError/KeyError/... for a file that does not fit
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+            first = f"{type(e).__name__}: {text}" if text else type(e).__name__  # a bare KeyError reads "174812789"
             raise DataError(f"could not load CLIP weights for {model_name} from {p}: {first[:200]}") from None
         origin = {"clip_model": model_name, "clip_pretrained": str(Path(p).resolve())}
         return _finish(LoadedClip(model, model_name, "file", _preprocess_cfg(oc, model, None), origin=origin))
