@@ -30,3 +30,17 @@ def test_integer_like_actions_are_accepted_and_a_missing_agent_is_named(env):
     assert rew["agent_0"] == pytest.approx(-0.13) and rew["agent_1"] == pytest.approx(-0.01)
     with pytest.raises(ValueError, match="agent_1 has none"):
         env.step({"agent_0": 0})
+
+
+def test_an_impossible_minimum_pickup_distance_says_which_setting_to_change():
+    # the message said only "no reachable goal pair after 20 tries; leave this scene out"
+    from colman.errors import DataError
+
+    e = make_env(scenes="FloorPlan221", size=16, seed=0, frames=False, min_pickup_distance=60)
+    try:
+        with pytest.raises(
+            DataError, match=r"60\+ grid steps apart in 20 tries; lower --min-pickup-distance, or leave"
+        ):
+            e.reset()
+    finally:
+        e.close()

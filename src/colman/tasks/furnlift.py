@@ -304,9 +304,11 @@ class FurnLiftTask:
                     }
                     self.spec = spec = EpisodeSpec(**{**spec.__dict__, "extra": extra})
                     return spec
+        near = f" within {self.task.max_start_steps} steps of the starts" if self.task.max_start_steps else ""
         raise DataError(
-            f"could not draw a FurnLift episode in {scene} (no reachable goal pair after {_TV_TRIES} "
-            "tries); leave this scene out"
+            f"could not draw a FurnLift episode in {scene}: no reachable pair of TV-visible poses "
+            f"{self.task.min_pickup_distance}+ grid steps apart{near} in {_TV_TRIES} tries; lower "
+            "--min-pickup-distance" + (" or raise --max-start-steps" if near else "") + ", or leave this scene out"
         )
 
     def scene_digest(self, scene: str) -> str:
