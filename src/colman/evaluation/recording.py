@@ -10,12 +10,15 @@ when the episode ends (:mod:`colman.evaluation.recording_media`), and only for t
 of the episode list, or with ``--record-failures`` the first N that failed (10 when N is not given).
 
 Files go to ``<run>/recordings/<scene>-<scene type>-<index>.gif`` (or ``.mp4``), with ``index.json`` listing them
-with their episode's metrics. With ``--workers`` > 1 each worker process records its own episodes and
+with their episode's metrics. Episodes of one list that share that name (an ``--episodes-file`` whose episodes have
+no index, or repeat one) are named by their position in the list instead, ``<scene>-<scene type>-ep<position>``,
+so that no recording replaces another. With ``--workers`` > 1 each worker process records its own episodes and
 :meth:`EpisodeRecorder.finish` (in the parent) keeps the first N failures in episode order.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,6 +36,24 @@ ROTATIONS = (0.0, 90.0, 180.0, 270.0)
 def episode_key(scene: str, scene_type: str, index: int) -> str:
     """The file stem of an episode's recording."""
     return f"{scene}-{scene_type}-{index:03d}" if index >= 0 else f"{scene}-{scene_type}"
+
+
+def episode_stems(episodes: Sequence[Any]) -> list[str]:
+    """The file stem of each episode of an evaluation list, unique within it: :func:`episode_key`, or where two
+    episodes share that key, ``<scene>-<scene type>-ep<position in the list>``."""
+    keys = [episode_key(e.scene, e.scene_type, e.index) for e in episodes]
+    counts: dict[str, int] = {}
+    for k in keys:
+        counts[k] = counts.get(k, 0) + 1
+    return [k if counts[k] == 1 else f"{e.scene}-{e.scene_type}-ep{pos:04d}"
+            for pos, (k, e) in enumerate(zip(keys, episodes, strict=True))]  # fmt: skip
+
+
+def _signature(spec: Any) -> str:
+    """What tells an episode of the list apart (the fields a replay uses), the same in a worker process."""
+    d = spec.to_dict()
+    return json.dumps({k: d.get(k) for k in ("scene", "scene_type", "index", "seed", "agents", "tv")},
+                      sort_keys=True, default=str)  # fmt: skip
 
 
 # ---- reading the state (never stepping) --------------------------------------------------------------------------
@@ -96,15 +117,32 @@ class EpisodeRecorder:
     """Observer of evaluation episodes that saves the chosen ones as animations (see the module docstring).
 
     ``selected``: file stems of the episodes to record (the first N), or None to record failures (up to
-    ``limit`` per process). Picklable before use, so evaluation worker processes get their own copy.
+    ``limit`` per process). ``episodes``: the evaluation list, which names each episode's file
+    (:func:`episode_stems`); without it a file is named by :func:`episode_key`. Picklable before use, so
+    evaluation worker processes get their own copy.
     """
 
     def __init__(self, cfg: RecordConfig, out_dir: str | Path, selected: frozenset[str] | None, fmt: str,
-                 encoder: str | None = None) -> None:  # fmt: skip
+                 encoder: str | None = None, episodes: Sequence[Any] | None = None) -> None:  # fmt: skip
         self.cfg, self.out_dir, self.selected = cfg, Path(out_dir), selected
         self.fmt, self.encoder = fmt, encoder
         self.written: list[Path] = []
         self._states: list[StepState] | None = None
+        self.stems: list[str] | None = None
+        self._by_signature: dict[str, list[str]] = {}
+        if episodes is not None:
+            self.stems = episode_stems(episodes)
+            for e, stem in zip(episodes, self.stems, strict=True):
+                self._by_signature.setdefault(_signature(e), []).append(stem)
+        self._begun: set[str] = set()
+
+    def stem_of(self, spec: Any) -> str:
+        """The file stem of ``spec``'s recording. An episode listed twice exactly alike takes the next stem this
+        process has not used; over worker processes both copies may take the first (one file for the two)."""
+        found = self._by_signature.get(_signature(spec)) if self._by_signature else None
+        if not found:
+            return episode_key(spec.scene, spec.scene_type, spec.index)
+        return next((s for s in found if s not in self._begun), found[0])
 
     def _wanted(self, stem: str) -> bool:
         if self.selected is not None:
@@ -112,8 +150,9 @@ class EpisodeRecorder:
         return len(self.written) < self.cfg.limit
 
     def begin(self, env: Any, spec: Any, infos: Mapping[str, Any]) -> None:
-        self._stem = episode_key(spec.scene, spec.scene_type, spec.index)
+        self._stem = self.stem_of(spec)
         self._states = None
+        self._begun.add(self._stem)
         if not self._wanted(self._stem):
             return
         self._room = room_map(env)
@@ -148,8 +187,9 @@ class EpisodeRecorder:
         """Keep the recordings that belong (first N failures in episode order), write ``index.json``."""
         failed_kept = 0
         entries = []
-        for r in records:
-            stem = episode_key(r["scene"], r["scene_type"], r["index"])
+        by_position = self.stems is not None and len(self.stems) == len(records)
+        for k, r in enumerate(records):
+            stem = self.stems[k] if by_position and self.stems else episode_key(r["scene"], r["scene_type"], r["index"])
             path = self.out_dir / f"{stem}.{self.fmt}"
             if not path.is_file():
                 continue
@@ -179,12 +219,13 @@ def make_recorder(cfg: RecordConfig | None, episodes: Sequence[Any], out_dir: st
     fmt, note = resolve_format(cfg.format)
     if note and console is not None:
         console.print(f"note: {note}")
+    episodes = list(episodes)
     selected = None
     if not cfg.failures:
-        selected = frozenset(episode_key(e.scene, e.scene_type, e.index) for e in list(episodes)[: cfg.episodes])
+        selected = frozenset(episode_stems(episodes)[: cfg.episodes])
     encoder = None
     if fmt == "mp4":
         from colman.evaluation.recording_media import mp4_encoder
 
         encoder = mp4_encoder()
-    return EpisodeRecorder(cfg, out_dir, selected, fmt, encoder)
+    return EpisodeRecorder(cfg, out_dir, selected, fmt, encoder, episodes=episodes)
