@@ -55,5 +55,16 @@ class ModelConfig(ConfigBase):
     def validate(self) -> None:
         if self.text and self.encoder != "clip":
             raise ConfigError("model.text needs the CLIP encoder; pass --encoder clip with --text, or drop --text")
+        # CLIP weights asked for with the CNN encoder: refused, not ignored (the run would train a CNN silently)
+        if self.clip_checkpoint and self.encoder != "clip":
+            raise ConfigError(
+                "model.clip_checkpoint needs the CLIP encoder; pass --encoder clip with --clip-checkpoint, "
+                "or drop --clip-checkpoint"
+            )
+        if (self.clip_pretrained or "none").strip().lower() != "none" and self.encoder != "clip":
+            raise ConfigError(
+                "model.clip_pretrained needs the CLIP encoder; pass --encoder clip with --clip-pretrained, "
+                "or drop --clip-pretrained"
+            )
         if self.cnn_channels and self.encoder != "cnn":
             raise ConfigError("model.cnn_channels sets the CNN's width; drop --cnn-channels or pass --encoder cnn")
