@@ -73,3 +73,14 @@ def test_a_replayed_episode_starts_where_it_was_drawn(task, tmp_path):
     task.start(spec)
     assert [task.agent_xz(i) for i in range(2)] == [(a["x"], a["z"]) for a in spec.agents]
     assert task.optimal_joint_steps == spec.extra["optimal_joint_steps"]
+
+
+def test_fixed_episodes_do_not_depend_on_the_frame_size(tmp_path):
+    """Embedded visibility is per pixel, so sets are drawn at one size: a 16-px and an 84-px task get the same set."""
+    sets = []
+    for size in (16, 84):
+        env = FurnLiftEnv(SimConfig(size=size), TaskConfig(scenes="living-val"), frames=False)
+        eps, _ = fixed_episodes(env.task, ["FloorPlan222", "FloorPlan223"], 3, cache_dir=tmp_path / str(size))
+        sets.append([e.to_dict() for e in eps])
+    assert sets[0] == sets[1]
+    assert all(e.get("goals") for e in sets[0])  # goal poses are part of what must agree

@@ -9,7 +9,8 @@ file per backend, scene and scene type, named by a digest of what the episodes d
 distance, camera horizon, FOV, minimum pickup distance, action set, seed, and ``max_start_steps`` and
 ``sample_tries`` when not at their defaults).
 Each file also records a fingerprint of the scene as the backend builds it; if the scene changed since (a new
-simulator version), the file is regenerated.
+simulator version), the file is regenerated. The embedded backend draws them at one frame size (:data:`DRAW_SIZE`)
+whatever the caller renders at, so the frame size is rightly not part of the key.
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ from colman.tasks.scenes import scene_number
 
 FIXED_SEED = 20_200_229  # any fixed number: the date of the anchors' released FurnLift checkpoints
 DEFAULT_PER_SCENE = 200
+#: Frame size at which the embedded backend draws fixed episodes, whatever size the caller renders at. Its
+#: visibility (an object with at least one pixel in the frame) depends on the resolution, and the goal poses of a
+#: fixed set must not depend on which model (84 px CNN, 224 px CLIP, a 16 px test) first filled the cache.
+DRAW_SIZE = 84
 
 
 def default_cache_dir() -> Path:
@@ -94,27 +99,45 @@ def fixed_episodes(
     """
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     key = episode_key(task.sim, task.task, base)
+    drawing: FurnLiftTask | None = None
     episodes: list[EpisodeSpec] = []
     digests: dict[str, str] = {}
-    for scene in scenes:
-        digest = task.scene_digest(scene)
-        digests[scene] = digest
-        path = cache_path(root, key, scene)
-        have: list[EpisodeSpec] = []
-        if path.is_file():
-            try:
-                data = read_episode_file(path)
-                if data["key"] == key and data["scene_digests"].get(scene) == digest:
-                    have = [e for e in data["episodes"] if e.scene == scene]
-            except DataError:
-                have = []  # a damaged cache file is regenerated
-        if [e.index for e in have] != list(range(len(have))):
-            have = []
-        if len(have) < per_scene:
-            have += generate(task, scene, range(len(have), per_scene), base, on_generated)
-            write_episode_file(path, key, {scene: digest}, have)
-        episodes += have[:per_scene]
+    try:
+        for scene in scenes:
+            digest = task.scene_digest(scene)
+            digests[scene] = digest
+            path = cache_path(root, key, scene)
+            have: list[EpisodeSpec] = []
+            if path.is_file():
+                try:
+                    data = read_episode_file(path)
+                    if data["key"] == key and data["scene_digests"].get(scene) == digest:
+                        have = [e for e in data["episodes"] if e.scene == scene]
+                except DataError:
+                    have = []  # a damaged cache file is regenerated
+            if [e.index for e in have] != list(range(len(have))):
+                have = []
+            if len(have) < per_scene:
+                if drawing is None:
+                    drawing = _drawing_task(task)
+                have += generate(drawing, scene, range(len(have), per_scene), base, on_generated)
+                write_episode_file(path, key, {scene: digest}, have)
+            episodes += have[:per_scene]
+    finally:
+        if drawing is not None and drawing is not task:
+            drawing.backend.stop()
     return episodes, digests
+
+
+def _drawing_task(task: FurnLiftTask) -> FurnLiftTask:
+    """The task that draws fixed episodes: ``task`` itself, or on the embedded backend at another frame size, the
+    same rules over a controller of its own at :data:`DRAW_SIZE` (AI2-THOR's visibility is a raycast, not pixels)."""
+    if task.sim.backend != "embedded" or task.sim.size == DRAW_SIZE:
+        return task
+    from colman.sim import make_backend
+
+    sim = task.sim.replace(size=DRAW_SIZE)
+    return FurnLiftTask(make_backend(sim), sim, task.task)
 
 
 def load_episodes(
