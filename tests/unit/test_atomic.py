@@ -69,3 +69,18 @@ def test_permissions_follow_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "a.bin").stat().st_mode & 0o777 == 0o644
+
+
+def test_json_is_strict_non_finite_numbers_are_null(tmp_path):
+    import json
+    import math
+
+    import numpy as np
+
+    target = tmp_path / "r.json"
+    atomic_write_json(target, {"mean": math.nan, "bins": [1.5, math.inf, {"ci": -math.inf}], "n": np.float32("nan"),
+                               "arr": np.array([0.25, np.nan]), "ok": 2, "s": "nan"})  # fmt: skip
+    text = target.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"mean": None, "bins": [1.5, None, {"ci": None}], "n": None, "arr": [0.25, None],
+                                "ok": 2, "s": "nan"}  # fmt: skip
