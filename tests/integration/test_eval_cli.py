@@ -80,6 +80,7 @@ def _cli(tmp_path, *args: str) -> subprocess.CompletedProcess:
         (["--episodes-file", "nope.json"], "does not exist"),
         (["--episodes-dir", "notes.txt"], "is a file"),
         (["--episodes-dir", "notes.txt/sets"], "is a file"),
+        (["--scenes", "FloorPlan221", "--episodes", "1", "--min-pickup-distance", "60"], "--min-pickup-distance"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):

@@ -78,19 +78,20 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
     env = FurnLiftEnv(sim, task, frames=make_agent(ev.agent, configs).needs_frames)
     try:
         _ = env.task  # starts the backend: a simulator that cannot start fails here, before a run directory exists
+        if preloaded is None:  # drawn (or read from the cache) before the run exists: a draw that fails writes nothing
+            with _progress(console) as progress:
+                total = ev.default_episodes * len(scenes)
+                bar = progress.add_task("fixed episodes (generated once, then cached)", total=total)
+                episodes, digests = fixed_episodes(
+                    env.task, scenes, ev.default_episodes, cache_dir=ev.episodes_dir, base=ev.episode_seed,
+                    on_generated=lambda: progress.advance(bar),
+                )  # fmt: skip
+                progress.update(bar, completed=total)
+            source = "generated"
+        else:
+            episodes, digests, source = preloaded, {}, str(ev.episodes_file)
         with open_run("eval", configs, default_name=f"eval-{ev.agent}-{ev.split}") as run:
             with _progress(console) as progress:
-                if preloaded is None:
-                    total = ev.default_episodes * len(scenes)
-                    bar = progress.add_task("fixed episodes (generated once, then cached)", total=total)
-                    episodes, digests = fixed_episodes(
-                        env.task, scenes, ev.default_episodes, cache_dir=ev.episodes_dir, base=ev.episode_seed,
-                        on_generated=lambda: progress.advance(bar),
-                    )  # fmt: skip
-                    progress.update(bar, completed=total)
-                    source = "generated"
-                else:
-                    episodes, digests, source = preloaded, {}, str(ev.episodes_file)
                 key = episode_key(sim, task, ev.episode_seed)
                 write_episode_file(run.path("episodes.json"), key, digests, episodes)
                 bar = progress.add_task(f"eval {label}", total=len(episodes))
