@@ -50,3 +50,12 @@ def test_episodes_sharing_a_key_each_get_their_own_recording(setup, tmp_path, in
             assert im.n_frames == r["ep_length"] // 2 + 1
     index = json.loads((tmp_path / "index.json").read_text())
     assert [e["file"] for e in index["recordings"]] == [e["file"] for e in entries]
+
+
+def test_index_lists_each_recording_as_it_is_written_so_an_interrupt_keeps_it(setup, tmp_path):
+    env, eps = setup
+    rec = make_recorder(RecordConfig(episodes=2, size=64), eps, tmp_path)
+    first = run_episode(env, make_agent("expert", {}), eps[0], rec)  # then the evaluation is interrupted
+    index = json.loads((tmp_path / "index.json").read_text())
+    assert [e["file"] for e in index["recordings"]] == [f"{SCENE}-static-000.gif"]
+    assert index["recordings"][0]["ep_length"] == first["ep_length"]

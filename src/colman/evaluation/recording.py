@@ -19,6 +19,7 @@ so that no recording replaces another. With ``--workers`` > 1 each worker proces
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -135,6 +136,11 @@ class EpisodeRecorder:
             for e, stem in zip(episodes, self.stems, strict=True):
                 self._by_signature.setdefault(_signature(e), []).append(stem)
         self._begun: set[str] = set()
+        # index.json is kept up to date after each recording by the process that made the recorder (the serial
+        # mode), so that an interrupted evaluation still says which episode each file shows; worker processes leave
+        # it to finish() in the parent.
+        self._pid = os.getpid()
+        self._so_far: list[dict[str, Any]] = []
 
     def stem_of(self, spec: Any) -> str:
         """The file stem of ``spec``'s recording. An episode listed twice exactly alike takes the next stem this
@@ -175,7 +181,19 @@ class EpisodeRecorder:
         path = self.write(states, self._room, self._stem, f"{self._room.name} #{self._stem.rsplit('-', 1)[-1]}",
                           self._max_steps)  # fmt: skip
         self.written.append(path)
+        if os.getpid() == self._pid:
+            self._so_far.append(self._entry(path, record))
+            self._write_index(self._so_far)
         return path
+
+    def _entry(self, path: Path, r: Mapping[str, Any]) -> dict[str, Any]:
+        return {"file": path.name, "scene": r["scene"], "scene_type": r["scene_type"], "index": r["index"],
+                "frames": int(r["ep_length"]) // 2 + 1, "success": r.get("success"), "md_spl": r.get("md_spl"),
+                "ep_length": r.get("ep_length"), "reward": r.get("reward")}  # fmt: skip
+
+    def _write_index(self, entries: list[dict[str, Any]]) -> None:
+        atomic_write_json(self.out_dir / "index.json", {"format": self.fmt, "size": self.cfg.size,
+                                                        "fps": self.cfg.fps, "recordings": entries})  # fmt: skip
 
     def write(self, states: Sequence[StepState], room: RoomMap, stem: str, title: str,
               max_steps: int | None = None) -> Path:  # fmt: skip
@@ -198,13 +216,9 @@ class EpisodeRecorder:
                     path.unlink()
                     continue
                 failed_kept += 1
-            entries.append({"file": path.name, "scene": r["scene"], "scene_type": r["scene_type"],
-                            "index": r["index"], "frames": int(r["ep_length"]) // 2 + 1,
-                            "success": r.get("success"), "md_spl": r.get("md_spl"),
-                            "ep_length": r.get("ep_length"), "reward": r.get("reward")})  # fmt: skip
+            entries.append(self._entry(path, r))
         if entries or self.out_dir.is_dir():
-            atomic_write_json(self.out_dir / "index.json", {"format": self.fmt, "size": self.cfg.size,
-                                                            "fps": self.cfg.fps, "recordings": entries})  # fmt: skip
+            self._write_index(entries)
         if console is not None:
             what = "failed episodes" if self.selected is None else "episodes"
             console.print(f"recorded {len(entries)} {what} ({self.fmt.upper()}) in {self.out_dir}")
