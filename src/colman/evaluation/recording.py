@@ -162,6 +162,7 @@ class EpisodeRecorder:
         if not self._wanted(self._stem):
             return
         self._room = room_map(env)
+        self._title = f"{self._room.name} #{spec.index:03d}" if spec.index >= 0 else self._room.name
         self._origin = _grid_origin(env.task)
         self._max_steps = env.task.task.max_agent_steps // env.task.n_agents
         self._states = [capture(env, 0, self._origin, infos)]
@@ -178,8 +179,7 @@ class EpisodeRecorder:
         states, self._states = self._states, None
         if states is None or (self.selected is None and record.get("success", 0.0) >= 1.0):
             return None
-        path = self.write(states, self._room, self._stem, f"{self._room.name} #{self._stem.rsplit('-', 1)[-1]}",
-                          self._max_steps)  # fmt: skip
+        path = self.write(states, self._room, self._stem, self._title, self._max_steps)
         self.written.append(path)
         if os.getpid() == self._pid:
             self._so_far.append(self._entry(path, record))
