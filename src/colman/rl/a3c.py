@@ -24,7 +24,13 @@ from torch import nn
 
 from colman.config.core import ConfigBase
 from colman.rl.adapters import copy_weights
-from colman.rl.checkpoint import load_checkpoint, load_model_weights, save_checkpoint, set_rng_states
+from colman.rl.checkpoint import (
+    check_encoder,
+    load_checkpoint,
+    load_model_weights,
+    save_checkpoint,
+    set_rng_states,
+)
 from colman.rl.counters import Counters
 from colman.rl.evaluate import mean_metrics, run_episodes
 from colman.rl.pool import validation_main, worker_main
@@ -85,6 +91,7 @@ class Trainer:
         if run.resumed and self.last_path.is_file():
             ck = load_checkpoint(self.last_path)
             load_model_weights(self.model, ck["model"], str(self.last_path))
+            check_encoder(self.model, ck)
             if ck.get("optimizer") is not None:
                 self.optimizer.load_state_dict(ck["optimizer"])
             start = {k: int(ck["counters"].get(k, 0)) for k in start}

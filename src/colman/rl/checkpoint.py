@@ -70,6 +70,7 @@ def save_checkpoint(
         "counters": dict(counters),
         "configs": {section: cfg.to_dict() for section, cfg in configs.items()},
         "rng": rng_states(),
+        "clip_fingerprint": encoder_fingerprint(model),
         **(extra or {}),
     }
     buf = io.BytesIO()
@@ -78,6 +79,28 @@ def save_checkpoint(
     for target in targets:
         atomic_write_bytes(target, buf.getvalue())
     return targets[0]
+
+
+def encoder_fingerprint(model: nn.Module) -> str | None:
+    """blake2b of a frozen CLIP encoder's weights (which checkpoints do not hold), or None for other encoders."""
+    fp = getattr(getattr(model, "encoder", None), "fingerprint", None)
+    return fp() if callable(fp) else None
+
+
+def check_encoder(model: nn.Module, ck: dict[str, Any]) -> None:
+    """The model rebuilt from a checkpoint's configs must have the frozen CLIP it was trained with.
+
+    The CLIP weights come from the file or tag the run's ``[model]`` config names; if that file was replaced since,
+    the policy would silently read other features. Checkpoints from before the fingerprint was stored pass.
+    """
+    want = ck.get("clip_fingerprint")
+    if want and encoder_fingerprint(model) != want:
+        m = (ck.get("configs") or {}).get("model") or {}
+        source = m.get("clip_checkpoint") or f"--clip-pretrained {m.get('clip_pretrained')}"
+        raise CheckpointError(
+            f"checkpoint {ck.get('path')} was trained with other CLIP weights than {source} holds now; restore the "
+            "CLIP file the run was trained with"
+        )
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -223,7 +223,9 @@ def _resolved_configs(
 ) -> dict[str, ConfigBase]:
     """The configs of the run (a resumed run keeps its stored ones, as ``colman train --resume`` does)."""
     if not resume:
-        return configs
+        from colman.rl.session import absolute_model_paths
+
+        return absolute_model_paths(configs)
     from colman.rl.session import check_resumable, resumed_configs
     from colman.tracking.run import read_run_config
 

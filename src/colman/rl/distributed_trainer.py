@@ -41,6 +41,7 @@ from colman.config.core import ConfigBase
 from colman.rl.a3c import TrainResult, _Window
 from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import (
+    check_encoder,
     load_checkpoint,
     load_model_weights,
     save_checkpoint,
@@ -110,6 +111,7 @@ class DistributedTrainer:
         if self.run.resumed and self.last_path.is_file():
             ck = load_checkpoint(self.last_path)
             load_model_weights(self.model, ck["model"], str(self.last_path))
+            check_encoder(self.model, ck)
             if ck.get("optimizer") is not None:
                 self.optimizer.load_state_dict(ck["optimizer"])
             set_rng_states(ck["rng"])

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from colman.config.core import ConfigBase
-from colman.rl.checkpoint import load_checkpoint, load_model_weights
+from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights
 from colman.rl.problems import Problem
 
 TARGET = "colman.rl.policy_agent:CheckpointAgent"
@@ -37,6 +37,7 @@ def load_policy(path: str) -> tuple[Any, dict[str, ConfigBase], dict[str, Any]]:
     problem = Problem(ck.get("problem", "furnlift"), configs)
     model = problem.build_model()
     load_model_weights(model, ck["model"], ck["path"])
+    check_encoder(model, ck)
     model.eval()
     return problem.policy(model), configs, ck
 

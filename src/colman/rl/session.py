@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from rich.console import Console
@@ -81,6 +82,20 @@ def resumed_configs(
     return out
 
 
+def absolute_model_paths(configs: dict[str, ConfigBase]) -> dict[str, ConfigBase]:
+    """A new run stores its CLIP weight files as absolute paths: ``eval --checkpoint`` and ``--resume`` rebuild the
+    model from the stored config, maybe from another folder, where a relative path would name another file."""
+    model = configs.get("model")
+    if model is None:
+        return configs
+    changes = {}
+    for name in ("clip_checkpoint", "clip_pretrained"):
+        value = getattr(model, name, None)
+        if value and Path(value).expanduser().is_file():  # a file (a tag such as "openai" stays as it is)
+            changes[name] = str(Path(value).expanduser().resolve())
+    return {**configs, "model": model.replace(**changes)} if changes else configs
+
+
 def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
     """Refuse, before anything is written, a resume that would not continue the run.
 
@@ -123,8 +138,6 @@ def run_training(
     run_cfg = configs["run"]
     console = Console(stderr=True)
     if resume:
-        from pathlib import Path
-
         stored = read_run_config(Path(run_cfg.runs_dir) / resume)  # type: ignore[attr-defined]
         if stored.get("kind") != "train":
             raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
@@ -136,8 +149,15 @@ def run_training(
                 f"colman train --distributed --resume {resume}"
             )
         check_resumable(Path(run_cfg.runs_dir) / resume, resume, configs["train"].episodes)  # type: ignore[attr-defined]
+    else:
+        configs = absolute_model_paths(configs)
     problem = configs["train"].problem  # type: ignore[attr-defined]
     model = build_seeded_model(configs, problem)  # a bad model setting stops here: no run directory is made
+    last = Path(run_cfg.runs_dir) / str(resume) / "checkpoints" / "last.pt"  # type: ignore[attr-defined]
+    if resume and last.is_file():  # a replaced CLIP file is refused before the run is reopened
+        from colman.rl.checkpoint import check_encoder, load_checkpoint
+
+        check_encoder(model, load_checkpoint(last))
     with open_run("train", configs, resume=bool(resume), default_name=default_run_name(configs)) as run:
         trainer = Trainer(configs, run, problem=problem, progress=progress, model=model)
         if resume:
