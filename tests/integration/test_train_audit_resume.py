@@ -145,3 +145,10 @@ def test_resume_after_a_kill_moves_the_rows_past_the_checkpoint_and_logs_each_st
     assert _train_rows(run) == [2, 4, 6, 8]  # one row per log step, in order
     moved = (run / "metrics.rewound.jsonl").read_text().splitlines()
     assert len(moved) == 3 and moved[-1] == '{"step": 7, "train/succ'  # kept aside, nothing deleted
+
+
+def test_compare_refuses_options_it_would_ignore(tmp_path, capsys):
+    code, err = _one_line(["eval", "--compare", "x", "--record", "3", "--episodes", "5", "--runs-dir",
+                           str(tmp_path / "runs"), "--no-emissions"], capsys)  # fmt: skip
+    assert code == 2 and len(err) == 1 and "--record" in err[0] and "--episodes" in err[0], err
+    assert not (tmp_path / "runs").exists()

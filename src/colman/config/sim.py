@@ -25,7 +25,9 @@ class SimConfig(ConfigBase):
     horizon: float = option(
         0.0, "Camera pitch in degrees, down positive (COLMAN uses 0, Cordial Sync 30).", min=-30.0, max=60.0
     )
-    fov: float = option(90.0, "Horizontal field of view of the agents' cameras in degrees.", min=30.0, max=150.0)
+    fov: float = option(
+        90.0, "Vertical field of view of the agents' cameras in degrees (AI2-THOR's fieldOfView).", min=30.0, max=150.0
+    )
     visibility_distance: float = option(
         1.25,
         "An object counts as visible only within this many metres (the anchors' code uses 1.25, the paper says 1.5).",

@@ -42,6 +42,26 @@ EVAL_EXTRA = [
 ]
 
 
+def _options_set(
+    configs: Mapping[str, Any],
+    given: Mapping[str, set[str]] | None,
+    keep: set[tuple[str, str]],
+    keep_sections: frozenset[str] = frozenset(),
+) -> list[str]:
+    """The options (as typed: ``--record``) the user set, other than ``keep`` = {(section, field)} and the
+    ``keep_sections`` (``--no-emissions`` is harmless anywhere)."""
+    import dataclasses
+
+    out = []
+    for section, fields in sorted((given or {}).items()):
+        cfg = configs.get(section)
+        if cfg is None or section in keep_sections:
+            continue
+        names = {f.name: f.metadata.get("cli") or f.name for f in dataclasses.fields(cfg)}
+        out += [f"--{names.get(f, f).replace('_', '-')}" for f in sorted(fields) if (section, f) not in keep]
+    return out
+
+
 def checkpoint_or_compare(
     configs: dict[str, Any],
     runs: list[str] | None,
@@ -57,6 +77,12 @@ def checkpoint_or_compare(
     if compare:
         if not runs:
             raise ConfigError("--compare needs at least one run: colman eval --compare RUN1 RUN2 ...")
+        ignored = _options_set(configs, given, keep={("run", "runs_dir")}, keep_sections=frozenset({"emissions"}))
+        if ignored:
+            raise ConfigError(
+                f"--compare only reads finished runs (with --runs-dir and --plot); drop {', '.join(ignored)}, or "
+                "run the evaluation first and compare its run"
+            )
         if plot is not None and plot.exists() and not plot.is_dir():
             raise ConfigError(f"--plot {plot} is a file; give a folder for fig5.png, fig6.png and fig7.png")
         from rich.console import Console
