@@ -155,3 +155,12 @@ def test_a_killed_manifest_write_leaves_nothing_in_the_way(tmp_path):
     assert collect_dataset(cfg, SimConfig(), seed=1, out=later, log=lambda s: None).complete
     for d in (first, later):
         assert sorted(p.name for p in d.iterdir()) == [".collect.lock", "manifest.json", "shards"]
+
+
+def test_an_ai2thor_collection_that_cannot_start_writes_nothing(tmp_path, capsys):
+    """It left a run and a manifest behind, and the folder then refused an embedded collection ('other settings')."""
+    out = tmp_path / "d"
+    args = _args(tmp_path, "--out", str(out))
+    assert main([*args, "--backend", "ai2thor", "--thor-build", str(tmp_path / "no-build")]) == 2
+    assert "AI2-THOR cannot start" in _one_error_line(capsys)
+    assert not out.exists() and not (tmp_path / "runs").exists()

@@ -108,6 +108,10 @@ def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -
     from colman.tasks.scenes import resolve_scenes
 
     sim = collection_sim(sim, cfg)
+    if sim.backend == "ai2thor":  # a missing build or display: one line now, before a run or a manifest exists
+        from colman.sim.thor_start import check_requirements, resolve_build
+
+        check_requirements(sim, resolve_build(sim))
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
     if out is not None and not out.exists():
