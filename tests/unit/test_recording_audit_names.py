@@ -9,23 +9,16 @@ import json
 import pytest
 from PIL import Image
 
-from colman.config import SimConfig, TaskConfig
 from colman.evaluation.agents import make_agent
 from colman.evaluation.evaluator import run_episode
 from colman.evaluation.recording import RecordConfig, episode_stems, make_recorder
-from colman.tasks.env import FurnLiftEnv
-from colman.tasks.episode_sets import fixed_episodes
 
 SCENE = "FloorPlan227"
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    sim, task = SimConfig(), TaskConfig(scenes=SCENE, scene_type="static", max_agent_steps=40)
-    env = FurnLiftEnv(sim, task, frames=False)
-    eps, _ = fixed_episodes(env.task, [SCENE], 3, cache_dir=tmp_path_factory.mktemp("episodes"))
-    yield env, eps
-    env.close()
+def setup(recording_setup):
+    return recording_setup  # tests/unit/conftest.py
 
 
 def test_unique_keys_keep_their_names_and_clashing_ones_get_their_list_position(setup):
