@@ -18,7 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import Bench  # noqa: E402
 from colman.config.collect import CollectConfig  # noqa: E402
 from colman.config.sim import SimConfig  # noqa: E402
-from colman.data.collect import collect_dataset, collection_sim  # noqa: E402
+from colman.data.collect import collect_dataset  # noqa: E402
+from colman.data.resume import collection_sim  # noqa: E402
 
 SCENES = "FloorPlan201,FloorPlan202,FloorPlan203,FloorPlan204"
 # Positions per scene. Each scene costs a fixed set-up (layout, furnishing, reachability, static geometry) that a

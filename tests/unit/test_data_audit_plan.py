@@ -1,10 +1,10 @@
-"""Audit: what a resumed collection must match (colman.data.collect.plan_differences)."""
+"""Audit: what a resumed collection must match (colman.data.resume.plan_differences)."""
 
 from __future__ import annotations
 
 from colman.config.collect import CollectConfig
 from colman.config.sim import SimConfig
-from colman.data.collect import collection_sim, make_plan, plan_differences
+from colman.data.resume import collection_sim, make_plan, plan_differences
 
 SCENES = ["FloorPlan201", "FloorPlan202", "FloorPlan203"]
 

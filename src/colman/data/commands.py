@@ -12,16 +12,8 @@ from typing import Any
 from colman.config.collect import CollectConfig
 from colman.config.sim import SimConfig
 from colman.data import dataset as ds
-from colman.data.collect import (
-    CollectResult,
-    collect_dataset,
-    collection_sim,
-    is_foreign,
-    make_plan,
-    make_split,
-    open_dataset,
-    plan_differences,
-)
+from colman.data.collect import CollectResult, collect_dataset
+from colman.data.resume import collection_sim, is_foreign, make_plan, make_split, open_dataset, plan_differences
 from colman.errors import DataError, RunExistsError
 from colman.paths import folder_target
 

@@ -35,7 +35,7 @@ def write_synthetic_dataset(
 
     n_classes: how many of the 50 classes appear at all (the first n); a smaller number makes it easier to learn.
     """
-    from colman.data.collect import make_split, open_dataset
+    from colman.data.resume import make_split, open_dataset
 
     out = Path(out)
     rng = np.random.default_rng(seed)
