@@ -29,13 +29,9 @@ class RunConfig(ConfigBase):
     def validate(self) -> None:
         # Checked here, when the command line is parsed, because creating the run directory under a file fails
         # only later, with an OSError that is not a user error (an "internal error" line instead of exit 2).
-        runs = Path(self.runs_dir).expanduser()
-        for p in (runs, *runs.parents):
-            if p.exists():
-                if not p.is_dir():
-                    which = "is a file" if p == runs else f"lies under {p}, which is a file"
-                    raise ConfigError(f"run.runs_dir {self.runs_dir} {which}; pass --runs-dir with a folder")
-                break
+        from colman.paths import folder_target
+
+        folder_target(Path(self.runs_dir).expanduser(), "run.runs_dir (--runs-dir)")
 
 
 @dataclass(frozen=True)

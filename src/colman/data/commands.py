@@ -106,12 +106,11 @@ def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -
         check_requirements(sim, resolve_build(sim))
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)
-    if out is not None and not out.exists():
-        folder_target(out, "--out")  # a path under a file: one line now, not a NotADirectoryError later
-    if out is None or not out.exists():
+    if out is None:
         return
-    if not out.is_dir():
-        raise DataError(f"{out} is a file, not a folder; pass --out with a new or dataset folder")
+    folder_target(out, "--out")  # a file, or a path under one: one line now, not a NotADirectoryError later
+    if not out.exists():
+        return
     if (out / ds.MANIFEST).is_file():
         manifest = ds.read_manifest(out)
         if plan_differences(manifest["plan"], plan) or manifest.get("split") != split:

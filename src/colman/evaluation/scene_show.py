@@ -200,8 +200,6 @@ def show_scene(scene: str, sim: SimConfig, *, out: str | Path | None = None, vie
 
         scene = canonical_scene_name(scene)  # one-line ConfigError for an unknown room, before anything runs
     target = Path(out) if out is not None else Path(f"{scene}.png")
-    if target.is_dir():
-        raise ConfigError(f"--out {target} is a folder; give a file name such as {target / (scene + '.png')}")
     file_target(target, "--out", ".png")
     if target.exists() and target.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n":  # replace a picture, never other data
         raise ConfigError(f"--out {target} exists and is not a PNG picture; choose another file name")

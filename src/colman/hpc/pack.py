@@ -26,7 +26,8 @@ import colman
 from colman.config.hpc import HpcConfig
 from colman.errors import ConfigError, RunExistsError
 from colman.hpc import render, wheel
-from colman.hpc.validate import clip_spec, folder_target
+from colman.hpc.validate import clip_spec
+from colman.paths import folder_target
 from colman.tracking.atomic import atomic_open, atomic_write_text
 
 JOBS = ("collect", "finetune-clip", "train", "eval", "train-multinode")

@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from colman.errors import BackendError, ConfigError
-from colman.hpc.validate import clip_spec, commit_id, folder_target
+from colman.hpc.validate import clip_spec, commit_id
+from colman.paths import folder_target
 from colman.tracking.atomic import atomic_write_json
 
 PLATFORMS = ("CloudRendering", "Linux64")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import re
 
 from colman.errors import ConfigError
-from colman.paths import folder_target  # noqa: F401 - re-exported (pack, prefetch)
 
 # SLURM partition/account/QOS names: letters, digits, _ . + -, comma-separated lists allowed for partitions.
 _SLURM_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}$")
