@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import copy
+import gc
 import json
 import pickle
+import weakref
 
 import pytest
 
@@ -29,9 +31,9 @@ def test_reading_the_success_flag_renders_nothing(ctrl):
     md = ev.metadata
     assert md["lastActionSuccess"] is True and md["agent"]["rotation"]["y"] in (0.0, 90.0, 180.0, 270.0)
     assert md.get("lastActionSuccess") is True and md.get("nothing", 3) == 3 and "objects" in md
-    assert ev.events[0]._view is None  # no frame was drawn for these reads
+    assert not ev.events[0]._snap.views  # no view was drawn for these reads
     objects = md["objects"]
-    assert ev.events[0]._view is not None and len(objects) > 20
+    assert 0 in ev.events[0]._snap.views and len(objects) > 20
     assert md["objects"] is objects  # made once
 
 
@@ -123,3 +125,23 @@ def test_entries_do_not_depend_on_the_episodes_before(ctrl):
     want = [fresh.step(action=a).metadata["objects"] for a in ("RotateLeft", "MoveAhead", "RotateLeft")]
     assert [_comparable(g) for g in got] == [_comparable(w) for w in want]
     assert any(o["visible"] for g in got for o in g)
+
+
+def test_events_go_when_dropped_without_the_garbage_collector(ctrl):
+    """No reference cycles: an event (and the views it holds) is freed as soon as nobody refers to it."""
+    gc.collect()
+    gc.disable()
+    try:
+        ev = ctrl.step(action="RotateLeft")
+        _ = ev.events[1].frame, ev.events[1].instance_masks, ev.events[1].metadata["objects"]
+        md = ev.events[0].metadata  # kept, with its objects still unmade
+        refs = [weakref.ref(e) for e in ev.events]
+        assert ev.events[0].events[0] is ev.events[0]
+        del ev
+        ctrl.step(action="RotateRight")  # the controller lets go of its last event
+        assert [r() for r in refs] == [None, None]
+        objects = md["objects"]  # made after its event went, from the world as it was at that step
+    finally:
+        gc.enable()
+    ctrl.step(action="RotateLeft")
+    assert objects == ctrl.step(action="Pass").events[0].metadata["objects"]

@@ -12,6 +12,7 @@ shared between events for speed. ``frame`` and ``depth_frame`` are fresh copies 
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -170,7 +171,12 @@ class Event:
         self._counts: dict[str, int] | None = None
         self._masks: InstanceMasks | None = None
         self._boxes: dict[str, tuple[int, int, int, int]] | None = None
-        self.events = [self]
+
+    @property
+    def events(self) -> list[Event]:
+        """``[self]``, as AI2-THOR's single-agent event has (made on use: an attribute would be a reference cycle,
+        and every event would then wait for the garbage collector instead of going when it is dropped)."""
+        return [self]
 
     # ---- the view -------------------------------------------------------------------------------------------
     def _get_view(self) -> View:
@@ -252,39 +258,6 @@ class Event:
             self._metadata = self._build_metadata()
         return self._metadata
 
-    def _objects(self) -> list[dict[str, Any]]:
-        """metadata["objects"]: a choice per object between its entries at this position (see metadata.py).
-
-        Lists of cached views are also memoised by view and pose, so events that see the same cached view
-        share one list. The memos live on the object table, so they go when the table does (a new TV, a new
-        scene) and the long-lived view cache never holds lists of dicts (which would also slow Python's
-        garbage collector).
-        """
-        s = self._snap
-        pose = s.poses[self._agent]
-        view = self._get_view()
-        shared = view is self._base
-        table = s.table
-        vd = s.visibility_distance
-        if shared:
-            fast = (id(view), pose.key(), vd)
-            objects = table.objects_memo.get(fast)
-            if objects is not None:
-                return objects
-        dist = s.distances(pose)
-        e = entries_at(table, (pose.x, pose.z, vd), dist)
-        visible = (_object_counts(view, table) > 0) & (dist <= vd)
-        vis = visible.tolist()
-        shown = e.shown
-        for i in np.flatnonzero(visible).tolist():
-            if shown[i] is None:
-                e.shown_entry(table, i)
-        objects = [sh if v else hd for hd, sh, v in zip(e.hidden, shown, vis, strict=True)]
-        if shared and len(table.objects_memo) < 8192 and s.cache.max_bytes > 0:  # cacheMB=0: keep no views alive
-            table.objects_memo[fast] = objects
-            table.memo_keep.append(view)  # keep the view alive while its id is a key
-        return objects  # type: ignore[return-value]
-
     def _build_metadata(self) -> dict[str, Any]:
         s = self._snap
         pose = s.poses[self._agent]
@@ -294,7 +267,7 @@ class Event:
             "cameraHorizon": pose.horizon,
             "isStanding": True,
         }
-        md = Metadata(self._info, self._objects)
+        md = Metadata(self._info, partial(_objects, s, self._agent))  # not a bound method: no cycle
         dict.update(
             md,
             agent=agent,
@@ -314,6 +287,41 @@ class Event:
     def get_object(self, object_id: str) -> dict[str, Any] | None:
         i = self._snap.table.index(object_id)
         return None if i is None else self.metadata["objects"][i]
+
+
+def _objects(s: Snapshot, agent: int) -> list[dict[str, Any]]:
+    """metadata["objects"] of ``agent``'s event: a choice per object between its entries at this position (see
+    metadata.py).
+
+    Lists of cached views are also memoised by view and pose, so events that see the same cached view
+    share one list. The memos live on the object table, so they go when the table does (a new TV, a new
+    scene) and the long-lived view cache never holds lists of dicts (which would also slow Python's
+    garbage collector). Takes the snapshot, not the event, so that the metadata does not refer back to
+    its event.
+    """
+    pose = s.poses[agent]
+    view, base, _ = s.view_for(agent)
+    shared = view is base
+    table = s.table
+    vd = s.visibility_distance
+    if shared:
+        fast = (id(view), pose.key(), vd)
+        objects = table.objects_memo.get(fast)
+        if objects is not None:
+            return objects
+    dist = s.distances(pose)
+    e = entries_at(table, (pose.x, pose.z, vd), dist)
+    visible = (_object_counts(view, table) > 0) & (dist <= vd)
+    vis = visible.tolist()
+    shown = e.shown
+    for i in np.flatnonzero(visible).tolist():
+        if shown[i] is None:
+            e.shown_entry(table, i)
+    objects = [sh if v else hd for hd, sh, v in zip(e.hidden, shown, vis, strict=True)]
+    if shared and len(table.objects_memo) < 8192 and s.cache.max_bytes > 0:  # cacheMB=0: keep no views alive
+        table.objects_memo[fast] = objects
+        table.memo_keep.append(view)  # keep the view alive while its id is a key
+    return objects  # type: ignore[return-value]
 
 
 class MultiAgentEvent:
