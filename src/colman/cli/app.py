@@ -14,6 +14,7 @@ import sys
 import typer
 
 import colman
+from colman.cli import streams
 from colman.errors import ColmanError
 
 app = typer.Typer(
@@ -81,8 +82,16 @@ _CONTINUE = {
 }
 
 
+#: The commands that run jobs (and write run directories), for which a dropped standard output is worth a note.
+_JOBS = frozenset({"collect", "finetune-clip", "train", "eval", "hpc-pack", "hpc-prefetch"})
+
+
+def _command(args: list[str]) -> str:
+    return next((a for a in args if not a.startswith("-")), "")
+
+
 def _interrupted_line(args: list[str]) -> str:
-    command = next((a for a in args if not a.startswith("-")), "")
+    command = _command(args)
     if command == "hpc-pack":  # it writes its bundle in a staging folder that an interrupt removes
         return "interrupted: the unfinished bundle was removed; nothing was written"
     how = _CONTINUE.get(command)
@@ -104,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns (and exits with) the status code."""
     args = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_requested(args)
+    if argv is None:  # the console script: a reader of its output that goes away must not stop the job
+        streams.guard()
     try:
         rv = app(args=args, prog_name="colman", standalone_mode=False)
         # Outside standalone mode typer returns the exit code of a typer.Exit, and turns Ctrl-C / SIGTERM
@@ -139,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         code = 1
     if argv is None:
+        if _command(args) in _JOBS and not {"-h", "--help"} & set(args):  # (`colman train --help | head`: no note)
+            streams.closed_note(finished=code == 0)
         sys.exit(code)
     return code
 
