@@ -74,6 +74,15 @@ def test_bad_options_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
+def test_misspelt_clip_weights_are_refused_before_packing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A MODEL:TAG open_clip does not know would only fail in prefetch.sh on the cluster: refused here, with a hint."""
+    out = tmp_path / "b"
+    assert main(["hpc-pack", "--out", str(out), "--clip", "ViT-B-32:openia"]) == 2
+    line = _one_error_line(capsys)
+    assert "--clip ViT-B-32:openia" in line and "did you mean ViT-B-32:openai" in line
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
 def test_existing_bundle_not_overwritten(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "b"
     out.mkdir()
@@ -120,7 +129,7 @@ def test_prefetch_offline_fails_clearly(
 
 def test_prefetch_refuses_unknown_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["hpc-prefetch", "--cache", str(tmp_path), "--no-ai2thor", "--clip", "ViT-B-32:nosuchtag"]) == 2
-    assert "no pretrained weights ViT-B-32:nosuchtag" in _one_error_line(capsys)
+    assert "ViT-B-32:nosuchtag: open_clip has no such pretrained weights" in _one_error_line(capsys)
     assert main(["hpc-prefetch", "--cache", str(tmp_path), "--clip", "x;y"]) == 2
     assert "--clip" in _one_error_line(capsys)
 

@@ -43,7 +43,7 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Bundle:
         modules=["apptainer/1.3.4", "cuda/12.4"],
         binds=["/scratch/data:/data:ro"],
         collect_tasks=5,
-        clip=["ViT-B-32:openai", "ViT-S-32-alt:none"],
+        clip=["ViT-B-32:openai", "ViT-B-16:openai"],
         remote="me@hpc.example:/scratch/me",
     )
     return write_bundle(cfg)
@@ -154,7 +154,7 @@ def test_job_scripts_carry_options(bundle: Bundle) -> None:
 def test_prefetch_and_copy(bundle: Bundle) -> None:
     prefetch = (bundle.dir / "prefetch.sh").read_text()
     assert f"--ai2thor-commit {ai2thor_commit()}" in prefetch
-    assert "CLIP_ARGS=(--clip ViT-B-32:openai --clip ViT-S-32-alt:none)" in prefetch
+    assert "CLIP_ARGS=(--clip ViT-B-32:openai --clip ViT-B-16:openai)" in prefetch
     copy = (bundle.dir / "copy.sh").read_text()
     assert "DEST=${1:-me@hpc.example:/scratch/me}" in copy and "rsync" in copy
     readme = (bundle.dir / "README.md").read_text()

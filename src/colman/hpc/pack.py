@@ -26,6 +26,7 @@ import colman
 from colman.config.hpc import HpcConfig
 from colman.errors import ConfigError, RunExistsError
 from colman.hpc import render, wheel
+from colman.hpc.prefetch import known_clip_weights
 from colman.hpc.validate import clip_spec
 from colman.paths import folder_target
 from colman.tracking.atomic import atomic_open, atomic_write_text
@@ -158,8 +159,8 @@ def _write_bundle(cfg: HpcConfig, *, python: str) -> Bundle:
     for p in (out, tarball):
         if p.exists():
             raise RunExistsError(f"{p} already exists; choose another --out or remove it first; nothing was written")
-    for c in cfg.clip:
-        clip_spec(c)
+    for c in cfg.clip:  # a misspelt MODEL:TAG fails here, not in prefetch.sh on the cluster
+        known_clip_weights(*clip_spec(c))
     checkout = wheel.find_checkout()
     given = wheel.check_wheel(Path(cfg.wheel).expanduser()) if cfg.wheel else None
     if given is None and checkout is None:

@@ -58,14 +58,19 @@ def fetch_ai2thor(cache: Path, platform: str, commit: str) -> dict[str, Any]:
     return {"path": str(target), "url": build.url, "cached": False, "bytes": _size(target)}
 
 
-def _known_clip_weights(model: str, tag: str) -> dict[str, Any]:
+def known_clip_weights(model: str, tag: str) -> dict[str, Any]:
     """open_clip's pretrained config of MODEL:TAG; a ConfigError when open_clip has no such weights."""
     import open_clip
 
     cfg = open_clip.get_pretrained_cfg(model, tag)
     if not cfg:
+        import difflib
+
+        known = [f"{m}:{t}" for m, t in open_clip.list_pretrained()]
+        close = difflib.get_close_matches(f"{model}:{tag}", known, n=3, cutoff=0.6)
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
         raise ConfigError(
-            f"open_clip has no pretrained weights {model}:{tag}; pick one of "
+            f"--clip {model}:{tag}: open_clip has no such pretrained weights{hint}; pick one of "
             "`python -c 'import open_clip; print(open_clip.list_pretrained())'`"
         )
     return dict(cfg)
@@ -76,7 +81,7 @@ def fetch_clip(cache: Path, spec: str) -> dict[str, Any]:
     from open_clip import pretrained as pt
 
     model, tag = clip_spec(spec)
-    cfg = _known_clip_weights(model, tag)
+    cfg = known_clip_weights(model, tag)
     hub = bool(cfg.get("hf_hub")) and pt.has_hf_hub()
     cache_dir = cache / "hf" / "hub" if hub else cache / "clip"
     try:
@@ -113,7 +118,7 @@ def prefetch(
     if with_ai2thor and platform not in PLATFORMS:
         raise ConfigError(f"--ai2thor-platform {platform!r} is not one of {', '.join(PLATFORMS)}")
     for spec in clip:
-        _known_clip_weights(*clip_spec(spec))
+        known_clip_weights(*clip_spec(spec))
     if commit is None:
         from ai2thor import _builds
 
