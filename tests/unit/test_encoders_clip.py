@@ -108,6 +108,15 @@ def test_random_init_is_reproducible_and_leaves_the_global_rng_alone() -> None:
     assert torch.equal(a(frames), b(frames))
 
 
+def test_the_fingerprint_names_the_loaded_weights_whatever_dtype_follows() -> None:
+    """A policy moved to another dtype before its first checkpoint must still record the weights it was built from."""
+    reference = build_clip_encoder(TINY).fingerprint()
+    assert build_clip_encoder(TINY).double().fingerprint() == reference
+    moved = build_clip_encoder(TINY).half()
+    assert next(moved.clip_model.parameters()).dtype == torch.float16
+    assert moved.fingerprint() == reference
+
+
 def test_repeated_frames_are_encoded_once() -> None:
     enc = build_clip_encoder(TINY, cache_size=8)
     calls = []

@@ -119,6 +119,7 @@ class ClipEncoder(Encoder):
 
     # The hidden CLIP must follow .to()/.cuda()/.share_memory(); the cache holds tensors of the old device.
     def _apply(self, fn: Any, recurse: bool = True) -> ClipEncoder:  # type: ignore[override]
+        self.fingerprint()  # of the weights as loaded: a later .half()/.double() must not change the identity
         super()._apply(fn, recurse)
         self._clip._apply(fn)
         self.cache.clear()
@@ -144,7 +145,8 @@ class ClipEncoder(Encoder):
         return self.cache.lookup(frames, self._encode).to(self.text_features.device)
 
     def fingerprint(self) -> str:
-        """blake2b of the CLIP weights: a policy checkpoint checks that its rebuilt encoder is the same network."""
+        """blake2b of the CLIP weights as loaded: a policy checkpoint checks that its rebuilt encoder is the same
+        network. Taken before the first dtype or device change (see ``_apply``), so a ``.half()`` policy keeps it."""
         if self._fingerprint is None:
             h = hashlib.blake2b(digest_size=16)
             for name, t in sorted(self._clip.state_dict().items()):
