@@ -163,3 +163,57 @@ def test_one_collection_per_folder(serial_dataset, tmp_path):
         with pytest.raises(Exception, match="being collected by another"):
             collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
     assert [p.name for p in out.iterdir()] == [".collect.lock"]
+
+
+class _FailsAt:
+    """An embedded backend that fails, as a crashing simulator would, when it loads ``scene`` (None: on start)."""
+
+    def __init__(self, scene: str | None, sim: SimConfig) -> None:
+        from colman.errors import BackendError
+        from colman.sim import make_backend
+
+        if scene is None:
+            raise BackendError("the simulator did not start (test)")
+        self.scene, self.inner = scene, make_backend(sim)
+
+    def reset(self, scene, *a, **kw):
+        from colman.errors import BackendError
+
+        if scene == self.scene:
+            raise BackendError(f"the simulator crashed loading {scene} (test)")
+        return self.inner.reset(scene, *a, **kw)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_a_backend_that_fails_before_any_shard_leaves_no_dataset(tmp_path, monkeypatch):
+    """A simulator that cannot start left a manifest of nothing, which then refused other settings in that --out."""
+    from colman.data import collect as collect_mod
+    from colman.errors import BackendError
+
+    monkeypatch.setattr(collect_mod, "_make_backend", lambda sim: _FailsAt(None, sim))
+    out = tmp_path / "ds"
+    with pytest.raises(BackendError, match="did not start"):
+        collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
+    assert not out.exists()
+    existing = tmp_path / "mine"  # a folder the user made is never removed, even empty
+    existing.mkdir()
+    with pytest.raises(BackendError):
+        collect_dataset(_cfg(), SimConfig(), seed=1, out=existing, log=lambda s: None)
+    assert existing.is_dir()
+
+
+def test_a_backend_that_fails_after_some_shards_keeps_them_for_a_resume(serial_dataset, tmp_path, monkeypatch):
+    from colman.data import collect as collect_mod
+    from colman.errors import BackendError
+
+    monkeypatch.setattr(collect_mod, "_make_backend", lambda sim: _FailsAt("FloorPlan202", sim))
+    out = tmp_path / "ds"
+    with pytest.raises(BackendError, match="crashed loading FloorPlan202"):
+        collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
+    kept = [e["scene"] for e in ds.read_manifest(out)["shards"]]
+    assert kept == ["FloorPlan201", "FloorPlan201"]
+    monkeypatch.undo()
+    res = collect_dataset(_cfg(), SimConfig(), seed=1, out=out, log=lambda s: None)
+    assert res.complete and _shards(out) == _shards(serial_dataset)  # the resume ends where a clean run does

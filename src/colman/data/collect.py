@@ -219,8 +219,29 @@ def collect_dataset(
         raise DataError(f"{out} is a file, not a folder; pass --out with a new or dataset folder")
     if out.is_dir() and not (out / ds.MANIFEST).is_file() and is_foreign(out):
         raise DataError(f"{out} exists and is not a colman dataset; choose an empty or new --out folder")
-    with _locked(out):
-        return _collect(cfg, sim, plan, split, scenes, out, on_event, log, t0)
+    fresh = not out.exists()
+    try:
+        with _locked(out):
+            return _collect(cfg, sim, plan, split, scenes, out, on_event, log, t0)
+    except Exception:  # not an interrupt: what a Ctrl-C leaves is kept, as the CLI says
+        if fresh:
+            _discard_if_empty(out)
+        raise
+
+
+def _discard_if_empty(out: Path) -> None:
+    """Remove a dataset folder this call created when the collection failed before any shard was written.
+
+    A backend that cannot start (an AI2-THOR build that crashes, a worker that dies at once) would otherwise leave a
+    manifest of nothing, which a later collection into the same --out with other settings is refused by.
+    """
+    import shutil
+
+    keep = {ds.MANIFEST, LOCK}
+    for p in out.rglob("*"):
+        if p.is_file() and p.name not in keep and not p.name.endswith(".tmp"):
+            return  # a shard (or something else) was written: keep it all
+    shutil.rmtree(out, ignore_errors=True)
 
 
 @contextlib.contextmanager
