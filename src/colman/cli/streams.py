@@ -12,7 +12,6 @@ says so on whichever stream still works.
 
 from __future__ import annotations
 
-import errno
 import os
 import sys
 from typing import Any, TextIO
@@ -39,12 +38,7 @@ class _Guarded:
             return len(text)
         try:
             return self._stream.write(text)
-        except BrokenPipeError:
-            self._silence()
-            return len(text)
-        except OSError as e:
-            if e.errno != errno.EPIPE:
-                raise
+        except BrokenPipeError:  # EPIPE (and ESHUTDOWN): the reader has gone
             self._silence()
             return len(text)
 
