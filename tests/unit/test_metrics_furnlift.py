@@ -76,7 +76,9 @@ def test_episode_record_and_summary_by_hand():
     assert a["initial_manhattan_steps"] == pytest.approx(10.0) and a["difficulty"] == "easy"
     assert a["md_spl"] == pytest.approx(1.0)  # T / n = 10 = m
     assert a["final_distance"] == pytest.approx((1.5 + 0.5) / 2)
-    assert a["reward"] == pytest.approx(0.9) and a["missed_pickups"] == 1 and a["ep_length"] == 20
+    # reward: Cordial Sync's total_reward, the two agents' returns added; per agent: half of it
+    assert a["reward"] == pytest.approx(1.8) and a["reward_per_agent"] == pytest.approx(0.9)
+    assert a["missed_pickups"] == 1 and a["ep_length"] == 20
     b = episode_metrics(
         success=False,
         starts=[(0.0, 0.0), (0.0, 9.0)],
@@ -87,7 +89,8 @@ def test_episode_record_and_summary_by_hand():
         grid_size=0.25,
         counters={"missed_pickups": 0},
     )
-    assert b["difficulty"] == "hard" and b["md_spl"] == 0.0 and b["reward"] == pytest.approx(-3.0)
+    assert b["difficulty"] == "hard" and b["md_spl"] == 0.0 and b["reward"] == pytest.approx(-6.0)
+    assert b["reward_per_agent"] == pytest.approx(-3.0)
     s = summarize([a, b])
     assert s["all"]["n"] == 2 and s["easy"]["n"] == 1 and s["medium"]["n"] == 0 and s["hard"]["n"] == 1
     assert s["all"]["success"]["mean"] == 0.5 and s["all"]["success"]["ci"] == pytest.approx(1.96 * 0.5 / math.sqrt(2))

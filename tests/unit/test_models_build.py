@@ -38,7 +38,7 @@ def test_output_shapes_for_every_encoder_and_head(enc: str, head: str) -> None:
     model = build_model(ModelConfig(head=head, **ENCODERS[enc]))
     size = model.input_size
     assert size == (84 if enc == "cnn" else 64)
-    feat = {"cnn": 64 * 16 if head != "central" else 19 * 16, "clip": 64, "clip-text": 50}[enc]
+    feat = {"cnn": {"marginal": 65, "sync": 64, "central": 19}[head] * 16, "clip": 64, "clip-text": 50}[enc]
     assert model.encoder.output_dim == feat
     b = 3
     frames = torch.randint(0, 256, (b, 2, size, size, 3), dtype=torch.uint8)

@@ -1,16 +1,18 @@
-"""FurnLift metrics as pure functions (DESIGN.md section 5, as the anchors coded them).
+"""FurnLift metrics as pure functions (as Cordial Sync's FurnLift episode ``info()`` codes them).
 
 - success (the paper's "accuracy"): 1 if the TV was lifted;
 - MD-SPL = S * (m + 1e-4) / (max(m, T / n) + 1e-4): m = mean over agents of the Manhattan distance from the
   agent's start to the TV centre in grid steps, T = agent-steps in total, n = number of agents;
 - final distance: mean over agents of the Manhattan distance in metres from the agent to the TV centre at the end
-  (the anchors round it to 2 decimals per episode; colman keeps full precision);
-- episode length: agent-steps in total (both agents; 500 at the cap); reward: mean per-agent episode return;
+  (Cordial Sync rounds it to 2 decimals per episode; colman keeps full precision);
+- episode length: agent-steps in total (both agents; 500 at the cap);
+- reward: the episode's return summed over both agents (Cordial Sync's ``total_reward``, the scale of the paper's
+  Tables I/II); reward_per_agent: that sum divided by the number of agents;
 - counters: missed / failed pickups (with causes), failed actions;
 - joint-policy diagnostics for policies that expose a joint distribution: invalid probability mass and the L1
   distance to the rank-one product of the marginals;
-- means with a 95% confidence half-width 1.96 sd / sqrt(n) (population sd, as numpy's default in the anchors'
-  summary script) and difficulty bins by m: easy <= 10, medium 10 < m <= 17, hard > 17. (The anchors' script
+- means with a 95% confidence half-width 1.96 sd / sqrt(n) (population sd, as numpy's default in Cordial Sync's
+  summary script) and difficulty bins by m: easy <= 10, medium 10 < m <= 17, hard > 17. (That script
   filters medium as 11 < m <= 17 and hard as m > 18, so fractional m in (10, 11] and (17, 18] fell in no bin;
   colman's bins have no gaps.)
 """
@@ -35,6 +37,7 @@ METRICS: tuple[tuple[str, str, bool], ...] = (
     ("final_distance", "Final dist", False),
     ("success", "Success", True),
     ("reward", "Reward", True),
+    ("reward_per_agent", "Reward/agent", True),
     ("missed_pickups", "Missed pickups", False),
     ("failed_pickups", "Failed pickups", False),
     ("failed_pickups_distance", "Failed (dist)", False),
@@ -64,7 +67,7 @@ def initial_manhattan_steps(starts: Sequence[Sequence[float]], tv: Sequence[floa
 
 
 def md_spl(success: bool | float, initial_steps: float, agent_steps: int, n_agents: int = 2) -> float:
-    """MD-SPL of one episode (the anchors' ``spl_manhattan``)."""
+    """MD-SPL of one episode (Cordial Sync's ``spl_manhattan``)."""
     m = float(initial_steps)
     return float(success) * (m + EPS) / (max(m, agent_steps / n_agents) + EPS)
 
@@ -112,7 +115,8 @@ def episode_metrics(
         "md_spl": md_spl(success, m, agent_steps, n),
         "ep_length": int(agent_steps),
         "final_distance": mean_manhattan_m(ends, tv),
-        "reward": sum(returns) / n,
+        "reward": float(sum(returns)),  # Cordial Sync's total_reward: both agents' returns added
+        "reward_per_agent": float(sum(returns)) / len(returns),
         "initial_manhattan_steps": m,
         "difficulty": difficulty(m),
     }

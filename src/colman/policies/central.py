@@ -2,9 +2,14 @@
 
 As in Cordial Sync's central FurnLift model (read in its code): a per-agent encoder (the CNN with narrower final
 channels, 19 by default, shared by the two frames) -> concatenated -> Linear(-> 1024) ReLU -> LSTM(1024 -> 512) ->
-residual 2-layer MLP -> joint logits Linear(512 -> 25) plus the sum of the two agents' marginal logit vectors
-(Linear(512 -> 2*5); "outer product" in probability space is an outer sum of logits). One critic; train it on the
-summed reward. No agent embedding and no TBONE communication (there is only one "agent"); ``comm`` is ignored.
+belief = h + MLP(h) (512 -> 512 -> 512, each Linear followed by ReLU) -> joint logits Linear(512 -> 25) plus the sum
+of the two agents' marginal logit vectors (Linear(512 -> 2*5); "outer product" in probability space is an outer
+sum of logits). One critic; train it on the summed reward. No agent embedding and no TBONE communication (there is
+only one "agent"); ``comm`` is ignored.
+
+As in the reference, the recurrent state carried to the next step is (belief, c): the post-MLP belief replaces the
+LSTM's h. Initialisation (colman.policies.init): every Linear fan-uniform (joint actor and critic included), the
+marginal actors norm-column 0.01, the LSTM PyTorch's default.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from torch import nn
 
 from colman.encoders.base import Encoder
 from colman.policies.distributions import PolicyOutput
-from colman.policies.init import init_actor_, init_critic_, init_policy_
+from colman.policies.init import init_norm_col_, init_policy_
 from colman.policies.model import PolicyModel, State
 from colman.policies.tbone import HIDDEN
 
@@ -33,16 +38,14 @@ class CentralPolicy(PolicyModel):
         super().__init__(encoder, n_agents, n_actions)
         self.fuse = nn.Linear(encoder.output_dim * n_agents, FUSED)
         self.lstm = nn.LSTMCell(FUSED, HIDDEN)
-        self.mlp = nn.Sequential(nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN))
+        self.mlp = nn.Sequential(nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU())
         self.joint_actor = nn.Linear(HIDDEN, n_actions * n_actions)
         self.marginal_actor = nn.Linear(HIDDEN, n_agents * n_actions)
         self.critic = nn.Linear(HIDDEN, 1)
         init_policy_(self)
 
     def reset_head_parameters(self) -> None:
-        init_actor_(self.joint_actor)
-        init_actor_(self.marginal_actor)
-        init_critic_(self.critic)
+        init_norm_col_(self.marginal_actor)  # Cordial Sync: norm_col_init(0.01) per marginal actor, after weights_init
 
     def initial_state(self, batch: int = 1) -> State:
         z = torch.zeros(batch, HIDDEN, device=self.fuse.weight.device)
@@ -61,4 +64,4 @@ class CentralPolicy(PolicyModel):
         logits = self.joint_actor(x).view(b, n, n) + marg[:, 0, :, None] + marg[:, 1, None, :]
         log_joint = torch.log_softmax(logits.view(b, -1), dim=-1).view(b, n, n)
         values = self.critic(x).expand(b, self.n_agents)
-        return PolicyOutput("central", values, (h, c), log_joint=log_joint, shared_critic=True, extras={"belief": x})
+        return PolicyOutput("central", values, (x, c), log_joint=log_joint, shared_critic=True, extras={"belief": x})

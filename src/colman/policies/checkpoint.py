@@ -3,12 +3,19 @@
 File layout (``torch.save`` of a dict, written atomically, read with ``weights_only=True``)::
 
     format: "colman-policy", version: 1
+    architecture: int                        ARCHITECTURE: which network a model config builds (see below)
     model_config: ModelConfig.to_dict()      the [model] section it was built from
     n_agents, n_actions, cnn_channels        resolved sizes (the marginal width is stored, not re-searched)
     encoder: {...}                           encoder.describe(): for CLIP its model name and weight origin
     clip_fingerprint: str | None             blake2b of the frozen CLIP's weights (CLIP itself is not stored)
     state_dict: {...}                        trainable weights only
     extra: {...}                             the caller's (optimizer state, counters, RNG states ...)
+
+``architecture`` changes whenever the same config starts to build a different network (other layers, activations or
+initialisation); a checkpoint without it or with another one is refused with one line instead of loading weights
+into a network they were not trained in. 1 (unrecorded): colman 0.1.0. 2: the belief MLPs end in ReLU, the
+reference initialisation, the central model carries its post-MLP belief, the marginal CNN width is Cordial Sync's
+least upper bound (65 channels for m = 2).
 
 ``extra`` may hold only tensors, dicts, lists, tuples, strings, numbers, booleans and None, so that loading never
 needs to unpickle arbitrary objects.
@@ -29,6 +36,9 @@ from colman.tracking.atomic import atomic_torch_save
 
 FORMAT = "colman-policy"
 VERSION = 1
+ARCHITECTURE = 2
+ARCHITECTURE_CHANGE = "its models matched the reference code (belief ReLU, initialisation, central state, marginal width)"
+LAST_OLD_RELEASE = {1: "0.1.0"}  # architecture -> the last colman release that builds it
 _SAFE_SCALARS = (str, int, float, bool, type(None))
 
 
@@ -49,6 +59,20 @@ def _check_safe(obj: Any, where: str = "extra") -> None:
     raise TypeError(f"checkpoint {where} is a {type(obj).__name__}; store tensors, dicts, lists, strings or numbers")
 
 
+def check_architecture(payload: dict[str, Any], where: str) -> None:
+    """Refuse (CheckpointError, one line) a payload whose network is not the one this colman builds."""
+    have = payload.get("architecture", 1)
+    if have == ARCHITECTURE:
+        return
+    if isinstance(have, int) and have > ARCHITECTURE:
+        raise CheckpointError(f"{where} was written by a newer colman (architecture {have}); upgrade colman")
+    old = LAST_OLD_RELEASE.get(have, "0.1.0") if isinstance(have, int) else "0.1.0"
+    raise CheckpointError(
+        f"{where} was written by colman before {ARCHITECTURE_CHANGE} (architecture {have}, this colman builds "
+        f"{ARCHITECTURE}); retrain or use colman {old}"
+    )
+
+
 def _clip_fingerprint(model: PolicyModel) -> str | None:
     fp = getattr(model.encoder, "fingerprint", None)
     return fp() if callable(fp) else None
@@ -63,6 +87,7 @@ def model_payload(model: PolicyModel, cfg: ModelConfig | None = None) -> dict[st
     return {
         "format": FORMAT,
         "version": VERSION,
+        "architecture": ARCHITECTURE,
         "model_config": config,
         "n_agents": int(info["n_agents"]),
         "n_actions": int(info["n_actions"]),
@@ -118,6 +143,7 @@ def model_from_payload(
     """Rebuild the model a payload describes and load its weights (bit-exact)."""
     from colman.policies.registry import build_model
 
+    check_architecture(payload, where)
     try:
         cfg = ModelConfig.from_dict(payload["model_config"], **(overrides or {}))
         model = build_model(cfg, payload["n_agents"], payload["n_actions"], cnn_channels=payload["cnn_channels"] or 0)

@@ -4,10 +4,11 @@
 around it. A new encoder or head is one ``register_encoder`` / ``register_head`` call (and its name added to the
 choices of ModelConfig), without touching the trainer.
 
-CNN width (``model.cnn_channels``; a positive value is used as given, 0 = automatic): SYNC uses the anchors' 64
-final channels, the central model 19, and the marginal model the width whose parameter count is closest to the
-64-channel SYNC model's with the same m and comm (Cordial Sync binary-searches ``final_cnn_channels`` the same way),
-so the two are compared at equal capacity.
+CNN width (``model.cnn_channels``; a positive value is used as given, 0 = automatic): SYNC uses Cordial Sync's 64
+final channels, the central model 19, and the marginal model the least width in [64, 128] whose parameter count
+reaches the 64-channel SYNC model's with the same m and comm, as Cordial Sync's marginal config finds it
+(``binary_search_for_model_with_least_upper_bound_parameters`` between ``final_cnn_channels`` and twice it), so the
+marginal model is never the smaller one. For the FurnLift default (m = 2) that is 65.
 """
 
 from __future__ import annotations
@@ -91,10 +92,29 @@ def _cnn_policy_params(head: str, channels: int, mixture: int, comm: bool, n_age
     return count_parameters(model)
 
 
-def matched_marginal_channels(cfg: ModelConfig, n_agents: int = 2, n_actions: int = 5) -> int:
-    """Final CNN channels giving the marginal model the parameter count closest to the SYNC model's.
+def least_upper_bound(size: Callable[[int], int], target: int, lower: int, upper: int) -> int:
+    """The least c in [lower, upper] with ``size(c) >= target`` (``size`` non-decreasing); ``upper`` if none reaches.
 
-    SYNC exists for 2 agents only; with more agents there is nothing to match and the anchors' 64 is used.
+    Cordial Sync's binary search: at the midpoint, an exact hit is the answer, a larger count keeps the lower half
+    (midpoint included), a smaller one the upper half (midpoint excluded).
+    """
+    lo, hi = lower, upper
+    while lo < hi:
+        mid = (lo + hi) // 2
+        got = size(mid)
+        if got == target:
+            return mid
+        if got > target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def matched_marginal_channels(cfg: ModelConfig, n_agents: int = 2, n_actions: int = 5) -> int:
+    """Final CNN channels of the marginal model: the least width in [64, 128] reaching the SYNC model's count.
+
+    SYNC exists for 2 agents only; with more agents there is nothing to match and Cordial Sync's 64 is used.
     """
     if n_agents != 2:
         return SYNC_CNN_CHANNELS
@@ -103,14 +123,7 @@ def matched_marginal_channels(cfg: ModelConfig, n_agents: int = 2, n_actions: in
     def size(c: int) -> int:
         return _cnn_policy_params("marginal", c, 1, cfg.comm, n_agents, n_actions)
 
-    lo, hi = 1, 1024  # size(c) grows with c: find the first c with size(c) >= target, then take the closer side
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if size(mid) >= target:
-            hi = mid
-        else:
-            lo = mid + 1
-    return min((c for c in (lo - 1, lo) if c >= 1), key=lambda c: abs(size(c) - target))
+    return least_upper_bound(size, target, SYNC_CNN_CHANNELS, 2 * SYNC_CNN_CHANNELS)
 
 
 def resolve_cnn_channels(cfg: ModelConfig, n_agents: int = 2, n_actions: int = 5) -> int:

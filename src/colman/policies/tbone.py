@@ -1,17 +1,19 @@
 """TBONE: per-agent LSTM plus a talk round and a reply round of soft 2-symbol messages (Jain et al., 2019).
 
-One step for A agents (sizes as read in the Cordial Sync code, DESIGN.md section 6):
+One step for A agents (sizes as read in the Cordial Sync code):
 
     x_i      = [features_i, e_i]                 e_i: a learnt 8-d agent embedding
     h_i, c_i = LSTM(x_i, (h_i, c_i))             LSTM(features + 8 -> 512); the agents are the batch
     talk:    p_i = softmax(Linear(512 -> 2)(h_i)), message m_i = p_i @ E_talk   (E_talk: Embedding(2, 8))
-             b_i = h_i + MLP([h_i, heard_i])     MLP: 512 + 8(A-1) -> 520 -> 512, ReLU between
+             b_i = h_i + MLP([h_i, heard_i])     MLP: 512 + 8(A-1) -> 520 -> 512, each Linear followed by ReLU,
+                                                 so the residual update is never negative (as in both references)
     reply:   the same on b_i, with its own Linear, Embedding and MLP -> belief_i
     state    (belief_i, c_i)                     the LSTM hidden state is replaced by the post-reply belief
 
 heard_i is the other agents' messages (in agent order). Without communication (``comm=False``) an agent hears its
-own message instead, as the anchors' no-comm variant does: the layers and parameter count are unchanged, but no
-information crosses between agents.
+own message instead, as Cordial Sync's no-comm variant does: the layers and parameter count are unchanged, but no
+information crosses between agents. Initialisation: see colman.policies.init (the symbol classifiers are the
+norm-column layers).
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from dataclasses import dataclass
 
 import torch
 from torch import nn
+
+from colman.policies.init import init_norm_col_
 
 HIDDEN = 512
 AGENT_EMBED = 8
@@ -42,9 +46,12 @@ class CommRound(nn.Module):
         self.speak = nn.Linear(hidden, SYMBOLS)
         self.symbols = nn.Embedding(SYMBOLS, SYMBOL_DIM)
         self.mlp = nn.Sequential(
-            nn.Linear(hidden + heard, hidden + heard), nn.ReLU(), nn.Linear(hidden + heard, hidden)
+            nn.Linear(hidden + heard, hidden + heard), nn.ReLU(), nn.Linear(hidden + heard, hidden), nn.ReLU()
         )
         self.register_buffer("heard_from", heard_index(n_agents, comm), persistent=False)
+
+    def reset_head_parameters(self) -> None:
+        init_norm_col_(self.speak)  # Cordial Sync: norm_col_init(0.01) after weights_init
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """x ``[B, A, H]`` -> (updated belief ``[B, A, H]``, symbol probs ``[B, A, 2]``, messages ``[B, A, 8]``)."""
@@ -72,7 +79,7 @@ class TBONECore(nn.Module):
         self.n_agents = n_agents
         self.hidden = hidden
         self.comm = comm
-        self.agent_embedding = nn.Parameter(torch.rand(n_agents, AGENT_EMBED))  # anchors: torch.rand, learnt
+        self.agent_embedding = nn.Parameter(torch.rand(n_agents, AGENT_EMBED))  # as Cordial Sync: torch.rand, learnt
         self.lstm = nn.LSTMCell(feature_dim + AGENT_EMBED, hidden)
         self.talk = CommRound(n_agents, comm, hidden)
         self.reply = CommRound(n_agents, comm, hidden)

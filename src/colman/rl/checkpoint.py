@@ -3,7 +3,8 @@
 Layout of ``runs/<name>/checkpoints/``: ``last.pt`` (what ``--resume`` reads; replaced atomically each time) and
 ``ep<episodes>.pt`` (one per ``--checkpoint-every`` episodes and at the end; ``colman eval --checkpoint`` reads
 any of them). Each file is a plain dict of tensors, numbers, strings, lists and dicts, so it loads with
-``torch.load(weights_only=True)``; it carries the configs it needs to rebuild the model.
+``torch.load(weights_only=True)``; it carries the configs it needs to rebuild the model and the policy architecture
+version (colman.policies.checkpoint.ARCHITECTURE): a file from a colman whose models differ is refused on load.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from torch import nn
 
 from colman.config.core import ConfigBase
 from colman.errors import CheckpointError
+from colman.policies.checkpoint import ARCHITECTURE, check_architecture
 from colman.tracking.atomic import atomic_write_bytes
 
 FORMAT = "colman-train-checkpoint"
@@ -64,6 +66,7 @@ def save_checkpoint(
     obj = {
         "format": FORMAT,
         "version": VERSION,
+        "architecture": ARCHITECTURE,
         "problem": problem,
         "model": trainable_state_dict(model),
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
@@ -118,6 +121,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{p} is not a colman training checkpoint; give a file written by colman train")
     if obj.get("version", 0) > VERSION:
         raise CheckpointError(f"{p} was written by a newer colman (format {obj['version']}); upgrade colman")
+    check_architecture(obj, f"checkpoint {p}")
     obj["path"] = str(p)
     return obj
 

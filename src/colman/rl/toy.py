@@ -90,7 +90,8 @@ class ToyLiftEnv:
             info = {
                 "success": float(success),
                 "ep_length": float(steps),
-                "reward": sum(self.returns) / 2,
+                "reward": sum(self.returns),  # summed over the agents, as the FurnLift record
+                "reward_per_agent": sum(self.returns) / 2,
                 "final_distance": sum(abs(p - g) for p, g in zip(self.pos, self.goal, strict=True)) / 2,
                 "md_spl": float(success) * (m + 1e-4) / (max(m, steps / 2) + 1e-4),
             }
