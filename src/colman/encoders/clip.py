@@ -1,8 +1,10 @@
 """Frozen CLIP image encoder (open_clip), with or without the 50-class text feature.
 
-Without text the policy sees CLIP's image embedding (512-d for ViT-B-32, unnormalised, as the anchors feed it).
-With text it sees softmax(logit_scale * cos(image, prompt_c)) over the 50 class prompts of colman.classes, in class
-order: a 50-d distribution, which is what the paper describes. (The public COLMAN code tokenised the 408 characters
+Without text the policy sees CLIP's image embedding (512-d for ViT-B-32, unnormalised, as the COLMAN code feeds it).
+With text it sees softmax(class_logits(image, prompts)) over the 50 class prompts of colman.classes, in class order:
+a 50-d distribution, which is what the paper describes. ``class_logits`` (exp(logit_scale) * cosine + logit_bias,
+with the model's own learnt scale and bias, unclamped) is the one function ``colman finetune-clip`` trains with, so
+a fine-tuned checkpoint gives RL the very softmax it was fine-tuned on. (The public COLMAN code tokenised the 408 characters
 of the comma-separated class string instead and skipped normalisation, scale and softmax; colman does not copy that.)
 
 Frames get CLIP's own preprocessing (resize with CLIP's interpolation, centre crop, CLIP mean/std) done on tensors,
@@ -63,6 +65,19 @@ def clip_preprocess(frames: torch.Tensor, cfg: dict[str, Any], device: torch.dev
     return (x - mean) / std
 
 
+def class_logits(
+    image: torch.Tensor, text: torch.Tensor, logit_scale: torch.Tensor, logit_bias: torch.Tensor | None = None
+) -> torch.Tensor:
+    """CLIP's class logits ``[N, C]``: exp(logit_scale) * cos(image_n, text_c), plus logit_bias when the model has one.
+
+    ``logit_scale`` is the model's parameter (the log of the temperature), used as it is: open_clip's training loop
+    keeps it at most ln 100 by clamping the parameter itself, and a fine-tuned checkpoint stores whatever value
+    fine-tuning reached, so clamping here would make RL see another softmax than fine-tuning did.
+    """
+    out = logit_scale.exp() * nn.functional.normalize(image, dim=-1) @ nn.functional.normalize(text, dim=-1).T
+    return out + logit_bias if logit_bias is not None else out
+
+
 def class_prompts(classes: Sequence[str] | None = None, template: str = "a photo of a {}") -> list[str]:
     """The text prompts, one per class in order (default: the 50 COLMAN classes, colman.classes.prompts)."""
     if classes is None or tuple(classes) == CLASSES:
@@ -103,12 +118,15 @@ class ClipEncoder(Encoder):
 
                 tokens = open_clip.get_tokenizer(self.model_name)(self.prompts)
                 feats = nn.functional.normalize(self._clip.encode_text(tokens).float(), dim=-1)
-                scale = self._clip.logit_scale.exp().clamp(max=100.0).float().reshape(())
             else:
                 feats = torch.zeros(0, image_dim)
-                scale = torch.tensor(1.0)
+            scale = getattr(self._clip, "logit_scale", None)
+            bias = getattr(self._clip, "logit_bias", None)
+            scale = scale.detach().float().reshape(()).clone() if scale is not None else torch.tensor(0.0)
+            bias = bias.detach().float().reshape(()).clone() if bias is not None else torch.tensor(0.0)
         self.register_buffer("text_features", feats, persistent=False)  # [n_classes, E], computed once
-        self.register_buffer("logit_scale", scale, persistent=False)
+        self.register_buffer("logit_scale", scale, persistent=False)  # the log-scale parameter, as class_logits wants
+        self.register_buffer("logit_bias", bias, persistent=False)  # 0 for models without one
         self.image_dim = image_dim
         self.output_dim = len(self.prompts) if text else image_dim
 
@@ -138,8 +156,8 @@ class ClipEncoder(Encoder):
             img = self._clip.encode_image(x).float()
             if not self.text:
                 return img
-            img = nn.functional.normalize(img, dim=-1)
-            return torch.softmax(self.logit_scale.float() * img @ self.text_features.float().T, dim=-1)
+            logits = class_logits(img, self.text_features.float(), self.logit_scale.float(), self.logit_bias.float())
+            return torch.softmax(logits, dim=-1)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         return self.cache.lookup(frames, self._encode).to(self.text_features.device)

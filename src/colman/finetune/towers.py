@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
+from colman.encoders.clip import class_logits
 from colman.errors import ConfigError
 
 PROJECTION = "all-but-last"
@@ -214,7 +214,6 @@ class TowerSplit:
 
 
 def logits(model: nn.Module, image_features: torch.Tensor, text_features: torch.Tensor) -> torch.Tensor:
-    """CLIP's class logits: normalised image . normalised text, times the (learned) logit scale (plus bias)."""
-    out = model.logit_scale.exp() * F.normalize(image_features, dim=-1) @ F.normalize(text_features, dim=-1).T
-    bias = getattr(model, "logit_bias", None)
-    return out + bias if bias is not None else out
+    """CLIP's class logits with the model's learnt scale and bias: the function RL's text feature uses too
+    (colman.encoders.clip.class_logits), so a fine-tuned checkpoint gives RL the softmax it was trained on."""
+    return class_logits(image_features, text_features, model.logit_scale, getattr(model, "logit_bias", None))
