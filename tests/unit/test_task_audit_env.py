@@ -39,7 +39,7 @@ def test_an_impossible_minimum_pickup_distance_says_which_setting_to_change():
     e = make_env(scenes="FloorPlan221", size=16, seed=0, frames=False, min_pickup_distance=60)
     try:
         with pytest.raises(
-            DataError, match=r"60\+ grid steps apart in 20 tries; lower --min-pickup-distance, or leave"
+            DataError, match=r"60\+ grid steps apart in 10 tries; lower --min-pickup-distance, or leave"
         ):
             e.reset()
     finally:

@@ -8,12 +8,16 @@ agents at once: terminated when the TV is lifted, truncated at the agent-step ca
 ``infos[agent]["episode"]`` on the last step.
 
 ``reset(options={"episode": spec})`` replays a stored :class:`~colman.tasks.episodes.EpisodeSpec` (fixed
-evaluation sets); without it a new episode is drawn in a random scene of the configured set.
+evaluation sets); without it a new episode is drawn in a random scene of the configured set. A scene where no valid
+episode can be drawn in 10 tries is left for another random scene with a logged warning, as Cordial Sync's sampler
+does; ``FAILED_DRAWS_PER_SCENE`` x (number of scenes) such draws in a row end the run with a DataError (the reference
+would retry forever).
 ``env.expert_actions()`` is the shortest-path expert's joint action for the current state (for DAgger).
 """
 
 from __future__ import annotations
 
+import logging
 import operator
 from collections.abc import Mapping
 from typing import Any
@@ -23,11 +27,14 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from colman.config import SimConfig, TaskConfig
+from colman.errors import DataError
 from colman.tasks.episodes import EpisodeSpec
-from colman.tasks.furnlift import FurnLiftTask
+from colman.tasks.furnlift import SCENE_TRIES, EpisodeDrawError, FurnLiftTask
 from colman.tasks.scenes import resolve_scenes
 
 AGENTS = ("agent_0", "agent_1")
+FAILED_DRAWS_PER_SCENE = 2  # reset() gives up after this many failed scene draws in a row per configured scene
+_log = logging.getLogger(__name__)
 
 
 def _resize(frame: np.ndarray, size: int) -> np.ndarray:
@@ -102,10 +109,22 @@ class FurnLiftEnv(ParallelEnv):
             spec = episode if isinstance(episode, EpisodeSpec) else EpisodeSpec.from_dict(episode)
             self.task.start(spec)
         else:
-            scene = self.scenes[int(self._rng.integers(len(self.scenes)))]
-            self.task.sample(scene, self._rng)
+            self._sample_random_scene()
         self.agents = list(AGENTS)
         return self._observations(), {a: self._info(i) for i, a in enumerate(AGENTS)}
+
+    def _sample_random_scene(self) -> None:
+        """Draw an episode in a random scene; a scene that yields none in SCENE_TRIES tries gives way to another."""
+        draws = FAILED_DRAWS_PER_SCENE * len(self.scenes)
+        for k in range(draws):
+            scene = self.scenes[int(self._rng.integers(len(self.scenes)))]
+            try:
+                self.task.sample(scene, self._rng, tries=SCENE_TRIES)
+                return
+            except EpisodeDrawError as e:
+                if k == draws - 1:
+                    raise DataError(f"{e} ({draws} scene draws in a row had no episode)") from None
+                _log.warning("%s; trying a new scene", e)
 
     def step(self, actions: Mapping[str, int]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:

@@ -25,7 +25,7 @@ import numpy as np
 from colman.config import SimConfig, TaskConfig
 from colman.errors import DataError
 from colman.tasks.episodes import VERSION, EpisodeSpec, key_digest, read_episode_file, write_episode_file
-from colman.tasks.furnlift import FurnLiftTask
+from colman.tasks.furnlift import FIXED_SET_TRIES, FurnLiftTask
 from colman.tasks.scenes import scene_number
 
 FIXED_SEED = 20_200_229  # any fixed number: the date of the anchors' released FurnLift checkpoints
@@ -74,7 +74,8 @@ def generate(
     out = []
     for k in indices:
         seed = episode_seed(scene, task.task.scene_type, k, base)
-        out.append(task.sample(scene, np.random.default_rng(list(seed)), index=k, seed=seed))
+        rng = np.random.default_rng(list(seed))
+        out.append(task.sample(scene, rng, index=k, seed=seed, tries=FIXED_SET_TRIES))
         if on_episode is not None:
             on_episode()
     return out

@@ -10,9 +10,12 @@ AI2-THOR alike. Episode set-up (DESIGN.md section 4; the anchors' sampler read a
    are teleported there;
 3. ``GetPositionsObjectVisibleFrom`` the TV -> goal poses (on reachable cells, at the 4 rotations, at the camera
    horizon); the episode is kept when some goal pair >= ``min_pickup_distance`` apart is reachable by both agents,
-   otherwise new starts are drawn (``sample_tries`` times), then a new TV spot / scene. With
+   otherwise new starts are drawn (``sample_tries`` times), then a new TV spot. With
    ``max_start_steps`` K > 0 (easy episodes, :mod:`colman.tasks.start_sampling`) the starts are drawn within K
    joint steps of a random valid goal pair instead.
+
+A scene gets ``SCENE_TRIES`` = 10 tries (TV placements with their start draws), as in Cordial Sync's sampler, then
+:class:`EpisodeDrawError`: training (``FurnLiftEnv.reset``) moves to a new scene; a fixed set stays in its scene.
 
 A joint step runs the pickup rule of :mod:`colman.tasks.rules` on the state before the step; when it does not
 lift the TV, agent 0's action runs, then agent 1's (Pickups and Passes never reach the simulator).
@@ -38,7 +41,12 @@ from colman.tasks.rules import pickup_conditions as _conditions
 from colman.tasks.start_sampling import near_goal_nodes
 
 TV = "Television"
-_TV_TRIES = 20
+SCENE_TRIES = 10  # Cordial Sync's sampler: 10 set-up tries in a scene, then a new scene
+FIXED_SET_TRIES = 20  # a fixed set's episode belongs to its scene (the reference's one-scene sampler retries there)
+
+
+class EpisodeDrawError(DataError):
+    """No valid FurnLift episode could be drawn in a scene within the tries it was given."""
 
 
 class FurnLiftTask:
@@ -238,9 +246,11 @@ class FurnLiftTask:
                 "regenerate the episode file"
             )
 
-    def sample(self, scene: str, rng: np.random.Generator, *, index: int = -1, seed: Sequence[int] = ()) -> EpisodeSpec:
-        """Draw and start a new episode in ``scene`` (the same ``rng`` state gives the same episode)."""
-        for _ in range(_TV_TRIES):
+    def sample(self, scene: str, rng: np.random.Generator, *, index: int = -1, seed: Sequence[int] = (),
+               tries: int = SCENE_TRIES) -> EpisodeSpec:  # fmt: skip
+        """Draw and start a new episode in ``scene`` (the same ``rng`` state gives the same episode): ``tries`` TV
+        placements (static: set-ups), each with ``sample_tries`` start draws, then EpisodeDrawError."""
+        for _ in range(tries):
             self._reset_scene(scene)
             tv: dict[str, dict[str, float]] | None = None
             if self.task.scene_type == "dynamic":
@@ -305,9 +315,9 @@ class FurnLiftTask:
                     self.spec = spec = EpisodeSpec(**{**spec.__dict__, "extra": extra})
                     return spec
         near = f" within {self.task.max_start_steps} steps of the starts" if self.task.max_start_steps else ""
-        raise DataError(
+        raise EpisodeDrawError(
             f"could not draw a FurnLift episode in {scene}: no reachable pair of TV-visible poses "
-            f"{self.task.min_pickup_distance}+ grid steps apart{near} in {_TV_TRIES} tries; lower "
+            f"{self.task.min_pickup_distance}+ grid steps apart{near} in {tries} tries; lower "
             "--min-pickup-distance" + (" or raise --max-start-steps" if near else "") + ", or leave this scene out"
         )
 
