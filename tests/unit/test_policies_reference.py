@@ -74,7 +74,9 @@ def test_whole_model_belief_is_at_least_the_lstm_output(sync) -> None:
         state = sync.initial_state(3)
         b, a, _ = feats.shape
         emb = sync.core.agent_embedding.unsqueeze(0).expand(b, a, -1)
-        h, _ = sync.core.lstm(torch.cat([feats, emb], -1).reshape(b * a, -1), tuple(s.reshape(b * a, -1) for s in state))
+        h, _ = sync.core.lstm(
+            torch.cat([feats, emb], -1).reshape(b * a, -1), tuple(s.reshape(b * a, -1) for s in state)
+        )
         out = sync(frames, state)
     assert (out.extras["belief"].reshape(b * a, -1) - h >= -1e-6).all()  # two non-negative residual updates
 

@@ -34,7 +34,8 @@ def test_spaces_observations_and_episode_record(env):
         assert rew["agent_0"] == pytest.approx(-0.01)
     assert steps == 20 and trunc["agent_0"] and not term["agent_0"]  # 40 agent-steps = 20 joint steps
     rec = infos["agent_0"]["episode"]
-    assert rec["ep_length"] == 40 and rec["success"] == 0.0 and rec["reward"] == pytest.approx(-0.4)  # 2 agents x 20 x -0.01
+    assert rec["ep_length"] == 40 and rec["success"] == 0.0
+    assert rec["reward"] == pytest.approx(-0.4)  # summed over the agents: 2 x 20 joint steps x -0.01
     with pytest.raises(RuntimeError):
         env.step({"agent_0": 0, "agent_1": 0})
 

@@ -37,7 +37,9 @@ from colman.tracking.atomic import atomic_torch_save
 FORMAT = "colman-policy"
 VERSION = 1
 ARCHITECTURE = 2
-ARCHITECTURE_CHANGE = "its models matched the reference code (belief ReLU, initialisation, central state, marginal width)"
+ARCHITECTURE_CHANGE = (
+    "its models matched the reference code (belief ReLU, initialisation, central state, marginal width)"
+)
 LAST_OLD_RELEASE = {1: "0.1.0"}  # architecture -> the last colman release that builds it
 _SAFE_SCALARS = (str, int, float, bool, type(None))
 
