@@ -30,5 +30,8 @@ def prompt_name(cls: str) -> str:
 
 
 def prompts(template: str = "a photo of a {}") -> list[str]:
-    """The 50 class prompts in class order, e.g. 'a photo of a tv stand' (the paper's wording)."""
+    """The 50 class prompts in class order, e.g. 'a photo of a tv stand'.
+
+    The template is CLIP's usual one, colman's choice: the paper gives no prompt wording, and the COLMAN code
+    prompted with the bare class names."""
     return [template.format(prompt_name(c)) for c in CLASSES]

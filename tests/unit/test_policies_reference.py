@@ -154,3 +154,18 @@ def test_marginal_width_is_65_for_the_default_config() -> None:
     assert matched_marginal_channels(ModelConfig()) == 65
     model = build_model(ModelConfig(head="marginal"))
     assert model.build_info["cnn_channels"] == 65 and model.encoder.output_dim == 65 * 16
+
+
+def test_central_joint_logits_add_the_outer_product_of_the_marginal_logits() -> None:
+    # Cordial Sync: combined = joint_actor(s).view(5, 5) + m1(s).unsqueeze(2) * m2(s).unsqueeze(1), then softmax over 25
+    torch.manual_seed(2)
+    central = build_model(ModelConfig(head="central", cnn_channels=8))
+    frames = torch.randint(0, 256, (1, 2, 84, 84, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        for layer in (central.marginal_actor, central.joint_actor):  # away from the near-zero init, to see the term
+            layer.weight.normal_(0, 0.2)
+        out = central(frames)
+        s = out.extras["belief"][0]
+        m = central.marginal_actor(s).view(2, 5)
+        expected = central.joint_actor(s).view(5, 5) + torch.outer(m[0], m[1])
+    assert torch.allclose(out.log_joint[0], torch.log_softmax(expected.flatten(), 0).view(5, 5), atol=1e-5)

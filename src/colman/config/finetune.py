@@ -39,8 +39,9 @@ class FinetuneConfig(ConfigBase):
     epochs: int = option(20, "Passes over the training split.", min=1, max=100_000)
     batch_size: int = option(32, "Frames per optimisation step.", min=1, max=65_536)
     optimizer: str = option(
-        "adamw", "adamw, or sgd with momentum 0.9 (the public code used SGD).", choices=("adamw", "sgd")
+        "adamw", "adamw, or sgd with --momentum (the public code used SGD).", choices=("adamw", "sgd")
     )
+    momentum: float = option(0.2, "SGD momentum (0.2 as in the COLMAN code; AdamW ignores it).", min=0.0, max=1.0)
     lr: float = option(1e-4, "Peak learning rate.", min=0.0, max=10.0)
     weight_decay: float = option(0.0, "Decoupled weight decay (AdamW) or L2 (SGD).", min=0.0, max=10.0)
     schedule: str = option(

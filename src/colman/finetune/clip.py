@@ -120,6 +120,13 @@ def _device(choice: str) -> torch.device:
     return torch.device("cuda" if choice != "cpu" and torch.cuda.is_available() else "cpu")
 
 
+def make_optimizer(params: list[torch.nn.Parameter], cfg: FinetuneConfig) -> torch.optim.Optimizer:
+    """AdamW, or SGD with ``cfg.momentum`` (the COLMAN code: SGD, momentum 0.2)."""
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+
+
 def _schedule(opt: torch.optim.Optimizer, cfg: FinetuneConfig, total: int) -> torch.optim.lr_scheduler.LambdaLR:
     warm = max(1, int(0.05 * total))
 
@@ -191,10 +198,7 @@ def finetune_clip(
     targets = torch.from_numpy(index.targets).to(device)
     train_rows, val_rows, test_rows = (index.indices(s) for s in ("train", "val", "test"))
     steps_per_epoch = math.ceil(len(train_rows) / cfg.batch_size)
-    if cfg.optimizer == "adamw":
-        opt: torch.optim.Optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    else:
-        opt = torch.optim.SGD(params, lr=cfg.lr, momentum=0.9, weight_decay=cfg.weight_decay)
+    opt = make_optimizer(params, cfg)
     sched = _schedule(opt, cfg, steps_per_epoch * cfg.epochs)
     gen = torch.Generator().manual_seed(seed)
     eval_bs = max(64, cfg.batch_size)

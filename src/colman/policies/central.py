@@ -2,9 +2,9 @@
 
 As in Cordial Sync's central FurnLift model (read in its code): a per-agent encoder (the CNN with narrower final
 channels, 19 by default, shared by the two frames) -> concatenated -> Linear(-> 1024) ReLU -> LSTM(1024 -> 512) ->
-belief = h + MLP(h) (512 -> 512 -> 512, each Linear followed by ReLU) -> joint logits Linear(512 -> 25) plus the sum
-of the two agents' marginal logit vectors (Linear(512 -> 2*5); "outer product" in probability space is an outer
-sum of logits). One critic; train it on the summed reward. No agent embedding and no TBONE communication (there is
+belief = h + MLP(h) (512 -> 512 -> 512, each Linear followed by ReLU) -> joint logits Linear(512 -> 25) plus the
+outer product of the two agents' marginal logit vectors (Linear(512 -> 2*5)): logit[a, b] += m1[a] * m2[b], the
+product of the logits themselves, as the reference code computes it. One critic; train it on the summed reward. No agent embedding and no TBONE communication (there is
 only one "agent"); ``comm`` is ignored.
 
 As in the reference, the recurrent state carried to the next step is (belief, c): the post-MLP belief replaces the
@@ -61,7 +61,7 @@ class CentralPolicy(PolicyModel):
         x = h + self.mlp(h)
         n = self.n_actions
         marg = self.marginal_actor(x).view(b, 2, n)
-        logits = self.joint_actor(x).view(b, n, n) + marg[:, 0, :, None] + marg[:, 1, None, :]
+        logits = self.joint_actor(x).view(b, n, n) + marg[:, 0, :, None] * marg[:, 1, None, :]
         log_joint = torch.log_softmax(logits.view(b, -1), dim=-1).view(b, n, n)
         values = self.critic(x).expand(b, self.n_agents)
         return PolicyOutput("central", values, (x, c), log_joint=log_joint, shared_critic=True, extras={"belief": x})
