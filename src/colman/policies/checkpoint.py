@@ -14,8 +14,8 @@ File layout (``torch.save`` of a dict, written atomically, read with ``weights_o
 ``architecture`` changes whenever the same config starts to build a different network (other layers, activations or
 initialisation); a checkpoint without it or with another one is refused with one line instead of loading weights
 into a network they were not trained in. 1 (unrecorded): colman 0.1.0. 2: the belief MLPs end in ReLU, the
-reference initialisation, the central model carries its post-MLP belief, the marginal CNN width is Cordial Sync's
-least upper bound (65 channels for m = 2).
+reference initialisation, the central model carries its post-MLP belief and adds the outer product of its marginal
+logits, the marginal CNN width is Cordial Sync's least upper bound (65 channels for m = 2).
 
 ``extra`` may hold only tensors, dicts, lists, tuples, strings, numbers, booleans and None, so that loading never
 needs to unpickle arbitrary objects.
