@@ -146,17 +146,17 @@ def test_emulated_and_native_visibility_agree(tmp_path, monkeypatch):
 
 
 def test_unity_crash_mid_run_raises_backend_error(thor):
-    proc = thor._controller.server.unity_proc
+    proc = thor.unity_process
     proc.kill()
     proc.wait(5)
     with pytest.raises(BackendError) as err:
         thor.step(action="MoveAhead")
-    assert "stopped answering" in str(err.value)
+    assert "Unity process was killed by SIGKILL (-9)" in str(err.value) and "during MoveAhead" in str(err.value)
 
 
 def test_stop_ends_the_unity_process(tmp_path, monkeypatch):
     backend = start(tmp_path, monkeypatch)
-    proc = backend._controller.server.unity_proc
+    proc = backend.unity_process
     backend.stop()
     assert proc.poll() is not None
     with pytest.raises(BackendError):

@@ -9,6 +9,19 @@ and ``AI2THOR_FIFO_CLIENT_PIPE_PATH`` (``controller.py`` ``_start_unity_thread``
 
 Optional actions are named in ``COLMAN_FAKE_THOR_ACTIONS`` (comma-separated), so tests can check both the
 build's own action and colman's fallback; every name not handled answers ``InvalidAction`` as Unity does.
+
+Behaviours copied from AI2-THOR 5's Unity code, so that colman's handling of them is tested:
+
+- Initialize refuses ``snapToGrid`` (default True, as ``ServerAction.snapToGrid``) with a rotateStepDegrees other
+  than 90/180/270/360k (``ValidRotateStepDegreesWithSnapToGrid``), answering a plain failure (ai2thor then raises
+  RuntimeError); an Initialize parameter it does not know answers ``InvalidArgument`` (ai2thor: ValueError);
+- the scene's own TV is not kinematic: a ``TeleportObject`` without ``forceKinematic`` lets it settle before the
+  answer (``checkIfObjectHasStoppedMoving``), so it falls back to where it stood; with ``forceKinematic`` it
+  stays, and stays kinematic until the next Reset;
+- ``RandomlyCreateAndPlaceObjectOnFloor`` (when listed) also moves agent 0, as a real action may.
+
+Test-only actions: ``ColmanFakeExit`` (``code``) makes the process exit without answering, ``ColmanFakeHang`` makes
+it stop answering (it sleeps), both as a Unity crash or hang in the middle of a step would.
 """
 
 from __future__ import annotations
@@ -18,6 +31,7 @@ import math
 import os
 import struct
 import sys
+import time
 
 import msgpack
 import numpy as np
@@ -32,7 +46,13 @@ FLOOR_COLOR = [90, 90, 90]
 ALWAYS = {
     "Initialize", "Reset", "GetScenesInBuild", "ChangeQuality", "ChangeResolution", "GetReachablePositions",
     "TeleportFull", "MoveAhead", "MoveBack", "MoveLeft", "MoveRight", "RotateLeft", "RotateRight", "Done",
-    "TeleportObject", "DisableObject", "EnableObject", "RemoveFromScene",
+    "TeleportObject", "DisableObject", "EnableObject", "RemoveFromScene", "ColmanFakeExit", "ColmanFakeHang",
+}  # fmt: skip
+#: Initialize parameters the fake knows (colman's and ai2thor's); any other answers InvalidArgument.
+INITIALIZE_KEYS = {
+    "action", "sequenceId", "agentId", "agentCount", "gridSize", "visibilityDistance", "fieldOfView",
+    "rotateStepDegrees", "snapToGrid", "makeAgentsVisible", "renderInstanceSegmentation", "renderDepthImage",
+    "renderImage", "renderSemanticSegmentation", "renderNormalsImage", "fastActionEmit", "quality",
 }  # fmt: skip
 
 
@@ -49,7 +69,9 @@ class World:
         return {"x": x, "z": z, "rot": rot % 360, "horizon": 30.0}
 
     def reset_objects(self) -> None:
-        self.tv = {"x": 0.0, "y": 0.5, "z": 1.5, "rot": 180.0, "enabled": True, "exists": True}
+        # rest_y: where the TV comes to rest when physics settles it (on its stand)
+        self.tv = {"x": 0.0, "y": 0.5, "z": 1.5, "rot": 180.0, "enabled": True, "exists": True, "kinematic": False,
+                   "rest_y": 0.5}  # fmt: skip
 
     # ------------------------------------------------------------------ geometry
 
@@ -81,6 +103,14 @@ class World:
         if name not in ALWAYS and name not in self.optional:
             return False, f"Invalid action: {name}", "InvalidAction", None, me
         if name == "Initialize":
+            unknown = sorted(set(action) - INITIALIZE_KEYS)
+            if unknown:
+                return False, f"unknown parameter {unknown[0]}", "InvalidArgument", None, 0
+            step = float(action.get("rotateStepDegrees", 90))
+            if action.get("snapToGrid", True) and not (step in (90.0, 180.0, 270.0) or step % 360.0 == 0.0):
+                return False, (f"Invalid values 'rotateStepDegrees': ${step} and 'snapToGrid':${True}. 'snapToGrid': "
+                               "'True' is not supported when 'rotateStepDegrees' is different from grid rotation "
+                               "steps of 0, 90, 180, 270 or 360."), "", None, 0  # fmt: skip
             self.agent_count = int(action.get("agentCount", 1))
             self.visibility = float(action.get("visibilityDistance", 1.5))
             self.fov = float(action.get("fieldOfView", 90))
@@ -145,7 +175,17 @@ class World:
             if hit and not action.get("forceAction"):
                 self.tv.update(old)
                 return False, "object collides with an agent", "", None, me
+            if action.get("forceKinematic"):
+                self.tv.update(kinematic=True, rest_y=self.tv["y"])
+            elif not self.tv["kinematic"]:
+                self.tv["y"] = self.tv["rest_y"]  # settled by physics before the answer: it fell back
             return True, "", "", None, me
+        if name == "RandomlyCreateAndPlaceObjectOnFloor":
+            a.update(x=0.0, z=-1.0)  # a real action that moves agent 0 as a side effect
+            if action.get("objectType") != "Television":
+                return False, f"no prefab of type {action.get('objectType')}", "", None, me
+            self.tv.update(x=0.5, y=0.31, z=0.0, enabled=True, exists=True, kinematic=True, rest_y=0.31)
+            return True, "", "", TV_ID, me
         if name == "GetInteractablePoses":
             saved, poses = dict(a), []
             for x in GRID:
@@ -252,6 +292,10 @@ def main(argv: list[str]) -> None:
             return
         assert kind == ACTION
         action = json.loads(body)
+        if action.get("action") == "ColmanFakeExit":
+            os._exit(int(action.get("code", 1)))  # no answer, as a crash mid-step
+        if action.get("action") == "ColmanFakeHang":
+            time.sleep(3600)  # alive but silent, as a hang (the tests kill it)
         if action.get("action") == "Initialize":
             segmentation = bool(action.get("renderInstanceSegmentation"))
         _send(out, int(action["sequenceId"]), world, world.act(action), str(action.get("action")), segmentation)

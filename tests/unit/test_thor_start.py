@@ -175,3 +175,31 @@ def test_prune_releases_is_disabled(home, tmp_path):
     with pytest.raises(BackendError):
         start_controller(ThorBuild(exe, "Linux64"), timeout=10.0, scene="FloorPlan201", x_display=":99")
     assert len(list(releases.iterdir())) == 5
+
+
+def test_gpu_mapping_tools_are_required_on_x11_too(home):
+    """ai2thor runs vulkaninfo and nvidia-smi whenever CUDA_VISIBLE_DEVICES is set, whatever the platform."""
+    cfg = thor_cfg(thor_platform="x11", thor_x_display="remotehost:0")
+    write_exe(cached_build_path(cfg), "exit 0")
+    env = {"CUDA_VISIBLE_DEVICES": "0"}
+    missing = missing_requirements(cfg, resolve_build(cfg), environ=env, which=lambda tool: None)
+    assert [m.split(",")[0] for m in missing] == ["vulkaninfo", "nvidia-smi"]
+    assert all("unset CUDA_VISIBLE_DEVICES" in m for m in missing)
+    assert missing_requirements(cfg, resolve_build(cfg), environ={}, which=lambda tool: None) == []
+
+
+def test_exit_status_in_words():
+    from colman.sim.thor_server import describe_exit
+
+    assert describe_exit(3) == "exited with code 3"
+    assert describe_exit(0) == "exited with code 0"
+    assert describe_exit(-9).startswith("was killed by SIGKILL (-9) (someone killed it")
+    assert describe_exit(-11) == "was killed by SIGSEGV (-11) (Unity crashed)"
+    assert describe_exit(-15) == "was killed by SIGTERM (-15)"
+    assert describe_exit(None) == "closed its connection to colman"
+
+
+def test_snap_to_grid_follows_unitys_rule():
+    from colman.sim.thor import snap_to_grid
+
+    assert [s for s in (15, 30, 45, 90, 180, 270, 360, 720, 135) if snap_to_grid(s)] == [90, 180, 270, 360, 720]

@@ -13,10 +13,13 @@ What it does on top of ai2thor:
   actions (``thor_emulate``);
 - hands out events in the protocol's shape, frames resized to ``--size`` (``thor_events``).
 
-Initialize parameters follow the anchors (anchor-code-facts.md, "AI2-THOR setup"): agentCount, gridSize,
-visibilityDistance, fieldOfView, rotateStepDegrees, snapToGrid, makeAgentsVisible, instance segmentation on, depth
-off; the anchors' ``allowAgentsToIntersect`` is not sent (COLMAN found it invalid in newer builds), so agents block
-each other, as in the embedded simulator.
+Initialize parameters follow the COLMAN code and Cordial Sync's: agentCount, gridSize, visibilityDistance,
+fieldOfView, rotateStepDegrees, makeAgentsVisible, instance segmentation on, depth off, and snapToGrid where the
+turn step allows it (:func:`snap_to_grid`); their ``allowAgentsToIntersect`` is not sent (the COLMAN code found it
+invalid in newer builds), so agents block each other, as in the embedded simulator.
+
+A Unity process that dies is noticed at once (``thor_server``): the step raises :class:`BackendError` naming the
+exit status, and the backend refuses every later call instead of handing out stale events.
 """
 
 from __future__ import annotations
@@ -30,10 +33,33 @@ from colman.config.sim import SimConfig
 from colman.errors import BackendError
 from colman.sim import thor_emulate
 from colman.sim.thor_events import ThorMultiAgentEvent, convert_event, with_result
-from colman.sim.thor_start import ThorBuild, check_requirements, resolve_build, start_controller
+from colman.sim.thor_server import cleanup, describe_exit, in_chain, refusal, unity_exit
+from colman.sim.thor_start import (
+    STEP_TIMEOUT_S,
+    ThorBuild,
+    check_requirements,
+    logs_hint,
+    resolve_build,
+    start_controller,
+)
 
 #: The scene loaded at start (a FurnLift living room; ai2thor would otherwise load a kitchen first).
 START_SCENE = "FloorPlan201"
+#: errorCodes for which ai2thor raises ValueError after storing Unity's answer (controller.py step): the action was
+#: refused, Unity is fine. Every other exception from a step means the connection or the process failed.
+ACTION_FAILURE_CODES = frozenset({"InvalidAction", "MissingArguments", "AmbiguousAction", "InvalidArgument"})
+
+
+def snap_to_grid(rotate_step: float) -> bool:
+    """Whether Initialize may get ``snapToGrid=True`` with this turn step.
+
+    AI2-THOR 5's Initialize refuses snapToGrid with any rotateStepDegrees but 90, 180, 270 or a multiple of 360
+    (``ValidRotateStepDegreesWithSnapToGrid`` in its Unity code), and snapToGrid defaults to True there
+    (``ServerAction.snapToGrid``), so other steps (collection's 30) must send False explicitly. Collection
+    poses do not need it: they are teleports to ``GetReachablePositions`` points and turns, never moves.
+    """
+    step = float(rotate_step)
+    return step in (90.0, 180.0, 270.0) or step % 360.0 == 0.0
 
 
 def controller_kwargs(cfg: SimConfig, scene: str = START_SCENE) -> dict[str, Any]:
@@ -53,7 +79,7 @@ def controller_kwargs(cfg: SimConfig, scene: str = START_SCENE) -> dict[str, Any
         "visibilityDistance": cfg.visibility_distance,
         "fieldOfView": cfg.fov,
         "rotateStepDegrees": float(cfg.rotate_step),
-        "snapToGrid": True,
+        "snapToGrid": snap_to_grid(cfg.rotate_step),
         "makeAgentsVisible": bool(getattr(cfg, "visible_agents", True)),
         "renderInstanceSegmentation": True,
         "renderDepthImage": False,
@@ -69,7 +95,7 @@ class ThorBackend:
     ``reset(scene)`` and ``step(action=..., agentId=i, **args)`` behave as the protocol says; actions of the
     protocol table that the build lacks are emulated (see ``thor_emulate``); any other action name goes to
     AI2-THOR unchanged. Invalid actions or arguments come back as failed events, as the protocol asks; a Unity
-    process that crashes or stops answering raises :class:`BackendError`.
+    process that crashes or stops answering raises :class:`BackendError`, and so does every call after it.
     """
 
     def __init__(
@@ -95,12 +121,20 @@ class ThorBackend:
         self.rng = random.Random()
         self._hidden: dict[str, str] = {}  # objectId -> objectType, objects colman took out of the scene
         self._removed: set[str] = set()  # those removed for good (RemoveFromScene) rather than disabled
+        self._dead: str | None = None  # why the backend stopped working, once it has
         kwargs = {**controller_kwargs(cfg, scene), **(init_params or {})}
+        if kwargs.get("snapToGrid") and not snap_to_grid(kwargs.get("rotateStepDegrees", 90.0)):
+            raise BackendError(
+                f"AI2-THOR refuses snapToGrid=True with rotateStepDegrees={kwargs['rotateStepDegrees']:g} (only 90, "
+                "180 or 270); leave snapToGrid out, colman sends it only where the turn step allows it"
+            )
         self._controller = start_controller(self.build, timeout=cfg.thor_start_timeout, **kwargs)
+        self._proc = getattr(self._controller.server, "unity_proc", None)
         try:
             self.capabilities: frozenset[str] = thor_emulate.probe_actions(self)
-            self._last = self._convert(self._controller.last_event)
-            self._fix_horizons()
+            # the probes are real actions (a build's RandomlyCreateAndPlaceObjectOnFloor may move the agents):
+            # reload the scene so that nothing they did reaches the first episode
+            self.reset(scene)
         except BaseException:
             self.stop()
             raise
@@ -112,15 +146,36 @@ class ThorBackend:
         return self._last
 
     def reset(self, scene: str, **kwargs: Any) -> ThorMultiAgentEvent:
-        """Load a scene (``FloorPlan201`` or ``FloorPlan201_physics``); objects colman hid come back."""
+        """Load a scene (``FloorPlan201`` or ``FloorPlan201_physics``); objects colman hid come back.
+
+        ``kwargs`` are Initialize parameters to change (ai2thor's ``reset``). A scene the build lacks and an
+        Initialize that Unity refuses are told apart from a Unity process that died.
+        """
+        controller = self._working()
         self._hidden.clear()
         self._removed.clear()
         try:
-            raw = self._controller.reset(scene, **kwargs)
-        except ValueError as e:  # ai2thor: scene not in build
-            raise BackendError(f"AI2-THOR cannot load scene {scene}: {' '.join(str(e).split())[:200]}") from e
-        except (TimeoutError, RuntimeError) as e:
-            raise self._died(f"Reset {scene}", e) from e
+            have = controller.scenes_in_build  # asked once per controller, then cached by ai2thor
+        except Exception as e:  # noqa: BLE001 - any failure here is the connection's
+            raise self._died("GetScenesInBuild", e) from e
+        if have and controller.normalize_scene(scene) not in have:
+            names = sorted(have)
+            raise BackendError(
+                f"this AI2-THOR build has no scene {scene} (it has {len(names)}: {names[0]} ... {names[-1]}); "
+                "pass a scene name it has"
+            )
+        before = controller.last_event
+        try:
+            raw = controller.reset(scene, **kwargs)
+        except Exception as e:  # noqa: BLE001 - sorted out below: a refusal, or the connection failed
+            refused = None if self._process_gone() else refusal(controller, before)
+            if refused is None:
+                raise self._died(f"Reset {scene}", e) from e
+            self._mark_dead(f"AI2-THOR refused {refused}")
+            raise BackendError(
+                f"AI2-THOR refused the settings when loading {scene} ({refused}); fix the [sim] options or the "
+                "Initialize parameters and start a new backend"
+            ) from e
         self._last = self._convert(raw)
         self._fix_horizons()
         return self._last
@@ -131,6 +186,7 @@ class ThorBackend:
             action = action.get("action")
         if not isinstance(action, str):
             raise BackendError(f"step() needs an action name, got {action!r}")
+        self._working()
         agent_id = int(kwargs.get("agentId", 0))
         if action in thor_emulate.EMULATED:
             raw, ok, error, ret = thor_emulate.EMULATED[action](self, **kwargs)
@@ -152,9 +208,12 @@ class ThorBackend:
             try:
                 controller.stop()
             except Exception:  # noqa: BLE001 - stopping a dead Unity process must not raise
-                from colman.sim.thor_start import _cleanup
+                cleanup(controller)
 
-                _cleanup(controller)
+    @property
+    def unity_process(self) -> Any:
+        """The Unity process (``subprocess.Popen``) behind this backend, for diagnostics; None before it started."""
+        return getattr(self, "_proc", None)
 
     def __enter__(self) -> ThorBackend:
         return self
@@ -166,19 +225,24 @@ class ThorBackend:
 
     @property
     def raw_last_event(self) -> Any:
-        return self._controller.last_event
+        return self._working().last_event
 
     def raw_step(self, action: str, **kwargs: Any) -> Any:
         """One AI2-THOR action as it is; invalid actions or arguments give ai2thor's failed event, not an error."""
-        if self._controller is None:
-            raise BackendError("the AI2-THOR backend was stopped; create a new one")
+        controller = self._working()
+        before = controller.last_event
         try:
-            return self._controller.step(action=action, **kwargs)
-        except ValueError:
-            # controller.py:1002-1009 raises ValueError for InvalidAction / MissingArguments / AmbiguousAction /
-            # InvalidArgument after storing the event: the protocol reports failures in the event instead.
-            return self._controller.last_event
-        except Exception as e:  # TimeoutError, RuntimeError, ai2thor's RestartError after a Unity crash
+            return controller.step(action=action, **kwargs)
+        except ValueError as e:
+            # ai2thor raises ValueError for InvalidAction / MissingArguments / AmbiguousAction / InvalidArgument
+            # after storing Unity's answer: the protocol reports those failures in the event instead. Only an answer
+            # to this very action counts: a ValueError without one ("write to closed file" once ai2thor has stopped
+            # its server) means the connection is gone, and the previous event must not pass for this step's.
+            event = controller.last_event
+            if event is not before and _action_failure(event):
+                return event
+            raise self._died(action, e) from e
+        except Exception as e:  # noqa: BLE001 - UnityExited, TimeoutError, RuntimeError, BrokenPipeError ...
             raise self._died(action, e) from e
 
     def hide(self, object_ids: list[str], object_type: str, *, removed: bool = False) -> None:
@@ -211,10 +275,15 @@ class ThorBackend:
 
         AI2-THOR wants a rotation: the object keeps its own. It also refuses a move that collides unless
         ``forceAction``: the protocol's TeleportObject is a plain move (FurnLift lifts the TV through whatever is
-        above it, as the embedded simulator does), so colman forces it unless the caller says otherwise.
+        above it, as the embedded simulator does), so colman forces it unless the caller says otherwise. And it
+        lets physics settle a non-kinematic object before answering (``checkIfObjectHasStoppedMoving`` when
+        ``forceKinematic`` is false), so a lifted scene TV could be reported back where it fell: colman sends
+        ``forceKinematic=True`` unless the caller says otherwise, so the object stays where it was put, as the
+        TVs colman places on the floor already do.
         """
         out = dict(kwargs)
         out.setdefault("forceAction", True)
+        out.setdefault("forceKinematic", True)
         if "rotation" not in out:
             obj = next(
                 (o for o in self.raw_last_event.metadata.get("objects") or [] if o["objectId"] == out.get("objectId")),
@@ -238,13 +307,45 @@ class ThorBackend:
                     forceAction=True,
                     agentId=i,
                 )
-        self._last = self._convert(self._controller.last_event)
+        self._last = self._convert(self.raw_last_event)
+
+    def _working(self) -> Any:
+        """The controller, or BackendError when the backend was stopped or has died."""
+        if self._dead is not None:
+            raise BackendError(f"the AI2-THOR backend stopped working earlier ({self._dead}); create a new one")
+        if self._controller is None:
+            raise BackendError("the AI2-THOR backend was stopped; create a new one")
+        return self._controller
+
+    def _process_gone(self) -> bool:
+        return self._proc is not None and self._proc.poll() is not None
+
+    def _mark_dead(self, why: str) -> None:
+        """Remember why, and kill Unity and remove its FIFOs (ai2thor may already have stopped its server)."""
+        self._dead = why
+        controller, self._controller = self._controller, None
+        cleanup(controller)
 
     def _died(self, action: str, error: BaseException) -> BackendError:
-        return BackendError(
-            f"AI2-THOR stopped answering during {action} ({type(error).__name__}); the Unity process crashed or "
-            "hung: see ~/.ai2thor/log/unity.log and start a new backend"
-        )
+        """The one-line error for a failed connection during ``action``; the backend is dead from then on."""
+        if in_chain(error, TimeoutError) is not None:
+            what = f"did not answer {action} within {STEP_TIMEOUT_S:g} s (Unity hung; it was stopped)"
+        else:
+            gone, code = unity_exit(error, self._proc)
+            if gone:
+                what = f"Unity process {describe_exit(code)} during {action}"
+            else:
+                what = (
+                    f"connection failed during {action} ({type(error).__name__}: {' '.join(str(error).split())[:120]})"
+                )
+        self._mark_dead(f"AI2-THOR {what}")
+        return BackendError(f"AI2-THOR's {what}; {logs_hint()}; start a new backend")
+
+
+def _action_failure(event: Any) -> bool:
+    """Whether an event is Unity's answer refusing an action (invalid action or arguments), not a failure of Unity."""
+    meta = getattr(event, "metadata", None) or {}
+    return not meta.get("lastActionSuccess", True) and meta.get("errorCode") in ACTION_FAILURE_CODES
 
 
 #: ``make_backend`` overrides (AI2-THOR Initialize names, as ``colman.sim.embedded_settings`` uses) -> SimConfig fields.

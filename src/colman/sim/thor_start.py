@@ -1,6 +1,6 @@
 """Finding an AI2-THOR build and starting ``ai2thor.controller.Controller`` so that it can never hang colman.
 
-Why this module exists (facts measured with ai2thor 5.0.0, see /work/shared/reference/platform-facts.md section 4):
+Why this module exists (facts read in, and measured with, ai2thor 5.0.0's Python source):
 
 - Without a local build, ``Controller()`` sends a HEAD request to S3 (``build.py`` ``Build.exists``) and then fails;
   colman looks in the local cache itself and never lets ai2thor touch the network.
@@ -10,6 +10,8 @@ Why this module exists (facts measured with ai2thor 5.0.0, see /work/shared/refe
   removes them, and raises a :class:`~colman.errors.BackendError` saying what to check.
 - ``Controller.prune_releases`` (``controller.py:841``) deletes all but the three newest builds under
   ``~/.ai2thor/releases`` on every start; colman turns that off (a shared cache must not lose builds).
+- ai2thor's FIFO read spins until its timeout when Unity dies mid-answer; the controller uses
+  :class:`colman.sim.thor_server.WatchfulFifoServer`, which reports the Unity process's exit at once.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ import json
 import os
 import re
 import shutil
-import struct
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -29,6 +30,15 @@ from typing import Any
 
 from colman.config.sim import SimConfig
 from colman.errors import BackendError
+from colman.sim.thor_server import (
+    cleanup,
+    describe_exit,
+    kill_unity,
+    refusal,
+    unblock_fifos,
+    unity_exit,
+    watchful_server_class,
+)
 
 #: ai2thor's platform class names, by colman's ``--thor-platform`` choice.
 PLATFORM_NAMES = {"cloudrendering": "CloudRendering", "x11": "Linux64"}
@@ -154,12 +164,16 @@ def missing_requirements(
             "the Vulkan loader for CloudRendering (apt-get install libvulkan1, plus the GPU's Vulkan driver)"
         )
     cuda = [d for d in env.get("CUDA_VISIBLE_DEVICES", "").split(",") if d.strip().isdigit()]
-    if build.platform == "CloudRendering" and cuda:
-        # With CUDA_VISIBLE_DEVICES set, ai2thor maps the CUDA device to a Vulkan device by running vulkaninfo and
-        # nvidia-smi (controller.py unity_command) and fails without them (ai2thor issue #1144).
+    if cuda:
+        # With CUDA_VISIBLE_DEVICES set, ai2thor sets gpu_device (controller.py __init__) and unity_command then maps
+        # the CUDA device to a Vulkan device by running vulkaninfo and nvidia-smi, on every platform (the comment
+        # there says it only applies to CloudRendering, the code does not check), and fails without them.
         for tool, package in (("vulkaninfo", "vulkan-tools"), ("nvidia-smi", "the NVIDIA driver utilities")):
             if which(tool) is None:
-                missing.append(f"{tool} for CloudRendering on a CUDA_VISIBLE_DEVICES GPU (install {package})")
+                missing.append(
+                    f"{tool}, which ai2thor runs whenever CUDA_VISIBLE_DEVICES is set (install {package}"
+                    + (", or unset CUDA_VISIBLE_DEVICES for an x11 run)" if build.platform == "Linux64" else ")")
+                )
     if build.platform == "Linux64":
         display = cfg.thor_x_display or env.get("DISPLAY")
         if not display:
@@ -244,64 +258,26 @@ def _controller_class() -> type:
             def prune_releases(self) -> None:
                 """Keep every cached build (ai2thor deletes all but the newest three)."""
 
+            def _build_server(self, host: str, port: int, width: int, height: int) -> None:
+                """ai2thor's FIFO server, with the read that notices a dead Unity process (``thor_server``)."""
+                from ai2thor.fifo_server import FifoServer
+
+                if self.server is None and self.server_class is FifoServer and "FIFO" in self._build.server_types:
+                    self.server = watchful_server_class()(
+                        width=width,
+                        height=height,
+                        timeout=self.server_timeout,
+                        depth_format=self.depth_format,
+                        add_depth_noise=self.add_depth_noise,
+                    )
+                    return
+                super()._build_server(host, port, width, height)
+
         _CONTROLLER_CLASS = ColmanThorController
     return _CONTROLLER_CLASS
 
 
-def _unblock_fifos(controller: Any) -> None:
-    """Wake a thread blocked opening either FIFO, and feed it an empty message so it stops reading at once."""
-    server = getattr(controller, "server", None)
-    if server is None:
-        return
-    eom = struct.pack("!BI", 255, 0)  # FieldType.END_OF_MESSAGE with no body (fifo_server.py)
-    for path, flags in ((server.server_pipe_path, os.O_WRONLY), (server.client_pipe_path, os.O_RDONLY)):
-        try:
-            fd = os.open(path, flags | os.O_NONBLOCK)
-        except OSError:  # no FIFO yet, or nobody waiting on it
-            continue
-        try:
-            if flags == os.O_WRONLY:
-                os.write(fd, eom)
-        except OSError:
-            pass
-        finally:
-            os.close(fd)
-
-
-def _kill(controller: Any) -> None:
-    server = getattr(controller, "server", None)
-    proc = getattr(server, "unity_proc", None)
-    if proc is not None and proc.poll() is None:
-        proc.kill()
-        try:
-            proc.wait(5)
-        except Exception:  # noqa: BLE001 - best effort; the process is killed either way
-            pass
-
-
-def _cleanup(controller: Any) -> None:
-    """Kill Unity, close and remove the FIFOs, release the build lock."""
-    if controller is None:
-        return
-    _kill(controller)
-    server = getattr(controller, "server", None)
-    if server is not None:
-        for pipe in ("server_pipe", "client_pipe"):
-            f = getattr(server, pipe, None)
-            if f is not None:
-                try:
-                    f.close()
-                except OSError:
-                    pass
-        tmp = getattr(server, "tmp_dir", None)
-        if tmp is not None and hasattr(tmp, "cleanup"):
-            tmp.cleanup()
-    build = getattr(controller, "_build", None)
-    if build is not None and hasattr(build, "unlock"):
-        build.unlock()
-
-
-def _logs_hint() -> str:
+def logs_hint() -> str:
     return (
         f"see {thor_home() / 'log' / 'unity.log'} and "
         "~/.config/unity3d/Allen Institute for Artificial Intelligence/AI2-THOR/Player.log"
@@ -339,44 +315,61 @@ def start_controller(build: ThorBuild, *, timeout: float, **controller_kwargs: A
             break
     if thread.is_alive():
         controller = holder.get("controller")
-        _kill(controller)
+        kill_unity(controller)
         for _ in range(100):  # the worker may be blocked in a FIFO open: wake it until it gives up
-            _unblock_fifos(controller)
+            unblock_fifos(controller)
             thread.join(0.05)
             if not thread.is_alive():
                 break
-        _cleanup(controller)
+        cleanup(controller)
         if exited is not None:
             raise BackendError(
                 f"AI2-THOR's Unity process ({build.executable}) exited with code {exited} before connecting; "
-                f"{_logs_hint()}"
+                f"{logs_hint()}"
             )
         raise BackendError(
             f"AI2-THOR's Unity process ({build.executable}) did not connect within {timeout:g} s and was stopped; "
-            f"{_logs_hint()} (a slow machine may need a larger --thor-start-timeout)"
+            f"{logs_hint()} (a slow machine may need a larger --thor-start-timeout)"
         )
     if "error" in result:
-        _cleanup(holder.get("controller"))
-        err = result["error"]
-        text = " ".join(str(err).split())
-        if "Unity process has exited" in text:
-            code = text.rsplit("returncode=", 1)[-1] if "returncode=" in text else "?"
-            raise BackendError(
-                f"AI2-THOR's Unity process ({build.executable}) exited with code {code} during start-up; "
-                f"{_logs_hint()}"
-                + (
-                    "; for CloudRendering check the Vulkan driver with vulkaninfo"
-                    if build.platform == "CloudRendering"
-                    else ""
-                )
-            ) from err
-        if isinstance(err, TimeoutError):
-            raise BackendError(
-                f"AI2-THOR did not finish starting within {timeout:g} s ({build.executable}); {_logs_hint()}"
-            ) from err
-        raise BackendError(f"AI2-THOR failed to start ({type(err).__name__}: {text[:300]}); {_logs_hint()}") from err
+        controller = holder.get("controller")
+        proc = getattr(getattr(controller, "server", None), "unity_proc", None)
+        gone, code = unity_exit(result["error"], proc)
+        refused = refusal(controller) if not gone and not isinstance(result["error"], TimeoutError) else None
+        cleanup(controller)
+        raise _start_error(build, result["error"], timeout, refused, code if gone else False) from result["error"]
     controller = result["controller"]
     controller.server_timeout = STEP_TIMEOUT_S
     if getattr(controller, "server", None) is not None:
         controller.server.timeout = STEP_TIMEOUT_S
     return controller
+
+
+def _start_error(
+    build: ThorBuild, err: BaseException, timeout: float, refused: str | None, exit_code: int | None | bool
+) -> BackendError:
+    """One line for a start-up that failed: its Unity process ended, Unity refused a setting, or it was too slow.
+
+    ``exit_code`` is False while the process runs, else its exit status (None: unknown).
+    """
+    vulkan = (
+        "; for CloudRendering check the Vulkan driver with vulkaninfo" if build.platform == "CloudRendering" else ""
+    )
+    text = " ".join(str(err).split())
+    if exit_code is False and "Unity process has exited" in text:  # ai2thor's own check (CloudRendering, 1 s)
+        exit_code = int(text.rsplit("returncode=", 1)[-1]) if re.search(r"returncode=-?\d+$", text) else None
+    if exit_code is not False:
+        how = describe_exit(exit_code) if isinstance(exit_code, int) else "exited"
+        return BackendError(
+            f"AI2-THOR's Unity process ({build.executable}) {how} during start-up; {logs_hint()}{vulkan}"
+        )
+    if refused is not None:
+        return BackendError(
+            f"AI2-THOR refused colman's start-up settings ({refused}); check the [sim] options or the Initialize "
+            "parameters passed to the backend"
+        )
+    if isinstance(err, TimeoutError):
+        return BackendError(
+            f"AI2-THOR did not finish starting within {timeout:g} s ({build.executable}); {logs_hint()}"
+        )
+    return BackendError(f"AI2-THOR failed to start ({type(err).__name__}: {text[:300]}); {logs_hint()}")
