@@ -1,7 +1,7 @@
 """The three actions of Cordial Sync's custom 2020 AI2-THOR build, on stock AI2-THOR 5.
 
 Cordial Sync's FurnLift sampler relied on ``DisableAllObjectsOfType``, ``RandomlyCreateAndPlaceObjectOnFloor`` and
-``GetPositionsObjectVisibleFrom`` (anchor-code-facts.md section 1). Stock builds may lack them, so at start the
+``GetPositionsObjectVisibleFrom`` (read in Cordial Sync's code). Stock builds may lack them, so at start the
 backend probes which actions the build has (:func:`probe_actions`) and each protocol action uses, in order:
 
 ``DisableAllObjectsOfType``

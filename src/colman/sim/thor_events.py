@@ -3,7 +3,7 @@
 ai2thor 5.0.0 returns an ``ai2thor.server.Event`` for one agent and a ``MultiAgentEvent`` (``server.py:331``) with
 ``.events[i]`` per agent otherwise. colman always hands out a multi-agent event, with:
 
-- frames resized from the render size (300x300 by default, as the anchors rendered) to ``SimConfig.size`` with area
+- frames resized from the render size (300x300 by default, as the COLMAN code rendered) to ``SimConfig.size`` with area
   averaging, and instance masks resized consistently with nearest-neighbour sampling of the instance segmentation
   frame, so a mask never blends two objects; 2D detections are recomputed from the resized masks, as ai2thor computes
   them from its masks (``server.py`` ``LazyInstanceDetections2D.mask_bounding_box``: ``(cmin, rmin, cmax, rmax)``);
