@@ -105,6 +105,17 @@ def test_unity_killed_while_it_hangs_in_a_step_is_reported_with_its_signal(thor)
     assert "Unity process was killed by SIGKILL (-9)" in str(err.value) and "ColmanFakeHang" in str(err.value)
 
 
+def test_a_unity_process_that_hangs_costs_the_read_timeout_and_is_stopped(thor):
+    thor._controller.server.timeout = 1.0  # ai2thor's read timeout (100 s as colman sets it)
+    proc = thor._controller.server.unity_proc
+    with pytest.raises(BackendError) as err:
+        thor.step(action="ColmanFakeHang")
+    assert "Unity process did not answer ColmanFakeHang within 1 s (it hung, and was stopped)" in str(err.value)
+    assert proc.wait(10) is not None  # killed, not left sleeping
+    with pytest.raises(BackendError):
+        thor.step(action="Pass", agentId=0)
+
+
 def test_a_step_after_ai2thor_stopped_its_server_raises_instead_of_returning_the_last_event(thor):
     thor._controller.server.stop()  # what ai2thor does itself after any failed read
     with pytest.raises(BackendError) as err:

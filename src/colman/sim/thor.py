@@ -329,7 +329,8 @@ class ThorBackend:
     def _died(self, action: str, error: BaseException) -> BackendError:
         """The one-line error for a failed connection during ``action``; the backend is dead from then on."""
         if in_chain(error, TimeoutError) is not None:
-            what = f"did not answer {action} within {STEP_TIMEOUT_S:g} s (Unity hung; it was stopped)"
+            waited = getattr(getattr(self._controller, "server", None), "timeout", None) or STEP_TIMEOUT_S
+            what = f"Unity process did not answer {action} within {waited:g} s (it hung, and was stopped)"
         else:
             gone, code = unity_exit(error, self._proc)
             if gone:
@@ -338,7 +339,7 @@ class ThorBackend:
                 what = (
                     f"connection failed during {action} ({type(error).__name__}: {' '.join(str(error).split())[:120]})"
                 )
-        self._mark_dead(f"AI2-THOR {what}")
+        self._mark_dead(f"AI2-THOR's {what}")
         return BackendError(f"AI2-THOR's {what}; {logs_hint()}; start a new backend")
 
 

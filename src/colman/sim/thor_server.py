@@ -5,7 +5,9 @@ end-of-file on the server pipe makes ``select`` report the pipe readable and ``o
 over, so a Unity process that dies during a step costs the whole timeout (100 s) at 100% CPU, and ai2thor's own
 crash branch (an empty header) is never reached. :class:`WatchfulFifoServer` reads the same wire format, but ends
 the read as soon as the pipe reaches end-of-file or the Unity process has exited, raising :class:`UnityExited`
-with the process's exit status; a Unity process that is alive but silent still gets the timeout.
+with the process's exit status; a Unity process that is alive but silent still gets the timeout. Because the
+empty-header branch is never reached, ai2thor's restart after a SIGSEGV/SIGABRT (``RestartError``, with a new Unity
+process and a scene reload in the middle of an episode) does not happen either: colman fails the step instead.
 
 Raised inside ``Controller.step``, UnityExited is wrapped by ai2thor into a RuntimeError (after it stopped its
 server); :func:`unity_exit` finds it again in the exception chain, or reads the exit status from the process.
