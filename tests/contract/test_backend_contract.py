@@ -265,6 +265,18 @@ def test_dynamic_tv_chain(fresh):
     assert after["position"]["y"] == pytest.approx(lifted["y"], abs=0.05)
 
 
+def test_a_lifted_scene_tv_stays_lifted(fresh):
+    """A static scene's own TV, lifted as FurnLift lifts it, is still up a few steps later (AI2-THOR: kinematic)."""
+    (tv,) = _tv(fresh.last_event)[:1]
+    lifted = {"x": tv["position"]["x"], "y": tv["position"]["y"] + 1.0, "z": tv["position"]["z"]}
+    e = fresh.step(action="TeleportObject", objectId=tv["objectId"], position=lifted, agentId=0)
+    assert e.metadata["lastActionSuccess"], e.metadata.get("errorMessage")
+    for _ in range(3):
+        e = fresh.step(action="Pass", agentId=0)
+        (after,) = [o for o in _tv(e) if o["objectId"] == tv["objectId"]]
+        assert after["position"]["y"] == pytest.approx(lifted["y"], abs=0.05)
+
+
 def test_masks_and_detections_agree(fresh):
     points = reachable(fresh)
     tv = _tv(fresh.last_event)[0]
