@@ -35,3 +35,26 @@ def prompts(template: str = "a photo of a {}") -> list[str]:
     The template is CLIP's usual one, colman's choice: the paper gives no prompt wording, and the COLMAN code
     prompted with the bare class names."""
     return [template.format(prompt_name(c)) for c in CLASSES]
+
+
+#: Classes a FurnLift episode can name as its target (``--target``): objects that stand on the floor, that two
+#: people would carry together, and that the embedded rooms hold. Left out: the room itself (Floor, Window,
+#: Curtains, Blinds, LightSwitch), what hangs on or is built into a wall (Painting, Mirror, Shelf, Drawer), what
+#: one hand carries (Book, Pen, CellPhone, ...), and the big furniture that, placed at a random floor spot, would
+#: cut the room apart (Sofa, DiningTable, Desk, Dresser, Cabinet, ShelvingUnit, TVStand). docs/task.md says more.
+LIFTABLE: tuple[str, ...] = (
+    "Television", "ArmChair", "CoffeeTable", "Ottoman", "FloorLamp", "Safe", "Box", "GarbageCan",
+    "SideTable", "HousePlant", "DogBed", "Stool",
+)  # fmt: skip
+
+#: The default split of the liftable classes (``--target-split``): trained on the seen ones, each unseen class has
+#: a seen relative in shape or place (SideTable ~ CoffeeTable, Stool ~ Ottoman, HousePlant ~ FloorLamp in a
+#: corner, DogBed ~ Box, low on the floor), so the unseen ones ask whether the text names carry over.
+SEEN_TARGETS: tuple[str, ...] = LIFTABLE[:8]
+UNSEEN_TARGETS: tuple[str, ...] = LIFTABLE[8:]
+DEFAULT_TARGET = "Television"
+
+
+def target_prompt(cls: str, template: str = "a photo of a {}") -> str:
+    """The text that names a target class to a policy: the class's CLIP prompt (``prompts`` above)."""
+    return template.format(prompt_name(cls))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from colman.classes import DEFAULT_TARGET, LIFTABLE, SEEN_TARGETS, UNSEEN_TARGETS
 from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
 
@@ -22,6 +23,17 @@ class TaskConfig(ConfigBase):
         "static: the scene's own TV stays put; dynamic: a TV is placed at a random free "
         "floor spot each episode (the paper's S/D).",
         choices=("static", "dynamic"),
+    )
+    target: str = option(
+        "Television",
+        "What the agents must find and lift: a liftable class or comma-separated classes (each episode draws one), "
+        "e.g. Television,ArmChair,Safe. Television is the paper's task.",
+    )
+    target_split: str = option(
+        "given",
+        "given: the --target list; seen / unseen: the default split of the liftable classes (docs/task.md), "
+        "e.g. train on seen, evaluate on unseen.",
+        choices=("given", "seen", "unseen"),
     )
     action_set: str = option(
         "code",
@@ -74,8 +86,37 @@ class TaskConfig(ConfigBase):
         from colman.tasks.scenes import resolve_scenes  # light module; checks names when the config is built
 
         resolve_scenes(self.scenes)
+        targets = parse_targets(self.target)
+        if self.target_split != "given" and targets != (DEFAULT_TARGET,):
+            raise ConfigError(
+                f"task.target_split = {self.target_split} picks the target classes itself; drop --target "
+                f"{self.target} or pass --target-split given"
+            )
         if self.max_agent_steps % 2:
             raise ConfigError(
                 f"task.max_agent_steps = {self.max_agent_steps} must be even (two agents act on each "
                 "joint step); pass --max-agent-steps with an even number"
             )
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """The target classes episodes draw from (the split's, or the --target list)."""
+        if self.target_split == "seen":
+            return SEEN_TARGETS
+        if self.target_split == "unseen":
+            return UNSEEN_TARGETS
+        return parse_targets(self.target)
+
+
+def parse_targets(text: str) -> tuple[str, ...]:
+    """``"Television,ArmChair"`` -> the classes, checked against the liftable ones (ConfigError, one line)."""
+    by_lower = {c.lower(): c for c in LIFTABLE}
+    given = [t.strip() for t in str(text).split(",") if t.strip()]
+    names = tuple(dict.fromkeys(by_lower.get(t.lower(), t) for t in given))
+    bad = [n for n in names if n not in LIFTABLE]
+    if bad or not names:
+        what = ", ".join(bad) if bad else "nothing"
+        raise ConfigError(
+            f"task.target names {what}, not a liftable class; pass --target with some of {', '.join(LIFTABLE)}"
+        )
+    return names

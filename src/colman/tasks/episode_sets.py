@@ -6,8 +6,9 @@ larger one) and never on the run's seed: every model is scored on the same episo
 
 The cache (``--episodes-dir``; default ``$COLMAN_CACHE_DIR/episodes``, else ``~/.cache/colman/episodes``) holds one
 file per backend, scene and scene type, named by a digest of what the episodes depend on (grid, visibility
-distance, camera horizon, FOV, minimum pickup distance, action set, seed, and ``max_start_steps`` and
-``sample_tries`` when not at their defaults).
+distance, camera horizon, FOV, minimum pickup distance, action set, seed, and the target classes,
+``max_start_steps`` and ``sample_tries`` when not at their defaults). A static scene without any of the target
+classes is left out of the set with a logged warning (the error names the class when no scene has it).
 Each file also records a fingerprint of the scene as the backend builds it; if the scene changed since (a new
 simulator version), the file is regenerated. The embedded backend draws them at one frame size (:data:`DRAW_SIZE`)
 whatever the caller renders at, so the frame size is rightly not part of the key.
@@ -15,6 +16,7 @@ whatever the caller renders at, so the frame size is rightly not part of the key
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,10 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from colman.classes import DEFAULT_TARGET
 from colman.config import SimConfig, TaskConfig
 from colman.errors import DataError
 from colman.tasks.episodes import VERSION, EpisodeSpec, key_digest, read_episode_file, write_episode_file
-from colman.tasks.furnlift import FIXED_SET_TRIES, FurnLiftTask
+from colman.tasks.furnlift import FIXED_SET_TRIES, FurnLiftTask, TargetAbsentError
 from colman.tasks.scenes import scene_number
 
 FIXED_SEED = 20_200_229  # any fixed number: the date of the anchors' released FurnLift checkpoints
@@ -34,6 +37,7 @@ DEFAULT_PER_SCENE = 200
 #: visibility (an object with at least one pixel in the frame) depends on the resolution, and the goal poses of a
 #: fixed set must not depend on which model (84 px CNN, 224 px CLIP, a 16 px test) first filled the cache.
 DRAW_SIZE = 84
+_log = logging.getLogger(__name__)
 
 
 def default_cache_dir() -> Path:
@@ -55,6 +59,8 @@ def episode_key(sim: SimConfig, task: TaskConfig, episode_seed: int = 0) -> dict
         "action_set": task.action_set,
         "episode_seed": episode_seed,
     }
+    if task.targets != (DEFAULT_TARGET,):  # left out for the paper's TV, so its cache files keep their names
+        key["targets"] = list(task.targets)
     if task.max_start_steps:  # easy episodes only; left out at 0 so the paper-sampling cache files keep their names
         key["max_start_steps"] = task.max_start_steps
     default_tries = TaskConfig.__dataclass_fields__["sample_tries"].default
@@ -103,6 +109,7 @@ def fixed_episodes(
     drawing: FurnLiftTask | None = None
     episodes: list[EpisodeSpec] = []
     digests: dict[str, str] = {}
+    skipped: list[str] = []
     try:
         for scene in scenes:
             digest = task.scene_digest(scene)
@@ -121,12 +128,20 @@ def fixed_episodes(
             if len(have) < per_scene:
                 if drawing is None:
                     drawing = _drawing_task(task)
-                have += generate(drawing, scene, range(len(have), per_scene), base, on_generated)
+                try:
+                    have += generate(drawing, scene, range(len(have), per_scene), base, on_generated)
+                except TargetAbsentError as e:  # a static scene without the target class: not this set's scene
+                    _log.warning("%s; leaving the scene out", e)
+                    skipped.append(str(e))
+                    del digests[scene]
+                    continue
                 write_episode_file(path, key, {scene: digest}, have)
             episodes += have[:per_scene]
     finally:
         if drawing is not None and drawing is not task:
             drawing.backend.stop()
+    if not episodes and skipped:
+        raise DataError(f"{skipped[0]} (nor has any other of the {len(skipped)} scenes)")
     return episodes, digests
 
 

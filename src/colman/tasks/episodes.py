@@ -1,7 +1,8 @@
 """FurnLift episodes as data: what is needed to replay one exactly, and the JSON file format of fixed sets.
 
-An :class:`EpisodeSpec` names the scene, the scene type, the TV placement (dynamic scenes: where
-``CreateObjectOnFloor`` put the TV; static scenes: nothing, the scene's own TV stays) and both agents' start poses.
+An :class:`EpisodeSpec` names the scene, the scene type, the target class (``target``, written only when it is not
+Television), the target's placement (``tv``; dynamic scenes: where ``CreateObjectOnFloor`` put it; static scenes:
+nothing, the scene's own object stays) and both agents' start poses.
 Goal poses follow from the scene and the TV; a fixed episode caches them (``goals`` below).
 
 Episode file (``colman-furnlift-episodes``, version 1); the cache holds one per scene and scene type, a file given
@@ -31,6 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from colman.classes import DEFAULT_TARGET, LIFTABLE
 from colman.errors import ConfigError, DataError
 from colman.tasks.scenes import resolve_scenes
 from colman.tracking.atomic import atomic_write_json
@@ -48,9 +50,12 @@ class EpisodeSpec:
     index: int = -1  # position in a fixed set (-1: sampled for training)
     seed: tuple[int, ...] = ()  # the seed the episode was drawn with
     extra: dict[str, Any] = field(default_factory=dict, compare=False)  # informational fields
+    target: str = DEFAULT_TARGET  # the class to lift; "tv" above is where its object was placed
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        if self.target == DEFAULT_TARGET:  # the paper's task: files stay as they were before targets existed
+            del d["target"]
         d["agents"] = [dict(a) for a in self.agents]
         d["seed"] = list(self.seed)
         extra = d.pop("extra")
@@ -60,7 +65,10 @@ class EpisodeSpec:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> EpisodeSpec:
         try:
-            known = {"scene", "scene_type", "agents", "tv", "index", "seed"}
+            known = {"scene", "scene_type", "agents", "tv", "index", "seed", "target"}
+            target = str(d.get("target", DEFAULT_TARGET))
+            if target not in LIFTABLE:
+                raise ValueError(f"target {target!r} is not a liftable class")
             agents = tuple({k: float(v) for k, v in a.items()} for a in d["agents"])
             if d["scene_type"] not in ("static", "dynamic"):
                 raise ValueError(f"scene type {d['scene_type']!r}")
@@ -90,6 +98,7 @@ class EpisodeSpec:
                 index=int(d.get("index", -1)),
                 seed=tuple(int(s) for s in d.get("seed", ())),
                 extra={k: v for k, v in d.items() if k not in known},
+                target=target,
             )
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise DataError(

@@ -3,9 +3,12 @@
 Talks to the simulator only through :mod:`colman.sim.protocol`, so it runs on the embedded simulator and on
 AI2-THOR alike. Episode set-up (DESIGN.md section 4; the anchors' sampler read as facts):
 
-1. ``reset(scene)``; dynamic scenes: ``DisableAllObjectsOfType Television``, then ``CreateObjectOnFloor`` at a
+0. the episode's target class is drawn from ``task.targets`` (``--target``; only when it lists more than one,
+   so the paper's Television-only task draws exactly what it drew before targets existed). "The TV" below is
+   the target object, whatever its class;
+1. ``reset(scene)``; dynamic scenes: ``DisableAllObjectsOfType <target>``, then ``CreateObjectOnFloor`` at a
    floor spot colman draws from the reachable cells (so that a stored episode replays exactly);
-   static scenes keep the scene's own TV;
+   static scenes keep the scene's own object of the class (a scene without one: EpisodeDrawError);
 2. ``GetReachablePositions`` -> the grid cells; two distinct start cells and rotations are drawn and the agents
    are teleported there;
 3. ``GetPositionsObjectVisibleFrom`` the TV -> goal poses (on reachable cells, at the 4 rotations, at the camera
@@ -49,6 +52,10 @@ class EpisodeDrawError(DataError):
     """No valid FurnLift episode could be drawn in a scene within the tries it was given."""
 
 
+class TargetAbsentError(EpisodeDrawError):
+    """A static scene has no object of the target class (fixed sets skip the scene, training draws another)."""
+
+
 class FurnLiftTask:
     """The FurnLift rules over one backend; one episode at a time."""
 
@@ -68,6 +75,8 @@ class FurnLiftTask:
         self.done = True
         self.counters = EpisodeCounters(2)
         self.last_outcome: StepOutcome | None = None
+        self.target = task.targets[0]  # the current episode's target class
+        self.tv_id = ""  # the target object of the current episode
         # static scene -> (key, pose graph, goal poses computed by the backend or None): see _build
         self._memo: dict[str, tuple[Any, PoseGraph, list[list[float]] | None]] = {}
 
@@ -120,10 +129,17 @@ class FurnLiftTask:
     def _reset_scene(self, scene: str) -> None:
         self.backend.reset(scene)
 
+    def _scene_types(self) -> set[str]:
+        return {o["objectType"] for o in self.backend.last_event.metadata["objects"]}
+
     def _scene_tv(self, scene: str) -> str:
-        tvs = sorted(o["objectId"] for o in self.backend.last_event.metadata["objects"] if o["objectType"] == TV)
+        """The scene's own object of the target class (static scenes): the first by id, as for the TV."""
+        objs = self.backend.last_event.metadata["objects"]
+        tvs = sorted(o["objectId"] for o in objs if o["objectType"] == self.target)
         if not tvs:
-            raise DataError(f"scene {scene} has no {TV}; use --scene-type dynamic or another scene")
+            raise TargetAbsentError(
+                f"scene {scene} has no {self.target}; use --scene-type dynamic, another scene or another --target"
+            )
         return tvs[0]
 
     def _reachable(self) -> list[dict[str, float]]:
@@ -134,7 +150,9 @@ class FurnLiftTask:
         return pts
 
     def _place_tv(self, position: dict[str, float], rotation: dict[str, float]) -> str | None:
-        ev = self._call("CreateObjectOnFloor", objectType=TV, position=dict(position), rotation=dict(rotation))
+        ev = self._call(
+            "CreateObjectOnFloor", objectType=self.target, position=dict(position), rotation=dict(rotation)
+        )
         return ev.metadata.get("actionReturn") if self._ok(ev) else None
 
     def _teleport(self, poses: Sequence[dict[str, float]]) -> bool:
@@ -217,17 +235,18 @@ class FurnLiftTask:
 
     def start(self, spec: EpisodeSpec) -> None:
         """Replay a stored episode exactly (DataError when the scene no longer matches it)."""
+        self.target = spec.target
         self._reset_scene(spec.scene)
         if spec.scene_type == "dynamic":
             if spec.tv is None:
                 raise DataError(
                     f"dynamic episode {spec.index} of {spec.scene} has no TV placement; regenerate the file"
                 )
-            self._call("DisableAllObjectsOfType", objectType=TV)
+            self._call("DisableAllObjectsOfType", objectType=self.target)
             tv_id = self._place_tv(spec.tv["position"], spec.tv["rotation"])
             if tv_id is None:
                 raise DataError(
-                    f"episode {spec.index} of {spec.scene}: the TV no longer fits where the file puts it; "
+                    f"episode {spec.index} of {spec.scene}: the {self.target} no longer fits where the file puts it; "
                     "the scene changed, regenerate the episode file"
                 )
             self.tv_id = tv_id
@@ -250,11 +269,18 @@ class FurnLiftTask:
                tries: int = SCENE_TRIES) -> EpisodeSpec:  # fmt: skip
         """Draw and start a new episode in ``scene`` (the same ``rng`` state gives the same episode): ``tries`` TV
         placements (static: set-ups), each with ``sample_tries`` start draws, then EpisodeDrawError."""
+        targets = self.task.targets
+        if self.task.scene_type == "static" and len(targets) > 1:
+            self._reset_scene(scene)  # a static scene offers only the classes it has
+            have = self._scene_types()
+            targets = tuple(t for t in targets if t in have) or targets[:1]  # none: the one-line error below
+        # drawn only when there is a choice, so a one-class task draws exactly the episodes it drew before
+        self.target = targets[int(rng.integers(len(targets)))] if len(targets) > 1 else targets[0]
         for _ in range(tries):
             self._reset_scene(scene)
             tv: dict[str, dict[str, float]] | None = None
             if self.task.scene_type == "dynamic":
-                self._call("DisableAllObjectsOfType", objectType=TV)
+                self._call("DisableAllObjectsOfType", objectType=self.target)
                 floor = self._reachable()
                 spot = floor[int(rng.integers(len(floor)))]
                 rot = {"x": 0.0, "y": float(ROTATIONS[int(rng.integers(4))]), "z": 0.0}
@@ -304,6 +330,7 @@ class FurnLiftTask:
                     tv=tv,
                     index=index,
                     seed=tuple(seed),
+                    target=self.target,
                 )
                 self._begin(spec)
                 if self.optimal_joint_steps is not None and (not near or self.optimal_joint_steps <= near):
@@ -316,7 +343,7 @@ class FurnLiftTask:
                     return spec
         near = f" within {self.task.max_start_steps} steps of the starts" if self.task.max_start_steps else ""
         raise EpisodeDrawError(
-            f"could not draw a FurnLift episode in {scene}: no reachable pair of TV-visible poses "
+            f"could not draw a FurnLift episode in {scene}: no reachable pair of {self.target}-visible poses "
             f"{self.task.min_pickup_distance}+ grid steps apart{near} in {tries} tries; lower "
             "--min-pickup-distance" + (" or raise --max-start-steps" if near else "") + ", or leave this scene out"
         )
@@ -400,6 +427,7 @@ class FurnLiftTask:
             grid_size=self.grid,
             counters=counters,
         )
+        rec["target"] = self.target
         opt = self.optimal_joint_steps
         rec["optimal_agent_steps"] = None if opt is None else 2 * (opt + 1)
         return rec

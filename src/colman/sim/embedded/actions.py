@@ -1,6 +1,6 @@
 """Object actions of the embedded controller and the argument checks shared by all actions.
 
-``DisableAllObjectsOfType`` / ``DisableObject`` remove objects; ``CreateObjectOnFloor`` places an object of
+``DisableAllObjectsOfType`` / ``DisableObject`` remove objects (the first also what stands on them); ``CreateObjectOnFloor`` places an object of
 a type (shaped like the last one of that type the room had, e.g. the scene's own TV) at a given or random
 free floor spot; ``TeleportObject`` moves an object (the TV is lifted this way); and
 ``GetPositionsObjectVisibleFrom`` lists the poses from which an object is visible by the same rule as
@@ -103,7 +103,14 @@ def _agents_clear(c: EmbeddedController, fp: tuple[float, float, float, float], 
 def disable_type(c: EmbeddedController, agent: int, objectType: Any = None) -> None:
     if objectType not in CLASSES:
         raise ActionFailed(f"argument objectType must be one of the 50 classes, got {objectType!r}")
-    keep = [k for k in c.table.present if c.registry[k].object_type != objectType]
+    gone = {c.registry[k].object_id for k in c.table.present if c.registry[k].object_type == objectType}
+    # what stood on a removed object goes with it (an armchair's pillows, a side table's lamp), not left in the air
+    grew = True
+    while grew:
+        more = {c.registry[k].object_id for k in c.table.present if c.registry[k].parent in gone}
+        grew = not more <= gone
+        gone |= more
+    keep = [k for k in c.table.present if c.registry[k].object_id not in gone]
     if len(keep) != len(c.table.present):
         _new_table(c, keep, c.table.moving)
 
