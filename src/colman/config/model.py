@@ -41,6 +41,13 @@ class ModelConfig(ConfigBase):
     clip_checkpoint: str | None = option(
         None, "CLIP: a checkpoint written by colman finetune-clip (overrides --clip-model/--clip-pretrained)."
     )
+    goal_embedding: str = option(
+        "none",
+        "The target class as policy input: none (the paper's TV-only model), text (the prompt's embedding by "
+        "CLIP's frozen text tower; with the CNN, the CLIP of --clip-checkpoint), or learned (one trained vector "
+        "per class; cannot generalise to classes never trained on).",
+        choices=("none", "text", "learned"),
+    )
     cnn_channels: int = option(
         0,
         "CNN: final conv channels (0 = automatic: 64 for SYNC, 19 for central, and for "
@@ -56,15 +63,24 @@ class ModelConfig(ConfigBase):
         if self.text and self.encoder != "clip":
             raise ConfigError("model.text needs the CLIP encoder; pass --encoder clip with --text, or drop --text")
         # CLIP weights asked for with the CNN encoder: refused, not ignored (the run would train a CNN silently)
-        if self.clip_checkpoint and self.encoder != "clip":
+        text_tower = self.goal_embedding == "text"  # the CNN's text goal reads CLIP's text tower
+        if self.encoder == "cnn" and text_tower and not self.clip_checkpoint and self._pretrained_none():
+            raise ConfigError(
+                "model.goal_embedding = text with the CNN needs CLIP weights for its text tower; pass "
+                "--clip-checkpoint (from colman finetune-clip) or --clip-pretrained, or --goal-embedding learned"
+            )
+        if self.clip_checkpoint and self.encoder != "clip" and not text_tower:
             raise ConfigError(
                 "model.clip_checkpoint needs the CLIP encoder; pass --encoder clip with --clip-checkpoint, "
                 "or drop --clip-checkpoint"
             )
-        if (self.clip_pretrained or "none").strip().lower() != "none" and self.encoder != "clip":
+        if not self._pretrained_none() and self.encoder != "clip" and not text_tower:
             raise ConfigError(
                 "model.clip_pretrained needs the CLIP encoder; pass --encoder clip with --clip-pretrained, "
                 "or drop --clip-pretrained"
             )
         if self.cnn_channels and self.encoder != "cnn":
             raise ConfigError("model.cnn_channels sets the CNN's width; drop --cnn-channels or pass --encoder cnn")
+
+    def _pretrained_none(self) -> bool:
+        return (self.clip_pretrained or "none").strip().lower() in ("", "none")

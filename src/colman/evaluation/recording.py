@@ -110,6 +110,7 @@ def capture(env: Any, step: int, origin: np.ndarray, infos: Mapping[str, Any],
         rewards=tuple(float(r) for r in rewards) if rewards is not None else None,
         tv_visible=tuple(bool(infos[a]["tv_visible"]) for a in env.possible_agents),
         lifted=bool(task.counters.lifted),
+        target=task.target,
     )
 
 
@@ -189,7 +190,8 @@ class EpisodeRecorder:
     def _entry(self, path: Path, r: Mapping[str, Any]) -> dict[str, Any]:
         return {"file": path.name, "scene": r["scene"], "scene_type": r["scene_type"], "index": r["index"],
                 "frames": int(r["ep_length"]) // 2 + 1, "success": r.get("success"), "md_spl": r.get("md_spl"),
-                "ep_length": r.get("ep_length"), "reward": r.get("reward")}  # fmt: skip
+                "ep_length": r.get("ep_length"), "reward": r.get("reward"),
+                "target": r.get("target", "Television")}  # fmt: skip
 
     def _write_index(self, entries: list[dict[str, Any]]) -> None:
         atomic_write_json(self.out_dir / "index.json", {"format": self.fmt, "size": self.cfg.size,
@@ -197,7 +199,7 @@ class EpisodeRecorder:
 
     def write(self, states: Sequence[StepState], room: RoomMap, stem: str, title: str,
               max_steps: int | None = None) -> Path:  # fmt: skip
-        comp = FrameComposer(room, self.cfg.size, title=title, max_steps=max_steps)
+        comp = FrameComposer(room, self.cfg.size, title=title, max_steps=max_steps, target=states[0].target if states else "Television")
         return write_animation(self.out_dir / stem, comp.frames(states), self.cfg.fps, self.fmt, self.encoder)
 
     # ---- in the parent, after the evaluation ----------------------------------------------------------------

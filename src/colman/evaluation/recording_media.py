@@ -1,7 +1,7 @@
 """Recording frames and files: one episode's captured steps -> side-by-side panels with a caption -> GIF or MP4.
 
 A frame is ``[agent 0's view | agent 1's view | top-down map]`` above one caption line (step, both actions, both
-rewards, whether each agent sees the TV, and whether the TV is lifted). Views are scaled to the panel height
+rewards, whether each agent sees the target (the TV unless ``--target`` says otherwise), and whether it is lifted). Views are scaled to the panel height
 (nearest-neighbour when the factor is whole, so policy-sized 84 px frames stay sharp).
 
 GIF is written with Pillow (one adaptive palette per episode, unchanged pixels transparent). MP4 needs an encoder: imageio-ffmpeg
@@ -43,6 +43,7 @@ class StepState:
     rewards: tuple[float, ...] | None
     tv_visible: tuple[bool, ...]
     lifted: bool
+    target: str = "Television"  # the class the agents must lift
 
 
 def font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
@@ -59,7 +60,11 @@ def caption(s: StepState, max_steps: int | None = None, *, done: bool = False) -
         rew = " | r " + ", ".join(f"{r:+.2f}" for r in (s.rewards or ()))
     seen = ", ".join(f"a{i} {'yes' if v else 'no'}" for i, v in enumerate(s.tv_visible))
     status = "LIFTED: success" if s.lifted else ("failed: not lifted" if done else "not lifted")
-    return f"step {s.step}{total} | {acts}{rew} | TV seen: {seen} | {status}"
+    return f"step {s.step}{total} | {acts}{rew} | {_short(s.target)} seen: {seen} | {status}"
+
+
+def _short(target: str) -> str:
+    return "TV" if target == "Television" else target
 
 
 def _scaled(view: np.ndarray, size: int) -> Image.Image:
@@ -88,10 +93,16 @@ LONGEST_CAPTION = (
 )
 
 
+def longest_caption(target: str = "Television") -> str:
+    """:data:`LONGEST_CAPTION` for an episode whose target is ``target``."""
+    return LONGEST_CAPTION.replace("TV seen", f"{_short(target)} seen")
+
+
 class FrameComposer:
     """Draws the frames of one episode: the room's static map is drawn once, then each step over a copy."""
 
-    def __init__(self, room: RoomMap, size: int, *, title: str = "", max_steps: int | None = None) -> None:
+    def __init__(self, room: RoomMap, size: int, *, title: str = "", max_steps: int | None = None,
+                 target: str = "Television") -> None:  # fmt: skip
         self.room, self.size, self.title, self.max_steps = room, int(size), title, max_steps
         self.transform = MapTransform.fit(room.bounds, self.size, max_width=2 * self.size)
         self.background = draw_room(room, self.transform)
@@ -99,7 +110,7 @@ class FrameComposer:
         self.line_h = max(14, self.size // 12)
         # as many caption lines as the longest possible caption needs at this width (wrapped at " | ")
         self.text_w = 2 * self.size + self.transform.width + 2 * GAP - 8
-        self.lines = len(self.wrap(LONGEST_CAPTION))
+        self.lines = len(self.wrap(longest_caption(target)))
         self.caption_h = self.lines * self.line_h + 6
 
     def wrap(self, text: str) -> list[str]:

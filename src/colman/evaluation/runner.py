@@ -87,6 +87,7 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
                     on_generated=lambda: progress.advance(bar),
                 )  # fmt: skip
                 progress.update(bar, completed=total)
+            scenes = [s for s in scenes if s in digests]  # a static scene without the target class is left out
             source = "generated"
         else:
             episodes, digests, source = preloaded, {}, str(ev.episodes_file)
@@ -125,6 +126,11 @@ def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: floa
         "seconds": seconds,
         "summary": summary,
     }
+    targets = list(dict.fromkeys(str(r.get("target", "Television")) for r in records))
+    result["targets"] = targets
+    result["target_split"] = task.target_split
+    if len(targets) > 1:  # seen / unseen studies read success per class
+        result["by_target"] = {t: summarize([r for r in records if r.get("target") == t])["all"] for t in targets}
     run.write_json("results.json", result)
     atomic_write_text(run.path("results.csv"), csv_text(summary))
     with atomic_open(run.path("episodes.jsonl"), "w") as fh:
@@ -136,5 +142,9 @@ def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: floa
         f"{task.scene_type}, {len(records)} episodes, {sim.backend}) - mean ± 95% CI"
     )
     console.print(rich_table(summary, title))
+    for t, entry in result.get("by_target", {}).items():
+        ok = entry.get("success", {})
+        console.print(f"  {t}: success {ok.get('mean', float('nan')):.3f} ± {ok.get('ci', float('nan')):.3f} "
+                      f"({entry['n']} episodes)")  # fmt: skip
     console.print(f"{len(records)} episodes in {seconds:.1f} s; results in {run.dir}")
     return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}

@@ -32,11 +32,11 @@ CENTRAL_CNN_CHANNELS = 19
 class CentralPolicy(PolicyModel):
     kind = "central"
 
-    def __init__(self, encoder: Encoder, n_agents: int = 2, n_actions: int = 5) -> None:
+    def __init__(self, encoder: Encoder, n_agents: int = 2, n_actions: int = 5, goal: nn.Module | None = None) -> None:
         if n_agents != 2:
             raise ValueError("the central head is defined for 2 agents")
-        super().__init__(encoder, n_agents, n_actions)
-        self.fuse = nn.Linear(encoder.output_dim * n_agents, FUSED)
+        super().__init__(encoder, n_agents, n_actions, goal)
+        self.fuse = nn.Linear(self.feature_dim * n_agents, FUSED)
         self.lstm = nn.LSTMCell(FUSED, HIDDEN)
         self.mlp = nn.Sequential(nn.Linear(HIDDEN, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU())
         self.joint_actor = nn.Linear(HIDDEN, n_actions * n_actions)
@@ -51,8 +51,8 @@ class CentralPolicy(PolicyModel):
         z = torch.zeros(batch, HIDDEN, device=self.fuse.weight.device)
         return z, z.clone()
 
-    def forward(self, frames: Any, state: State | None = None) -> PolicyOutput:
-        feats = self.encode(frames)
+    def forward(self, frames: Any, state: State | None = None, goal: Any = None) -> PolicyOutput:
+        feats = self.encode(frames, goal)
         b = feats.shape[0]
         if state is None:
             state = self.initial_state(b)

@@ -41,12 +41,23 @@ class PolicyModel(nn.Module):
 
     kind: str = ""
 
-    def __init__(self, encoder: Encoder, n_agents: int, n_actions: int) -> None:
+    def __init__(self, encoder: Encoder, n_agents: int, n_actions: int, goal: nn.Module | None = None) -> None:
         super().__init__()
         self.encoder = encoder
         self.n_agents = n_agents
         self.n_actions = n_actions
+        # the target class as input (policies/goal.py); None: the paper's TV-only model, its layers unchanged
+        self.goal = goal
         self.build_info: dict[str, Any] = {}  # filled by the registry: config + resolved sizes
+
+    @property
+    def feature_dim(self) -> int:
+        """Width of each agent's input to the core: the visual features, plus the goal vector if any."""
+        return self.encoder.output_dim + (self.goal.output_dim if self.goal is not None else 0)
+
+    @property
+    def goal_conditioned(self) -> bool:
+        return self.goal is not None
 
     @property
     def input_size(self) -> int:
@@ -59,11 +70,20 @@ class PolicyModel(nn.Module):
             return t.device
         return torch.device("cpu")
 
-    def encode(self, frames: Any) -> torch.Tensor:
-        """uint8 frames -> features ``[B, A, D]`` (both agents' frames in one encoder call, one cache)."""
+    def encode(self, frames: Any, goal: Any = None) -> torch.Tensor:
+        """uint8 frames -> features ``[B, A, D]`` (both agents' frames in one encoder call, one cache); a
+        goal-conditioned model appends the goal vector of ``goal`` (class names or indices, one per environment)."""
         x = as_frames(frames, self.n_agents)
         b, a = x.shape[:2]
-        return self.encoder(x.reshape(b * a, *x.shape[2:])).view(b, a, -1)
+        feats = self.encoder(x.reshape(b * a, *x.shape[2:])).view(b, a, -1)
+        if self.goal is None:
+            return feats
+        if goal is None:
+            raise ValueError("this policy is goal-conditioned: pass goal= (the target class of each environment)")
+        from colman.policies.goal import goal_indices
+
+        g = self.goal(goal_indices(goal, b)).to(feats.dtype)
+        return torch.cat([feats, g[:, None, :].expand(b, a, g.shape[-1])], dim=-1)
 
     def cache_stats(self) -> dict[str, float | int] | None:
         """The frozen encoder's cache statistics (hits, misses, hit_rate, ...), None for a trainable encoder."""
@@ -73,25 +93,26 @@ class PolicyModel(nn.Module):
     def initial_state(self, batch: int = 1) -> State:
         raise NotImplementedError
 
-    def forward(self, frames: Any, state: State | None = None) -> PolicyOutput:
+    def forward(self, frames: Any, state: State | None = None, goal: Any = None) -> PolicyOutput:
         raise NotImplementedError
 
 
 class TBONEPolicy(PolicyModel):
     """Decentralised agents: encoder -> TBONE (LSTM, talk, reply) -> marginal or SYNC head (critic per agent)."""
 
-    def __init__(self, encoder: Encoder, head: nn.Module, kind: str, n_agents: int = 2, comm: bool = True) -> None:
-        super().__init__(encoder, n_agents, head.n_actions)
+    def __init__(self, encoder: Encoder, head: nn.Module, kind: str, n_agents: int = 2, comm: bool = True,
+                 goal: nn.Module | None = None) -> None:  # fmt: skip
+        super().__init__(encoder, n_agents, head.n_actions, goal)
         self.kind = kind
-        self.core = TBONECore(encoder.output_dim, n_agents=n_agents, comm=comm)
+        self.core = TBONECore(self.feature_dim, n_agents=n_agents, comm=comm)
         self.head = head
         init_policy_(self)
 
     def initial_state(self, batch: int = 1) -> State:
         return self.core.initial_state(batch, device=self.core.agent_embedding.device)
 
-    def forward(self, frames: Any, state: State | None = None) -> PolicyOutput:
-        feats = self.encode(frames)
+    def forward(self, frames: Any, state: State | None = None, goal: Any = None) -> PolicyOutput:
+        feats = self.encode(frames, goal)
         if state is None:
             state = self.initial_state(feats.shape[0])
         core = self.core(feats, (state[0], state[1]))

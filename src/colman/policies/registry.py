@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from typing import Any
 
 import torch
 
@@ -29,7 +30,8 @@ from colman.policies.model import PolicyModel, TBONEPolicy
 SYNC_CNN_CHANNELS = 64
 
 EncoderBuilder = Callable[[ModelConfig, int], Encoder]  # (cfg, cnn_channels) -> encoder
-HeadBuilder = Callable[[ModelConfig, Encoder, int, int], PolicyModel]  # (cfg, encoder, n_agents, n_actions)
+# (cfg, encoder, n_agents, n_actions, goal module or None)
+HeadBuilder = Callable[[ModelConfig, Encoder, int, int, "torch.nn.Module | None"], PolicyModel]
 
 ENCODERS: dict[str, EncoderBuilder] = {}
 HEADS: dict[str, HeadBuilder] = {}
@@ -55,21 +57,21 @@ def _clip(cfg: ModelConfig, channels: int) -> Encoder:
     )
 
 
-def _marginal(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int) -> PolicyModel:
-    return TBONEPolicy(enc, MarginalHead(n_actions), "marginal", n_agents=n_agents, comm=cfg.comm)
+def _marginal(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int, goal: Any = None) -> PolicyModel:
+    return TBONEPolicy(enc, MarginalHead(n_actions), "marginal", n_agents=n_agents, comm=cfg.comm, goal=goal)
 
 
-def _sync(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int) -> PolicyModel:
+def _sync(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int, goal: Any = None) -> PolicyModel:
     if n_agents != 2:
         raise ConfigError(f"the SYNC head is built for 2 agents, got {n_agents}; use --head marginal")
     head = SyncHead(n_agents, n_actions, cfg.mixture, comm=cfg.comm)
-    return TBONEPolicy(enc, head, "sync", n_agents=n_agents, comm=cfg.comm)
+    return TBONEPolicy(enc, head, "sync", n_agents=n_agents, comm=cfg.comm, goal=goal)
 
 
-def _central(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int) -> PolicyModel:
+def _central(cfg: ModelConfig, enc: Encoder, n_agents: int, n_actions: int, goal: Any = None) -> PolicyModel:
     if n_agents != 2:
         raise ConfigError(f"the central head is built for 2 agents, got {n_agents}; use --head marginal")
-    return CentralPolicy(enc, n_agents, n_actions)
+    return CentralPolicy(enc, n_agents, n_actions, goal)
 
 
 register_encoder("cnn", _cnn)
@@ -88,7 +90,7 @@ def count_parameters(model: torch.nn.Module) -> int:
 def _cnn_policy_params(head: str, channels: int, mixture: int, comm: bool, n_agents: int, n_actions: int) -> int:
     cfg = ModelConfig(encoder="cnn", head=head, mixture=mixture, comm=comm, cnn_channels=channels)
     with torch.device("meta"):  # sizes only: no memory, no init cost
-        model = HEADS[head](cfg, CNNEncoder(channels), n_agents, n_actions)
+        model = HEADS[head](cfg, CNNEncoder(channels), n_agents, n_actions, None)
     return count_parameters(model)
 
 
@@ -151,7 +153,8 @@ def build_model(
         raise ConfigError(f"unknown head {cfg.head!r}; known: {', '.join(sorted(HEADS))}")
     channels = cnn_channels if cnn_channels is not None else resolve_cnn_channels(cfg, n_agents, n_actions)
     encoder = ENCODERS[cfg.encoder](cfg, channels)
-    model = HEADS[cfg.head](cfg, encoder, n_agents, n_actions)
+    goal = build_goal(cfg, encoder)
+    model = HEADS[cfg.head](cfg, encoder, n_agents, n_actions, goal)
     model.build_info = {
         "model_config": cfg.to_dict(),
         "n_agents": n_agents,
@@ -160,7 +163,26 @@ def build_model(
         "encoder": encoder.describe(),
         "parameters": count_parameters(model),
     }
+    if goal is not None:
+        model.build_info["goal"] = goal.describe()
     return model
+
+
+def build_goal(cfg: ModelConfig, encoder: Encoder) -> torch.nn.Module | None:
+    """The goal module of ``--goal-embedding`` (None: no goal input); see :mod:`colman.policies.goal`."""
+    from colman.policies.goal import LearnedGoal, TextGoal, text_goal_table
+
+    if cfg.goal_embedding == "none":
+        return None
+    if cfg.goal_embedding == "learned":
+        return LearnedGoal()
+    clip = getattr(encoder, "clip_model", None)
+    if clip is not None:  # the CLIP encoder's own text tower
+        return TextGoal(text_goal_table(clip, encoder.model_name, encoder.prompt_template))  # type: ignore[attr-defined]
+    from colman.encoders.clip_load import load_clip
+
+    loaded = load_clip(cfg.clip_model, cfg.clip_pretrained, cfg.clip_checkpoint)  # for its text tower only
+    return TextGoal(text_goal_table(loaded.model, loaded.model_name, loaded.prompt_template))
 
 
 def parameter_table(n_agents: int = 2, n_actions: int = 5, mixture: int = 2, comm: bool = True) -> dict[str, int]:

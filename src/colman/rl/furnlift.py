@@ -42,6 +42,22 @@ def numeric_metrics(record: Mapping[str, Any]) -> dict[str, float]:
     }
 
 
+class GoalFrames(np.ndarray):
+    """Both agents' frames with the episode's target class riding along (``.goal``), so the trainer passes one
+    opaque observation from the environment to a goal-conditioned policy as it passes the frames."""
+
+    goal: str | None
+
+    @classmethod
+    def of(cls, frames: np.ndarray, goal: str | None) -> GoalFrames:
+        out = frames.view(cls)
+        out.goal = goal
+        return out
+
+    def __array_finalize__(self, obj: Any) -> None:
+        self.goal = getattr(obj, "goal", None)
+
+
 class FurnLiftTrainEnv:
     """One FurnLift environment for the trainer (train: random episodes of the task's scenes; val/test: fixed)."""
 
@@ -60,7 +76,7 @@ class FurnLiftTrainEnv:
         self.n_actions = len(self.env.action_names)
 
     def _frames(self, obs: Mapping[str, Any]) -> np.ndarray:
-        return np.stack([obs[a]["rgb"] for a in self.agents])
+        return GoalFrames.of(np.stack([obs[a]["rgb"] for a in self.agents]), self.env.task.target)
 
     def reset(self, seed: int) -> np.ndarray:
         obs, _ = self.env.reset(seed=seed)
@@ -113,7 +129,11 @@ class FurnLiftPolicy:
         return tuple(s.detach() for s in state)
 
     def forward(self, frames: np.ndarray, state: Any) -> tuple[Any, Any]:
-        out = self.model(torch.from_numpy(np.ascontiguousarray(frames))[None], state)
+        goal = getattr(frames, "goal", None) if getattr(self.model, "goal_conditioned", False) else None
+        if goal is None:
+            out = self.model(torch.from_numpy(np.ascontiguousarray(frames))[None], state)
+        else:
+            out = self.model(torch.from_numpy(np.ascontiguousarray(frames))[None], state, goal=[goal])
         return out, out.state
 
     def sample(self, out: Any, generator: torch.Generator) -> tuple[list[int], int | None]:

@@ -132,15 +132,16 @@ class FurnLiftTask:
     def _scene_types(self) -> set[str]:
         return {o["objectType"] for o in self.backend.last_event.metadata["objects"]}
 
-    def _scene_tv(self, scene: str) -> str:
-        """The scene's own object of the target class (static scenes): the first by id, as for the TV."""
+    def _scene_tv(self, scene: str, attempt: int = 0) -> str:
+        """The scene's own object of the target class (static scenes): by id, the first on the first try, the
+        next on the next (a room with one TV always gets it; one with three floor lamps tries each in turn)."""
         objs = self.backend.last_event.metadata["objects"]
         tvs = sorted(o["objectId"] for o in objs if o["objectType"] == self.target)
         if not tvs:
             raise TargetAbsentError(
                 f"scene {scene} has no {self.target}; use --scene-type dynamic, another scene or another --target"
             )
-        return tvs[0]
+        return tvs[attempt % len(tvs)]
 
     def _reachable(self) -> list[dict[str, float]]:
         ev = self._call("GetReachablePositions")
@@ -252,6 +253,15 @@ class FurnLiftTask:
             self.tv_id = tv_id
         else:
             self.tv_id = self._scene_tv(spec.scene)
+            own = spec.extra.get("target_object")  # a static scene's other object of the class (see sample)
+            if own is not None:
+                ids = {o["objectId"] for o in self.backend.last_event.metadata["objects"]}
+                if own not in ids:
+                    raise DataError(
+                        f"episode {spec.index} of {spec.scene}: its {self.target} {own} is not in the scene any "
+                        "more; regenerate the episode file"
+                    )
+                self.tv_id = str(own)
         self._build(self._reachable(), spec.extra.get("goals"), spec.scene if spec.scene_type == "static" else None)
         if not self._teleport(spec.agents):
             raise DataError(
@@ -276,7 +286,7 @@ class FurnLiftTask:
             targets = tuple(t for t in targets if t in have) or targets[:1]  # none: the one-line error below
         # drawn only when there is a choice, so a one-class task draws exactly the episodes it drew before
         self.target = targets[int(rng.integers(len(targets)))] if len(targets) > 1 else targets[0]
-        for _ in range(tries):
+        for attempt in range(tries):
             self._reset_scene(scene)
             tv: dict[str, dict[str, float]] | None = None
             if self.task.scene_type == "dynamic":
@@ -294,7 +304,7 @@ class FurnLiftTask:
                     "rotation": {k: float(v) for k, v in obj["rotation"].items()},
                 }
             else:
-                self.tv_id = self._scene_tv(scene)
+                self.tv_id = self._scene_tv(scene, attempt)
             points = self._reachable()
             if len(points) < 2:
                 continue
@@ -339,6 +349,8 @@ class FurnLiftTask:
                         "optimal_joint_steps": self.optimal_joint_steps,
                         "goals": self.goal_poses,  # replaying skips GetPositionsObjectVisibleFrom
                     }
+                    if self.task.scene_type == "static" and self.tv_id != self._scene_tv(scene):
+                        extra["target_object"] = self.tv_id  # not the first of its class: the replay needs it
                     self.spec = spec = EpisodeSpec(**{**spec.__dict__, "extra": extra})
                     return spec
         near = f" within {self.task.max_start_steps} steps of the starts" if self.task.max_start_steps else ""
