@@ -141,3 +141,23 @@ def test_other_heads_train(tmp_path, head):
     runs = str(tmp_path / "runs")
     assert main(["train", "--name", head, "--head", head, "--episodes", "1", "--runs-dir", runs, *TINY]) == 0
     assert load_checkpoint(Path(runs) / head)["configs"]["model"]["head"] == head
+
+
+def test_a_goal_conditioned_policy_trains_on_seen_and_is_scored_on_unseen_classes(tmp_path):
+    runs = str(tmp_path / "runs")
+    args = ["--runs-dir", runs, *TINY, "--goal-embedding", "learned", "--target-split", "seen"]
+    assert main(["train", "--name", "goal", "--episodes", "2", *args]) == 0
+    ck = load_checkpoint(Path(runs) / "goal")
+    assert ck["configs"]["model"]["goal_embedding"] == "learned" and ck["configs"]["task"]["target_split"] == "seen"
+    ev = ["eval", "--checkpoint", str(Path(runs) / "goal"), "--scenes", "FloorPlan221", "--episodes", "3",
+          "--scene-type", "dynamic", "--target-split", "unseen", "--runs-dir", runs, "--no-emissions"]  # fmt: skip
+    assert main([*ev, "--name", "ev-unseen"]) == 0
+    res = json.loads((Path(runs) / "ev-unseen" / "results.json").read_text())
+    assert res["target_split"] == "unseen" and res["episodes"] == 3
+    from colman.classes import UNSEEN_TARGETS
+
+    assert res["targets"] and set(res["targets"]) <= set(UNSEEN_TARGETS)
+    rows = [json.loads(x) for x in (Path(runs) / "ev-unseen" / "episodes.jsonl").read_text().splitlines()]
+    assert {r["target"] for r in rows} == set(res["targets"])
+    if len(res["targets"]) > 1:
+        assert set(res["by_target"]) == set(res["targets"])

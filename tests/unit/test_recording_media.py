@@ -112,3 +112,16 @@ def test_caption_wraps_only_when_the_frame_is_too_narrow():
     assert wide.frame_size[1] == 320 + wide.line_h + 6 + (wide.line_h + 6) % 2
     lines = narrow.wrap(caption(states(3)[2], 250))
     assert " | ".join(lines) == caption(states(3)[2], 250) and 1 < len(lines) <= narrow.lines
+
+
+def test_the_caption_names_the_target_class():
+    from dataclasses import replace
+
+    from colman.evaluation.recording_media import LONGEST_CAPTION, longest_caption
+
+    s = replace(states(1)[0], target="CoffeeTable")
+    assert caption(s, 250) == "step 0/250 | start | CoffeeTable seen: a0 no, a1 no | not lifted"
+    assert longest_caption() == LONGEST_CAPTION and "CoffeeTable seen" in longest_caption("CoffeeTable")
+    comp = FrameComposer(small_room(), 96, max_steps=250, target="CoffeeTable")
+    assert comp.lines == len(comp.wrap(longest_caption("CoffeeTable")))
+    assert all(f.size == comp.frame_size for f in comp.frames([s, replace(s, step=1)]))

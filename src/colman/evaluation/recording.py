@@ -199,7 +199,9 @@ class EpisodeRecorder:
 
     def write(self, states: Sequence[StepState], room: RoomMap, stem: str, title: str,
               max_steps: int | None = None) -> Path:  # fmt: skip
-        comp = FrameComposer(room, self.cfg.size, title=title, max_steps=max_steps, target=states[0].target if states else "Television")
+        comp = FrameComposer(
+            room, self.cfg.size, title=title, max_steps=max_steps, target=states[0].target if states else "Television"
+        )
         return write_animation(self.out_dir / stem, comp.frames(states), self.cfg.fps, self.fmt, self.encoder)
 
     # ---- in the parent, after the evaluation ----------------------------------------------------------------

@@ -86,7 +86,7 @@ def model_payload(model: PolicyModel, cfg: ModelConfig | None = None) -> dict[st
     if not info:
         raise ValueError("model was not built by colman.policies.build_model; it has no build_info to record")
     config = cfg.to_dict() if cfg is not None else dict(info["model_config"])
-    return {
+    out = {
         "format": FORMAT,
         "version": VERSION,
         "architecture": ARCHITECTURE,
@@ -98,6 +98,9 @@ def model_payload(model: PolicyModel, cfg: ModelConfig | None = None) -> dict[st
         "clip_fingerprint": _clip_fingerprint(model),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
+    if "goal" in info:  # a goal-conditioned model (policies/goal.py): its text table is rebuilt, so record it
+        out["goal"] = dict(info["goal"])
+    return out
 
 
 def save_model_checkpoint(
@@ -168,6 +171,12 @@ def model_from_payload(
                 f"{where}: the CLIP encoder rebuilt from {payload.get('encoder', {})} is not the one the policy was "
                 "trained with (weights differ); pass the original --clip-checkpoint/--clip-pretrained"
             )
+    want_text = (payload.get("goal") or {}).get("text_digest")
+    if check_encoder and want_text and model.build_info.get("goal", {}).get("text_digest") != want_text:
+        raise CheckpointError(
+            f"{where}: the CLIP text tower rebuilt for the goal embedding is not the one the policy was trained "
+            "with (other prompt embeddings); pass the original --clip-checkpoint/--clip-pretrained"
+        )
     return model, cfg
 
 

@@ -151,9 +151,7 @@ class FurnLiftTask:
         return pts
 
     def _place_tv(self, position: dict[str, float], rotation: dict[str, float]) -> str | None:
-        ev = self._call(
-            "CreateObjectOnFloor", objectType=self.target, position=dict(position), rotation=dict(rotation)
-        )
+        ev = self._call("CreateObjectOnFloor", objectType=self.target, position=dict(position), rotation=dict(rotation))
         return ev.metadata.get("actionReturn") if self._ok(ev) else None
 
     def _teleport(self, poses: Sequence[dict[str, float]]) -> bool:
