@@ -200,3 +200,17 @@ def test_removing_a_class_takes_what_stands_on_it(backend) -> None:
     left = {o["objectId"] for o in backend.last_event.metadata["objects"]}
     assert not left & (tables | on_them)
     assert left == {o["objectId"] for o in objs} - tables - on_them
+
+
+def test_on_ai2thor_a_scene_without_the_class_says_so(backend) -> None:
+    """AI2-THOR places a dynamic target by moving the scene's own object, so a scene without one is refused with
+    one line (the task layer checks the scene's objects; the embedded backend stands in for AI2-THOR here)."""
+    thor = SimConfig(backend="ai2thor", size=84)
+    none = next(s for s in TRAIN if not _has(backend, s, "Stool"))
+    task = FurnLiftTask(backend, thor, TaskConfig(target="Stool"))
+    with pytest.raises(TargetAbsentError, match=f"scene {none} has no Stool and the ai2thor backend"):
+        task.sample(none, np.random.default_rng(0))
+    mixed = FurnLiftTask(backend, thor, TaskConfig(target="Stool,Television"))
+    assert {mixed.sample(none, np.random.default_rng(k)).target for k in range(3)} == {"Television"}
+    # the embedded simulator places one in any scene
+    assert FurnLiftTask(backend, SIM, TaskConfig(target="Stool")).sample(none, np.random.default_rng(0))

@@ -278,8 +278,11 @@ class FurnLiftTask:
         """Draw and start a new episode in ``scene`` (the same ``rng`` state gives the same episode): ``tries`` TV
         placements (static: set-ups), each with ``sample_tries`` start draws, then EpisodeDrawError."""
         targets = self.task.targets
-        if self.task.scene_type == "static" and len(targets) > 1:
-            self._reset_scene(scene)  # a static scene offers only the classes it has
+        # AI2-THOR places a dynamic target by moving the scene's own object (sim/thor_emulate.py): like a static
+        # scene, it offers only the classes it has; the embedded simulator can place any class anywhere
+        own_only = self.task.scene_type == "static" or self.sim.backend != "embedded"
+        if own_only and len(targets) > 1:
+            self._reset_scene(scene)
             have = self._scene_types()
             targets = tuple(t for t in targets if t in have) or targets[:1]  # none: the one-line error below
         # drawn only when there is a choice, so a one-class task draws exactly the episodes it drew before
@@ -288,6 +291,11 @@ class FurnLiftTask:
             self._reset_scene(scene)
             tv: dict[str, dict[str, float]] | None = None
             if self.task.scene_type == "dynamic":
+                if own_only and self.target not in self._scene_types():
+                    raise TargetAbsentError(
+                        f"scene {scene} has no {self.target} and the {self.sim.backend} backend can only move a "
+                        "scene's own object; choose another --target or scene"
+                    )
                 self._call("DisableAllObjectsOfType", objectType=self.target)
                 floor = self._reachable()
                 spot = floor[int(rng.integers(len(floor)))]
