@@ -42,18 +42,14 @@ from colman.tasks.posegraph import ROTATIONS, Cell, PoseGraph, rotation_index
 from colman.tasks.rules import PASS, PICKUP, EpisodeCounters, RewardRules, StepOutcome, action_names, judge_step
 from colman.tasks.rules import pickup_conditions as _conditions
 from colman.tasks.start_sampling import near_goal_nodes
+from colman.tasks.targets import EpisodeDrawError, TargetAbsentError, check_movable, draw_target, own_objects_only
+from colman.tasks.targets import scene_object as _scene_object
+
+__all__ = ["EpisodeDrawError", "FurnLiftTask", "TargetAbsentError"]
 
 TV = "Television"
 SCENE_TRIES = 10  # Cordial Sync's sampler: 10 set-up tries in a scene, then a new scene
 FIXED_SET_TRIES = 20  # a fixed set's episode belongs to its scene (the reference's one-scene sampler retries there)
-
-
-class EpisodeDrawError(DataError):
-    """No valid FurnLift episode could be drawn in a scene within the tries it was given."""
-
-
-class TargetAbsentError(EpisodeDrawError):
-    """A static scene has no object of the target class (fixed sets skip the scene, training draws another)."""
 
 
 class FurnLiftTask:
@@ -129,19 +125,14 @@ class FurnLiftTask:
     def _reset_scene(self, scene: str) -> None:
         self.backend.reset(scene)
 
+    def _objects(self) -> list[dict[str, Any]]:
+        return self.backend.last_event.metadata["objects"]
+
     def _scene_types(self) -> set[str]:
-        return {o["objectType"] for o in self.backend.last_event.metadata["objects"]}
+        return {o["objectType"] for o in self._objects()}
 
     def _scene_tv(self, scene: str, attempt: int = 0) -> str:
-        """The scene's own object of the target class (static scenes): by id, the first on the first try, the
-        next on the next (a room with one TV always gets it; one with three floor lamps tries each in turn)."""
-        objs = self.backend.last_event.metadata["objects"]
-        tvs = sorted(o["objectId"] for o in objs if o["objectType"] == self.target)
-        if not tvs:
-            raise TargetAbsentError(
-                f"scene {scene} has no {self.target}; use --scene-type dynamic, another scene or another --target"
-            )
-        return tvs[attempt % len(tvs)]
+        return _scene_object(self._objects(), self.target, scene, attempt)
 
     def _reachable(self) -> list[dict[str, float]]:
         ev = self._call("GetReachablePositions")
@@ -253,7 +244,7 @@ class FurnLiftTask:
             self.tv_id = self._scene_tv(spec.scene)
             own = spec.extra.get("target_object")  # a static scene's other object of the class (see sample)
             if own is not None:
-                ids = {o["objectId"] for o in self.backend.last_event.metadata["objects"]}
+                ids = {o["objectId"] for o in self._objects()}
                 if own not in ids:
                     raise DataError(
                         f"episode {spec.index} of {spec.scene}: its {self.target} {own} is not in the scene any "
@@ -277,25 +268,16 @@ class FurnLiftTask:
                tries: int = SCENE_TRIES) -> EpisodeSpec:  # fmt: skip
         """Draw and start a new episode in ``scene`` (the same ``rng`` state gives the same episode): ``tries`` TV
         placements (static: set-ups), each with ``sample_tries`` start draws, then EpisodeDrawError."""
-        targets = self.task.targets
-        # AI2-THOR places a dynamic target by moving the scene's own object (sim/thor_emulate.py): like a static
-        # scene, it offers only the classes it has; the embedded simulator can place any class anywhere
-        own_only = self.task.scene_type == "static" or self.sim.backend != "embedded"
-        if own_only and len(targets) > 1:
-            self._reset_scene(scene)
-            have = self._scene_types()
-            targets = tuple(t for t in targets if t in have) or targets[:1]  # none: the one-line error below
-        # drawn only when there is a choice, so a one-class task draws exactly the episodes it drew before
-        self.target = targets[int(rng.integers(len(targets)))] if len(targets) > 1 else targets[0]
+        own_only = own_objects_only(self.task.scene_type, self.sim.backend)
+        if own_only and len(self.task.targets) > 1:
+            self._reset_scene(scene)  # the scene offers only the classes it has
+        self.target = draw_target(self.task.targets, rng, self._scene_types if own_only else None)
         for attempt in range(tries):
             self._reset_scene(scene)
             tv: dict[str, dict[str, float]] | None = None
             if self.task.scene_type == "dynamic":
-                if own_only and self.target not in self._scene_types():
-                    raise TargetAbsentError(
-                        f"scene {scene} has no {self.target} and the {self.sim.backend} backend can only move a "
-                        "scene's own object; choose another --target or scene"
-                    )
+                if own_only:
+                    check_movable(self._objects(), self.target, scene, self.sim.backend)
                 self._call("DisableAllObjectsOfType", objectType=self.target)
                 floor = self._reachable()
                 spot = floor[int(rng.integers(len(floor)))]
