@@ -247,16 +247,12 @@ def _discard_if_empty(out: Path) -> None:
 @contextlib.contextmanager
 def _locked(out: Path) -> Any:
     """One collection per dataset folder at a time (two would write the same shards)."""
-    import fcntl
+    from colman.tracking.lock import hold
 
     if out.exists() and not out.is_dir():
         raise DataError(f"{out} is a file; pass --out with a folder")
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / LOCK, "a+") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise DataError(f"{out} is being collected by another colman collect; wait for it or stop it") from None
+    with hold(out / LOCK, subject=f"{out} is being collected by another colman collect", fix="wait for it or stop it"):
         yield
 
 

@@ -6,7 +6,8 @@
 - ``git.txt``: the revision of the checkout colman runs from and its uncommitted diff (when it is a checkout);
 - ``metrics.jsonl`` and ``tb/``: the metric log (JSONL) and the TensorBoard event files;
 - ``emissions.csv``: CodeCarbon's measurement of the job (see :mod:`colman.tracking.emissions`);
-- whatever the job writes itself (checkpoints, tables, datasets), always through :mod:`colman.tracking.atomic`.
+- whatever the job writes itself (checkpoints, tables, datasets), always through :mod:`colman.tracking.atomic`;
+- ``.run.lock``: held by the job writing the run (:mod:`colman.tracking.lock`): one writer at a time.
 
 An existing run is never overwritten: re-using a name is an error unless the job is resumed.
 """
@@ -29,6 +30,7 @@ import colman
 from colman.config.core import ConfigBase
 from colman.errors import ColmanError, RunExistsError
 from colman.tracking.atomic import atomic_write_json, atomic_write_text, remove_stale_temps
+from colman.tracking.lock import run_lock
 from colman.tracking.logger import MetricLogger
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
@@ -204,22 +206,28 @@ def open_run(
             )  # only train has --resume (collect resumes by itself; see data/commands.py)
             raise RunExistsError(f"run {run_dir} already exists; {how}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    if resume:
-        # a job killed mid-write (kill -9, node failure) leaves its temporary file next to the intact target
-        remove_stale_temps(run_dir)
-        history = run_dir / "resumes.jsonl"
-        with open(history, "a", encoding="utf-8") as fh:
-            fh.write(
-                json.dumps({"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv}) + "\n"
-            )
-    else:
-        atomic_write_json(run_dir / "config.json", _describe(kind, configs, describe))
-        git = git_description()
-        if git is not None:
-            atomic_write_text(run_dir / "git.txt", git)
-    run = Run(dir=run_dir, kind=kind, configs=configs, resumed=resume)
-    run.logger = MetricLogger(run_dir, tensorboard=tensorboard)
     with contextlib.ExitStack() as stack:
+        # one writer per run: a second --resume (or a job started under the same name meanwhile) is refused here,
+        # before it removes the first one's temporary files or appends to its logs
+        stack.enter_context(run_lock(run_dir, kind))
+        if not resume and (run_dir / "config.json").exists():
+            raise RunExistsError(f"run {run_dir} was just created by another colman process; choose another --name")
+        if resume:
+            # a job killed mid-write (kill -9, node failure) leaves its temporary file next to the intact target
+            remove_stale_temps(run_dir)
+            history = run_dir / "resumes.jsonl"
+            with open(history, "a", encoding="utf-8") as fh:
+                fh.write(
+                    json.dumps({"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv})
+                    + "\n"
+                )
+        else:
+            atomic_write_json(run_dir / "config.json", _describe(kind, configs, describe))
+            git = git_description()
+            if git is not None:
+                atomic_write_text(run_dir / "git.txt", git)
+        run = Run(dir=run_dir, kind=kind, configs=configs, resumed=resume)
+        run.logger = MetricLogger(run_dir, tensorboard=tensorboard)
         stack.callback(run.logger.close)
         stack.enter_context(_sigterm_as_interrupt())
         em_cfg = configs.get("emissions")
