@@ -35,3 +35,7 @@ class BackendError(ColmanError):
 
 class CheckpointError(ColmanError):
     """A checkpoint is missing, corrupt or does not match the requested model."""
+
+
+class TrainingError(ColmanError):
+    """Training cannot go on: an episode kills its worker every time, a worker never starts."""

@@ -4,14 +4,19 @@ The main process owns the shared model and the shared Adam (both in shared memor
 logs and the checkpoints. It starts W worker processes (:func:`colman.rl.pool.worker_main`) and one validation
 process, then reads their reports from a queue: it logs train/*, loss/*, perf/* every ``log_every`` episodes and
 val/* per validation round, draws the progress bar, writes checkpoints every ``checkpoint_every`` episodes, on
-SIGINT/SIGTERM and at the end, and replaces a worker that dies (logged). Serial mode runs the same
-:class:`~colman.rl.worker.Worker` in this process, with validation inline.
+SIGINT/SIGTERM and at the end (each only when something was learned since the last one), and replaces a worker
+that dies (logged): its episode goes back to the ledger (:mod:`colman.rl.counters`) and runs again, and an
+episode that has lost its worker 3 times stops the run (:class:`~colman.errors.TrainingError`). A stop (the end,
+Ctrl-C, SIGTERM, an error) gives the workers a moment to finish their rollout, then terminates them: a run stops
+within seconds at any moment. Serial mode runs the same :class:`~colman.rl.worker.Worker` in this process, with
+validation inline.
 """
 
 from __future__ import annotations
 
 import os
 import queue as queue_mod
+import signal
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -23,7 +28,9 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from colman.config.core import ConfigBase
+from colman.errors import TrainingError
 from colman.rl.adapters import copy_weights
+from colman.rl.capacity import usable_cpus
 from colman.rl.checkpoint import (
     check_encoder,
     load_checkpoint,
@@ -31,7 +38,7 @@ from colman.rl.checkpoint import (
     save_checkpoint,
     set_rng_states,
 )
-from colman.rl.counters import Counters
+from colman.rl.counters import Counters, EpisodeFailures
 from colman.rl.evaluate import mean_metrics, run_episodes
 from colman.rl.pool import validation_main, worker_main
 from colman.rl.problems import Problem
@@ -68,6 +75,10 @@ class _Window:
         self.rows, self.t0 = [], time.perf_counter()
         return out
 
+    def episodes(self) -> list[int]:
+        """The episode indices in the window (logged with its row: each index of a run appears in one row)."""
+        return sorted(r.episode for r in self.rows)
+
 
 def build_seeded_model(configs: dict[str, ConfigBase], problem: str = "furnlift") -> nn.Module:
     """The run's initial model, seeded by the run seed (a bad encoder setting fails here, before any run exists)."""
@@ -87,7 +98,8 @@ class Trainer:
         self.model = model if model is not None else build_seeded_model(configs, problem)
         self.model.share_memory()
         self.optimizer = SharedAdam(trainable_parameters(self.model), lr=self.cfg.lr)  # type: ignore[attr-defined]
-        start = {"episodes": 0, "agent_steps": 0, "updates": 0}
+        start: dict[str, Any] = {"episodes": 0, "agent_steps": 0, "updates": 0}
+        self.last_checkpoint: Path | None = None
         if run.resumed and self.last_path.is_file():
             ck = load_checkpoint(self.last_path)
             load_model_weights(self.model, ck["model"], str(self.last_path))
@@ -95,10 +107,14 @@ class Trainer:
             if ck.get("optimizer") is not None:
                 self.optimizer.load_state_dict(ck["optimizer"])
             start = {k: int(ck["counters"].get(k, 0)) for k in start}
+            for k in ("next_episode", "pending_episodes"):  # the ledger (checkpoints written before it: none)
+                if k in ck["counters"]:
+                    start[k] = ck["counters"][k]
+            self.last_checkpoint = self.last_path
             set_rng_states(ck["rng"])
             run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
         self.start = start
-        self.n_workers = 1 if self.cfg.serial else (self.cfg.workers or os.cpu_count() or 1)  # type: ignore[attr-defined]
+        self.n_workers = 1 if self.cfg.serial else resolve_workers(self.cfg.workers)  # type: ignore[attr-defined]
         self.ctx = mp.get_context("spawn")
         self.counters = Counters(self.ctx, n_slots=self.n_workers, start=start)
         self.done = start["episodes"]
@@ -107,9 +123,10 @@ class Trainer:
         self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every  # type: ignore[attr-defined]
         self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress)  # type: ignore[attr-defined]
         self.replaced = 0
+        self.failures = EpisodeFailures()
         self.val_rounds: list[dict[str, Any]] = []
-        self.last_checkpoint: Path | None = None
-        self._last_snap: dict[str, int] = {}
+        # what the run holds already: a checkpoint of the same counters would hold nothing new
+        self._last_snap: dict[str, int] = {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")}
 
     @property
     def last_path(self) -> Path:
@@ -137,31 +154,35 @@ class Trainer:
         n = len(self.window.rows)
         if n == 0:
             return
+        indices = self.window.episodes()
         metrics = self.window.flush()
         metrics["perf/workers"] = float(self.n_workers)
         metrics["perf/agent_steps_total"] = float(self.counters.agent_steps)
-        self.run.log(self.done, metrics, window=n)  # window: how many episodes the means are over (jsonl only)
+        # window: how many episodes the means are over; episodes: their indices (jsonl only)
+        self.run.log(self.done, metrics, window=n, episodes=indices)
 
     def _on_val(self, report: dict[str, Any]) -> None:
         metrics = {f"val/{k}": v for k, v in report["metrics"].items()}
         self.run.log(report["episode"], metrics, val_episodes=report.get("n", 0))
         self.val_rounds.append(report)
 
-    def checkpoint(self) -> Path:
-        """Write ep<N>.pt and last.pt (atomically) with the current model, optimiser, counters and RNG states.
+    def checkpoint(self) -> Path | None:
+        """Write ep<N>.pt and last.pt (atomically) with the current model, optimiser, counters, ledger and RNG states.
 
-        Nothing is written when the last checkpoint already holds these counters (the periodic checkpoint of the
-        final episode is the end-of-run one): no update happened since, so it would be the same file again.
+        Nothing is written when the run's last checkpoint (or, before any, its start) already holds these counters:
+        no episode ended and no update happened since (the periodic checkpoint of the final episode is the
+        end-of-run one; a Ctrl-C during start-up has nothing to save). Returns the run's last checkpoint.
         """
-        snap = self.counters.snapshot()
-        if self.last_checkpoint is not None and snap == self._last_snap:
+        state = self.counters.checkpoint_state()
+        snap = {k: state[k] for k in ("episodes", "agent_steps", "updates")}
+        if snap == self._last_snap:
             return self.last_checkpoint
         ep = self.run.path("checkpoints", f"ep{snap['episodes']:07d}.pt")
         save_checkpoint(
             [ep, self.last_path],
             model=self.model,
             optimizer=self.optimizer,
-            counters=snap,
+            counters=state,
             configs=self.configs,
             problem=self.problem.name,
         )
@@ -201,32 +222,62 @@ class Trainer:
                 val_env.close()
 
     # ---- hogwild pool ------------------------------------------------------------------------------------------
-    def _spawn_worker(self, rank: int, generation: int, q: Any, stop: Any) -> Any:
-        p = self.ctx.Process(
-            target=worker_main,
-            args=(rank, generation, self.problem, self.model, self.optimizer, self.counters, q, stop, os.getpid()),
-            name=f"colman-worker-{rank}",
-            daemon=True,
-        )
-        p.start()
+    def _start_process(self, target: Any, args: tuple[Any, ...], name: str) -> Any:
+        """Start a child with SIGINT blocked (it inherits the mask, and ignores SIGINT once it runs: a Ctrl-C while
+        it imports torch must not print its traceback); a Ctrl-C here is delivered when the mask is restored."""
+        p = self.ctx.Process(target=target, args=args, name=name, daemon=True)
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            p.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
         return p
+
+    def _spawn_worker(self, rank: int, generation: int, q: Any, stop: Any) -> Any:
+        args = (rank, generation, self.problem, self.model, self.optimizer, self.counters, q, stop, os.getpid())
+        return self._start_process(worker_main, args, f"colman-worker-{rank}")
+
+    def _on_worker_exit(self, rank: int, exitcode: int, start_failures: dict[int, int]) -> None:
+        """A worker died: take its episode back (it runs again), or stop the run when that cannot help."""
+        lost = self.counters.release(rank)
+        if lost is None:
+            start_failures[rank] = start_failures.get(rank, 0) + 1
+            if start_failures[rank] >= 3:  # it dies before its first episode: replacing it again will not help
+                raise TrainingError(
+                    f"worker {rank} failed to start 3 times (exit code {exitcode}); see the error above"
+                )
+            where = "before its first episode"
+        else:
+            start_failures[rank] = 0
+            n = self.failures.record(lost)
+            self.run.log(self.done, {"perf/episode_failures": float(n)}, failed_episode=lost, exit_code=exitcode)
+            if self.failures.exhausted(lost):
+                raise TrainingError(
+                    f"episode {lost} made its worker die {n} times (last exit code {exitcode}); the run stops (its "
+                    f"progress so far is checkpointed): see the errors above, fix the cause and --resume"
+                )
+            where = f"in episode {lost} (it runs again)"
+        self.replaced += 1
+        msg = f"worker {rank} died (exit code {exitcode}) {where}; replaced it"
+        self.progress.note(msg)
+        self.run.log(self.done, {"perf/workers_replaced": float(self.replaced)}, event=msg)
 
     def _run_pool(self) -> None:
         q = self.ctx.Queue()
         stop = self.ctx.Event()
-        procs = {r: self._spawn_worker(r, 0, q, stop) for r in range(self.n_workers)}
-        generation = dict.fromkeys(procs, 0)
-        failures: dict[int, int] = {}
+        procs: dict[int, Any] = {}
+        generation: dict[int, int] = {}
+        start_failures: dict[int, int] = {}
         val = None
-        if self.cfg.val_every:  # type: ignore[attr-defined]
-            val = self.ctx.Process(
-                target=validation_main,
-                args=(self.problem, self.model, self.counters, q, stop, os.getpid(), self.done),
-                name="colman-validation",
-                daemon=True,
-            )
-            val.start()
-        try:
+        try:  # from the first start on: a Ctrl-C while the workers start stops those already started
+            for r in range(self.n_workers):
+                procs[r], generation[r] = self._spawn_worker(r, 0, q, stop), 0
+            if self.cfg.val_every:  # type: ignore[attr-defined]
+                val = self._start_process(
+                    validation_main,
+                    (self.problem, self.model, self.counters, q, stop, os.getpid(), self.done),
+                    "colman-validation",
+                )
             while True:
                 try:
                     kind, payload = q.get(timeout=0.25)
@@ -242,15 +293,8 @@ class Trainer:
                 for rank, p in list(procs.items()):
                     if p.exitcode is None or p.exitcode == 0:
                         continue
-                    lost = self.counters.release(rank)
+                    self._on_worker_exit(rank, p.exitcode, start_failures)
                     generation[rank] += 1
-                    failures[rank] = failures.get(rank, 0) + 1 if lost is None else 0
-                    if failures[rank] >= 3:  # it dies before its first episode: replacing it again will not help
-                        raise RuntimeError(f"worker {rank} failed to start 3 times (exit code {p.exitcode}); see above")
-                    self.replaced += 1
-                    msg = f"worker {rank} died (exit code {p.exitcode}) in episode {lost}; replaced it"
-                    self.progress.note(msg)
-                    self.run.log(self.done, {"perf/workers_replaced": float(self.replaced)}, event=msg)
                     procs[rank] = self._spawn_worker(rank, generation[rank], q, stop)
                 if kind is None and all(p.exitcode == 0 for p in procs.values()):
                     break  # every worker found no episode left to claim, and the queue is drained
@@ -265,20 +309,16 @@ class Trainer:
                         self._on_val(payload)
         finally:
             stop.set()
-            for p in [*procs.values(), *([val] if val is not None else [])]:
-                p.join(timeout=10)
-                if p.is_alive():
-                    p.terminate()
-                    p.join(timeout=5)
+            stop_processes([*procs.values(), *([val] if val is not None else [])], drain=lambda: self._drain(q, 0.0))
             self._drain(q)
             q.close()
 
-    def _drain(self, q: Any) -> None:
+    def _drain(self, q: Any, wait: float = 0.05) -> None:
         """Take the reports still queued after the workers stopped (Ctrl-C / SIGTERM): their episodes are counted
         complete in the checkpoint, so they are logged too, not lost."""
         while True:
             try:
-                kind, payload = q.get(timeout=0.05)
+                kind, payload = q.get(timeout=wait) if wait > 0 else q.get_nowait()
             except queue_mod.Empty:
                 return
             except Exception:  # a report torn by a terminated process: nothing more can be read
@@ -301,7 +341,7 @@ class Trainer:
                         self._run_serial()
                     else:
                         self._run_pool()
-        except KeyboardInterrupt:  # SIGINT, and SIGTERM through open_run: keep what was learned
+        except (KeyboardInterrupt, TrainingError):  # SIGINT, SIGTERM through open_run: keep what was learned
             self._log_window()
             self.checkpoint()
             raise
@@ -317,6 +357,42 @@ class Trainer:
             workers_replaced=self.replaced,
             val=self.val_rounds,
         )
+
+
+#: Seconds the workers get to finish their rollout when a run stops, before they are terminated.
+STOP_GRACE_S = 2.0
+
+
+def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S, drain: Any = None) -> None:
+    """Wait for ``procs`` (told to stop) at most ``grace`` seconds in all, then terminate the rest, then kill.
+
+    One deadline for all of them, not a timeout each: 64 workers busy in a rollout must not take 64 timeouts.
+    ``drain`` (called while waiting) empties their report queue: a process that has put reports cannot exit
+    before they are read (its queue's feeder flushes them at exit). A worker terminated mid-rollout loses that
+    rollout only (its episode was not counted complete, and runs again after a resume).
+    """
+    deadline = time.monotonic() + grace
+    while any(p.is_alive() for p in procs) and time.monotonic() < deadline:
+        if drain is not None:
+            drain()
+        for p in procs:
+            if p.is_alive():
+                p.join(timeout=0.02)
+    alive = [p for p in procs if p.is_alive()]
+    for p in alive:
+        p.terminate()
+    deadline = time.monotonic() + 2.0
+    for p in alive:
+        p.join(timeout=max(deadline - time.monotonic(), 0.0))
+    for p in alive:
+        if p.is_alive():
+            p.kill()
+            p.join(timeout=1.0)
+
+
+def resolve_workers(workers: int) -> int:
+    """The worker count of a hogwild run: ``workers``, or (0) the CPUs this process may use."""
+    return int(workers) if workers else usable_cpus()
 
 
 def train(configs: dict[str, ConfigBase], run: Run, *, problem: str = "furnlift", progress: bool = True) -> TrainResult:

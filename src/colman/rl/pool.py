@@ -1,14 +1,18 @@
 """Process entry points of the hogwild pool: training workers and the validation process.
 
 Both are started with ``torch.multiprocessing`` (spawn), get the shared model (and the shared Adam) by handle,
-use one thread each, ignore SIGINT (the main process coordinates the stop) and exit on their own when the main
-process goes away (a ``kill -9`` of the trainer leaves no orphans running).
+use one thread each, ignore SIGINT (the main process coordinates the stop) and die with the main process
+(:func:`die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once, whatever they are
+doing, start-up and the middle of a rollout included).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
+import sys
+import threading
 import time
 import traceback
 from dataclasses import asdict
@@ -22,13 +26,76 @@ from colman.rl.evaluate import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.worker import Worker
 
-#: Test hook: a first-generation worker that claims this episode index exits abruptly (crash replacement test).
+#: Test hook: a worker that is running this episode index exits abruptly (exit code 3) at its first env step.
 CRASH_ENV = "COLMAN_TEST_CRASH_EPISODE"
+#: Test hook, with CRASH_ENV: only the first worker to create this file crashes (a one-off crash, not every time).
+CRASH_ONCE_ENV = "COLMAN_TEST_CRASH_ONCE"
+#: Test hook: seconds a worker sleeps at start-up, before it builds anything (a slow start, for signal tests).
+SLOW_START_ENV = "COLMAN_TEST_SLOW_START"
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def _child_setup() -> None:
+def die_with_parent(parent_pid: int) -> str:
+    """Make this process die as soon as ``parent_pid`` (its parent) does; returns the mechanism used.
+
+    On Linux the kernel sends SIGKILL when the parent exits (``prctl(PR_SET_PDEATHSIG)``), whatever this process
+    is doing. Elsewhere, or where prctl fails, a daemon thread checks the parent every 0.2 s and exits. A parent
+    that died before this call is caught by the check right after.
+    """
+    how = "watchdog"
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
+                how = "pdeathsig"
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if how == "watchdog":
+
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(0.2)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="colman-parent-watchdog", daemon=True).start()
+    return how
+
+
+def _child_setup(parent_pid: int) -> None:
+    die_with_parent(parent_pid)
     torch.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the main process starts workers with SIGINT blocked (a Ctrl-C during start-up must not print a traceback
+    # from each half-started worker): it is ignored now, so unblocking it drops one that is pending
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    slow = float(os.environ.get(SLOW_START_ENV, "0") or 0)
+    if slow > 0:
+        time.sleep(slow)
+
+
+def _crash_hook(worker: Worker, env: Any) -> None:
+    """Install the CRASH_ENV test hook: exit abruptly in the middle of episode k (after its first env step)."""
+    crash_at = int(os.environ.get(CRASH_ENV, "-1"))
+    if crash_at < 0:
+        return
+    once = os.environ.get(CRASH_ONCE_ENV)
+    step = env.step
+
+    def crashing_step(actions: Any) -> Any:
+        out = step(actions)
+        if worker.episode == crash_at:
+            if once:
+                try:
+                    os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+                except FileExistsError:
+                    return out
+            os._exit(3)
+        return out
+
+    env.step = crashing_step
 
 
 def worker_main(
@@ -42,12 +109,11 @@ def worker_main(
     stop: Any,
     parent_pid: int,
 ) -> None:
-    """A training worker: rollouts until no episode is left, the stop event is set, or the parent is gone."""
-    _child_setup()
+    """A training worker: rollouts until no episode is left or the stop event is set (it dies with its parent)."""
+    _child_setup(parent_pid)
     train, dagger = problem.configs["train"], problem.configs["dagger"]
     seed = problem.configs["run"].seed  # type: ignore[attr-defined]
     torch.manual_seed(seed * 1000 + rank + 7 * generation)
-    crash_at = int(os.environ.get(CRASH_ENV, "-1")) if generation == 0 else -1
     local = problem.policy(problem.build_model())
     env = problem.make_env("train", rank, size=getattr(local.model, "input_size", None))
     try:
@@ -55,9 +121,8 @@ def worker_main(
             rank, env, local, shared_model, optimizer, counters, train, dagger,  # type: ignore[arg-type]
             run_seed=seed, total_episodes=train.episodes,  # type: ignore[attr-defined]
         )  # fmt: skip
-        if crash_at >= 0:
-            worker.on_start = lambda e: os._exit(3) if e == crash_at else None
-        while not stop.is_set() and os.getppid() == parent_pid:
+        _crash_hook(worker, env)
+        while not stop.is_set():
             more, log = worker.rollout()
             if not more:
                 break
@@ -80,7 +145,7 @@ def validation_main(
     start_episode: int,
 ) -> None:
     """Score the live model on the fixed val episodes each time another ``val_every`` episodes are done."""
-    _child_setup()
+    _child_setup(parent_pid)
     train = problem.configs["train"]
     every, total = train.val_every, train.episodes  # type: ignore[attr-defined]
     local = problem.policy(problem.build_model())
@@ -88,7 +153,7 @@ def validation_main(
     try:
         keys = problem.eval_keys(env, "val", train.val_episodes)  # type: ignore[attr-defined]
         target = (start_episode // every + 1) * every
-        while target <= total and not stop.is_set() and os.getppid() == parent_pid:
+        while target <= total and not stop.is_set():
             if counters.completed < target:
                 time.sleep(0.2)
                 continue

@@ -16,7 +16,8 @@ from rich.console import Console
 
 from colman.config.core import ConfigBase
 from colman.errors import ConfigError
-from colman.rl.a3c import Trainer, TrainResult, build_seeded_model
+from colman.rl.a3c import Trainer, TrainResult, build_seeded_model, resolve_workers
+from colman.rl.capacity import check_worker_count
 from colman.tracking.run import open_run, read_run_config
 
 #: Fields a resumed run may change.
@@ -153,6 +154,9 @@ def run_training(
         configs = absolute_model_paths(configs)
     problem = configs["train"].problem  # type: ignore[attr-defined]
     model = build_seeded_model(configs, problem)  # a bad model setting stops here: no run directory is made
+    train_cfg = configs["train"]
+    if not train_cfg.serial:  # type: ignore[attr-defined]  # a count the machine cannot run is refused here too
+        check_worker_count(resolve_workers(train_cfg.workers), model, extra=1 if train_cfg.val_every else 0)  # type: ignore[attr-defined]
     last = Path(run_cfg.runs_dir) / str(resume) / "checkpoints" / "last.pt"  # type: ignore[attr-defined]
     if resume and last.is_file():  # a replaced CLIP file is refused before the run is reopened
         from colman.rl.checkpoint import check_encoder, load_checkpoint
