@@ -46,7 +46,9 @@ def one(moment: str, sig: int, problem: str) -> str:
         runs = Path(d) / "runs"
         err = open(Path(d) / "err.txt", "w+")  # noqa: SIM115
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
-        p = subprocess.Popen(_cmd(runs, problem), stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True)
+        p = subprocess.Popen(
+            _cmd(runs, problem), stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True
+        )
         ck = runs / "r" / "checkpoints"
         metrics = runs / "r" / "metrics.jsonl"
         if moment == "start-up":

@@ -39,3 +39,8 @@ class CheckpointError(ColmanError):
 
 class TrainingError(ColmanError):
     """Training cannot go on: an episode kills its worker every time, a worker never starts."""
+
+
+class DiskFullError(ColmanError):
+    """A write found its filesystem full (or over quota): the user's disk, not colman's bug. The message names the
+    folder and how many bytes the write needed; the previous version of the file is intact, no partial file left."""

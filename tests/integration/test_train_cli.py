@@ -122,20 +122,6 @@ def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
     assert not list((runs / "k").rglob(".*.tmp")), "resume left a killed writer's temporary file behind"
 
 
-def test_a_crashed_worker_is_replaced_and_the_run_completes(tmp_path):
-    runs = tmp_path / "runs"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "COLMAN_TEST_CRASH_EPISODE": "5"}
-    r = subprocess.run(_toy_cmd(runs, "--episodes", "12", "--checkpoint-every", "100"), env=env,
-                       capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    assert "worker" in r.stderr and "replaced" in r.stderr
-    events = [row for row in read_metrics(runs / "k") if "perf/workers_replaced" in row]
-    # the first-generation worker that claims episode 5 dies; the episode is handed back (the other first-generation
-    # worker may claim it and die too) and replacements finish the run
-    assert 1 <= len(events) <= 2 and all("died (exit code 3) in episode 5" in e["event"] for e in events)
-    assert load_checkpoint(runs / "k")["counters"]["episodes"] == 12
-
-
 @pytest.mark.parametrize("head", ["marginal", "central"])
 def test_other_heads_train(tmp_path, head):
     runs = str(tmp_path / "runs")

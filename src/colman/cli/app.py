@@ -144,16 +144,37 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # an internal error: still one line unless --debug
         if debug:
             raise
+        full = _disk_full(e)
+        if full is not None:  # a write outside colman's own writers (TensorBoard, a library) found the disk full
+            typer.echo(f"error: {full}", err=True)
+            return _finish(args, argv, full.exit_code)
         typer.echo(
             f"internal error: {type(e).__name__}: {e} (run again with --debug for the traceback and report it)",
             err=True,
         )
         code = 1
+    return _finish(args, argv, code)
+
+
+def _finish(args: list[str], argv: list[str] | None, code: int) -> int:
     if argv is None:
         if _command(args) in _JOBS and not {"-h", "--help"} & set(args):  # (`colman train --help | head`: no note)
             streams.closed_note(finished=code == 0)
         sys.exit(code)
     return code
+
+
+def _disk_full(e: BaseException) -> ColmanError | None:
+    """The one-line error for an ENOSPC / EDQUOT that reached the top (the user's disk is full, not a bug)."""
+    from colman.tracking.atomic import NO_SPACE, disk_full
+
+    seen: set[int] = set()
+    while e is not None and id(e) not in seen:  # it may be wrapped (a writer thread's error re-raised)
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno in NO_SPACE:
+            return disk_full(e.filename if isinstance(e.filename, str) else None, None)
+        e = e.__cause__ or e.__context__  # type: ignore[assignment]
+    return None
 
 
 if __name__ == "__main__":

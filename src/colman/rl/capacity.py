@@ -81,7 +81,9 @@ def check_worker_count(
         need = (workers + extra) * per
         by_memory = max(available // per - extra, 0)
         if need > available:
-            problems.append(f"{_gib(need)} of memory ({workers + extra} x {per / 2**20:.0f} MiB), {_gib(available)} free")
+            problems.append(
+                f"{_gib(need)} of memory ({workers + extra} x {per / 2**20:.0f} MiB), {_gib(available)} free"
+            )
         fits = min(fits, by_memory)
     if problems:
         hint = f"pass --workers {fits} or fewer" if fits >= 1 else "free some memory, or use --serial"

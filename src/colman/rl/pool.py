@@ -76,8 +76,11 @@ def _child_setup(parent_pid: int) -> None:
         time.sleep(slow)
 
 
-def _crash_hook(worker: Worker, env: Any) -> None:
-    """Install the CRASH_ENV test hook: exit abruptly in the middle of episode k (after its first env step)."""
+def _crash_hook(worker: Worker, env: Any, queue: Any) -> None:
+    """Install the CRASH_ENV test hook: exit abruptly in the middle of episode k (after its first env step).
+
+    The reports already put are flushed first (as they would be by a worker that had run for a moment): a report
+    still in the buffer of a worker that crashes is lost from the log, though its episode counts as trained."""
     crash_at = int(os.environ.get(CRASH_ENV, "-1"))
     if crash_at < 0:
         return
@@ -92,6 +95,8 @@ def _crash_hook(worker: Worker, env: Any) -> None:
                     os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
                 except FileExistsError:
                     return out
+            queue.close()
+            queue.join_thread()
             os._exit(3)
         return out
 
@@ -121,7 +126,7 @@ def worker_main(
             rank, env, local, shared_model, optimizer, counters, train, dagger,  # type: ignore[arg-type]
             run_seed=seed, total_episodes=train.episodes,  # type: ignore[attr-defined]
         )  # fmt: skip
-        _crash_hook(worker, env)
+        _crash_hook(worker, env, queue)
         while not stop.is_set():
             more, log = worker.rollout()
             if not more:

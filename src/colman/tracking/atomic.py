@@ -3,19 +3,55 @@
 The data goes to a temporary file in the same directory, is flushed and fsync'ed, then renamed over the
 target with ``os.replace`` (atomic on POSIX), and the directory is fsync'ed so the rename itself survives a
 crash. A writer killed at any moment leaves either the old file or the new one, never a partial file.
+A full filesystem (ENOSPC, or EDQUOT over a quota) removes the temporary file and raises
+:class:`~colman.errors.DiskFullError` naming the folder and the bytes the write needed (:func:`disk_full`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
+
+from colman.errors import DiskFullError
+
+#: The errnos of a write that found no room: the filesystem is full, or the user's quota is.
+NO_SPACE = frozenset({errno.ENOSPC, errno.EDQUOT})
+
+
+def _size(n: int) -> str:
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} bytes"
+
+
+def disk_full(path: str | os.PathLike[str] | None, needed: int | None, *, more_than: bool = False) -> DiskFullError:
+    """The one-line error for a write of ``needed`` bytes (None: unknown; ``more_than``: at least that many) to
+    ``path`` (None: a file nobody named) that found its disk full."""
+    if path is None:
+        return DiskFullError(
+            "no space left on a disk this job writes to (the file was not named); free some space, check "
+            "`df` for the job's folders (--runs-dir, --out) and run again"
+        )
+    folder = Path(path).parent
+    try:
+        free = f"{_size(shutil.disk_usage(folder).free)} free"
+    except OSError:
+        free = "free space unknown"
+    need = "did not fit" if needed is None else f"needed {'more than ' if more_than else ''}{_size(needed)}"
+    return DiskFullError(
+        f"no space left in {folder} ({free}): writing {Path(path).name} {need}; the previous version of the file "
+        f"is kept and nothing partial was left; free some space there (or use another folder) and run again"
+    )
 
 
 def _umask() -> int:
@@ -46,13 +82,22 @@ def _fsync_dir(directory: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
-    """Open a temporary file that replaces ``path`` atomically when the block exits without error."""
+def atomic_open(path: str | os.PathLike[str], mode: str = "wb", *, size: int | None = None) -> Iterator[IO[Any]]:
+    """Open a temporary file that replaces ``path`` atomically when the block exits without error.
+
+    ``size``: the bytes that will be written, when known (for the message of a full disk; otherwise it says how
+    many were written when the disk filled).
+    """
     if mode not in ("w", "wb"):
         raise ValueError("atomic_open supports only 'w' and 'wb'")
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as e:
+        if e.errno in NO_SPACE:
+            raise disk_full(target, size) from None
+        raise
     try:
         # mkstemp creates the file 0600; give it the permissions a plain open() would (0666 minus the umask).
         os.fchmod(fd, 0o666 & ~_umask())
@@ -62,9 +107,16 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[A
             os.fsync(fh.fileno())
         os.replace(tmp, target)
         _fsync_dir(target.parent)
-    except BaseException:
+    except BaseException as e:
+        written = None
+        with contextlib.suppress(OSError):
+            written = os.stat(tmp).st_size  # how far a writer of unknown size got: it needed more
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.errno in NO_SPACE:
+            if size is not None:
+                raise disk_full(target, size) from None
+            raise disk_full(target, written, more_than=True) from None
         raise
 
 
@@ -86,8 +138,26 @@ def remove_stale_temps(root: str | os.PathLike[str]) -> list[Path]:
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    with atomic_open(path, "wb") as fh:
+    with atomic_open(path, "wb", size=len(data)) as fh:
         fh.write(data)
+
+
+def append_row(fh: Any, path: str | os.PathLike[str], data: bytes) -> None:
+    """Append ``data`` (one row of a log) to ``fh``, an unbuffered binary file open for appending on ``path``.
+
+    A full disk cuts the file back to where the row began (no torn row) and raises :class:`DiskFullError`.
+    """
+    start = fh.seek(0, os.SEEK_END)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[fh.write(view) :]
+    except OSError as e:
+        if e.errno not in NO_SPACE:
+            raise
+        with contextlib.suppress(OSError):
+            fh.truncate(start)
+        raise disk_full(path, len(data)) from None
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

@@ -117,11 +117,11 @@ def hold(path: str | os.PathLike[str], *, subject: str, fix: str) -> Iterator[Ho
         if other is not None and other.pid != os.getpid() and is_alive(other):
             raise _refuse(subject, other, fix)  # flock not honoured here, but its holder still runs
         me = _me()
-        fh.seek(0)
-        fh.truncate()
-        fh.write(json.dumps(asdict(me)) + "\n")
-        fh.flush()
-        with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError):  # a full disk: the flock still holds, only the holder's name is missing
+            fh.seek(0)
+            fh.truncate()
+            fh.write(json.dumps(asdict(me)) + "\n")
+            fh.flush()
             os.fsync(fh.fileno())
         try:
             yield me

@@ -17,7 +17,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from colman.tracking.atomic import atomic_write_text
+from colman.tracking.atomic import append_row, atomic_write_text
 
 
 class MetricLogger:
@@ -25,7 +25,7 @@ class MetricLogger:
         self.dir = Path(run_dir)
         self.jsonl_path = self.dir / "metrics.jsonl"
         _end_torn_line(self.jsonl_path)
-        self._fh = open(self.jsonl_path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for the run
+        self._fh = _open_append(self.jsonl_path)
         self._tb_enabled = tensorboard
         self._tb: Any = None
         self._purge_step: int | None = None
@@ -57,7 +57,7 @@ class MetricLogger:
             os.fsync(out.fileno())
         self._fh.close()
         atomic_write_text(self.jsonl_path, "".join(keep))
-        self._fh = open(self.jsonl_path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for the run
+        self._fh = _open_append(self.jsonl_path)
         self._purge_step = step + 1
         if self._tb is not None:  # opened already: reopen it with the purge
             self._tb.close()
@@ -77,8 +77,7 @@ class MetricLogger:
         """Record ``metrics`` (key -> number) at ``step`` (training episodes, for every key of a training run)."""
         clean = {k: float(v) for k, v in metrics.items() if v is not None}
         row = {"step": int(step), "time": time.time(), **extra, **clean}
-        self._fh.write(json.dumps(row) + "\n")
-        self._fh.flush()
+        append_row(self._fh, self.jsonl_path, (json.dumps(row) + "\n").encode("utf-8"))
         tb = self.tensorboard
         if tb is not None:
             for k, v in clean.items():
@@ -86,7 +85,6 @@ class MetricLogger:
                     tb.add_scalar(k, v, int(step))
 
     def flush(self) -> None:
-        self._fh.flush()
         if self._tb is not None:
             self._tb.flush()
 
@@ -96,6 +94,11 @@ class MetricLogger:
         if self._tb is not None:
             self._tb.close()
             self._tb = None
+
+
+def _open_append(path: Path) -> Any:
+    """The log file, unbuffered: each row goes to the file in one write (nothing is left in a buffer to fail later)."""
+    return open(path, "ab", buffering=0)  # noqa: SIM115 - kept open for the run
 
 
 def _end_torn_line(path: Path) -> None:

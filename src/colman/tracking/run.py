@@ -29,7 +29,7 @@ from typing import Any
 import colman
 from colman.config.core import ConfigBase
 from colman.errors import ColmanError, RunExistsError
-from colman.tracking.atomic import atomic_write_json, atomic_write_text, remove_stale_temps
+from colman.tracking.atomic import append_row, atomic_write_json, atomic_write_text, remove_stale_temps
 from colman.tracking.lock import run_lock
 from colman.tracking.logger import MetricLogger
 
@@ -216,11 +216,9 @@ def open_run(
             # a job killed mid-write (kill -9, node failure) leaves its temporary file next to the intact target
             remove_stale_temps(run_dir)
             history = run_dir / "resumes.jsonl"
-            with open(history, "a", encoding="utf-8") as fh:
-                fh.write(
-                    json.dumps({"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv})
-                    + "\n"
-                )
+            row = {"time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"), "argv": sys.argv}
+            with open(history, "ab", buffering=0) as fh:
+                append_row(fh, history, (json.dumps(row) + "\n").encode("utf-8"))
         else:
             atomic_write_json(run_dir / "config.json", _describe(kind, configs, describe))
             git = git_description()
