@@ -35,11 +35,9 @@ def test_a_worker_killed_mid_episode_loses_and_repeats_no_episode(tmp_path):
     cmd = _toy_cmd(runs, "--name", "k", "--episodes", "24", "--log-every", "1", "--checkpoint-every", "100")
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    events = [row["event"] for row in read_metrics(runs / "k") if "perf/workers_replaced" in row]
-    assert events == [
-        "worker " + events[0].split()[1] + " died (exit code 3) in episode 5 (it runs again); replaced it"
-    ]
     assert _trained(runs / "k") == list(range(24))  # every index exactly once: 5 again, none running elsewhere
+    events = [row["event"] for row in read_metrics(runs / "k") if "perf/workers_replaced" in row]
+    assert len(events) == 1 and events[0].endswith(" died (exit code 3) in episode 5 (it runs again); replaced it")
     ck = load_checkpoint(runs / "k")["counters"]
     assert ck["episodes"] == 24 and ck["pending_episodes"] == [] and ck["next_episode"] == 24
 
