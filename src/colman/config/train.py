@@ -13,7 +13,13 @@ class A3CConfig(ConfigBase):
     section = "train"
 
     episodes: int = option(100_000, "Training episodes in total, over all workers.", min=1)
-    workers: int = option(0, "Worker processes (0 = one per CPU core).", min=0, max=512)
+    workers: int = option(
+        0,
+        "Worker processes (0 = one per CPU this process may use); more than 4 per CPU, or more than the free memory "
+        "holds, is refused.",
+        min=0,
+        max=512,
+    )
     serial: bool = option(False, "Run one worker in this process (same code; for tests and debugging).")
     rollout: int = option(
         50, "Joint steps per rollout; gradients are truncated at rollout boundaries.", min=1, max=1000
