@@ -81,6 +81,8 @@ def one(moment: str, sig: int, problem: str) -> str:
         err.seek(0)
         text = err.read()
         tb = text.count("Traceback")
+        if os.environ.get("SHOW_ERR"):  # the job's stderr, to see where the time goes
+            print(text[-3000:])
         name = signal.Signals(sig).name
         return (
             f"{moment} {name}: stopped in {dt:.2f} s (exit {code}), checkpoint written: "

@@ -124,6 +124,7 @@ class Trainer:
         self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress)  # type: ignore[attr-defined]
         self.replaced = 0
         self.failures = EpisodeFailures()
+        self._stopping = False
         self.val_rounds: list[dict[str, Any]] = []
         # what the run holds already: a checkpoint of the same counters would hold nothing new
         self._last_snap: dict[str, int] = {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")}
@@ -140,7 +141,7 @@ class Trainer:
         if self.done % self.cfg.log_every == 0:  # type: ignore[attr-defined]
             self._log_window()
         self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent))
-        if self.done >= self.next_ckpt:
+        if self.done >= self.next_ckpt and not self._stopping:  # (stopping: the final checkpoint holds it all)
             self.checkpoint()
             self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every  # type: ignore[attr-defined]
 
@@ -309,6 +310,7 @@ class Trainer:
                         self._on_val(payload)
         finally:
             stop.set()
+            self._stopping = True
             stop_processes([*procs.values(), *([val] if val is not None else [])], drain=lambda: self._drain(q, 0.0))
             self._drain(q)
             q.close()

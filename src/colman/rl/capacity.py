@@ -16,9 +16,10 @@ from torch import nn
 
 from colman.errors import ConfigError
 
-#: Resident memory of one worker process without its model, measured on this project's machine: Python, torch,
-#: open_clip and the embedded simulator at a 224-pixel frame (about 400 MiB, rounded up to leave head room).
-WORKER_BASE_BYTES = 450 * 2**20
+#: Memory of one worker process besides its model copy and gradients: Python, torch, open_clip and the embedded
+#: simulator. Measured on this project's machine: a FurnLift CNN worker (17 MiB of parameters) holds 553 MiB of
+#: private memory (USS; 630 MiB PSS, 1.2 GiB resident counting the shared libraries and the shared model).
+WORKER_BASE_BYTES = 520 * 2**20
 #: Workers per usable CPU above which a count is refused: hogwild workers time-share the cores, a few per core
 #: still keeps them busy (while one waits for the simulator), many more only thrash.
 WORKERS_PER_CPU = 4
