@@ -20,7 +20,7 @@ from colman.errors import ColmanError
 app = typer.Typer(
     name="colman",
     help="Collaborative multi-agent visual navigation (FurnLift): collect, finetune-clip, train, eval, emissions, "
-    "hpc-pack, hpc-prefetch, scene.",
+    "hpc-pack, hpc-prefetch, scene, study.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
@@ -43,9 +43,9 @@ def _root(
 
 
 def _register() -> None:
-    from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, train
+    from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, study, train
 
-    for module in (collect, finetune, train, evaluate, emissions, hpc, scene):
+    for module in (collect, finetune, train, evaluate, emissions, hpc, scene, study):
         module.register(app)
 
 
@@ -79,11 +79,12 @@ _CONTINUE = {
     "finetune-clip": "the best epoch so far (if one finished) is in the run's clip_best.pt; finetune-clip has no "
     "resume (start again, or from it with --pretrained)",
     "eval": "eval has no resume: run it again",
+    "study": "run the same colman study run command again to continue (finished runs are kept, stopped ones resume)",
 }
 
 
 #: The commands that run jobs (and write run directories), for which a dropped standard output is worth a note.
-_JOBS = frozenset({"collect", "finetune-clip", "train", "eval", "hpc-pack", "hpc-prefetch"})
+_JOBS = frozenset({"collect", "finetune-clip", "train", "eval", "hpc-pack", "hpc-prefetch", "study"})
 
 
 def _command(args: list[str]) -> str:

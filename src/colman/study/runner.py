@@ -1,0 +1,337 @@
+"""Run a study: its steps, then every training run not finished, then the evaluations, then the report.
+
+Every piece of work is one ``colman`` command run as a subprocess of this one (``python -m colman.cli.app ...``),
+the command a user would type: the study adds no second way to train or score, a run resumes through
+``colman train --resume`` exactly as by hand, each command starts with a fresh process (its worker pool, threads
+and memory go when it ends, and a run that fails stops the study with that command's own one-line error), and the
+report can list the commands that made it. The cost, a second or two of start-up per command, is nothing beside a
+run of 40 minutes.
+
+What is finished is read from the study's folder, never from a separate state file that could disagree with it:
+
+- a step: its ``done/<name>.json`` marker, written after its command exited 0;
+- a training run: a checkpoint ``ep<N>.pt`` with N >= the budget; a run with a checkpoint short of it resumes;
+  a run folder without a checkpoint (stopped while starting) is moved aside (``<name>.interrupted-K``) and started
+  again, so nothing is deleted;
+- an evaluation: ``results.json`` in ``runs/<run>-<split>-ep<N>`` (N: the scored checkpoint); an unfinished one is
+  moved aside and run again (``colman eval`` has no resume).
+
+Ctrl-C reaches the running command too (same process group): it saves what it has, the study stops, and the same
+``colman study run`` continues. SIGTERM to the study is passed on to the running command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from colman.config.core import load_config_file
+from colman.errors import ColmanError, ConfigError
+from colman.study.spec import StudySpec
+from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
+
+#: Sections of a run's config that `colman eval --checkpoint` needs to score it on the same fixed episodes.
+EVAL_SECTIONS = ("sim", "task", "emissions")
+
+
+@dataclasses.dataclass(frozen=True)
+class Item:
+    """One piece of work of a study."""
+
+    kind: str  # step | train | eval
+    name: str  # the run directory's name in OUT/runs
+    state: str  # done | partial | todo
+    detail: str  # what the state means (episodes trained, ...)
+    run: str = ""  # the training run an evaluation scores
+    split: str = ""  # the evaluation's split
+
+
+def default_out(spec: StudySpec) -> Path:
+    return Path("studies") / spec.name
+
+
+def merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Config tables of ``top`` over those of ``base`` (key by key inside a table)."""
+    out = {k: dict(v) for k, v in base.items()}
+    for section, table in top.items():
+        out.setdefault(section, {}).update(table)
+    return out
+
+
+def run_config(spec: StudySpec, run_name: str) -> dict[str, dict[str, Any]]:
+    """The config a run trains with: the spec's common file, the run's file over it, and the study's trainer."""
+    from colman.config import A3CConfig
+
+    run = next(r for r in spec.runs if r.name == run_name)
+    data = load_config_file(spec.common) if spec.common else {}
+    if run.config:
+        data = merge(data, load_config_file(run.config))
+    if any(f.name == "trainer" for f in dataclasses.fields(A3CConfig)):
+        data.setdefault("train", {})["trainer"] = spec.trainer
+    elif spec.trainer != "hogwild":
+        raise ConfigError(
+            f"the study asks for trainer {spec.trainer!r}, but this colman has only the hogwild trainer (no "
+            f'[train] trainer option); set [study] trainer = "hogwild"'
+        )
+    if "episodes" in data.get("train", {}):
+        raise ConfigError(f"run {run_name}: [train] episodes is the study's budget; set it as [study] episodes")
+    return data
+
+
+def check_run_config(name: str, data: dict[str, dict[str, Any]]) -> None:
+    """Build the configs `colman train` would build from ``data``: a bad key or value is an error now."""
+    from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+    from colman.config.core import build_configs
+
+    sections = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConfig, EmissionsConfig)
+    build_configs(sections, data, source=f"run {name}'s config (the study's common file and its own)")
+
+
+def _episodes_of(path: Path) -> int:
+    try:
+        return int(path.stem[2:])
+    except ValueError:
+        return -1
+
+
+def final_checkpoint(out: Path, run: str) -> tuple[int, Path | None]:
+    """(episodes, file) of the run's latest numbered checkpoint; (0, None) when it has none."""
+    folder = out / "runs" / run / "checkpoints"
+    best = max((p for p in folder.glob("ep*.pt")), key=_episodes_of, default=None) if folder.is_dir() else None
+    return (_episodes_of(best), best) if best is not None else (0, None)
+
+
+def plan(spec: StudySpec, out: Path) -> list[Item]:
+    """Every step, run and evaluation of the study with its state, in the order they run."""
+    items = []
+    for step in spec.steps:
+        done = (out / "done" / f"{step.name}.json").is_file()
+        started = (out / "runs" / step.name).exists()
+        items.append(Item("step", step.name, "done" if done else "partial" if started else "todo",
+                          step.command if done else f"{step.command}, not finished" if started else step.command))  # fmt: skip
+    for run in spec.runs:
+        episodes, ckpt = final_checkpoint(out, run.name)
+        if episodes >= spec.episodes:
+            items.append(Item("train", run.name, "done", f"{episodes} episodes"))
+        elif ckpt is not None:
+            items.append(Item("train", run.name, "partial", f"{episodes} of {spec.episodes} episodes"))
+        else:
+            items.append(Item("train", run.name, "todo", f"0 of {spec.episodes} episodes"))
+        for split in spec.eval.splits:
+            name = f"{run.name}-{split}-ep{episodes}" if episodes >= spec.episodes else f"{run.name}-{split}"
+            has = (out / "runs" / name / "results.json").is_file()
+            state = "done" if has and episodes >= spec.episodes else "todo"
+            items.append(
+                Item("eval", name, state, f"{split}, {spec.eval.episodes} episodes per scene", run.name, split)
+            )
+    for agent in spec.eval.baselines:
+        for split in spec.eval.splits:
+            name = baseline_name(agent, split)
+            state = "done" if (out / "runs" / name / "results.json").is_file() else "todo"
+            items.append(Item("eval", name, state, f"{agent} agent, {split}", agent, split))
+    return items
+
+
+def baseline_name(agent: str, split: str) -> str:
+    return f"baseline-{agent}-{split}"
+
+
+def _command(args: list[str]) -> list[str]:
+    return [sys.executable, "-m", "colman.cli.app", *args]
+
+
+def _move_aside(path: Path) -> Path:
+    k = 1
+    while (target := path.with_name(f"{path.name}.interrupted-{k}")).exists():
+        k += 1
+    path.rename(target)
+    return target
+
+
+def _run_command(args: list[str], log: Path, echo: Callable[[str], None], in_process: bool = False) -> None:
+    """Run one colman command; a failure stops the study with one line naming the command.
+
+    ``in_process``: call the command's entry point in this process instead (the serial mode: tests, debugging).
+    """
+    echo("$ colman " + shlex.join(args))
+    t0 = time.time()
+    received: list[int] = []
+    if in_process:
+        from colman.cli.app import main
+
+        rc = main(list(args))  # Ctrl-C inside it: it saves, and returns 130
+    else:
+        proc = subprocess.Popen(_command(args))
+
+        def on_term(signum: int, frame: Any) -> None:
+            if not received:
+                received.append(signum)
+                proc.send_signal(signal.SIGTERM)  # the command saves what it has, as on Ctrl-C
+
+        previous = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
+        try:
+            while True:
+                try:
+                    rc = proc.wait()
+                    break
+                except KeyboardInterrupt:  # Ctrl-C reached the command too (same process group): let it save
+                    received.append(signal.SIGINT)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+    line = {
+        "args": args,
+        "rc": rc,
+        "seconds": round(time.time() - t0, 1),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    with log.open("a", encoding="utf-8") as fh:
+        fh.write(json.dumps(line) + "\n")
+    if received or rc in (130, 143, -signal.SIGINT, -signal.SIGTERM):
+        raise KeyboardInterrupt
+    if rc != 0:
+        raise ColmanError(f"colman {shlex.join(args)} failed (exit {rc}, its error is above); fix it and run the "
+                          f"study again: finished work is kept")  # fmt: skip
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _substitute(args: tuple[str, ...], outputs: dict[str, str]) -> list[str]:
+    out = []
+    for a in args:
+        for name, value in outputs.items():
+            a = a.replace("{" + name + "}", value)
+        out.append(a)
+    return out
+
+
+def step_outputs(spec: StudySpec, out: Path) -> dict[str, str]:
+    """{step name: its output}: a collect step's dataset folder, a finetune-clip step's checkpoint."""
+    res = {}
+    for step in spec.steps:
+        if step.command == "collect":
+            res[step.name] = str((out / "data" / step.name).resolve())
+        else:
+            res[step.name] = str((out / "runs" / step.name / "clip_best.pt").resolve())
+    return res
+
+
+def _write_json(path: Path, data: Any) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print, only: str | None = None,
+              in_process: bool = False) -> Path:  # fmt: skip
+    """Do what is not done yet (only run ``only`` and its evaluations, if given), then write the report.
+
+    ``in_process``: run the commands in this process (the serial mode), not as subprocesses.
+    """
+
+    def call(args: list[str]) -> None:
+        _run_command(args, out / "commands.jsonl", echo, in_process)
+
+    if only is not None and only not in {r.name for r in spec.runs}:
+        raise ConfigError(
+            f"--only {only!r} is not a run of the study; its runs: {', '.join(r.name for r in spec.runs)}"
+        )
+    for r in spec.runs:  # every config problem stops the study before anything runs
+        check_run_config(r.name, run_config(spec, r.name))
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    (out / "configs").mkdir(exist_ok=True)
+    (out / "done").mkdir(exist_ok=True)
+    outputs = step_outputs(spec, out)
+    common = ["--runs-dir", str(runs_dir)]
+    for step in spec.steps:
+        if (out / "done" / f"{step.name}.json").is_file():
+            continue
+        args = [step.command, *(["--config", str(step.config)] if step.config else []), "--name", step.name, *common]
+        if step.command == "collect":  # collect resumes when run again with the same --out and --name
+            args += ["--out", outputs[step.name]]
+        elif (runs_dir / step.name).exists():  # finetune-clip has no resume: keep the unfinished run, start again
+            echo(f"moved the unfinished {step.name} aside to {_move_aside(runs_dir / step.name).name}")
+        call([*args, *_substitute(step.args, outputs)])
+        _write_json(out / "done" / f"{step.name}.json", {"command": args, "output": outputs[step.name]})
+    for run in spec.runs:
+        if only is not None and run.name != only:
+            continue
+        _train(spec, out, run.name, outputs, call, echo)
+        _evaluate(spec, out, run.name, call, echo)
+    for agent in spec.eval.baselines if only is None else ():
+        for split in spec.eval.splits:
+            name = baseline_name(agent, split)
+            _eval_command(out, name, eval_config(spec, spec.runs[0].name, split, None, agent), call, echo)
+    from colman.study.report import write_report
+
+    return write_report(spec, out)
+
+
+Call = Callable[[list[str]], None]
+
+
+def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call: Call, echo: Call) -> None:
+    runs_dir = out / "runs"
+    episodes, ckpt = final_checkpoint(out, name)
+    if episodes >= spec.episodes:
+        return
+    run = next(r for r in spec.runs if r.name == name)
+    cfg_path = out / "configs" / f"{name}.json"
+    budget = ["--episodes", str(spec.episodes), "--no-progress", "--runs-dir", str(runs_dir)]
+    if ckpt is not None:
+        last = ckpt.with_name("last.pt")
+        if not last.is_file():  # killed between its ep<N>.pt and last.pt (same content): the resume reads last.pt
+            atomic_write_bytes(last, ckpt.read_bytes())
+            echo(f"{name}: restored checkpoints/last.pt from {ckpt.name} (killed between the two writes)")
+        call(["train", "--resume", name, *budget])
+        return
+    if (runs_dir / name).exists():  # stopped before its first checkpoint: keep it, start again
+        echo(f"moved {name} (no checkpoint) aside to {_move_aside(runs_dir / name).name}")
+    _write_json(cfg_path, run_config(spec, name))
+    call(["train", "--config", str(cfg_path), "--name", name, *budget, *_substitute(run.args, outputs)])
+
+
+def eval_config(spec: StudySpec, run_name: str, split: str, checkpoint: Path | None,
+                agent: str = "checkpoint") -> dict[str, dict[str, Any]]:  # fmt: skip
+    """`colman eval` config: the run's simulator and task (the same fixed episodes for every run)."""
+    data = run_config(spec, run_name)
+    cfg = {s: dict(data[s]) for s in EVAL_SECTIONS if s in data}
+    cfg.get("task", {}).pop("scenes", None)  # training scenes; eval scores the split's
+    ev: dict[str, Any] = {"agent": agent, "split": split, "episodes": spec.eval.episodes, "workers": spec.eval.workers}
+    if checkpoint is not None:
+        ev["checkpoint"] = str(checkpoint)
+    if split in spec.eval.scenes:
+        ev["only_scenes"] = spec.eval.scenes[split]
+    cfg["eval"] = ev
+    return cfg
+
+
+def _evaluate(spec: StudySpec, out: Path, name: str, call: Call, echo: Call) -> None:
+    runs_dir = out / "runs"
+    episodes, ckpt = final_checkpoint(out, name)
+    if ckpt is None or episodes < spec.episodes:
+        raise ColmanError(f"run {name} has no final checkpoint after training; see {runs_dir / name}")
+    for split in spec.eval.splits:
+        _eval_command(out, f"{name}-{split}-ep{episodes}", eval_config(spec, name, split, ckpt), call, echo)
+
+
+def _eval_command(out: Path, name: str, cfg: dict[str, Any], call: Call, echo: Call) -> None:
+    runs_dir = out / "runs"
+    if (runs_dir / name / "results.json").is_file():
+        return
+    if (runs_dir / name).exists():
+        echo(f"moved the unfinished {name} aside to {_move_aside(runs_dir / name).name}")
+    cfg_path = out / "configs" / f"{name}.json"
+    _write_json(cfg_path, cfg)
+    call(["eval", "--config", str(cfg_path), "--name", name, "--runs-dir", str(runs_dir)])

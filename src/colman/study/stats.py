@@ -1,0 +1,79 @@
+"""Paired comparisons of two policies scored on the same fixed episodes (pure functions).
+
+Two runs evaluated on the same fixed val/test episodes give paired outcomes, so the tests here use the pairing
+(each episode is its own control) instead of comparing two independent means:
+
+- success (0/1): McNemar's exact test, a two-sided binomial test on the discordant pairs;
+- MD-SPL (continuous, many ties at 0): the two-sided exact sign test on the non-zero differences, and a paired
+  bootstrap 95% interval of the mean difference (percentile method, seeded: the same inputs give the same interval);
+- the 95% intervals of the two means (1.96 sd / sqrt(n), as the evaluation tables print): overlap or not.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Sequence
+
+#: The significance level the study report uses.
+ALPHA = 0.05
+
+
+def binomial_two_sided(k: int, n: int) -> float:
+    """Exact two-sided p-value of k successes in n fair coin flips: 2 P(X <= min(k, n-k)), capped at 1."""
+    if n < 0 or not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    if n == 0:
+        return 1.0
+    m = min(k, n - k)
+    tail = sum(math.comb(n, i) for i in range(m + 1)) / 2**n
+    return min(1.0, 2.0 * tail)
+
+
+def mcnemar_exact(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """McNemar's exact test on paired 0/1 outcomes.
+
+    Returns {"a_only": episodes where only A succeeded, "b_only": only B, "p": two-sided p-value}.
+    """
+    _same_length(a, b)
+    a_only = sum(1 for x, y in zip(a, b, strict=True) if x >= 0.5 > y)
+    b_only = sum(1 for x, y in zip(a, b, strict=True) if y >= 0.5 > x)
+    return {"a_only": a_only, "b_only": b_only, "p": binomial_two_sided(a_only, a_only + b_only)}
+
+
+def sign_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """Exact two-sided sign test of paired values: {"a_higher", "b_higher", "ties", "p"}; ties are left out."""
+    _same_length(a, b)
+    higher = sum(1 for x, y in zip(a, b, strict=True) if x > y)
+    lower = sum(1 for x, y in zip(a, b, strict=True) if x < y)
+    return {"a_higher": higher, "b_higher": lower, "ties": len(a) - higher - lower,
+            "p": binomial_two_sided(higher, higher + lower)}  # fmt: skip
+
+
+def paired_bootstrap_ci(
+    a: Sequence[float], b: Sequence[float], *, resamples: int = 2000, seed: int = 0, level: float = 0.95
+) -> tuple[float, float, float]:
+    """(mean of a - b, lower, upper): percentile bootstrap interval of the mean paired difference.
+
+    Episodes are resampled with replacement (the pairs stay together); ``seed`` makes the interval reproducible.
+    """
+    _same_length(a, b)
+    d = [x - y for x, y in zip(a, b, strict=True)]
+    if not d:
+        return (math.nan, math.nan, math.nan)
+    rng = random.Random(seed)
+    n = len(d)
+    means = sorted(sum(d[rng.randrange(n)] for _ in range(n)) / n for _ in range(resamples))
+    lo = means[int(math.floor((1 - level) / 2 * (resamples - 1)))]
+    hi = means[int(math.ceil((1 + level) / 2 * (resamples - 1)))]
+    return (sum(d) / n, lo, hi)
+
+
+def intervals_overlap(mean_a: float, ci_a: float, mean_b: float, ci_b: float) -> bool:
+    """Whether [mean_a - ci_a, mean_a + ci_a] and [mean_b - ci_b, mean_b + ci_b] share a point."""
+    return mean_a - ci_a <= mean_b + ci_b and mean_b - ci_b <= mean_a + ci_a
+
+
+def _same_length(a: Sequence[float], b: Sequence[float]) -> None:
+    if len(a) != len(b):
+        raise ValueError(f"paired samples need the same length, got {len(a)} and {len(b)}")

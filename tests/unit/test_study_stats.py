@@ -1,0 +1,57 @@
+"""The study's paired tests against hand-computed values."""
+
+from __future__ import annotations
+
+import pytest
+
+from colman.study import stats
+
+
+def test_binomial_two_sided_matches_hand_computed_tails():
+    assert stats.binomial_two_sided(0, 5) == pytest.approx(2 / 32)  # 2 * P(X = 0), X ~ Bin(5, 1/2)
+    assert stats.binomial_two_sided(5, 5) == pytest.approx(2 / 32)  # symmetric
+    assert stats.binomial_two_sided(1, 6) == pytest.approx(2 * (1 + 6) / 64)
+    assert stats.binomial_two_sided(3, 6) == 1.0  # 2 * 42/64 > 1: capped
+    assert stats.binomial_two_sided(0, 0) == 1.0  # nothing to test
+    with pytest.raises(ValueError):
+        stats.binomial_two_sided(4, 3)
+
+
+def test_mcnemar_counts_only_the_discordant_pairs():
+    a = [1, 1, 1, 1, 1, 0, 1, 0]
+    b = [0, 0, 0, 0, 0, 0, 1, 1]
+    got = stats.mcnemar_exact(a, b)
+    assert (got["a_only"], got["b_only"]) == (5, 1)
+    assert got["p"] == pytest.approx(14 / 64)  # 2 * P(X <= 1), X ~ Bin(6, 1/2)
+    got = stats.mcnemar_exact([1] * 6 + [0] * 4, [0] * 6 + [0] * 4)  # 6 to 0: 2/64, significant at 0.05
+    assert got["p"] == pytest.approx(2 / 64) and got["p"] < stats.ALPHA
+    assert stats.mcnemar_exact([1, 0], [1, 0])["p"] == 1.0  # no discordant pair
+    with pytest.raises(ValueError):
+        stats.mcnemar_exact([1], [1, 0])
+
+
+def test_sign_test_leaves_ties_out():
+    got = stats.sign_test([0.5, 0.2, 0.0, 0.3], [0.1, 0.2, 0.4, 0.0])
+    assert (got["a_higher"], got["b_higher"], got["ties"]) == (2, 1, 1)
+    assert got["p"] == 1.0  # 2 * P(X <= 1), X ~ Bin(3, 1/2) = 2 * 4/8
+    got = stats.sign_test([1.0] * 7 + [0.0] * 3, [0.0] * 10)
+    assert (got["a_higher"], got["b_higher"], got["ties"]) == (7, 0, 3)
+    assert got["p"] == pytest.approx(2 / 128)
+
+
+def test_paired_bootstrap_interval():
+    mean, lo, hi = stats.paired_bootstrap_ci([0.5, 0.7, 0.9], [0.3, 0.5, 0.7])
+    assert (mean, lo, hi) == pytest.approx((0.2, 0.2, 0.2))  # a constant difference has no spread
+    a = [0.0, 1.0, 0.5, 0.25, 0.75, 1.0, 0.0, 0.5]
+    b = [0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]
+    mean, lo, hi = stats.paired_bootstrap_ci(a, b, seed=3)
+    assert mean == pytest.approx(sum(a) / 8 - 0.5)
+    assert lo < mean < hi and -0.5 <= lo and hi <= 0.5  # inside the range of the differences
+    assert stats.paired_bootstrap_ci(a, b, seed=3) == (mean, lo, hi)  # seeded: reproducible
+    assert stats.paired_bootstrap_ci([], [])[0] != stats.paired_bootstrap_ci([], [])[0]  # nan for no episodes
+
+
+def test_interval_overlap():
+    assert not stats.intervals_overlap(0.5, 0.1, 0.75, 0.1)  # [0.4, 0.6] and [0.65, 0.85]
+    assert stats.intervals_overlap(0.5, 0.1, 0.65, 0.05)  # they touch at 0.6
+    assert stats.intervals_overlap(0.75, 0.1, 0.5, 0.2)  # order does not matter
