@@ -150,3 +150,43 @@ def test_bad_study_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, edit,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and words in err[0]
     assert not out.exists()
+
+
+def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
+    """collect + finetune-clip as study steps; the CLIP run gets the step's checkpoint; the report says what it is."""
+    d = tmp_path / "enc"
+    d.mkdir()
+    (d / "study.toml").write_text(
+        '[study]\nepisodes = 1\ncommon = "common.toml"\n[eval]\nsplits = ["val"]\nepisodes = 1\n'
+        'scenes = { val = "FloorPlan221" }\n'
+        '[[step]]\nname = "frames"\ncommand = "collect"\nconfig = "collect.toml"\n'
+        '[[step]]\nname = "finetune"\ncommand = "finetune-clip"\nconfig = "finetune.toml"\nargs = ["--data", "{frames}"]\n'
+        '[[run]]\nname = "clip-text"\nconfig = "clip.toml"\npaper = "CLIP-D-WT"\n'
+        'args = ["--clip-checkpoint", "{finetune}"]\n'
+    )
+    (d / "common.toml").write_text(COMMON)
+    (d / "clip.toml").write_text('[model]\nencoder = "clip"\ntext = true\n')
+    (d / "collect.toml").write_text(
+        '[collect]\nscenes = "FloorPlan201,FloorPlan202,FloorPlan203"\npositions_per_scene = 2\nframe_size = 64\n'
+        "serial = true\n[emissions]\nemissions = false\n"
+    )
+    (d / "finetune.toml").write_text(
+        '[finetune]\nmodel = "colman-clip-tiny"\nfreeze = "none"\nepochs = 1\n[emissions]\nemissions = false\n'
+    )
+    out = tmp_path / "out"
+    assert main(["study", "run", str(d), "--out", str(out), "--in-process"]) == 0
+    clip = out / "runs" / "finetune" / "clip_best.pt"
+    assert (out / "done" / "frames.json").is_file() and (out / "done" / "finetune.json").is_file()
+    cfg = json.loads((out / "runs" / "clip-text" / "config.json").read_text())
+    assert Path(cfg["configs"]["model"]["clip_checkpoint"]) == clip.resolve()
+    report = json.loads((out / "report.json").read_text())
+    assert report["complete"] and report["runs"][0]["experiment"] == "CLIP-S-WT"
+    (note,) = report["clip_notes"]
+    assert "random initialisation" in note and "not the paper's CLIP" in note
+    import torch
+
+    frames = torch.load(clip, map_location="cpu", weights_only=True)["data"]["frames"]
+    assert f"on {sum(frames.values())} frames" in note
+    before = (out / "commands.jsonl").read_text()
+    assert main(["study", "run", str(d), "--out", str(out), "--in-process"]) == 0
+    assert (out / "commands.jsonl").read_text() == before  # the steps are not run again

@@ -127,11 +127,12 @@ def _clip_notes(spec: StudySpec, out: Path) -> list[str]:
         frames = meta.get("data", {}).get("frames", {})
         start = meta.get("start_weights", "?")
         total = sum(int(v) for v in frames.values()) if isinstance(frames, dict) else frames
+        split = ", ".join(f"{v} {k}" for k, v in frames.items()) if isinstance(frames, dict) else "?"
         start_text = "random initialisation" if str(start) in ("none", "random") else f"start weights {start}"
         notes.append(
             f"The CLIP of this study ({step.name}: open_clip {meta.get('open_clip_model')}) was fine-tuned by "
             f"`colman finetune-clip` from {start_text} on {total} frames collected by `colman collect` on the "
-            f"embedded simulator (split {frames}); it is **not the paper's CLIP** (OpenAI's pretrained ViT-B-32 "
+            f"embedded simulator ({split}); it is **not the paper's CLIP** (OpenAI's pretrained ViT-B-32 "
             f"fine-tuned on AI2-THOR frames), which cannot be fetched on this machine."
         )
     return notes

@@ -1,0 +1,69 @@
+"""The study spec: parsing, config merging, the trainer pass-through, step outputs in arguments."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from colman.errors import ConfigError
+from colman.study.runner import eval_config, merge, run_config
+from colman.study.spec import load_spec
+
+
+def _spec(tmp_path: Path, extra: str = "") -> Path:
+    (tmp_path / "study.toml").write_text(
+        '[study]\nepisodes = 10\ncommon = "common.toml"\n' + extra + '[[run]]\nname = "a"\nconfig = "a.toml"\n'
+    )
+    (tmp_path / "common.toml").write_text('[task]\nscenes = "FloorPlan201"\nmax_start_steps = 6\n[train]\nlr = 0.001\n')
+    (tmp_path / "a.toml").write_text('[train]\nlr = 0.002\n[model]\nhead = "central"\n')
+    return tmp_path
+
+
+def test_merge_is_table_by_table():
+    assert merge({"t": {"a": 1, "b": 2}, "u": {"c": 3}}, {"t": {"b": 5}, "v": {"d": 4}}) == {
+        "t": {"a": 1, "b": 5}, "u": {"c": 3}, "v": {"d": 4}}  # fmt: skip
+
+
+def test_run_config_is_common_then_run_file_and_eval_keeps_the_task(tmp_path):
+    spec = load_spec(_spec(tmp_path))
+    assert spec.name == tmp_path.name and spec.trainer == "hogwild" and spec.eval.splits == ("val", "test")
+    cfg = run_config(spec, "a")
+    assert cfg["train"]["lr"] == 0.002 and cfg["model"]["head"] == "central" and cfg["task"]["max_start_steps"] == 6
+    ev = eval_config(spec, "a", "test", Path("ck.pt"))
+    assert ev["task"] == {"max_start_steps": 6}  # the same fixed episodes as training's options; not its scenes
+    assert ev["eval"] == {"agent": "checkpoint", "split": "test", "episodes": 40, "workers": 1, "checkpoint": "ck.pt"}
+
+
+def test_a_trainer_colman_does_not_have_is_refused(tmp_path):
+    spec = load_spec(_spec(tmp_path, 'trainer = "batched"\n'))
+    from dataclasses import fields
+
+    from colman.config import A3CConfig
+
+    if any(f.name == "trainer" for f in fields(A3CConfig)):  # the batched learner has landed: passed through
+        assert run_config(spec, "a")["train"]["trainer"] == "batched"
+    else:
+        with pytest.raises(ConfigError, match="only the hogwild trainer"):
+            run_config(spec, "a")
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        ('[[step]]\nname = "a"\ncommand = "collect"\n', "used twice"),
+        ('[[step]]\nname = "s"\ncommand = "train"\n', "not one of"),
+        ('[[step]]\nname = "s"\ncommand = "collect"\nargs = ["--x", "{nope}"]\n', "names no step"),
+        ('[eval]\nsplits = ["train"]\n', "'val' and/or 'test'"),
+        ('[eval]\nbaselines = ["oracle"]\n', "random, expert"),
+        ('[eval]\nscenes = { test = "FloorPlan226" }\nsplits = ["val"]\n', "[eval].scenes"),
+    ],
+)
+def test_bad_specs_name_the_problem(tmp_path, extra, words):
+    _spec(tmp_path)
+    text = (tmp_path / "study.toml").read_text()
+    head, runs = text.split("[[run]]", 1)
+    (tmp_path / "study.toml").write_text(head + extra + "[[run]]" + runs)
+    with pytest.raises(ConfigError, match=None) as e:
+        load_spec(tmp_path)
+    assert words in str(e.value)
