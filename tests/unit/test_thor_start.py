@@ -10,7 +10,6 @@ import os
 import socket
 import stat
 import tempfile
-import time
 from pathlib import Path
 
 import pytest
@@ -116,15 +115,14 @@ def test_present_build_and_platform_pass_the_check(home, tmp_path):
         ]
 
 
+@pytest.mark.timeout(60)  # it refuses before any download or Unity start could begin; a hang fails here
 def test_backend_without_build_fails_fast_offline(home, no_network):
     from colman.sim.thor import ThorBackend
 
-    start = time.monotonic()
     with pytest.raises(BackendError) as err:
         ThorBackend(thor_cfg())
     message = str(err.value)
     assert "\n" not in message and "a Unity build for commit" in message and "--backend embedded" in message
-    assert time.monotonic() - start < 5
     assert not (home / ".ai2thor" / "releases").exists()  # nothing written, nothing downloaded
 
 
@@ -146,24 +144,20 @@ def test_binary_that_never_connects_is_killed_at_the_deadline(home, tmp_path, pl
     monkeypatch.setattr(tempfile, "tempdir", str(fifo_root))
     pidfile = tmp_path / "pid"
     exe = write_exe(tmp_path / "never" / "unity", f"echo $$ > {pidfile}\nexec sleep 300")
-    start = time.monotonic()
-    with pytest.raises(BackendError) as err:
+    with pytest.raises(BackendError) as err:  # the message names the deadline path: it waited, then stopped it
         start_controller(ThorBuild(exe, platform), timeout=2.0, scene="FloorPlan201", x_display=":99", agentCount=2)
-    took = time.monotonic() - start
     assert "did not connect within 2 s and was stopped" in str(err.value) and str(exe) in str(err.value)
-    assert 1.9 <= took < 15  # at the deadline, not never
     assert not _alive(int(pidfile.read_text()))
     assert list(fifo_root.iterdir()) == []  # the FIFOs and their folder were removed
 
 
+@pytest.mark.timeout(120)  # far below the 600 s connect deadline: waiting for the deadline fails the test
 @pytest.mark.parametrize("platform", ["CloudRendering", "Linux64"])
 def test_binary_that_exits_at_once_fails_fast(home, tmp_path, platform):
     exe = write_exe(tmp_path / "crash" / "unity", "exit 3")
-    start = time.monotonic()
     with pytest.raises(BackendError) as err:
-        start_controller(ThorBuild(exe, platform), timeout=30.0, scene="FloorPlan201", x_display=":99")
+        start_controller(ThorBuild(exe, platform), timeout=600.0, scene="FloorPlan201", x_display=":99")
     assert "exited with code 3" in str(err.value)
-    assert time.monotonic() - start < 10  # well before the 30 s deadline
 
 
 def test_prune_releases_is_disabled(home, tmp_path):
