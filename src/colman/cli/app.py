@@ -14,6 +14,7 @@ import sys
 import typer
 
 import colman
+from colman import threads
 from colman.cli import streams
 from colman.errors import ColmanError
 
@@ -113,6 +114,8 @@ def _debug_requested(argv: list[str]) -> bool:
 def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns (and exits with) the status code."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if argv is None:  # the console script, before torch or numpy is imported: colman sizes its thread pools itself
+        threads.pin_environment(1)
     debug = _debug_requested(args)
     if argv is None:  # the console script: a reader of its output that goes away must not stop the job
         streams.guard()

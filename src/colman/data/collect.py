@@ -81,6 +81,9 @@ def _make_backend(sim: SimConfig) -> Any:
 
 def _worker(sim_dict: dict[str, Any], plan: dict[str, Any], out: str, tasks: Any, results: Any) -> None:
     """Worker process: one backend, whole scenes from ``tasks`` until the None sentinel."""
+    from colman.threads import pin_role
+
+    pin_role("collect")
     backend = None
     try:
         backend = _make_backend(SimConfig.from_dict(sim_dict))
@@ -210,6 +213,9 @@ def collect_dataset(
     """Collect (or resume) the dataset in ``out``; returns what was done. on_event sees every worker message."""
     from colman.tasks.scenes import resolve_scenes
 
+    from colman.threads import pin_role
+
+    pin_role("collect")  # this process (the serial mode) and the workers it starts
     t0 = time.monotonic()
     out = Path(out)
     sim = collection_sim(sim, cfg)

@@ -17,6 +17,7 @@ from colman.config import SimConfig, TaskConfig
 from colman.evaluation.agents import AGENTS, Agent, make_agent
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episodes import EpisodeSpec
+from colman.threads import pin_role
 
 
 def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec, observer: Any = None) -> dict[str, Any]:
@@ -53,9 +54,7 @@ _WORKER: dict[str, Any] = {}
 
 def _worker_init(sim: dict, task: dict, agent: str, target: str, configs: Mapping[str, Any],
                  observer: Any = None) -> None:  # fmt: skip
-    import os
-
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    pin_role("eval")  # whatever the parent's environment said (see colman.threads)
     agent_obj = make_agent(agent, configs, target)
     _WORKER["agent"] = agent_obj
     _WORKER["observer"] = observer
@@ -82,6 +81,7 @@ def evaluate(
     """Records of ``agent_name`` on ``episodes``, in order. ``on_episode(record)`` after each (progress bars);
     ``observer``: see :func:`run_episode` (each worker process gets its own copy)."""
     configs = dict(configs or {})
+    pin_role("eval")  # this process; spawned workers inherit the environment and pin themselves again
     if workers <= 1 or len(episodes) <= chunk:
         agent = make_agent(agent_name, configs)
         own = env is None

@@ -165,8 +165,9 @@ def finetune_clip(
     built: the result of :func:`~colman.finetune.models.build_model` when the caller has already built the model.
     """
     _check_data_folder(cfg)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    from colman.threads import available_cpus, use_threads
+
+    use_threads(cfg.threads or available_cpus())  # batched training: every CPU the process may use
     device = _device(cfg.device)
     if index is None:
         index = open_index(cfg.dataset, verify=True, checksums=cfg.verify, split_by=cfg.split_by)

@@ -257,6 +257,9 @@ def run_distributed(
     from colman.rl.session import default_run_name
     from colman.tracking.run import open_run
 
+    from colman.threads import threads_for, use_threads
+
+    use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
     launch = detect_launch()
     backend = choose_backend()
     console = Console(stderr=True)

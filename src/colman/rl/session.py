@@ -136,6 +136,9 @@ def run_training(
 
     ``explicit``: {section: field names} the user passed (see :func:`resumed_configs`).
     """
+    from colman.threads import pin_role
+
+    pin_role("train")  # the parent (validation, logging); each pool worker pins itself to 1 as well
     run_cfg = configs["run"]
     console = Console(stderr=True)
     if resume:
