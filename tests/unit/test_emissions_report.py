@@ -321,3 +321,19 @@ def test_truncated_row_is_damaged_not_zero(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert [r["run"] for r in json.loads(out)["runs"]] == ["ok"]
     assert "cut" in err and "truncated" in err
+
+
+@pytest.mark.parametrize("width", [80, 120])
+def test_the_table_fits_the_width_and_cuts_no_name_or_number(tmp_path, width):
+    root = paper_runs(tmp_path)
+    long = "eval-CNN-D-SYNC-ep0100000-val-20261217-180409"
+    make_run(root, long, kind="eval", configs={"emissions": {}}, rows=[row("s", 0.01, 0.0000516, cpu=1e-4, ram=2e-5)])
+    text = format_report(build_report([root]), "table", width=width)
+    lines = text.splitlines()
+    assert max(len(x) for x in lines if "│" in x or "┃" in x) <= width
+    assert "…" not in text and long in text and "5.16e-05" in text and "1.00e-04" in text
+    assert "GPU kWh" in text and "GPU kWh: 0" not in text
+    only = tmp_path / "only"
+    make_run(only, long, kind="eval", configs={"emissions": {}}, rows=[row("s", 0.01, 0.0000516, cpu=1e-4, ram=2e-5)])
+    text = format_report(build_report([only]), "table", width=width)
+    assert "GPU kWh: 0 for every run" in text and "GPU kWh ┃" not in text  # an all-zero column is dropped, and said

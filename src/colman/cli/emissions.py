@@ -33,7 +33,7 @@ def report(
 ) -> None:
     import shutil
 
-    width = max(100, shutil.get_terminal_size((120, 24)).columns)
+    width = shutil.get_terminal_size((120, 24)).columns  # COLUMNS, else the terminal's, else 120 (pipes, files)
     text, notes = emissions_report(
         runs or [Path("runs")], fmt=fmt, plot=plot, output=output, car_kg_per_km=car_kg_per_km, width=width
     )

@@ -18,7 +18,11 @@ class EvalConfig(ConfigBase):
         "policy checkpoint (--checkpoint).",
         choices=("expert", "random", "checkpoint"),
     )
-    checkpoint: str | None = option(None, "Policy checkpoint to score with --agent checkpoint (from colman train).")
+    checkpoint: str | None = option(
+        None,
+        "Policy checkpoint to score (implies --agent checkpoint): a .pt file from colman train, a run directory, "
+        "or a run's name in --runs-dir (its checkpoints/last.pt).",
+    )
     split: str = option(
         "val",
         "Fixed evaluation episodes of the validation (FloorPlan221-225) or test (226-230) scenes.",
@@ -26,8 +30,8 @@ class EvalConfig(ConfigBase):
     )
     episodes: int | None = option(
         None,
-        "Episodes per scene (default: 200 for generated sets, all for "
-        "--episodes-file); the first N of the fixed list, so smaller N is a prefix.",
+        "Episodes PER SCENE, so the total is this times the number of scenes (5 for --split val or test; default: "
+        "200 per scene for generated sets, all for --episodes-file); the first N of each scene's fixed list.",
         min=1,
         max=100_000,
     )

@@ -52,7 +52,9 @@ class FinetuneConfig(ConfigBase):
     )
     eval_every: int = option(1, "Score the val split every this many epochs.", min=1)
     device: str = option("auto", "cpu, cuda, or auto (cuda when available).", choices=("auto", "cpu", "cuda"))
-    threads: int = option(0, "torch CPU threads (0: every CPU this process may use, whatever OMP_NUM_THREADS says).", min=0, max=1024)
+    threads: int = option(
+        0, "torch CPU threads (0: every CPU this process may use, whatever OMP_NUM_THREADS says).", min=0, max=1024
+    )
     verify: bool = option(
         True, "Check every shard's sha256 before training and refuse a corrupted dataset (--no-verify: sizes only)."
     )

@@ -212,7 +212,6 @@ def collect_dataset(
 ) -> CollectResult:
     """Collect (or resume) the dataset in ``out``; returns what was done. on_event sees every worker message."""
     from colman.tasks.scenes import resolve_scenes
-
     from colman.threads import pin_role
 
     pin_role("collect")  # this process (the serial mode) and the workers it starts

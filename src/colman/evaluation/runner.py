@@ -13,8 +13,9 @@ The run directory (``runs/<name>/``, see :mod:`colman.tracking.run`) receives:
 from __future__ import annotations
 
 import json
+import os
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from colman.config import SimConfig, TaskConfig
@@ -60,7 +61,7 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
 
     if console is None:
         console = Console()
-        if not console.is_terminal:  # logs and pipes: wide enough for the whole table on one line per row
+        if not console.is_terminal and not os.environ.get("COLUMNS"):  # logs and pipes: one line per table row
             console = Console(width=160)
     ev: EvalConfig = configs["eval"]
     sim: SimConfig = configs["sim"]
@@ -69,13 +70,13 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
     if ev.episodes_file is None and ev.default_episodes < 1:
         raise ConfigError("--episodes must be at least 1")
     # Check what can be checked before a run directory exists (bad input writes nothing).
-    make_agent(ev.agent, configs)
+    agent = make_agent(ev.agent, configs)
     preloaded = None
     if ev.episodes_file is not None:
         preloaded = load_episodes(ev.episodes_file, sim, task, scenes if ev.only_scenes else None, ev.episodes)
         scenes = list(dict.fromkeys(e.scene for e in preloaded))
     label = ev.agent if ev.agent != "checkpoint" else f"checkpoint {ev.checkpoint}"
-    env = FurnLiftEnv(sim, task, frames=make_agent(ev.agent, configs).needs_frames)
+    env = FurnLiftEnv(sim, task, frames=agent.needs_frames)
     try:
         _ = env.task  # starts the backend: a simulator that cannot start fails here, before a run directory exists
         if preloaded is None:  # drawn (or read from the cache) before the run exists: a draw that fails writes nothing
@@ -91,10 +92,13 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
             source = "generated"
         else:
             episodes, digests, source = preloaded, {}, str(ev.episodes_file)
-        with open_run("eval", configs, default_name=f"eval-{ev.agent}-{ev.split}") as run:
+        # named after what it scored (a checkpoint: its training run and episode), so --compare tells models apart
+        scored = getattr(agent, "name", None) or ev.agent
+        with open_run("eval", configs, default_name=f"eval-{scored}-{ev.split}") as run:
             with _progress(console) as progress:
                 key = episode_key(sim, task, ev.episode_seed)
                 write_episode_file(run.path("episodes.json"), key, digests, episodes)
+                console.print(f"scoring {label} on {_count(episodes, scenes)}", highlight=False)
                 bar = progress.add_task(f"eval {label}", total=len(episodes))
                 recorder = make_recorder(configs.get("record"), episodes, run.path("recordings"), console)
                 t0 = time.perf_counter()
@@ -109,6 +113,21 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
             return _report(run, console, records, seconds, label, ev, sim, task, scenes, source)
     finally:
         env.close()
+
+
+def _count(episodes: Sequence[Any], scenes: Sequence[str]) -> str:
+    """'10 episodes (2 per scene x 5 scenes)': what --episodes counted, said with the total."""
+    per = {}
+    for e in episodes:
+        s = e["scene"] if isinstance(e, dict) else e.scene
+        per[s] = per.get(s, 0) + 1
+    counts = set(per.values())
+    n = len(episodes)
+    if len(per) <= 1:
+        return f"{n} episode{'s' * (n != 1)}" + (f" ({next(iter(per))})" if per else "")
+    if len(counts) == 1:
+        return f"{n} episodes ({counts.pop()} per scene x {len(per)} scenes)"
+    return f"{n} episodes ({min(counts)}-{max(counts)} per scene x {len(per)} scenes)"
 
 
 def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: float, label: str, ev: EvalConfig,
@@ -141,10 +160,10 @@ def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: floa
         f"{label} on {result['split']} ({', '.join(scenes) if len(scenes) <= 3 else f'{len(scenes)} scenes'}, "
         f"{task.scene_type}, {len(records)} episodes, {sim.backend}) - mean ± 95% CI"
     )
-    console.print(rich_table(summary, title))
+    console.print(rich_table(summary, title, console.width))
     for t, entry in result.get("by_target", {}).items():
         ok = entry.get("success", {})
         console.print(f"  {t}: success {ok.get('mean', float('nan')):.3f} ± {ok.get('ci', float('nan')):.3f} "
                       f"({entry['n']} episodes)")  # fmt: skip
-    console.print(f"{len(records)} episodes in {seconds:.1f} s; results in {run.dir}")
+    console.print(f"{_count(records, scenes)} in {seconds:.1f} s; results in {run.dir}")
     return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}

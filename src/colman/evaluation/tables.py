@@ -42,21 +42,22 @@ def cell(entry: Mapping[str, Any], key: str) -> str:
     return f"{_fmt(m['mean'], key)}±{_fmt(m['ci'], key)}"
 
 
-def rich_table(summary: Mapping[str, Mapping[str, Any]], title: str) -> Any:
-    """A rich Table: one row per difficulty bin (all, easy, medium, hard), mean ± 95% CI per metric."""
-    from rich.table import Table
+def rich_table(summary: Mapping[str, Mapping[str, Any]], title: str, width: int = 100_000) -> Any:
+    """One row per difficulty bin (all, easy, medium, hard), mean ± 95% CI per metric, within ``width`` columns:
+    the CI folds under its mean, then the metrics split over several tables (a rich Group), never a cut number."""
+    from rich.console import Group
+
+    from colman.evaluation.fit import fit_tables, fold_ci
 
     keys = [k for k in TABLE_KEYS if k in summary["all"]] + [k for k, _, _ in OPTIONAL_METRICS if k in summary["all"]]
-    t = Table(title=title, title_justify="left")
-    t.add_column("Episodes", justify="left")
-    t.add_column("n", justify="right")
+    headers = ["Episodes", "n"]
     for k in keys:
         label, up = _LABELS[k]
-        t.add_column(f"{_SHORT.get(k, label)}{'↑' if up else '↓'}", justify="right")
-    for b in BINS:
-        e = summary[b]
-        t.add_row(b, str(e["n"]), *[cell(e, k) for k in keys], end_section=(b == "all"))
-    return t
+        headers.append(f"{_SHORT.get(k, label)}{'↑' if up else '↓'}")
+    rows = [[b, str(summary[b]["n"]), *[cell(summary[b], k) for k in keys]] for b in BINS]
+    tables = fit_tables(title, headers, rows, width, keys=2, ends=[b == "all" for b in BINS],
+                        fold=lambda rs: fold_ci(rs, keys=2))  # fmt: skip
+    return Group(*tables)
 
 
 def csv_text(summary: Mapping[str, Mapping[str, Any]]) -> str:

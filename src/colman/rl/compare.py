@@ -84,14 +84,15 @@ def _cell(v: Any) -> str:
     return text if ci is None else f"{text} ± {ci:.2g}"
 
 
-def compare_table(rows: Sequence[dict[str, Any]]) -> Any:
-    from rich.table import Table
+def compare_table(rows: Sequence[dict[str, Any]], width: int = 100_000) -> Any:
+    """The rows as rich tables within ``width`` columns (CIs fold under the means, then the metrics split)."""
+    from rich.console import Group
 
-    table = Table(title="Runs side by side (Tables I/II layout; eval rows: mean ± 95% CI)")
-    table.add_column("Experiment")
-    table.add_column("Values")
-    for _, title in COLUMNS:
-        table.add_column(title, justify="right")
-    for r in rows:
-        table.add_row(r["run"], r["source"], *(_cell(r.get(k)) for k, _ in COLUMNS))
-    return table
+    from colman.evaluation.fit import fit_tables, fold_ci
+
+    headers = ["Experiment", "Values", *(title for _, title in COLUMNS)]
+    cells = [[r["run"], r["source"], *(_cell(r.get(k)) for k, _ in COLUMNS)] for r in rows]
+    title = "Runs side by side (Tables I/II layout; eval rows: mean ± 95% CI)"
+    merged = (["Experiment / values", *headers[2:]], [[f"{c[0]}\n{c[1]}", *c[2:]] for c in cells], 1)
+    fold = lambda rs: fold_ci(rs, keys=1 if rs and len(rs[0]) < len(headers) else 2, sep=" ± ")  # noqa: E731
+    return Group(*fit_tables(title, headers, cells, width, keys=2, fold=fold, narrow=merged))

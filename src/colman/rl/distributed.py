@@ -255,9 +255,8 @@ def run_distributed(
 
     from colman.rl.distributed_trainer import DistributedTrainer
     from colman.rl.session import default_run_name
-    from colman.tracking.run import open_run
-
     from colman.threads import threads_for, use_threads
+    from colman.tracking.run import open_run
 
     use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
     launch = detect_launch()

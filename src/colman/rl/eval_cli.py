@@ -91,15 +91,19 @@ def checkpoint_or_compare(
 
         runs_dir = configs["run"].runs_dir
         console = Console()
-        console.print(compare_table(compare_runs(runs, runs_dir)))
+        console.print(compare_table(compare_runs(runs, runs_dir), console.width))
         if plot is not None:
             from colman.evaluation.plots import plot_figures
 
             paths = plot_figures([resolve_run(r, runs_dir) for r in runs], plot)
             console.print("figures: " + ", ".join(str(p) for p in paths))
         return None
-    if not getattr(configs.get("eval"), "checkpoint", None):
+    ev = configs.get("eval")
+    if not getattr(ev, "checkpoint", None):
         return configs  # expert / random: do not pay for importing torch and the models
+    named = Path(configs["run"].runs_dir) / str(ev.checkpoint)
+    if not Path(str(ev.checkpoint)).exists() and (named / "checkpoints").is_dir():  # a run's name: its last.pt
+        configs = {**configs, "eval": ev.replace(checkpoint=str(named / "checkpoints" / "last.pt"))}
     from colman.rl.policy_agent import prepare_checkpoint_eval
 
     return prepare_checkpoint_eval(dict(configs), given)

@@ -42,6 +42,15 @@ def load_policy(path: str) -> tuple[Any, dict[str, ConfigBase], dict[str, Any]]:
     return problem.policy(model), configs, ck
 
 
+def checkpoint_name(path: str, episodes: int) -> str:
+    """'RUN-ep0000100' for runs/RUN/checkpoints/<any>.pt (last.pt too): the training run and its episode count."""
+    from pathlib import Path
+
+    p = Path(path)
+    run = p.parent.parent.name if p.parent.name == "checkpoints" else p.stem
+    return f"{run}-ep{episodes:07d}"
+
+
 class CheckpointAgent:
     """Evaluator agent over a training checkpoint (``configs["eval"].checkpoint``)."""
 
@@ -55,6 +64,7 @@ class CheckpointAgent:
         self.gen = torch.Generator()
         self.agents: list[str] = []
         self.episodes = int(ck["counters"].get("episodes", 0))
+        self.name = checkpoint_name(ck["path"], self.episodes)
         self.diag: Any = None
 
     def reset(self, env: Any, episode: Any) -> None:

@@ -126,24 +126,47 @@ def to_markdown(report: EmissionsReport) -> str:
 
 
 def to_table(report: EmissionsReport, width: int = 120) -> str:
+    """The rich table within ``width`` columns: an all-zero GPU column is dropped (said below the table), then
+    Run and Experiment share a column, then the figures split over several tables; no name or number is cut."""
     from rich.console import Console
-    from rich.table import Table
 
-    table = Table(title="Run time and measured emissions (CodeCarbon)")
-    for i, c in enumerate(_COLUMNS):
-        table.add_column(c, justify="left" if i < 2 else "right", no_wrap=i < 2)
+    from colman.evaluation.fit import fit_tables
+
+    rows: list[list[str]] = []
+    ends: list[bool] = []
+    styles: list[str | None] = []
     for g, runs, _ in report.groups():
-        table.add_row(group_title(g), style="bold")
+        rows.append([group_title(g)] + [""] * (len(_COLUMNS) - 1))
+        ends.append(False)
+        styles.append("bold")
         for r in runs:
-            table.add_row(r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km))
-        table.add_section()
-    table.add_row("Total", "", *_cells(report.total, report.car_kg_per_km), style="bold")
+            rows.append([r.name, r.experiment, *_cells(r.totals, report.car_kg_per_km)])
+            ends.append(False)
+            styles.append(None)
+        ends[-1] = True
+    rows.append(["Total", "", *_cells(report.total, report.car_kg_per_km)])
+    ends.append(False)
+    styles.append("bold")
+    headers = list(_COLUMNS)
+    notes = []
+    gpu = headers.index("GPU kWh")
+    if all(r[gpu] in ("0", "") for r in rows):
+        headers.pop(gpu)
+        rows = [r[:gpu] + r[gpu + 1 :] for r in rows]
+        notes.append("GPU kWh: 0 for every run (no GPU measured); the column is left out")
+    merged = (
+        ["Run / experiment", *headers[2:]],
+        [[r[0] if r[1].lower() in ("", r[0].lower()) else f"{r[0]}\n{r[1]}", *r[2:]] for r in rows],
+        1,
+    )
+    tables = fit_tables("Run time and measured emissions (CodeCarbon)", headers, rows, width, keys=2, ends=ends,
+                        styles=styles, narrow=merged)  # fmt: skip
     console = Console(file=io.StringIO(), width=width, color_system=None, legacy_windows=False)
-    console.print(table)
-    console.print(factor_note(report), soft_wrap=True)
-    dist = distributed_note(report)
-    if dist:
-        console.print(dist, soft_wrap=True)
+    for t in tables:
+        console.print(t)
+    for line in [*notes, factor_note(report), distributed_note(report)]:
+        if line:
+            console.print(line, soft_wrap=True)
     return console.file.getvalue()  # type: ignore[attr-defined]
 
 

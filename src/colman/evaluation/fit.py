@@ -1,0 +1,89 @@
+"""Tables that fit the terminal without cutting a name or a number.
+
+rich shrinks a table wider than the console by cutting cells (``5.16e-…``, run names ending in ``…``). Here a
+table is laid out to fit instead: first as it is; then with its cells folded (a two-line variant the caller gives,
+such as the 95% CI under the mean); then split into several tables, one below the other, each repeating the key
+columns (the row names), so every value is printed whole. Cells never overflow with an ellipsis: a cell that
+cannot fit even alone wraps onto a second line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+Rows = list[list[str]]
+
+
+def _table(title: str | None, headers: Sequence[str], justify: Sequence[str], rows: Rows, ends: Sequence[bool],
+           cols: Sequence[int], styles: Sequence[str | None]) -> Any:  # fmt: skip
+    from rich.table import Table
+
+    t = Table(title=title, title_justify="left")
+    for c in cols:
+        t.add_column(headers[c], justify=justify[c], overflow="fold")  # type: ignore[arg-type]
+    for r, end, style in zip(rows, ends, styles, strict=True):
+        t.add_row(*(r[c] for c in cols), end_section=end, style=style)
+    return t
+
+
+def natural_width(renderable: Any) -> int:
+    """The width ``renderable`` takes when nothing limits it."""
+    from rich.console import Console
+
+    console = Console(width=100_000, color_system=None, legacy_windows=False)
+    return console.measure(renderable).maximum
+
+
+def fit_tables(
+    title: str | None,
+    headers: Sequence[str],
+    rows: Rows,
+    width: int,
+    *,
+    justify: Sequence[str] | None = None,
+    keys: int = 1,
+    ends: Sequence[bool] | None = None,
+    styles: Sequence[str | None] | None = None,
+    fold: Callable[[Rows], Rows] | None = None,
+    narrow: tuple[Sequence[str], Rows, int] | None = None,
+) -> list[Any]:
+    """rich Tables showing every cell of ``rows`` whole within ``width`` columns.
+
+    keys: how many leading columns name a row (repeated on every part). ends: end a section after each row.
+    fold: the same rows in a narrower form (multi-line cells), tried before splitting the columns.
+    narrow: (headers, rows, keys) of a narrower layout still (key columns merged into one), folded and split too.
+    """
+    ends = list(ends or [False] * len(rows))
+    styles = list(styles or [None] * len(rows))
+    variants = [(list(headers), rows, keys)]
+    if fold is not None:
+        variants.append((list(headers), fold(rows), keys))
+    if narrow is not None:
+        variants.append((list(narrow[0]), fold(narrow[1]) if fold is not None else narrow[1], narrow[2]))
+    for k, (hs, rs, nk) in enumerate(variants):
+        js = list(justify or ["left"] * keys + ["right"] * (len(headers) - keys))
+        if len(hs) != len(headers):
+            js = ["left"] * nk + js[keys:]
+        variants[k] = (hs, rs, nk)
+        t = _table(title, hs, js, rs, ends, list(range(len(hs))), styles)
+        if natural_width(t) <= width:
+            return [t]
+    hs, rs, nk = variants[-1]
+    key_cols, rest = list(range(nk)), list(range(nk, len(hs)))
+    parts: list[list[int]] = []
+    for c in rest:
+        if parts and natural_width(_table(None, hs, js, rs, ends, key_cols + parts[-1] + [c], styles)) <= width:
+            parts[-1].append(c)
+        else:
+            parts.append([c])
+    return [
+        _table(f"{title} ({k + 1}/{len(parts)})" if title else None, hs, js, rs, ends, key_cols + p, styles)
+        for k, p in enumerate(parts)
+    ]
+
+
+def fold_ci(rows: Rows, keys: int = 1, sep: str = "±") -> Rows:
+    """'0.312±0.051' -> '0.312\\n±0.051': the CI under its mean, halving the column's width."""
+    under = "\n" + sep.lstrip()
+    return [r[:keys] + [c.replace(sep, under, 1) if sep in c else c for c in r[keys:]] for r in rows]
