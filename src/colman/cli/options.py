@@ -17,7 +17,7 @@ from typing import Any
 
 import typer
 
-from colman.config.core import ConfigBase, _strip_optional, build_configs, field_types, load_config_file
+from colman.config.core import ConfigBase, _strip_optional, build_configs, dump_toml, field_types, load_config_file
 from colman.errors import ConfigError
 
 Configs = dict[str, ConfigBase]
@@ -109,6 +109,19 @@ def config_command(
                 annotation=Path | None,
             )
         )
+        params.append(
+            inspect.Parameter(
+                "print_config",
+                inspect.Parameter.KEYWORD_ONLY,
+                default=typer.Option(
+                    False,
+                    "--print-config",
+                    help="Print the resolved configuration (defaults <- --config <- options) as TOML, a valid "
+                    "--config file, and exit without running.",
+                ),
+                annotation=bool,
+            )
+        )
         extra_names = [p.name for p in extra]
         wants_given = "given" in inspect.signature(fn).parameters
         params = (
@@ -120,6 +133,7 @@ def config_command(
 
         def command(**kwargs: Any) -> Any:
             config_file = kwargs.pop("config_file", None)
+            print_config = kwargs.pop("print_config", False)
             extras = {k: kwargs.pop(k) for k in extra_names}
             overrides: dict[str, dict[str, Any]] = {}
             for pname, value in kwargs.items():
@@ -129,6 +143,9 @@ def config_command(
                 overrides.setdefault(section, {})[field_name] = list(value) if isinstance(value, tuple) else value
             file_data = load_config_file(config_file) if config_file else None
             configs = build_configs(sections, file_data, overrides, source=str(config_file or "config"))
+            if print_config:
+                typer.echo(dump_toml(configs, header=f"colman {name}: resolved configuration (use it with --config)"))
+                return None
             if wants_given:
                 given: dict[str, set[str]] = {s: set(f) for s, f in overrides.items()}
                 for section, fields in (file_data or {}).items():

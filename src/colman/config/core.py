@@ -61,6 +61,15 @@ def option(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def did_you_mean(word: Any, candidates: typing.Iterable[Any]) -> str:
+    """' (did you mean X?)' for the candidates close to ``word`` (case aside), else ''."""
+    import difflib
+
+    by_lower = {str(c).lower(): str(c) for c in candidates}
+    close = difflib.get_close_matches(str(word).lower(), list(by_lower), n=3, cutoff=0.6)
+    return f" (did you mean {' or '.join(by_lower[c] for c in close)}?)" if close else ""
+
+
 def _strip_optional(tp: Any) -> tuple[Any, bool]:
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -141,7 +150,8 @@ class ConfigBase:
                 continue
             if choices and v not in choices:
                 allowed = ", ".join(map(str, choices))
-                raise ConfigError(f"{where} = {v!r} is not one of {allowed}; pass {flag} with one of those")
+                hint = did_you_mean(v, choices)
+                raise ConfigError(f"{where} = {v!r} is not one of {allowed}{hint}; pass {flag} with one of those")
             if lo is not None and v < lo:
                 raise ConfigError(f"{where} = {v!r} is below its minimum {lo}; pass {flag} >= {lo}")
             if hi is not None and v > hi:
@@ -160,8 +170,9 @@ class ConfigBase:
         unknown = sorted(set(merged) - names)
         if unknown:
             where = f"[{cls.section}]" if cls.section else cls.__name__
+            hints = "".join(did_you_mean(u, names) for u in unknown)
             raise ConfigError(
-                f"unknown config key {where} {', '.join(unknown)}; known keys: {', '.join(sorted(names))}"
+                f"unknown config key {where} {', '.join(unknown)}{hints}; known keys: {', '.join(sorted(names))}"
             )
         return cls(**merged)
 
@@ -198,6 +209,9 @@ def load_config_file(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ConfigError(f"config file {p} is not valid {kind}: {e}") from None
     if not isinstance(data, dict):
         raise ConfigError(f'config file {p} must hold tables such as {{"sim": {{...}}}}, not a {type(data).__name__}')
+    tables = run_config_tables(data) if kind == "JSON" else None
+    if tables is not None:  # a run's own config.json (colman <cmd> --config runs/R/config.json reruns R)
+        data = tables
     for key, value in data.items():
         if not isinstance(value, dict):
             raise ConfigError(f"config file {p}: top-level key {key!r} must be a table such as [{key}]")
@@ -217,21 +231,49 @@ def build_configs(
     sections = {c.section for c in classes}
     extra = sorted(set(file_data) - sections)
     if extra:
+        hints = "".join(did_you_mean(e, sections) for e in extra)
         raise ConfigError(
-            f"{source} has table(s) {', '.join('[' + e + ']' for e in extra)} that this command does not use; "
+            f"{source} has table(s) {', '.join('[' + e + ']' for e in extra)}{hints} that this command does not use; "
             f"it reads {', '.join('[' + s + ']' for s in sorted(sections))}"
         )
     return {c.section: c.from_dict(file_data.get(c.section), **(overrides.get(c.section) or {})) for c in classes}
 
 
-def dump_toml(configs: Mapping[str, ConfigBase]) -> str:
-    """Write configs as TOML tables (for ``config.toml`` in run directories and docs)."""
-    lines: list[str] = []
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if v != v else ("inf" if v > 0 else "-inf") if v in (float("inf"), float("-inf")) else repr(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # a JSON string is a TOML basic string
+    return str(v)
+
+
+def dump_toml(configs: Mapping[str, ConfigBase], header: str = "") -> str:
+    """Write configs as TOML tables that ``--config`` reads back to the same configs (``--print-config``).
+
+    Unset optional values (None) have no TOML form: they are written as comments, and leaving them out gives None.
+    """
+    lines: list[str] = [f"# {line}" for line in header.splitlines()]
     for section, cfg in configs.items():
+        if lines:
+            lines.append("")
         lines.append(f"[{section}]")
         for k, v in cfg.to_dict().items():
-            if v is None:
-                continue
-            lines.append(f"{k} = {json.dumps(v)}")
-        lines.append("")
-    return "\n".join(lines)
+            lines.append(f"# {k} = (not set)" if v is None else f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def run_config_tables(data: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The config tables of a run's ``config.json`` (None if ``data`` is not one), for a new run with its settings.
+
+    The run's name is left out: a new run gets a new name (reusing the old one is refused) unless --name is given.
+    """
+    if not (isinstance(data.get("configs"), dict) and isinstance(data.get("kind"), str)):
+        return None
+    tables = {s: dict(v) if isinstance(v, dict) else v for s, v in data["configs"].items()}
+    if isinstance(tables.get("run"), dict):
+        tables["run"].pop("name", None)
+    return tables

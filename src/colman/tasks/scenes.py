@@ -52,8 +52,11 @@ def resolve_scenes(spec: str | list[str] | tuple[str, ...]) -> list[str]:
         if names is None:
             canon = _canonical(item)
             if canon is None:
+                from colman.config.core import did_you_mean
+
+                hint = did_you_mean(item, [*SCENE_SETS, *LIVING_ROOMS])
                 raise ConfigError(
-                    f"unknown scene {item!r}; use a set ({', '.join(SCENE_SETS)}) or living-room names "
+                    f"unknown scene {item!r}{hint}; use a set ({', '.join(SCENE_SETS)}) or living-room names "
                     f"FloorPlan201 ... FloorPlan230, comma-separated"
                 )
             names = (canon,)
