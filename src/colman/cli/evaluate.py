@@ -24,6 +24,7 @@ def register(app: typer.Typer) -> None:
         "JSON/CSV and per-episode JSONL in the run directory.",
         hidden_fields=("scenes",),
         extra=EVAL_EXTRA,
+        common=("checkpoint", "agent", "split", "scenes", "episodes", "workers", "name", "runs_dir"),
     )
     def evaluate(
         configs: Configs,

@@ -39,6 +39,7 @@ def register(app: typer.Typer) -> None:
         SECTIONS,
         help="Train a FurnLift policy with hogwild A3C and a DAgger warm start; checkpoints, --resume, TensorBoard.",
         extra=EXTRA,
+        common=("scenes", "scene_type", "encoder", "head", "episodes", "workers", "name", "runs_dir"),
     )
     def train(
         configs: Configs, resume: str | None = None, no_progress: bool = False, given: Given | None = None

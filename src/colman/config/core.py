@@ -43,6 +43,7 @@ def option(
     cli: str | None = None,
     cli_hidden: bool = False,
     short: str | None = None,
+    panel: str | None = None,
 ) -> Any:
     """Declare a config field.
 
@@ -51,10 +52,12 @@ def option(
     choices: allowed values. min / max: inclusive numeric bounds (for lists: bounds on each element).
     cli: the option name on the command line (default: the field name with dashes); ``cli=""`` keeps it off the CLI.
     short: an optional one-letter alias such as ``-o``.
+    panel: the ``--help`` panel of the option (default: its config's).
     """
     meta = {"help": help, "choices": tuple(choices) if choices else None, "min": min, "max": max, "cli": cli}
     meta["cli_hidden"] = cli_hidden
     meta["short"] = short
+    meta["panel"] = panel
     if isinstance(default, list | dict | set):
         value = default
         return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)

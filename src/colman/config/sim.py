@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 from colman.config.core import ConfigBase, option
 
+#: The --help panel of the AI2-THOR backend's own options.
+THOR = "AI2-THOR (--backend ai2thor)"
+
 
 @dataclass(frozen=True)
 class SimConfig(ConfigBase):
@@ -44,27 +47,36 @@ class SimConfig(ConfigBase):
         min=0,
         max=65536,
     )
-    thor_build: str | None = option(None, "AI2-THOR: path to a prefetched Unity build executable or release folder.")
+    thor_build: str | None = option(
+        None, "AI2-THOR: path to a prefetched Unity build executable or release folder.", panel=THOR
+    )
     thor_commit: str | None = option(
-        None, "AI2-THOR: build commit id to use from ~/.ai2thor (default: ai2thor's pinned one)."
+        None, "AI2-THOR: build commit id to use from ~/.ai2thor (default: ai2thor's pinned one).", panel=THOR
     )
     thor_platform: str = option(
         "cloudrendering",
         "AI2-THOR: headless Vulkan CloudRendering, or an X display (Linux64).",
         choices=("cloudrendering", "x11"),
+        panel=THOR,
     )
-    thor_x_display: str | None = option(None, "AI2-THOR: X display such as :0 for the x11 platform.")
+    thor_x_display: str | None = option(None, "AI2-THOR: X display such as :0 for the x11 platform.", panel=THOR)
     thor_start_timeout: float = option(
-        60.0, "AI2-THOR: seconds to wait for the Unity process to connect before giving up.", min=1.0, max=3600.0
+        60.0,
+        "AI2-THOR: seconds to wait for the Unity process to connect before giving up.",
+        min=1.0,
+        max=3600.0,
+        panel=THOR,
     )
     thor_render_size: int = option(
         300,
         "AI2-THOR: width and height Unity renders at; frames and masks are resized to --size for the agents.",
         min=64,
         max=2048,
+        panel=THOR,
     )
     thor_quality: str = option(
         "Very Low",
         "AI2-THOR: Unity render quality (Cordial Sync used Very Low).",
         choices=("Very Low", "Low", "Medium", "MediumCloseFitShadows", "High", "Very High", "Ultra"),
+        panel=THOR,
     )

@@ -22,7 +22,7 @@ EVAL_EXTRA = [
     inspect.Parameter(
         "runs",
         inspect.Parameter.POSITIONAL_OR_KEYWORD,
-        default=typer.Argument(None, metavar="[RUN]...", help="Runs (names in --runs-dir, or paths) for --compare."),
+        default=typer.Argument(None, metavar="RUN", help="Runs (names in --runs-dir, or paths) for --compare."),
         annotation=list[str] | None,
     ),
     inspect.Parameter(
