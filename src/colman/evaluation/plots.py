@@ -80,31 +80,48 @@ def smooth(values: Sequence[float], window: int) -> list[float]:
     return out
 
 
-def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str, window: int) -> Any:
-    import matplotlib
+#: Runs with at most this many logged points get a marker on each (one point has no line to show).
+_MARKERS_UP_TO = 15
+_STYLES = ("-", "--", ":", "-.")  # after the 10 colours of the cycle: the same colours, another line style
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str, window: int) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     cols = 3 if len(panels) > 2 else len(panels)
     rows = (len(panels) + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    ncol = min(len(runs), 3 if cols >= 3 else 2) or 1
+    legend_rows = -(-len(runs) // ncol)
+    fig = Figure(figsize=(4.2 * cols, 3.2 * rows + 0.25 * legend_rows + 0.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False)
     data = {r: curves(r, [k for k, _ in panels]) for r in runs}
+    labels = {r: run_label(r) for r in runs}
+    handles: dict[str, Any] = {}
     for ax, (key, label) in zip(axes.flat, panels, strict=False):
-        for r in runs:
+        for i, r in enumerate(runs):
             xs, ys = data[r][key]
-            if xs:
-                ax.plot(xs, smooth(ys, window) if key.startswith(("train/", "loss/")) else ys, label=run_label(r))
+            if not xs:
+                continue
+            ys = smooth(ys, window) if key.startswith(("train/", "loss/")) else ys
+            few = len(xs) <= _MARKERS_UP_TO
+            (line,) = ax.plot(xs, ys, color=f"C{i % 10}", linestyle=_STYLES[(i // 10) % len(_STYLES)],
+                              marker="o" if few else None, markersize=4, label=labels[r])  # fmt: skip
+            handles.setdefault(labels[r], line)
+        if not ax.lines:  # say so instead of an empty frame with meaningless ticks
+            ax.text(0.5, 0.5, "not logged by these runs", ha="center", va="center", transform=ax.transAxes,
+                    color="0.45")  # fmt: skip
+            ax.set_xticks([])
+            ax.set_yticks([])
         ax.set_title(label)
         ax.set_xlabel("episodes")
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(panels) :]:
         ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize="small")
+    if handles:  # below the panels, never over a curve; one entry per run, all runs
+        fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=ncol, fontsize="small")
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
     return fig
 
 
@@ -119,8 +136,6 @@ def _dynamic(run: Path) -> bool:
 
 def plot_figures(runs: Sequence[str | Path], out_dir: str | Path, *, window: int = 10) -> list[Path]:
     """Write fig5.png, fig6.png and fig7.png (atomically) for the given training runs; returns the paths."""
-    import matplotlib.pyplot as plt
-
     run_dirs = [Path(r) for r in runs]
     out = Path(out_dir)
     written = []
@@ -134,7 +149,6 @@ def plot_figures(runs: Sequence[str | Path], out_dir: str | Path, *, window: int
         fig = _figure(selection, panels, title, window)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=120)
-        plt.close(fig)
         atomic_write_bytes(out / name, buf.getvalue())
         written.append(out / name)
     return written

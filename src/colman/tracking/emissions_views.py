@@ -183,51 +183,74 @@ def format_report(report: EmissionsReport, fmt: str, *, width: int = 120) -> str
 
 
 # ---- plot ------------------------------------------------------------------------------------------------------
-def plot_report(report: EmissionsReport, path: str | Path) -> Path:
-    """Bar chart: energy per run split by component (left), kg CO2eq with car km on a second axis (right)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+def _plot_label(r: RunEmissions) -> str:
+    """The experiment name (Table III's CNN-D), with the run's own name where it says more."""
+    if r.experiment.lower() == r.name.lower() or r.name.lower().startswith(r.experiment.lower()):
+        return r.experiment if r.experiment.lower() == r.name.lower() else r.name
+    return f"{r.experiment} ({r.name})"
 
+
+def plot_report(report: EmissionsReport, path: str | Path) -> Path:
+    """Write :func:`emissions_figure` to ``path`` (.png, .pdf or .svg), atomically."""
     out = Path(path)
     if out.suffix.lower() not in PLOT_SUFFIXES:
         raise ConfigError(f"--plot {out} must end in {', '.join(PLOT_SUFFIXES)}")
-    ordered = [(g, r) for g, runs, _ in report.groups() for r in runs]
-    labels = [r.experiment if r.experiment == r.name else f"{r.experiment}\n{r.name}" for _, r in ordered]
-    xs = list(range(len(ordered)))
-    fig = Figure(figsize=(max(6.0, 1.3 * len(ordered) + 3), 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax_e, ax_c = fig.subplots(1, 2)
-    bottom = [0.0] * len(ordered)
-    for i, (attr, name) in enumerate((("cpu_kwh", "CPU"), ("gpu_kwh", "GPU"), ("ram_kwh", "RAM"))):
-        vals = [getattr(r.totals, attr) for _, r in ordered]
-        if not any(vals):  # no such meter (no GPU): no empty bars, which would also pin the axis top
-            continue
-        ax_e.bar(xs, vals, bottom=bottom, label=name, color=f"C{i}")
-        bottom = [b + v for b, v in zip(bottom, vals, strict=True)]
-    ax_e.set_ylabel("energy (kWh)")
-    ax_e.set_title("Energy by component")
-    if ax_e.get_legend_handles_labels()[0]:  # no bars at all (every meter read 0): no legend, and no warning
-        ax_e.legend(fontsize="small")
-    groups = sorted({g for g, _ in ordered}, key=group_key)
-    colours = {g: f"C{i + 3}" for i, g in enumerate(groups)}  # C0-C2 are the energy components
-    for g in groups:
-        idx = [i for i, (gg, _) in enumerate(ordered) if gg == g]
-        ax_c.bar(idx, [ordered[i][1].totals.kg_co2eq for i in idx], color=colours[g], label=group_title(g))
-    ax_c.set_ylabel("kg CO2eq")
-    ax_c.set_title("Emissions")
-    ax_c.legend(fontsize="small")
-    f = report.car_kg_per_km
-    km = ax_c.secondary_yaxis("right", functions=(lambda kg: kg / f, lambda k: k * f))
-    km.set_ylabel("km of an average ICE car")
-    for ax in (ax_e, ax_c):
-        ax.set_xticks(
-            xs,
-            labels,
-            rotation=30 if len(ordered) > 4 else 0,
-            ha="right" if len(ordered) > 4 else "center",
-            fontsize="small",
-        )
+    fig = emissions_figure(report)
     buf = io.BytesIO()
     fig.savefig(buf, format=out.suffix.lower().lstrip("."), dpi=150)
     atomic_write_bytes(out, buf.getvalue())
     return out
+
+
+def emissions_figure(report: EmissionsReport) -> Any:
+    """Horizontal bars, one row per run (so names never overlap, at 1 run or 100): energy by component (left) and
+    kg CO2eq by group with car km on a second axis (right); each bar carries its value, so a run far smaller than
+    the others still shows its figure; the legends sit below the panels, never over a bar."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ordered = [(g, r) for g, runs, _ in report.groups() for r in runs]
+    labels = [_plot_label(r) for _, r in ordered]
+    ys = list(range(len(ordered)))
+    fig = Figure(figsize=(12.0, 2.4 + 0.34 * len(ordered)), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_e, ax_c = fig.subplots(1, 2, sharey=True)
+    left = [0.0] * len(ordered)
+    for i, (attr, name) in enumerate((("cpu_kwh", "CPU"), ("gpu_kwh", "GPU"), ("ram_kwh", "RAM"))):
+        vals = [getattr(r.totals, attr) for _, r in ordered]
+        if not any(vals):  # no such meter (no GPU): no empty bars
+            continue
+        ax_e.barh(ys, vals, left=left, label=name, color=f"C{i}", height=0.7)
+        left = [b + v for b, v in zip(left, vals, strict=True)]
+    for y, total in zip(ys, left, strict=True):
+        ax_e.annotate(_num(total), (total, y), xytext=(3, 0), textcoords="offset points", va="center", fontsize="small")
+    ax_e.set_xlabel("energy (kWh)")
+    ax_e.set_title("Energy by component")
+    groups = sorted({g for g, _ in ordered}, key=group_key)
+    colours = {g: f"C{i + 3}" for i, g in enumerate(groups)}  # C0-C2 are the energy components
+    for g in groups:
+        idx = [i for i, (gg, _) in enumerate(ordered) if gg == g]
+        ax_c.barh(idx, [ordered[i][1].totals.kg_co2eq for i in idx], color=colours[g], label=group_title(g), height=0.7)
+    for y, (_, r) in zip(ys, ordered, strict=True):
+        kg = r.totals.kg_co2eq
+        ax_c.annotate(_num(kg), (kg, y), xytext=(3, 0), textcoords="offset points", va="center", fontsize="small")
+    ax_c.set_xlabel("kg CO2eq")
+    ax_c.set_title("Emissions")
+    f = report.car_kg_per_km
+    km = ax_c.secondary_xaxis("top", functions=(lambda kg: kg / f, lambda k: k * f))
+    km.set_xlabel("km of an average ICE car", fontsize="small")
+    ax_e.set_yticks(ys, labels, fontsize="small")
+    ax_e.invert_yaxis()  # Table III's order, top to bottom
+    kg_max = max((r.totals.kg_co2eq for _, r in ordered), default=0.0)
+    for ax, top in ((ax_e, max(left, default=0.0)), (ax_c, kg_max)):
+        ax.set_xlim(0, 1.22 * top if top > 0 else 1.0)  # room for the value labels
+        ax.grid(axis="x", alpha=0.3)
+        ax.set_axisbelow(True)
+    handles, names = [], []
+    for ax in (ax_e, ax_c):
+        h, n = ax.get_legend_handles_labels()
+        handles += h
+        names += n
+    if handles:  # one legend below both panels (energy components, then run groups), never over a bar
+        fig.legend(handles, names, loc="outside lower center", ncol=len(names), fontsize="small", frameon=False)
+    return fig
