@@ -91,3 +91,40 @@ def test_make_env_options_and_bad_values():
         make_env(scenes="FloorPlan1")
     with pytest.raises(ConfigError, match="2 agents"):
         _ = FurnLiftEnv(make_env(agents=3).sim).task
+
+
+def test_render_mode_and_scene_lists_follow_the_pettingzoo_convention():
+    import warnings
+
+    e = make_env(scenes=["FloorPlan221", "living-val"], size=16, seed=0, render_mode="rgb_array")
+    assert e.render_mode == "rgb_array" and e.scenes[0] == "FloorPlan221" and len(e.scenes) == 5
+    e.reset(seed=0)
+    frame = e.render()
+    assert frame.shape == (16, 32, 3) and frame.dtype == np.uint8
+    e.close()
+    plain = make_env(scenes="FloorPlan221", size=16, seed=0)
+    plain.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert plain.render() is None
+    assert any("render_mode" in str(w.message) for w in caught)
+    plain.close()
+    with pytest.raises(ConfigError, match="render_mode 'human'"):
+        make_env(render_mode="human")
+
+
+def test_supersuit_vectorises_the_env_as_documented():
+    ss = pytest.importorskip("supersuit")  # the [vec] extra (also in [dev])
+    env = make_env(scenes="FloorPlan221", size=16, seed=0, max_agent_steps=6, render_mode="rgb_array")
+    venv = ss.pettingzoo_env_to_vec_env_v1(env)
+    venv = ss.concat_vec_envs_v1(venv, 2, num_cpus=0, base_class="gymnasium")
+    assert venv.num_envs == 4
+    obs, _ = venv.reset(seed=0)
+    assert obs["rgb"].shape == (4, 16, 16, 3)
+    ended = False
+    for _ in range(3):  # 6 agent-steps = 3 joint steps: every copy truncates on the third
+        obs, rewards, term, trunc, _ = venv.step(np.zeros(venv.num_envs, dtype=int))
+        assert rewards.shape == (4,)
+        ended = ended or bool(np.all(trunc | term))
+    assert ended
+    venv.close()

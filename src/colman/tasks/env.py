@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import operator
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -62,7 +62,12 @@ class FurnLiftEnv(ParallelEnv):
     ) -> None:
         """sim / task: configs (defaults if None). backend: a protocol backend (default: ``make_backend(sim)``,
         started on first use). frames=False skips reading frames (blank observations) for agents that never
-        look, such as the expert and the random agent."""
+        look, such as the expert and the random agent. render_mode: None or "rgb_array" (PettingZoo's convention:
+        ``render()`` returns frames only when asked for at construction; wrappers such as SuperSuit read it)."""
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            from colman.errors import ConfigError
+
+            raise ConfigError(f"render_mode {render_mode!r} is not supported; use None or 'rgb_array'")
         self.sim = sim or SimConfig()
         self.task_cfg = task or TaskConfig()
         self.scenes = resolve_scenes(self.task_cfg.scenes)
@@ -145,7 +150,13 @@ class FurnLiftEnv(ParallelEnv):
         return obs, rewards, terminated, truncated, infos
 
     def render(self) -> np.ndarray | None:
-        """Both agents' frames side by side (rgb_array)."""
+        """Both agents' frames side by side, (size, 2 * size, 3) uint8, with ``render_mode="rgb_array"``; None
+        (and a warning, as gymnasium does) without a render mode or before the first reset."""
+        if self.render_mode is None:
+            from gymnasium import logger
+
+            logger.warn("render() without a render mode returns nothing; create the env with render_mode='rgb_array'")
+            return None
         if self._task is None or self._task.spec is None:
             return None
         return np.concatenate([_resize(f, self.sim.size) for f in self.task.frames()], axis=1)
@@ -211,19 +222,21 @@ class FurnLiftEnv(ParallelEnv):
 
 
 def make_env(
-    scenes: str = "living-train",
+    scenes: str | Sequence[str] = "living-train",
     backend: str = "embedded",
     dynamic: bool = True,
     size: int = 84,
     seed: int | None = None,
     *,
     frames: bool = True,
+    render_mode: str | None = None,
     **overrides: Any,
 ) -> FurnLiftEnv:
     """A FurnLift ParallelEnv in one line, e.g. ``make_env(scenes="living-train", backend="embedded", dynamic=True)``.
 
-    scenes: a scene set or comma-separated names; backend: "embedded" or "ai2thor"; dynamic: a TV placed at random
-    each episode (False: the scene's own TV); size: frame width/height; seed: seeds episode sampling.
+    scenes: a scene set, comma-separated names, or a list of either (``["FloorPlan201", "living-val"]``); backend: "embedded" or "ai2thor"; dynamic: a TV placed at random
+    each episode (False: the scene's own TV); size: frame width/height; seed: seeds episode sampling;
+    render_mode: None or "rgb_array" (``env.render()``: both agents' frames side by side).
     overrides: any other SimConfig or TaskConfig field by name (``action_set="paper"``,
     ``visibility_distance=1.5``, ``horizon=30``, ``max_agent_steps=500`` ...). Bad values raise ConfigError.
     """
@@ -241,6 +254,8 @@ def make_env(
     sim = SimConfig.from_dict(
         {"backend": backend, "size": size, **{k: v for k, v in overrides.items() if k in sim_fields}}
     )
+    if not isinstance(scenes, str):
+        scenes = ",".join(map(str, scenes))
     task = TaskConfig.from_dict(
         {
             "scenes": scenes,
@@ -248,4 +263,4 @@ def make_env(
             **{k: v for k, v in overrides.items() if k in task_fields},
         }
     )
-    return FurnLiftEnv(sim, task, seed=seed, frames=frames)
+    return FurnLiftEnv(sim, task, seed=seed, frames=frames, render_mode=render_mode)
