@@ -13,7 +13,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,28 @@ class MetricLogger:
         self._tb_enabled = tensorboard
         self._tb: Any = None
         self._purge_step: int | None = None
+        self._about: tuple[str, dict[str, Any], list[str]] | None = None
+
+    def describe(self, config_text: str, hparams: Mapping[str, Any], metrics: Sequence[str]) -> None:
+        """Give TensorBoard the run's configuration: ``config_text`` (TOML) in the Text tab and ``hparams``
+        (flat name -> value) in the HParams tab, against the scalar tags ``metrics``. Written with the first
+        scalar (TensorBoard's import is slow: a run that logs nothing does not pay for it)."""
+        self._about = (config_text, dict(hparams), list(metrics))
+        if self._tb is not None:
+            self._write_about()
+
+    def _write_about(self) -> None:
+        if self._about is None or self._tb is None:
+            return
+        from torch.utils.tensorboard.summary import hparams as hparams_summaries
+
+        text, hp, metrics = self._about
+        self._about = None
+        self._tb.add_text("config", "\n".join("    " + line for line in text.splitlines()), 0)  # a code block
+        clean = {k: v if isinstance(v, bool | int | float | str) else str(v) for k, v in hp.items() if v is not None}
+        writer = self._tb._get_file_writer()
+        for summary in hparams_summaries(clean, dict.fromkeys(metrics, 0.0)):
+            writer.add_summary(summary)
 
     def rewind(self, step: int) -> int:
         """Move the rows logged after ``step`` (and torn lines) to metrics.rewound.jsonl; returns how many.
@@ -71,6 +93,7 @@ class MetricLogger:
             from torch.utils.tensorboard import SummaryWriter
 
             self._tb = SummaryWriter(log_dir=str(self.dir / "tb"), purge_step=self._purge_step)
+            self._write_about()
         return self._tb
 
     def log(self, step: int, metrics: Mapping[str, float], **extra: Any) -> None:

@@ -166,6 +166,22 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+#: The scalar tags the HParams tab compares runs on, per kind of run.
+HPARAM_METRICS = {
+    "train": ("train/success", "train/md_spl", "train/reward", "val/success", "val/md_spl"),
+    "eval": ("eval/success", "eval/md_spl", "eval/ep_length", "eval/reward"),
+    "finetune-clip": ("val/top1", "val/loss", "train/loss", "test/top1"),
+}
+
+
+def tensorboard_config(kind: str, configs: Mapping[str, ConfigBase]) -> tuple[str, dict[str, Any], list[str]]:
+    """(TOML text, flat hyperparameters ``section.field``, metric tags) of a run, for TensorBoard."""
+    from colman.config.core import dump_toml
+
+    hparams = {f"{s}.{k}": v for s, c in configs.items() for k, v in c.to_dict().items()}
+    return dump_toml(configs, header=f"colman {kind}"), hparams, list(HPARAM_METRICS.get(kind, ()))
+
+
 @contextlib.contextmanager
 def open_run(
     kind: str,
@@ -227,6 +243,8 @@ def open_run(
         run = Run(dir=run_dir, kind=kind, configs=configs, resumed=resume)
         run.logger = MetricLogger(run_dir, tensorboard=tensorboard)
         stack.callback(run.logger.close)
+        if tensorboard and not resume:  # a resumed run's TensorBoard has them already
+            run.logger.describe(*tensorboard_config(kind, configs))
         stack.enter_context(_sigterm_as_interrupt())
         em_cfg = configs.get("emissions")
         if em_cfg is not None and getattr(em_cfg, "emissions", False):
