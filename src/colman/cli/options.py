@@ -74,7 +74,7 @@ def _option_for(f: dataclasses.Field, tp: Any, panel: str | None = None) -> tupl
     metavar: str | None = None
     choices = meta.get("choices")
     if choices:
-        listed = "|".join(map(str, choices))
+        listed = "|".join(map(str, choices)) + ("|MODULE:FACTORY" if meta.get("or_factory") else "")
         if len(listed) <= _METAVAR_MAX and " " not in listed:
             metavar = listed
         else:

@@ -31,6 +31,8 @@ from colman.errors import ConfigError
 T = TypeVar("T", bound="ConfigBase")
 
 _MISSING = dataclasses.MISSING
+#: ``package.module:factory`` (a dotted attribute path after the colon is allowed too).
+_FACTORY = __import__("re").compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
 
 
 def option(
@@ -44,6 +46,7 @@ def option(
     cli_hidden: bool = False,
     short: str | None = None,
     panel: str | None = None,
+    or_factory: bool = False,
 ) -> Any:
     """Declare a config field.
 
@@ -53,11 +56,13 @@ def option(
     cli: the option name on the command line (default: the field name with dashes); ``cli=""`` keeps it off the CLI.
     short: an optional one-letter alias such as ``-o``.
     panel: the ``--help`` panel of the option (default: its config's).
+    or_factory: besides the choices, accept ``module:factory`` (a Python object to import: ``--agent``).
     """
     meta = {"help": help, "choices": tuple(choices) if choices else None, "min": min, "max": max, "cli": cli}
     meta["cli_hidden"] = cli_hidden
     meta["short"] = short
     meta["panel"] = panel
+    meta["or_factory"] = or_factory
     if isinstance(default, list | dict | set):
         value = default
         return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
@@ -151,7 +156,9 @@ class ConfigBase:
         for v in values:
             if v is None:
                 continue
-            if choices and v not in choices:
+            if choices and v not in choices and not (f.metadata.get("or_factory") and _FACTORY.match(str(v))):
+                if f.metadata.get("or_factory"):
+                    choices = (*choices, "module:factory")
                 allowed = ", ".join(map(str, choices))
                 hint = did_you_mean(v, choices)
                 raise ConfigError(f"{where} = {v!r} is not one of {allowed}{hint}; pass {flag} with one of those")

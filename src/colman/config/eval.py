@@ -14,9 +14,11 @@ class EvalConfig(ConfigBase):
 
     agent: str = option(
         "expert",
-        "Agent to score: the shortest-path expert, uniform random actions, or a trained "
-        "policy checkpoint (--checkpoint).",
+        "Agent to score: the shortest-path expert, uniform random actions, a trained policy checkpoint "
+        "(--checkpoint), or your own as package.module:factory (importable; factory(configs) returns an object with "
+        "reset(env, episode) and act(observations, infos); see docs/eval.md).",
         choices=("expert", "random", "checkpoint"),
+        or_factory=True,
     )
     checkpoint: str | None = option(
         None,

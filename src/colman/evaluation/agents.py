@@ -14,7 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from colman.errors import NotBuiltError
+from colman.errors import ConfigError, NotBuiltError
 from colman.tasks.scenes import scene_number
 
 
@@ -85,10 +85,43 @@ def register_agent(name: str, target: str) -> None:
 
 
 def make_agent(name: str, configs: Mapping[str, Any], target: str | None = None) -> Agent:
-    target = target or AGENTS.get(name)
+    """Build agent ``name``: a registered name, or ``package.module:factory`` (``--agent my_pkg.agents:make``)."""
+    target = target or AGENTS.get(name) or (name if ":" in name else None)
     if target is None:
         if name == "checkpoint":
             raise NotBuiltError("--agent checkpoint comes with the training issue (colman train); nothing was written")
-        raise NotBuiltError(f"no evaluation agent named {name!r}; known: {', '.join(AGENTS)}")
+        raise NotBuiltError(f"no evaluation agent named {name!r}; known: {', '.join(AGENTS)}, or module:factory")
+    return _check_agent(_factory(target)(configs), target)
+
+
+def _factory(target: str) -> Any:
     module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)(configs)
+    try:
+        obj: Any = importlib.import_module(module)
+    except ImportError as e:
+        raise ConfigError(
+            f"--agent {target}: cannot import {module} ({type(e).__name__}: {e}); install it or put its folder on "
+            "PYTHONPATH"
+        ) from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"--agent {target}: {module} has no {attr!r}; give module:factory of a callable")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ConfigError(f"--agent {target}: {attr} is not callable; give a factory(configs) that returns an agent")
+    return obj
+
+
+def _check_agent(agent: Any, target: str) -> Agent:
+    missing = [m for m in ("reset", "act") if not callable(getattr(agent, m, None))]
+    if missing:
+        raise ConfigError(
+            f"--agent {target} returned a {type(agent).__name__} without {' and '.join(missing)}(); an agent needs "
+            "reset(env, episode) and act(observations, infos) -> {agent: action index}"
+        )
+    if not hasattr(agent, "needs_frames"):
+        try:
+            agent.needs_frames = True  # it may look at the frames: render them
+        except AttributeError:
+            pass
+    return agent

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -93,7 +94,8 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
         else:
             episodes, digests, source = preloaded, {}, str(ev.episodes_file)
         # named after what it scored (a checkpoint: its training run and episode), so --compare tells models apart
-        scored = getattr(agent, "name", None) or ev.agent
+        scored = getattr(agent, "name", None)
+        scored = re.sub(r"[^\w.+-]+", "-", scored if isinstance(scored, str) and scored else ev.agent)[:80]
         with open_run("eval", configs, default_name=f"eval-{scored}-{ev.split}") as run:
             with _progress(console) as progress:
                 key = episode_key(sim, task, ev.episode_seed)
