@@ -32,3 +32,21 @@ def test_the_summary_says_episodes_are_per_scene(tmp_path, capsys):
     assert "scoring expert on 4 episodes (2 per scene x 2 scenes)" in out
     assert "4 episodes (2 per scene x 2 scenes) in" in out
     assert [p.name[:16] for p in (tmp_path / "runs").iterdir()] == ["eval-expert-val-"]
+
+
+def test_export_policy_writes_an_eval_only_checkpoint_once(tmp_path, capsys):
+    runs = str(tmp_path / "runs")
+    tiny = ["--serial", "--scenes", "FloorPlan201", "--max-agent-steps", "24", "--no-emissions", "--no-progress",
+            "--val-every", "0", "--runs-dir", runs]  # fmt: skip
+    assert main(["train", "--name", "tr", "--episodes", "1", *tiny]) == 0
+    out = tmp_path / "policy.pt"
+    assert main(["eval", "--checkpoint", "tr", "--export-policy", str(out), "--runs-dir", runs]) == 0
+    from colman.rl.checkpoint import load_checkpoint
+
+    assert load_checkpoint(out)["optimizer"] is None
+    assert out.stat().st_size < (tmp_path / "runs" / "tr" / "checkpoints" / "last.pt").stat().st_size / 2
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", "tr", "--export-policy", str(out), "--runs-dir", runs]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert main(["eval", "--checkpoint", str(out), "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs,
+                 "--no-emissions", "--episodes-dir", str(tmp_path / "c")]) == 0  # fmt: skip

@@ -31,11 +31,12 @@ def register(app: typer.Typer) -> None:
         runs: list[str] | None = None,
         compare: bool = False,
         plot: Path | None = None,
+        export_policy: Path | None = None,
         given: Given | None = None,
     ) -> None:
         from colman.evaluation.runner import run_evaluation
         from colman.rl.eval_cli import checkpoint_or_compare
 
-        configs = checkpoint_or_compare(configs, runs, compare, plot, given)  # --checkpoint, --compare
+        configs = checkpoint_or_compare(configs, runs, compare, plot, given, export_policy)  # --checkpoint, --compare
         if configs is not None:
             run_evaluation(configs)

@@ -9,8 +9,11 @@ version (colman.policies.checkpoint.ARCHITECTURE): a file from a colman whose mo
 
 from __future__ import annotations
 
+import contextlib
 import io
+import os
 import random
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +41,12 @@ def rng_states() -> dict[str, Any]:
     }
 
 
-def set_rng_states(states: dict[str, Any]) -> None:
+def set_rng_states(states: dict[str, Any] | None) -> None:
+    if states is None:
+        raise CheckpointError(
+            "this checkpoint is an evaluation-only export (no optimiser or RNG states); resume from the run's own "
+            "checkpoints/last.pt"
+        )
     torch.set_rng_state(states["torch"])
     n = states["numpy"]
     np.random.set_state((n[0], np.asarray(n[1], dtype=np.uint32), n[2], n[3], n[4]))
@@ -79,9 +87,39 @@ def save_checkpoint(
     buf = io.BytesIO()
     torch.save(obj, buf)
     targets = [Path(p) for p in (paths if isinstance(paths, list) else [paths])]
-    for target in targets:
-        atomic_write_bytes(target, buf.getvalue())
+    atomic_write_bytes(targets[0], buf.getvalue())
+    for target in targets[1:]:  # last.pt: the same file again, as a hard link (no second 70 MB copy)
+        link_or_copy(targets[0], target, buf.getvalue())
     return targets[0]
+
+
+def link_or_copy(source: Path, target: Path, data: bytes) -> None:
+    """Make ``target`` a hard link to ``source``, replacing it atomically (a link made under a temporary name,
+    then renamed over it); where the filesystem has no hard links, an atomic copy of ``data``.
+
+    Checkpoint files are never written in place after they are made, so the two names always hold the same bytes.
+    """
+    tmp = Path(tempfile.mktemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))  # the name only
+    try:
+        os.link(source, tmp)
+        os.replace(tmp, target)
+    except OSError:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        atomic_write_bytes(target, data)
+
+
+def export_eval_checkpoint(source: str | Path, target: str | Path) -> Path:
+    """Write ``source`` (a checkpoint, run directory or last.pt) without its optimiser and RNG states: what
+    ``colman eval`` and :func:`~colman.rl.policy_agent.load_policy` need, a fraction of the size. It cannot be
+    resumed from (``eval_only`` is set, and training refuses it)."""
+    ck = load_checkpoint(source)
+    ck.pop("path", None)
+    ck.update(optimizer=None, rng=None, eval_only=True)
+    buf = io.BytesIO()
+    torch.save(ck, buf)
+    atomic_write_bytes(target, buf.getvalue())
+    return Path(target)
 
 
 def encoder_fingerprint(model: nn.Module) -> str | None:

@@ -39,6 +39,18 @@ EVAL_EXTRA = [
         ),
         annotation=Path | None,
     ),
+    inspect.Parameter(
+        "export_policy",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(
+            None,
+            "--export-policy",
+            metavar="FILE",
+            help="With --checkpoint: write it to FILE without the optimiser and RNG states (an evaluation-only "
+            "checkpoint, a quarter of the size) and exit.",
+        ),
+        annotation=Path | None,
+    ),
 ]
 
 
@@ -68,6 +80,7 @@ def checkpoint_or_compare(
     compare: bool,
     plot: Path | None,
     given: Mapping[str, set[str]] | None = None,
+    export_policy: Path | None = None,
 ) -> Any:
     """Handle --compare/--plot (returns None: done) or prepare a --checkpoint evaluation (returns the configs)."""
     if runs and not compare:
@@ -100,10 +113,22 @@ def checkpoint_or_compare(
         return None
     ev = configs.get("eval")
     if not getattr(ev, "checkpoint", None):
+        if export_policy is not None:
+            raise ConfigError("--export-policy needs --checkpoint PATH|RUN (the checkpoint to export)")
         return configs  # expert / random: do not pay for importing torch and the models
     named = Path(configs["run"].runs_dir) / str(ev.checkpoint)
     if not Path(str(ev.checkpoint)).exists() and (named / "checkpoints").is_dir():  # a run's name: its last.pt
         configs = {**configs, "eval": ev.replace(checkpoint=str(named / "checkpoints" / "last.pt"))}
+    if export_policy is not None:
+        from colman.rl.checkpoint import export_eval_checkpoint
+
+        if export_policy.is_dir():
+            raise ConfigError(f"--export-policy {export_policy} is a folder; give a file name such as policy.pt")
+        if export_policy.exists():
+            raise ConfigError(f"--export-policy {export_policy} exists; colman does not overwrite it: give a new name")
+        out = export_eval_checkpoint(configs["eval"].checkpoint, export_policy)
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): the policy of {configs['eval'].checkpoint} for eval")
+        return None
     from colman.rl.policy_agent import prepare_checkpoint_eval
 
     return prepare_checkpoint_eval(dict(configs), given)
