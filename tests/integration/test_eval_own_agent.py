@@ -53,7 +53,7 @@ def _eval(tmp_path, agent: str, *extra: str) -> int:
 def test_a_factory_from_the_command_line_is_scored(tmp_path, own_agent):
     assert _eval(tmp_path, "my_agents:make") == 0
     (run,) = (tmp_path / "runs").iterdir()
-    assert run.name.startswith("eval-my_agents-make-val-")
+    assert run.name == "eval-my_agents-make-val"
     res = json.loads((run / "results.json").read_text())
     assert res["agent"] == "my_agents:make" and res["episodes"] == 2
     assert res["summary"]["all"]["success"]["mean"] == 0.0  # it only ever passes

@@ -44,8 +44,8 @@ def test_the_eval_table_fits_and_keeps_every_number(width):
 
 def test_a_table_that_fits_is_left_alone():
     rows = [["a", "1.000±0.100"], ["b", "2.000±0.200"]]
-    (t,) = fit_tables("t", ["name", "value"], rows, 80)
-    assert any("1.000±0.100" in line for line in render(t, 80))
+    title, t = fit_tables("t", ["name", "value"], rows, 80)
+    assert render(title, 80) == ["t"] and any("1.000±0.100" in line for line in render(t, 80))
 
 
 def test_the_ci_folds_under_its_mean_before_columns_split():
@@ -63,8 +63,8 @@ def test_the_ci_folds_under_its_mean_before_columns_split():
 def test_split_tables_repeat_the_key_columns_and_show_every_cell():
     rows = [[f"run-{i}-with-a-long-name", *[f"{j * 1.5 + i:.3f}" for j in range(10)]] for i in range(3)]
     headers = ["Run", *[f"Metric {j}" for j in range(10)]]
-    tables = fit_tables("T", headers, rows, 60)
-    assert len(tables) > 1
+    title, *tables = fit_tables("T", headers, rows, 60)
+    assert len(tables) > 1 and render(title, 60) == ["T"]
     text = "\n".join(line for t in tables for line in render(t, 60))
     assert all(len(line) <= 60 for t in tables for line in render(t, 60))
     for r in rows:

@@ -48,7 +48,8 @@ def fit_tables(
     fold: Callable[[Rows], Rows] | None = None,
     narrow: tuple[Sequence[str], Rows, int] | None = None,
 ) -> list[Any]:
-    """rich Tables showing every cell of ``rows`` whole within ``width`` columns.
+    """rich renderables (the title line, then one or more tables) showing every cell of ``rows`` whole within
+    ``width`` columns.
 
     keys: how many leading columns name a row (repeated on every part). ends: end a section after each row.
     fold: the same rows in a narrower form (multi-line cells), tried before splitting the columns.
@@ -61,14 +62,13 @@ def fit_tables(
         variants.append((list(headers), fold(rows), keys))
     if narrow is not None:
         variants.append((list(narrow[0]), fold(narrow[1]) if fold is not None else narrow[1], narrow[2]))
-    for k, (hs, rs, nk) in enumerate(variants):
+    for hs, rs, nk in variants:
         js = list(justify or ["left"] * keys + ["right"] * (len(headers) - keys))
         if len(hs) != len(headers):
             js = ["left"] * nk + js[keys:]
-        variants[k] = (hs, rs, nk)
-        t = _table(title, hs, js, rs, ends, list(range(len(hs))), styles)
+        t = _table(None, hs, js, rs, ends, list(range(len(hs))), styles)
         if natural_width(t) <= width:
-            return [t]
+            return [*_title(title), t]
     hs, rs, nk = variants[-1]
     key_cols, rest = list(range(nk)), list(range(nk, len(hs)))
     parts: list[list[int]] = []
@@ -78,9 +78,16 @@ def fit_tables(
         else:
             parts.append([c])
     return [
-        _table(f"{title} ({k + 1}/{len(parts)})" if title else None, hs, js, rs, ends, key_cols + p, styles)
-        for k, p in enumerate(parts)
+        *_title(title),
+        *(_table(f"({k + 1}/{len(parts)})", hs, js, rs, ends, key_cols + p, styles) for k, p in enumerate(parts)),
     ]
+
+
+def _title(title: str | None) -> list[Any]:
+    """The title as its own line (a table's title would wrap at the table's width)."""
+    from rich.text import Text
+
+    return [Text(title, style="italic")] if title else []
 
 
 def fold_ci(rows: Rows, keys: int = 1, sep: str = "±") -> Rows:

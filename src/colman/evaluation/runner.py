@@ -17,6 +17,7 @@ import os
 import re
 import time
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from colman.config import SimConfig, TaskConfig
@@ -96,7 +97,7 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
         # named after what it scored (a checkpoint: its training run and episode), so --compare tells models apart
         scored = getattr(agent, "name", None)
         scored = re.sub(r"[^\w.+-]+", "-", scored if isinstance(scored, str) and scored else ev.agent)[:80]
-        with open_run("eval", configs, default_name=f"eval-{scored}-{ev.split}") as run:
+        with open_run("eval", configs, name=_eval_name(configs, f"eval-{scored}-{ev.split}")) as run:
             with _progress(console) as progress:
                 key = episode_key(sim, task, ev.episode_seed)
                 write_episode_file(run.path("episodes.json"), key, digests, episodes)
@@ -115,6 +116,20 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
             return _report(run, console, records, seconds, label, ev, sim, task, scenes, source)
     finally:
         env.close()
+
+
+def _eval_name(configs: Mapping[str, Any], base: str) -> str:
+    """--name, else ``base`` (eval-RUN-epN-split: what was scored), else base-2, base-3, ... (no time stamp: the
+    scored training run has one already, and the name is what --compare shows)."""
+    run = configs.get("run")
+    if getattr(run, "name", None):
+        return run.name  # type: ignore[union-attr]
+    root = Path(getattr(run, "runs_dir", None) or "runs")
+    name, k = base, 1
+    while (root / name).exists():
+        k += 1
+        name = f"{base}-{k}"
+    return name
 
 
 def _count(episodes: Sequence[Any], scenes: Sequence[str]) -> str:

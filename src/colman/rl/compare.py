@@ -95,4 +95,5 @@ def compare_table(rows: Sequence[dict[str, Any]], width: int = 100_000) -> Any:
     title = "Runs side by side (Tables I/II layout; eval rows: mean ± 95% CI)"
     merged = (["Experiment / values", *headers[2:]], [[f"{c[0]}\n{c[1]}", *c[2:]] for c in cells], 1)
     fold = lambda rs: fold_ci(rs, keys=1 if rs and len(rs[0]) < len(headers) else 2, sep=" ± ")  # noqa: E731
-    return Group(*fit_tables(title, headers, cells, width, keys=2, fold=fold, narrow=merged))
+    ends = [True] * len(cells)  # a rule between runs: each run takes two lines once folded
+    return Group(*fit_tables(title, headers, cells, width, keys=2, ends=ends, fold=fold, narrow=merged))

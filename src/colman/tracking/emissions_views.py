@@ -125,6 +125,14 @@ def to_markdown(report: EmissionsReport) -> str:
     return "\n".join(lines) + f"\n\n{factor_note(report)}\n" + (f"\n{dist}\n" if dist else "")
 
 
+def _merged_name(name: str, experiment: str) -> str:
+    """Run and experiment in one cell: the experiment where it is the run's name (CNN-D for cnn-d), the name
+    where it starts with the experiment (eval-...), else both on two lines."""
+    if not experiment or name.lower().startswith(experiment.lower()):
+        return experiment if experiment.lower() == name.lower() else name
+    return f"{name}\n{experiment}"
+
+
 def to_table(report: EmissionsReport, width: int = 120) -> str:
     """The rich table within ``width`` columns: an all-zero GPU column is dropped (said below the table), then
     Run and Experiment share a column, then the figures split over several tables; no name or number is cut."""
@@ -156,7 +164,7 @@ def to_table(report: EmissionsReport, width: int = 120) -> str:
         notes.append("GPU kWh: 0 for every run (no GPU measured); the column is left out")
     merged = (
         ["Run / experiment", *headers[2:]],
-        [[r[0] if r[1].lower() in ("", r[0].lower()) else f"{r[0]}\n{r[1]}", *r[2:]] for r in rows],
+        [[_merged_name(r[0], r[1]), *r[2:]] for r in rows],
         1,
     )
     tables = fit_tables("Run time and measured emissions (CodeCarbon)", headers, rows, width, keys=2, ends=ends,
@@ -166,7 +174,7 @@ def to_table(report: EmissionsReport, width: int = 120) -> str:
         console.print(t)
     for line in [*notes, factor_note(report), distributed_note(report)]:
         if line:
-            console.print(line, soft_wrap=True)
+            console.print(line, highlight=False)  # wrapped at the width, like the tables
     return console.file.getvalue()  # type: ignore[attr-defined]
 
 
