@@ -54,7 +54,7 @@ def test_common_options_come_first_and_thor_has_its_own_panel(capsys, monkeypatc
     ("command", "shown"),
     [("train", ["--head marginal|sync|central", "--encoder cnn|clip", "--scene-type static|dynamic",
                 "--backend embedded|ai2thor", "--action-set code|paper", "[default: sync]", "[default: 100000]"]),
-     ("eval", ["--agent expert|random|checkpoint", "--split val|test", "[default: expert]", "[default: val]"])],
+     ("eval", ["--agent expert|random|checkpoint|MODULE:FACTORY", "--split val|test", "[default: expert]", "[default: val]"])],
 )  # fmt: skip
 def test_choices_and_defaults_show_as_values(command, shown, capsys, monkeypatch):
     out = " ".join(_help(command, capsys, monkeypatch, width=200).split())

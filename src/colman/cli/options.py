@@ -45,7 +45,7 @@ PANEL_TITLES = {
 }
 COMMON_PANEL = "Common options"
 #: Choices longer than this are listed in the help text instead of the value column (which would squeeze the help).
-_METAVAR_MAX = 26
+_METAVAR_MAX = 48
 
 
 def _shown(default: Any) -> str | None:

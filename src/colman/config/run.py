@@ -25,6 +25,12 @@ class RunConfig(ConfigBase):
     )
     runs_dir: str = option("runs", "Folder that holds the run directories.")
     seed: int = option(1, "Master random seed of the run.", min=0)
+    tracker: str = option(
+        "none",
+        "Also send the run's config and metrics to an experiment tracker: wandb, offline unless WANDB_MODE says "
+        "otherwise, kept in RUN_DIR/wandb (the colman[wandb] extra; see docs/train.md).",
+        choices=("none", "wandb"),
+    )
 
     def validate(self) -> None:
         # Checked here, when the command line is parsed, because creating the run directory under a file fails
@@ -32,6 +38,8 @@ class RunConfig(ConfigBase):
         from colman.paths import folder_target
 
         folder_target(Path(self.runs_dir).expanduser(), "run.runs_dir (--runs-dir)")
+        if self.tracker == "wandb" and importlib.util.find_spec("wandb") is None:  # before a run directory exists
+            raise ConfigError("--tracker wandb needs the wandb package: pip install -c constraints.txt 'colman[wandb]'")
 
 
 @dataclass(frozen=True)

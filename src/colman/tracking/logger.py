@@ -30,6 +30,8 @@ class MetricLogger:
         self._tb: Any = None
         self._purge_step: int | None = None
         self._about: tuple[str, dict[str, Any], list[str]] | None = None
+        #: Experiment trackers (colman.tracking.experiment) that get every row too.
+        self.mirrors: list[Any] = []
 
     def describe(self, config_text: str, hparams: Mapping[str, Any], metrics: Sequence[str]) -> None:
         """Give TensorBoard the run's configuration: ``config_text`` (TOML) in the Text tab and ``hparams``
@@ -106,12 +108,16 @@ class MetricLogger:
             for k, v in clean.items():
                 if math.isfinite(v):
                     tb.add_scalar(k, v, int(step))
+        for mirror in self.mirrors:
+            mirror.log(int(step), {k: v for k, v in clean.items() if math.isfinite(v)})
 
     def flush(self) -> None:
         if self._tb is not None:
             self._tb.flush()
 
     def close(self) -> None:
+        while self.mirrors:
+            self.mirrors.pop().close()
         if not self._fh.closed:
             self._fh.close()
         if self._tb is not None:

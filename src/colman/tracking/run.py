@@ -243,8 +243,14 @@ def open_run(
         run = Run(dir=run_dir, kind=kind, configs=configs, resumed=resume)
         run.logger = MetricLogger(run_dir, tensorboard=tensorboard)
         stack.callback(run.logger.close)
+        about = tensorboard_config(kind, configs)
         if tensorboard and not resume:  # a resumed run's TensorBoard has them already
-            run.logger.describe(*tensorboard_config(kind, configs))
+            run.logger.describe(*about)
+        tracker_name = getattr(configs.get("run"), "tracker", "none")
+        if tracker_name != "none":  # closed with the logger
+            from colman.tracking.experiment import make_tracker
+
+            run.logger.mirrors.append(make_tracker(tracker_name, run_dir, kind, about[1], resumed=resume))
         stack.enter_context(_sigterm_as_interrupt())
         em_cfg = configs.get("emissions")
         if em_cfg is not None and getattr(em_cfg, "emissions", False):
