@@ -39,6 +39,20 @@ class A3CConfig(ConfigBase):
     val_scenes: str = option(
         "living-val", "Scenes of the validation episodes (a set or comma-separated names; fixed episode sets)."
     )
+    trainer: str = option(
+        "hogwild",
+        "How the model is updated: hogwild (the paper's A3C: one process per worker, batch-1 updates) or batched "
+        "(--envs environments in lockstep in this process, one forward per joint step, one update per rollout).",
+        choices=("hogwild", "batched"),
+    )
+    envs: int = option(8, "Environments stepped in lockstep by --trainer batched (the batch of each forward).",
+                       min=1, max=4096)  # fmt: skip
+    device: str = option(
+        "auto",
+        "Where --trainer batched runs the model and optimiser: cuda, cpu, or auto (cuda when available, else cpu).",
+        choices=("auto", "cpu", "cuda"),
+    )
+    amp: bool = option(False, "bfloat16 autocast of the policy forward in --trainer batched (the losses stay float32).")
     distributed: bool = option(False, "Synchronous data-parallel training over torch.distributed (torchrun or srun).")
     problem: str = option(
         "furnlift",
@@ -48,6 +62,11 @@ class A3CConfig(ConfigBase):
     )
 
     def validate(self) -> None:
+        if self.distributed and self.trainer == "batched":
+            raise ConfigError(
+                "--distributed runs the hogwild worker's batch-1 rollouts on each rank; drop --trainer batched "
+                "(batched over ranks is not there yet)"
+            )
         from colman.tasks.scenes import resolve_scenes  # light module: a bad name stops the command before training
 
         try:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import queue as queue_mod
 import signal
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -96,8 +97,18 @@ class Trainer:
         self.cfg = configs["train"]
         self.problem = Problem(problem, configs)
         self.model = model if model is not None else build_seeded_model(configs, problem)
-        self.model.share_memory()
-        self.optimizer = SharedAdam(trainable_parameters(self.model), lr=self.cfg.lr)  # type: ignore[attr-defined]
+        self.batched = getattr(self.cfg, "trainer", "hogwild") == "batched"
+        self.optimizer: torch.optim.Optimizer
+        if self.batched:  # one process owns the model, on --device (rl/batched.py)
+            from colman.rl.batched_policy import make_optimizer, prepare_model, resolve_device
+
+            self.device = resolve_device(self.cfg.device, note=self._note)  # type: ignore[attr-defined]
+            self.model = prepare_model(self.model, self.device)
+            self.optimizer = make_optimizer(self.model, self.cfg.lr)  # type: ignore[attr-defined]
+        else:
+            self.device = torch.device("cpu")
+            self.model.share_memory()
+            self.optimizer = SharedAdam(trainable_parameters(self.model), lr=self.cfg.lr)  # type: ignore[attr-defined]
         start: dict[str, Any] = {"episodes": 0, "agent_steps": 0, "updates": 0}
         self.last_checkpoint: Path | None = None
         if run.resumed and self.last_path.is_file():
@@ -115,6 +126,8 @@ class Trainer:
             run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
         self.start = start
         self.n_workers = 1 if self.cfg.serial else resolve_workers(self.cfg.workers)  # type: ignore[attr-defined]
+        if self.batched:
+            self.n_workers = self.cfg.envs  # type: ignore[attr-defined]  # one counter slot per environment
         self.ctx = mp.get_context("spawn")
         self.counters = Counters(self.ctx, n_slots=self.n_workers, start=start)
         self.done = start["episodes"]
@@ -128,6 +141,10 @@ class Trainer:
         self.val_rounds: list[dict[str, Any]] = []
         # what the run holds already: a checkpoint of the same counters would hold nothing new
         self._last_snap: dict[str, int] = {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")}
+
+    @staticmethod
+    def _note(message: str) -> None:
+        print(message, file=sys.stderr)
 
     @property
     def last_path(self) -> Path:
@@ -200,27 +217,59 @@ class Trainer:
             self.cfg, self.configs["dagger"], run_seed=self.configs["run"].seed,  # type: ignore[arg-type, attr-defined]
             total_episodes=self.cfg.episodes,  # type: ignore[attr-defined]
         )  # fmt: skip
-        val_env, val_keys, val_policy = None, None, None
-        every = self.cfg.val_every  # type: ignore[attr-defined]
+        val: dict[str, Any] = {}
         try:
             while True:
                 log = worker.run_episode()
                 if log is None:
                     break
                 self._on_episode(log)
-                if every and self.done % every == 0:
-                    if val_env is None:
-                        val_env = self.problem.make_env("val", 0, size=size)
-                        val_keys = self.problem.eval_keys(val_env, "val", self.cfg.val_episodes)  # type: ignore[attr-defined]
-                        val_policy = self.problem.policy(self.problem.build_model())
-                    assert val_policy is not None and val_keys is not None
-                    copy_weights(val_policy.model, self.model, trainable_only=False)
-                    rows = run_episodes(val_env, val_policy, val_keys, seed=self.done)
-                    self._on_val({"episode": self.done, "metrics": mean_metrics(rows), "n": len(rows)})
+                self._validate_inline(val)
         finally:
             env.close()
-            if val_env is not None:
-                val_env.close()
+            if val:
+                val["env"].close()
+
+    def _validate_inline(self, val: dict[str, Any]) -> None:
+        """Score the model on the val episodes in this process when ``done`` is a multiple of ``val_every``."""
+        every = self.cfg.val_every  # type: ignore[attr-defined]
+        if not every or self.done % every != 0:
+            return
+        if not val:
+            size = getattr(self.model, "input_size", None)
+            val["env"] = self.problem.make_env("val", 0, size=size)
+            val["keys"] = self.problem.eval_keys(val["env"], "val", self.cfg.val_episodes)  # type: ignore[attr-defined]
+            val["policy"] = self.problem.policy(self.problem.build_model())  # on the CPU, batch 1
+        copy_weights(val["policy"].model, self.model, trainable_only=False)
+        rows = run_episodes(val["env"], val["policy"], val["keys"], seed=self.done)
+        self._on_val({"episode": self.done, "metrics": mean_metrics(rows), "n": len(rows)})
+
+    # ---- batched learner ---------------------------------------------------------------------------------------
+    def _run_batched(self) -> None:
+        from colman.rl.batched import BatchedLearner
+        from colman.rl.batched_policy import BatchedPolicy
+
+        size = getattr(self.model, "input_size", None)
+        n = self.cfg.envs  # type: ignore[attr-defined]
+        envs = [self.problem.make_env("train", i, size=size) for i in range(n)]
+        learner = BatchedLearner(
+            envs, BatchedPolicy(self.model, self.device, amp=self.cfg.amp), self.optimizer, self.counters,  # type: ignore[attr-defined]
+            self.cfg, self.configs["dagger"], run_seed=self.configs["run"].seed,  # type: ignore[arg-type, attr-defined]
+            total_episodes=self.cfg.episodes,  # type: ignore[attr-defined]
+        )  # fmt: skip
+        val: dict[str, Any] = {}
+        try:
+            while True:
+                more, logs = learner.rollout()
+                for log in logs:  # after the update that holds their last steps: a checkpoint here includes it
+                    self._on_episode(log)
+                    self._validate_inline(val)
+                if not more:
+                    break
+        finally:
+            learner.close()
+            if val:
+                val["env"].close()
 
     # ---- hogwild pool ------------------------------------------------------------------------------------------
     def _start_process(self, target: Any, args: tuple[Any, ...], name: str) -> Any:
@@ -339,7 +388,9 @@ class Trainer:
         try:
             with self.progress:
                 if self.done < self.cfg.episodes:  # type: ignore[attr-defined]
-                    if self.cfg.serial:  # type: ignore[attr-defined]
+                    if self.batched:
+                        self._run_batched()
+                    elif self.cfg.serial:  # type: ignore[attr-defined]
                         self._run_serial()
                     else:
                         self._run_pool()

@@ -33,6 +33,38 @@ class A3CLoss:
         return self.policy + self.value + self.entropy
 
 
+@dataclass
+class A3CStepTerms:
+    """The per-step, per-agent pieces of the A3C loss, ``[T, ...]``, before coefficients and sums.
+
+    ``policy_gain`` = log pi(a_t) * A_t (GAE, detached), ``half_sq_error`` = 0.5 * (R_t - V_t)^2 (with the critic's
+    graph), ``entropy`` = H_t. :func:`a3c_loss` sums them over a rollout; the batched learner weights them per step.
+    """
+
+    policy_gain: Tensor
+    half_sq_error: Tensor
+    entropy: Tensor
+
+
+def a3c_step_terms(
+    log_probs: Tensor,
+    entropies: Tensor,
+    values: Tensor,
+    rewards: Tensor,
+    bootstrap: Tensor,
+    *,
+    gamma: float = 0.99,
+    gae_lambda: float = 1.0,
+    dones: Tensor | None = None,
+) -> A3CStepTerms:
+    """The per-step terms of :func:`a3c_loss` (same shapes as ``rewards``; ``bootstrap`` is rewards[0]'s shape)."""
+    boot = bootstrap.detach()
+    returns = discounted_returns(rewards, boot, gamma, dones)
+    advantage = returns - values  # the critic's error, with gradient into the critic
+    gae = gae_advantages(rewards, values.detach(), boot, gamma, gae_lambda, dones)
+    return A3CStepTerms(policy_gain=log_probs * gae, half_sq_error=0.5 * advantage.pow(2), entropy=entropies)
+
+
 def a3c_loss(
     log_probs: Tensor,
     entropies: Tensor,
@@ -53,13 +85,12 @@ def a3c_loss(
     rewards [T, A]: per-agent rewards. bootstrap [A]: V after the last step (0 where the episode ended).
     """
     steps = rewards.shape[0]
-    boot = bootstrap.detach()
-    returns = discounted_returns(rewards, boot, gamma, dones)
-    advantage = returns - values  # the critic's error, with gradient into the critic
-    value = value_coef * (0.5 * advantage.pow(2)).sum() / steps
-    gae = gae_advantages(rewards, values.detach(), boot, gamma, gae_lambda, dones)
-    policy = -(log_probs * gae).sum() / steps
-    entropy = -entropy_coef * entropies.sum() / steps
+    terms = a3c_step_terms(
+        log_probs, entropies, values, rewards, bootstrap, gamma=gamma, gae_lambda=gae_lambda, dones=dones
+    )
+    value = value_coef * terms.half_sq_error.sum() / steps
+    policy = -terms.policy_gain.sum() / steps
+    entropy = -entropy_coef * terms.entropy.sum() / steps
     return A3CLoss(policy=policy, value=value, entropy=entropy)
 
 
@@ -90,14 +121,19 @@ def sync_marginal_entropy(log_alpha: Tensor, log_pi: Tensor) -> Tensor:
     return -(log_marginal.exp() * log_marginal).sum(-1)
 
 
+def expert_log_probs(joint_log_probs: Tensor, expert_actions: Tensor) -> Tensor:
+    """log P_joint(expert pair at t) per step: joint_log_probs [T, n, n], expert_actions [T, 2] (long) -> [T]."""
+    t = torch.arange(joint_log_probs.shape[0], device=joint_log_probs.device)
+    return joint_log_probs[t, expert_actions[:, 0], expert_actions[:, 1]]
+
+
 def imitation_loss(joint_log_probs: Tensor, expert_actions: Tensor, mask: Tensor | None = None) -> Tensor:
     """Cross-entropy -mean_t log P_joint(expert pair at t).
 
     joint_log_probs [T, n, n]; expert_actions [T, 2] (long); mask [T] (bool): steps that have an expert pair
     (default all). Returns 0 (a tensor, no graph) when no step has one.
     """
-    t = torch.arange(joint_log_probs.shape[0])
-    picked = joint_log_probs[t, expert_actions[:, 0], expert_actions[:, 1]]
+    picked = expert_log_probs(joint_log_probs, expert_actions)
     if mask is not None:
         picked = picked[mask]
     if picked.numel() == 0:

@@ -150,31 +150,17 @@ class Worker:
         log_probs, entropies, values, joint = rollout_terms(self.local, outs, taken, components, use_imitation)
 
         # ---- losses ----
-        a3c_total, a3c_parts = None, None
-        if not took_expert or self.dagger.a3c_on_expert_rollouts:
+        def bootstrap() -> torch.Tensor:
             if done:
-                bootstrap = torch.zeros_like(values[-1]).detach()
-            else:
-                with torch.no_grad():
-                    nxt, _ = self.local.forward(frames, state)
-                    bootstrap = self.local.values(nxt)
-            parts = a3c_loss(
-                log_probs,
-                entropies,
-                values,
-                torch.stack(rewards),
-                bootstrap,
-                gamma=self.cfg.gamma,
-                gae_lambda=self.cfg.gae_lambda,
-                entropy_coef=self.cfg.entropy_coef,
-                value_coef=self.cfg.value_coef,
-            )
-            a3c_total = parts.total
-            a3c_parts = {"policy": parts.policy, "value": parts.value, "entropy": parts.entropy}
-        imitation = None
-        if joint is not None and any(has_expert):
-            imitation = imitation_loss(joint, torch.as_tensor(experts, dtype=torch.long), torch.as_tensor(has_expert))
-        loss = combine(a3c_total, a3c_parts, imitation, took_expert, self.dagger)
+                return torch.zeros_like(values[-1]).detach()
+            with torch.no_grad():
+                nxt, _ = self.local.forward(frames, state)
+                return self.local.values(nxt)
+
+        loss = rollout_loss(
+            log_probs, entropies, values, joint, rewards, experts, has_expert, took_expert, bootstrap,
+            train=self.cfg, dagger=self.dagger,
+        )  # fmt: skip
 
         # ---- update ----
         if loss.total is not None and loss.total.requires_grad:
@@ -201,6 +187,49 @@ class Worker:
                 return None
             if log is not None:
                 return log
+
+
+def rollout_loss(
+    log_probs: torch.Tensor,
+    entropies: torch.Tensor,
+    values: torch.Tensor,
+    joint: torch.Tensor | None,
+    rewards: list[torch.Tensor],
+    experts: list[list[int]],
+    has_expert: list[bool],
+    took_expert: bool,
+    bootstrap: Any,
+    *,
+    train: A3CConfig,
+    dagger: DaggerConfig,
+) -> Any:
+    """One rollout's loss, as the hogwild worker applies it: A3C (unless an expert step was taken) + imitation.
+
+    ``log_probs, entropies, values [T, K]`` and ``joint [T, n, n]`` (None: no imitation) from
+    :func:`~colman.rl.adapters.rollout_terms`; ``rewards``: T tensors [K]; ``experts``, ``has_expert``: the expert
+    pair per step and whether there was one; ``bootstrap()``: V after the last step (0 if the episode ended),
+    called only when the A3C term applies. The batched learner's loss is the sum of this over its segments
+    (tested, tests/unit/test_rl_batched.py).
+    """
+    a3c_total, a3c_parts = None, None
+    if not took_expert or dagger.a3c_on_expert_rollouts:
+        parts = a3c_loss(
+            log_probs,
+            entropies,
+            values,
+            torch.stack(rewards),
+            bootstrap(),
+            gamma=train.gamma,
+            gae_lambda=train.gae_lambda,
+            entropy_coef=train.entropy_coef,
+            value_coef=train.value_coef,
+        )
+        a3c_total = parts.total
+        a3c_parts = {"policy": parts.policy, "value": parts.value, "entropy": parts.entropy}
+    imitation = None
+    if joint is not None and any(has_expert):
+        imitation = imitation_loss(joint, torch.as_tensor(experts, dtype=torch.long), torch.as_tensor(has_expert))
+    return combine(a3c_total, a3c_parts, imitation, took_expert, dagger)
 
 
 def timed(fn: Any) -> tuple[Any, float]:

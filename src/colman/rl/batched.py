@@ -1,0 +1,290 @@
+"""The batched learner (``--trainer batched``): N environments in lockstep, one forward per joint step, one update
+per rollout.
+
+One :meth:`BatchedLearner.rollout` reads top to bottom:
+
+1. detach the recurrent state (truncated BPTT, as the hogwild worker does between rollouts); every environment
+   without an episode claims one (seeded by its index, as in the hogwild pool);
+2. T joint steps (``--rollout``): one forward for all N environments, one sample per environment, the DAgger coin
+   flip per environment with its episode's expert probability, each environment steps; an environment whose
+   episode ends starts the next one at once (its state row zeroed) and goes on in the same rollout;
+3. the loss: each environment's rollout is cut at episode ends into *segments*; a segment's loss is exactly the
+   hogwild worker's rollout loss (:func:`colman.rl.worker.rollout_loss`: A3C with n-step/GAE returns, entropy and
+   value, only on segments without expert steps; the imitation loss on every step that has an expert pair), and
+   the batch's loss is their sum, computed at once over ``[T, N]`` with per-step weights (1 / the segment's
+   length, 0 where the A3C term does not apply) from the same pure functions (:mod:`colman.rl.losses`);
+4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step.
+
+Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
+(:class:`colman.rl.a3c.Trainer`); this class only turns episodes into updates.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from colman.config import A3CConfig, DaggerConfig
+from colman.rl.batched_policy import BatchedPolicy, FrameBuffer
+from colman.rl.dagger import expert_probability, imitation_active, take_expert
+from colman.rl.losses import a3c_step_terms, expert_log_probs
+from colman.rl.shared_optim import clip_grad_inf_norm_
+from colman.rl.worker import EpisodeLog, episode_seed
+
+
+@dataclass
+class _Slot:
+    """One environment's current episode."""
+
+    episode: int | None = None
+    steps: int = 0
+    expert_steps: int = 0
+    rng: random.Random = field(default_factory=random.Random)
+
+
+@dataclass
+class Batch:
+    """What one rollout recorded, ``[T, N, ...]`` (kept for tests and debugging with ``record=True``)."""
+
+    frames: list[np.ndarray]  # T arrays [N, A, H, W, 3]: the frames each step's forward saw
+    start_state: tuple[torch.Tensor, ...]  # the (detached) state at the rollout's start
+    actions: torch.Tensor  # [T, N, A] taken (expert steps: the expert's)
+    components: torch.Tensor  # [T, N]
+    rewards: torch.Tensor  # [T, N, K]
+    dones: torch.Tensor  # [T, N] bool
+    experts: torch.Tensor  # [T, N, A]
+    has_expert: torch.Tensor  # [T, N] bool (imitation applies on this step)
+    took: torch.Tensor  # [T, N] bool (the expert's action was taken)
+    segment: torch.Tensor  # [T, N] long: segment index, -1 where the environment had no episode
+    episodes: list[int]  # segment -> its episode
+    bootstrap: torch.Tensor  # [N, K] V after the last step
+    loss: float = 0.0
+
+
+class BatchedLearner:
+    """N environments and one model; :meth:`rollout` runs T joint steps and one update."""
+
+    def __init__(
+        self,
+        envs: list[Any],
+        policy: BatchedPolicy,
+        optimizer: torch.optim.Optimizer,
+        counters: Any,
+        train: A3CConfig,
+        dagger: DaggerConfig,
+        *,
+        run_seed: int,
+        total_episodes: int,
+        record: bool = False,
+    ) -> None:
+        self.envs, self.policy, self.optimizer, self.counters = envs, policy, optimizer, counters
+        self.cfg, self.dagger, self.run_seed, self.total = train, dagger, run_seed, total_episodes
+        self.n = len(envs)
+        self.n_agents = envs[0].n_agents
+        self.slots = [_Slot() for _ in range(self.n)]
+        self.frames = FrameBuffer(self.n, policy.device)
+        self.state = policy.initial_state(self.n)
+        self.gen = torch.Generator()
+        self.params = [p for p in policy.model.parameters() if p.requires_grad]
+        self.record = record
+        self.last: Batch | None = None
+        self._loss_sums: dict[int, dict[str, float]] = {}
+        self._loss_n: dict[int, dict[str, int]] = {}
+        self._ended: list[tuple[int, int, dict[str, float], int, int]] = []  # (slot, episode, info, steps, expert)
+
+    # ---- episodes ------------------------------------------------------------------------------------------------
+    def _start(self, i: int) -> bool:
+        e = self.counters.claim(self.total, i)
+        slot = self.slots[i]
+        if e is None:
+            slot.episode = None
+            return False
+        seed = episode_seed(self.run_seed, e)
+        slot.rng.seed(seed)
+        slot.episode, slot.steps, slot.expert_steps = e, 0, 0
+        self.frames.put(i, self.envs[i].reset(seed))
+        self._loss_sums[e], self._loss_n[e] = {}, {}
+        return True
+
+    def _end(self, i: int, info: dict[str, float]) -> None:
+        slot = self.slots[i]
+        assert slot.episode is not None
+        agent_steps = slot.steps * self.n_agents
+        self.counters.complete(agent_steps, i)
+        self._ended.append((i, slot.episode, dict(info), agent_steps, slot.expert_steps))
+        slot.episode = None
+
+    def _log(self, i: int, e: int, info: dict[str, float], agent_steps: int, expert_steps: int) -> EpisodeLog:
+        sums, n = self._loss_sums.pop(e), self._loss_n.pop(e)
+        log = EpisodeLog(
+            episode=e, metrics=info, agent_steps=agent_steps, expert_steps=expert_steps,
+            losses={k: v / n[k] for k, v in sums.items()}, worker=i,
+        )  # fmt: skip
+        steps = agent_steps // self.n_agents
+        log.metrics["expert_prob"] = expert_probability(e, self.dagger)
+        log.metrics["expert_step_share"] = expert_steps / max(steps, 1)
+        return log
+
+    # ---- one rollout ---------------------------------------------------------------------------------------------
+    def rollout(self) -> tuple[bool, list[EpisodeLog]]:
+        """T joint steps of every environment with an episode, and one update.
+
+        Returns (work left, the logs of the episodes that ended in this rollout, after the update).
+        """
+        for i, slot in enumerate(self.slots):
+            if slot.episode is None:
+                self._start(i)
+        if all(s.episode is None for s in self.slots):
+            return False, []
+        self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + self.counters.updates))
+        self.policy.model.train()
+        n, a, t_max = self.n, self.n_agents, self.cfg.rollout
+        state = self.policy.detach_state(self.state)
+        start_state = state
+        outs, frames_seen = [], []
+        actions = torch.zeros(t_max, n, a, dtype=torch.long)
+        components = torch.zeros(t_max, n, dtype=torch.long)
+        experts = torch.zeros(t_max, n, a, dtype=torch.long)
+        has_expert = torch.zeros(t_max, n, dtype=torch.bool)
+        took = torch.zeros(t_max, n, dtype=torch.bool)
+        dones = torch.zeros(t_max, n, dtype=torch.bool)
+        segment = torch.full((t_max, n), -1, dtype=torch.long)
+        raw_rewards = np.zeros((t_max, n, a), dtype=np.float32)
+        seg_of = [-1] * n  # each environment's current segment
+        seg_episode: list[int] = []
+        for t in range(t_max):
+            x = self.frames.tensor()
+            if self.record:
+                frames_seen.append(self.frames.view.copy())  # type: ignore[union-attr]
+            out, state = self.policy.forward(x, state)
+            act, comp = self.policy.sample(out, self.gen)
+            outs.append(out)
+            for i, slot in enumerate(self.slots):
+                e = slot.episode
+                if e is None:
+                    continue
+                if seg_of[i] < 0:
+                    seg_of[i] = len(seg_episode)
+                    seg_episode.append(e)
+                segment[t, i] = seg_of[i]
+                p = expert_probability(e, self.dagger)
+                imitation = imitation_active(e, self.dagger)
+                expert = self.envs[i].expert_actions() if p > 0.0 or imitation else None
+                if expert is not None and take_expert(p, slot.rng):
+                    act[i] = torch.as_tensor(list(expert))
+                    took[t, i] = True
+                    slot.expert_steps += 1
+                if imitation and expert is not None:
+                    experts[t, i] = torch.as_tensor(list(expert))
+                    has_expert[t, i] = True
+                frames, reward, done, info = self.envs[i].step([int(v) for v in act[i]])
+                raw_rewards[t, i] = reward
+                slot.steps += 1
+                if done:
+                    dones[t, i] = True
+                    self._end(i, info)
+                    seg_of[i] = -1
+                    self._start(i)
+                else:
+                    self.frames.put(i, frames)
+            actions[t], components[t] = act, comp
+            if bool(dones[t].any()):
+                state = self.policy.reset_state(state, dones[t])
+        self.state = state
+        with torch.no_grad():
+            nxt, _ = self.policy.forward(self.frames.tensor(), state)
+            bootstrap = self.policy.values(nxt).float().cpu()
+        rewards = torch.stack([self.policy.agent_rewards(raw_rewards[t]) for t in range(t_max)])
+        batch = Batch(
+            frames_seen, start_state, actions, components, rewards, dones, experts, has_expert, took, segment,
+            seg_episode, bootstrap,
+        )  # fmt: skip
+        self._update(outs, batch)
+        if self.record:
+            self.last = batch
+        logs = [self._log(*ended) for ended in self._ended]
+        self._ended = []
+        return True, logs
+
+    # ---- loss and update -----------------------------------------------------------------------------------------
+    def loss(self, outs: list[Any], b: Batch) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:
+        """The batch's loss (the sum of its segments' hogwild rollout losses) and each segment's logged parts."""
+        dev = outs[0].values.device
+        valid = b.segment >= 0
+        n_seg = len(b.episodes)
+        if n_seg == 0:
+            return None, {}
+        seg = b.segment.clamp(min=0)
+
+        def per_seg(x: torch.Tensor) -> torch.Tensor:  # sum of [T, N] values over each segment
+            return torch.zeros(n_seg, dtype=x.dtype, device=x.device).index_add_(
+                0, seg[valid].to(x.device), x[valid.to(x.device)]
+            )
+
+        length = per_seg(valid.float())
+        took_seg = per_seg(b.took.float()) > 0
+        a3c_seg = ~took_seg if not self.dagger.a3c_on_expert_rollouts else torch.ones_like(took_seg)
+        w_a3c = torch.where(valid, (a3c_seg.float() / length.clamp(min=1))[seg], 0.0).to(dev)
+        n_imit = per_seg(b.has_expert.float())
+        w_imit = torch.where(b.has_expert, (1.0 / n_imit.clamp(min=1))[seg], 0.0).to(dev)
+        use_joint = bool(b.has_expert.any())
+        lp, ent, val, jl = self.policy.terms(outs, b.actions, b.components, use_joint)
+        # a step after which the episode ended, or after which the environment had no episode, bootstraps nothing
+        ends = (b.dones | ~valid).to(dev)
+        terms = a3c_step_terms(
+            lp, ent, val, b.rewards.to(dev), b.bootstrap.to(dev), gamma=self.cfg.gamma,
+            gae_lambda=self.cfg.gae_lambda, dones=ends,
+        )  # fmt: skip
+        policy = -terms.policy_gain.sum(-1) * w_a3c
+        value = self.cfg.value_coef * terms.half_sq_error.sum(-1) * w_a3c
+        entropy = -self.cfg.entropy_coef * terms.entropy.sum(-1) * w_a3c
+        total = policy.sum() + value.sum() + entropy.sum()
+        parts = {"policy": policy, "value": value, "entropy": entropy}
+        coef = self.dagger.imitation_coef
+        if use_joint and coef > 0.0:
+            assert jl is not None
+            t, n = b.segment.shape
+            picked = expert_log_probs(jl.reshape(t * n, *jl.shape[2:]), b.experts.reshape(t * n, -1).to(dev))
+            imitation = -picked.view(t, n) * w_imit
+            total = total + coef * imitation.sum()
+            parts["imitation"] = imitation
+        sums = {k: per_seg(v.detach().cpu()).tolist() for k, v in parts.items()}
+        out: dict[int, dict[str, float]] = {}
+        for s in range(n_seg):
+            row: dict[str, float] = {}
+            if bool(a3c_seg[s]):
+                row.update({k: sums[k][s] for k in ("policy", "value", "entropy")})
+            if "imitation" in sums and n_imit[s] > 0:
+                row["imitation"] = sums["imitation"][s]
+            if row:
+                row["total"] = sum(row[k] for k in ("policy", "value", "entropy") if k in row) + coef * row.get(
+                    "imitation", 0.0
+                )
+            out[s] = row
+        return total, out
+
+    def _update(self, outs: list[Any], b: Batch) -> None:
+        total, seg_parts = self.loss(outs, b)
+        for s, row in seg_parts.items():
+            e = b.episodes[s]
+            sums, n = self._loss_sums.setdefault(e, {}), self._loss_n.setdefault(e, {})
+            for k, v in row.items():
+                sums[k] = sums.get(k, 0.0) + v
+                n[k] = n.get(k, 0) + 1
+        if total is None or not total.requires_grad:
+            return
+        b.loss = float(total.detach())
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        if self.cfg.grad_clip > 0:
+            clip_grad_inf_norm_(self.params, self.cfg.grad_clip)
+        self.optimizer.step()
+        self.counters.add_update()
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()

@@ -1,0 +1,172 @@
+"""The policy side of the batched learner: where the model runs, and the loss terms of N environments at once.
+
+- :func:`resolve_device`: ``--device auto|cpu|cuda`` -> a ``torch.device`` (auto without CUDA: the CPU, with a note);
+- :func:`prepare_model`: the model on that device with channels-last convolution weights (the convolutions then
+  run in the NHWC layout the frames arrive in: faster on CPU and CUDA, the same numbers up to rounding);
+- :class:`BatchedPolicy`: a model of the ``PolicyOutput`` contract (colman's policies, the toy model) stepped for
+  N environments in one forward, with the per-env recurrent state, sampling, and the per-step A3C / imitation
+  quantities of a rollout ``[T, N, K]`` from its T outputs concatenated along the batch (one set of small ops).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from colman.errors import ConfigError
+from colman.policies.distributions import (
+    PolicyOutput,
+    entropy,
+    joint_entropy,
+    joint_log_probs,
+    log_prob,
+    sample,
+)
+
+State = tuple[Tensor, ...]
+
+
+def resolve_device(want: str, note: Callable[[str], None] | None = None) -> torch.device:
+    """``auto`` -> cuda when torch sees a CUDA device, else the CPU (said through ``note``); ``cuda`` needs one."""
+    cuda = torch.cuda.is_available()
+    if want == "auto":
+        if not cuda and note is not None:
+            note("--device auto: torch sees no CUDA device, training on the CPU")
+        return torch.device("cuda" if cuda else "cpu")
+    if want == "cuda" and not cuda:
+        raise ConfigError(
+            "--device cuda: torch sees no CUDA device (no GPU, or a CPU-only torch build); use --device cpu or auto"
+        )
+    if want not in ("cpu", "cuda"):
+        raise ConfigError(f"unknown device {want!r}; use auto, cpu or cuda")
+    return torch.device(want)
+
+
+def prepare_model(model: nn.Module, device: torch.device) -> nn.Module:
+    """Move the model to ``device`` and give its 4-D (convolution) weights the channels-last layout."""
+    return model.to(device=device, memory_format=torch.channels_last)
+
+
+def make_optimizer(model: nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam with the hogwild trainer's settings (betas 0.9/0.999, eps 1e-3, amsgrad; fused kernel) on the model's
+    device; one process owns it, so nothing is shared."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    fused = all(p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params)
+    return torch.optim.Adam(
+        params, lr=lr, betas=(0.9, 0.999), eps=1e-3, amsgrad=True, foreach=False, fused=fused or None
+    )
+
+
+class FrameBuffer:
+    """The N environments' frames ``[N, A, H, W, 3]`` uint8, copied to the device once per joint step.
+
+    On CUDA the buffer is pinned host memory and the copy is asynchronous (the sampling that follows waits for it
+    before any environment writes the buffer again); on the CPU the model gets a copy of the buffer.
+    """
+
+    def __init__(self, n: int, device: torch.device) -> None:
+        self.n, self.device = n, device
+        self.host: Tensor | None = None
+        self.view: np.ndarray | None = None
+
+    def put(self, i: int, frames: np.ndarray) -> None:
+        if self.view is None:
+            t = torch.zeros((self.n, *frames.shape), dtype=torch.uint8)
+            self.host = t.pin_memory() if self.device.type == "cuda" else t
+            self.view = self.host.numpy()
+        self.view[i] = frames
+
+    def tensor(self) -> Tensor:
+        assert self.host is not None, "no frames yet"
+        if self.device.type == "cuda":
+            return self.host.to(self.device, non_blocking=True)
+        return self.host.clone()
+
+
+class BatchedPolicy:
+    """A ``PolicyOutput`` model over N environments: forward, state, sampling and a rollout's loss terms."""
+
+    def __init__(self, model: nn.Module, device: torch.device, *, amp: bool = False) -> None:
+        self.model, self.device, self.amp = model, device, amp
+        self.central = getattr(model, "kind", "") == "central"
+
+    def autocast(self) -> AbstractContextManager[object]:
+        if not self.amp:
+            return nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+
+    def initial_state(self, n: int) -> State:
+        return tuple(s.to(self.device) for s in self.model.initial_state(n))
+
+    @staticmethod
+    def reset_state(state: State, done: Tensor) -> State:
+        """Zero the rows of the environments whose episode ended (``done [N]`` bool)."""
+        keep = (~done).to(device=state[0].device, dtype=state[0].dtype)
+        return tuple(s * keep.view(-1, *([1] * (s.dim() - 1))) for s in state)
+
+    @staticmethod
+    def detach_state(state: State) -> State:
+        return tuple(s.detach() for s in state)
+
+    def forward(self, frames: Tensor, state: State) -> tuple[PolicyOutput, State]:
+        """frames ``[N, A, H, W, 3]`` uint8 on the device -> (output in float32, new state)."""
+        with self.autocast():
+            out = self.model(frames, state)
+        if self.amp:  # the losses and the sampling in float32
+            for name in ("values", "log_alpha", "log_pi", "log_joint"):
+                v = getattr(out, name)
+                if v is not None:
+                    setattr(out, name, v.float())
+        return out, out.state
+
+    @staticmethod
+    def sample(out: PolicyOutput, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+        """Joint actions ``[N, A]`` and SYNC components ``[N]`` (CPU longs), one draw per environment."""
+        with torch.no_grad():
+            s = sample(out, generator)
+        return s.actions.cpu(), s.component.cpu()
+
+    def values(self, out: PolicyOutput) -> Tensor:
+        """[N, K]: the critic per agent (central: K = 1)."""
+        return out.values[:, :1] if self.central else out.values
+
+    def agent_rewards(self, rewards: np.ndarray) -> Tensor:
+        """[N, A] rewards -> [N, K] (a central critic learns their sum)."""
+        r = torch.as_tensor(rewards, dtype=torch.float32)
+        return r.sum(1, keepdim=True) if self.central else r
+
+    def terms(
+        self, outs: Sequence[PolicyOutput], actions: Tensor, components: Tensor, joint: bool
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """log-probabilities, entropies, values ``[T, N, K]`` and (``joint``) joint log-probs ``[T, N, n, n]``.
+
+        ``actions [T, N, A]``, ``components [T, N]``: what was taken (expert steps hold the expert's actions, as in
+        the hogwild worker). The T outputs are concatenated along the batch (t-major), so this is one set of ops.
+        """
+        t, n = actions.shape[:2]
+
+        def cat(name: str) -> Tensor | None:
+            first = getattr(outs[0], name)
+            return None if first is None else torch.cat([getattr(o, name) for o in outs])
+
+        out = PolicyOutput(
+            outs[0].kind, torch.cat([o.values for o in outs]), (), log_alpha=cat("log_alpha"), log_pi=cat("log_pi"),
+            log_joint=cat("log_joint"), shared_critic=outs[0].shared_critic,
+        )  # fmt: skip
+        dev = out.values.device
+        comp = None if out.log_alpha is None else components.reshape(-1).to(dev)
+        lp = log_prob(out, actions.reshape(t * n, -1).to(dev), comp)
+        if self.central:
+            lp, ent, val = lp[:, :1], joint_entropy(out)[:, None], out.values[:, :1]
+        else:
+            ent, val = entropy(out), out.values
+        jl = None
+        if joint:
+            full = joint_log_probs(out)
+            jl = full.view(t, n, *full.shape[1:])
+        k = lp.shape[-1]
+        return lp.view(t, n, k), ent.view(t, n, k), val.reshape(t, n, -1)[..., :k], jl

@@ -1,0 +1,249 @@
+"""The batched learner (--trainer batched): its loss is the hogwild worker's, summed over the batch's segments;
+episodes are each run once; device selection; channels-last; the CUDA path where CUDA exists."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.errors import ConfigError
+from colman.rl.adapters import rollout_terms
+from colman.rl.batched import BatchedLearner
+from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
+from colman.rl.counters import Counters
+from colman.rl.problems import Problem
+from colman.rl.toy import ToyLiftEnv, ToySyncModel
+from colman.rl.worker import rollout_loss
+
+CUDA = torch.cuda.is_available()
+
+
+def _hogwild_losses(problem: Problem, learner: BatchedLearner, model: torch.nn.Module) -> tuple[float, int, int]:
+    """Replay the learner's last rollout through the hogwild worker's code, one env and one segment at a time.
+
+    Each segment (an env's steps of one episode inside the rollout) is a hogwild rollout: the batch-1 adapter's
+    forward from the segment's start state (the rollout's start state, or zeros at an episode start), the worker's
+    ``rollout_terms`` and ``rollout_loss``. Returns (sum of the segments' losses, segments with expert steps,
+    segments without)."""
+    b = learner.last
+    assert b is not None
+    one = problem.policy(model)
+    total, with_expert, without = 0.0, 0, 0
+    t_max, n = b.segment.shape
+    for i in range(n):
+        t = 0
+        while t < t_max:
+            s = int(b.segment[t, i])
+            if s < 0:
+                t += 1
+                continue
+            steps = [u for u in range(t, t_max) if int(b.segment[u, i]) == s]
+            if t == 0:
+                state = tuple(x[i : i + 1] for x in b.start_state) if problem.name == "furnlift" else \
+                    tuple(x[i] for x in b.start_state)  # fmt: skip
+            else:
+                state = one.initial_state()
+            outs = []
+            for u in steps:
+                out, state = one.forward(b.frames[u][i], state)
+                outs.append(out)
+            taken = [b.actions[u, i].tolist() for u in steps]
+            comps = [int(b.components[u, i]) for u in steps]
+            imitation = bool(b.has_expert[steps, i].any())
+            lp, ent, val, joint = rollout_terms(one, outs, taken, comps, imitation)
+            done = bool(b.dones[steps[-1], i])
+
+            def bootstrap(done=done, state=state, val=val, i=i) -> torch.Tensor:  # type: ignore[no-untyped-def]
+                if done:
+                    return torch.zeros_like(val[-1])
+                with torch.no_grad():
+                    nxt, _ = one.forward(learner.frames.view[i], state)  # type: ignore[index]
+                    return one.values(nxt)
+
+            took = bool(b.took[steps, i].any())
+            loss = rollout_loss(
+                lp, ent, val, joint, [b.rewards[u, i] for u in steps],
+                [b.experts[u, i].tolist() for u in steps] if imitation else [],
+                [bool(b.has_expert[u, i]) for u in steps] if imitation else [], took, bootstrap,
+                train=learner.cfg, dagger=learner.dagger,
+            )  # fmt: skip
+            if loss.total is not None:
+                total += float(loss.total.detach())
+            with_expert += took
+            without += not took
+            t = steps[-1] + 1
+    return total, with_expert, without
+
+
+def _learner(problem: Problem, envs: list, model: torch.nn.Module, train: A3CConfig, dagger: DaggerConfig):  # type: ignore[no-untyped-def]
+    policy = BatchedPolicy(model, torch.device("cpu"))
+    frozen = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=0.0)  # the weights stay put
+    return BatchedLearner(envs, policy, frozen, Counters(n_slots=len(envs)), train, dagger, run_seed=3,
+                          total_episodes=10_000, record=True)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("expert_prob", "a3c_on_expert"), [(0.0, False), (0.5, False), (0.5, True)], ids=["rl", "dagger", "a3c-on-expert"]
+)
+def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, a3c_on_expert):
+    torch.manual_seed(0)
+    cfgs = {"model": ModelConfig(), "train": A3CConfig(rollout=9), "dagger": DaggerConfig()}
+    problem = Problem("toy", cfgs)
+    model = ToySyncModel()
+    dagger = DaggerConfig(warm_episodes=1_000_000, expert_prob=expert_prob, a3c_on_expert_rollouts=a3c_on_expert)
+    envs = [ToyLiftEnv(length=4, max_joint_steps=5 + i) for i in range(3)]  # episodes end inside rollouts
+    learner = _learner(problem, envs, model, A3CConfig(rollout=9, gae_lambda=0.9), dagger)
+    seen_with, seen_without = 0, 0
+    for _ in range(3):  # the later rollouts start from carried-over state
+        learner.rollout()
+        ref, w, wo = _hogwild_losses(problem, learner, model)
+        assert learner.last is not None
+        assert learner.last.loss == pytest.approx(ref, rel=1e-5, abs=1e-6)
+        seen_with, seen_without = seen_with + w, seen_without + wo
+    assert learner.last.dones.any()  # at least one episode ended mid-rollout
+    if expert_prob > 0:
+        assert seen_with > 0 and seen_without > 0  # both kinds of segment were in the batches
+
+
+@pytest.mark.parametrize("head", ["sync", "central"])
+def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_furnlift(tmp_path, monkeypatch, head):
+    monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
+    cfgs = {
+        "sim": SimConfig(),
+        "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_start_steps=2, max_agent_steps=12),
+        "model": ModelConfig(encoder="cnn", head=head),
+        "train": A3CConfig(rollout=8),
+        "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
+    }
+    problem = Problem("furnlift", cfgs)
+    torch.manual_seed(1)
+    model = problem.build_model()
+    envs = [problem.make_env("train", i, size=84) for i in range(2)]
+    learner = _learner(problem, envs, model, cfgs["train"], cfgs["dagger"])  # type: ignore[arg-type]
+    try:
+        for _ in range(2):
+            learner.rollout()
+            ref, _, _ = _hogwild_losses(problem, learner, model)
+            assert learner.last is not None and learner.last.loss == pytest.approx(ref, rel=1e-4, abs=1e-5)
+        assert learner.last.dones.any()
+    finally:
+        learner.close()
+
+
+def test_every_episode_runs_once_and_the_update_count_is_one_per_rollout():
+    envs = [ToyLiftEnv(length=4, max_joint_steps=6) for _ in range(4)]
+    model = ToySyncModel()
+    counters = Counters(n_slots=4)
+    learner = BatchedLearner(
+        envs, BatchedPolicy(model, torch.device("cpu")), make_optimizer(model, 1e-3), counters,
+        A3CConfig(rollout=5), DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=37,
+    )  # fmt: skip
+    seen, rollouts = [], 0
+    while True:
+        more, logs = learner.rollout()
+        seen += [log.episode for log in logs]
+        if not more:
+            break
+        rollouts += 1
+    assert sorted(seen) == list(range(37))  # each index once, none lost, none doubled
+    assert counters.snapshot()["episodes"] == 37 and counters.updates == rollouts
+    assert all(log.agent_steps > 0 for log in logs) or not logs
+
+
+def test_device_auto_falls_back_to_the_cpu_with_a_note(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    notes: list[str] = []
+    assert resolve_device("auto", note=notes.append) == torch.device("cpu")
+    assert len(notes) == 1 and "no CUDA device" in notes[0] and "CPU" in notes[0]
+    assert resolve_device("cpu", note=notes.append) == torch.device("cpu") and len(notes) == 1
+    with pytest.raises(ConfigError, match="--device cuda: torch sees no CUDA device"):
+        resolve_device("cuda")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert resolve_device("auto", note=notes.append) == torch.device("cuda") and len(notes) == 1
+
+
+def test_batched_trainer_config_rules():
+    assert A3CConfig().trainer == "hogwild"  # the paper's A3C stays the default
+    with pytest.raises(ConfigError, match="--distributed"):
+        A3CConfig(trainer="batched", distributed=True)
+    with pytest.raises(ConfigError):
+        A3CConfig(trainer="nope")
+
+
+def test_channels_last_weights_give_the_same_policy():
+    from colman.policies.registry import build_model
+
+    torch.manual_seed(0)
+    ref = build_model(ModelConfig(encoder="cnn", head="sync"), n_agents=2, n_actions=5)
+    fast = build_model(ModelConfig(encoder="cnn", head="sync"), n_agents=2, n_actions=5)
+    fast.load_state_dict(ref.state_dict())
+    prepare_model(fast, torch.device("cpu"))
+    convs = [m.weight for m in fast.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) for w in convs)
+    assert not all(m.weight.is_contiguous(memory_format=torch.channels_last)
+                   for m in ref.modules() if isinstance(m, torch.nn.Conv2d))  # fmt: skip
+    frames = torch.randint(0, 256, (3, 2, 84, 84, 3), dtype=torch.uint8)
+    a, b = ref(frames, ref.initial_state(3)), fast(frames, fast.initial_state(3))
+    assert torch.allclose(a.log_pi, b.log_pi, atol=1e-5) and torch.allclose(a.values, b.values, atol=1e-5)
+
+
+@pytest.mark.skipif(not CUDA, reason="no CUDA device here: the CUDA path (model, optimiser, frames on the GPU) "
+                    "is tested where torch sees one")  # fmt: skip
+@pytest.mark.parametrize("amp", [False, True])
+def test_cuda_path_trains_on_the_gpu(amp):
+    dev = torch.device("cuda")
+    model = prepare_model(ToySyncModel(), dev)
+    opt = make_optimizer(model, 1e-3)
+    envs = [ToyLiftEnv(length=4, max_joint_steps=6) for _ in range(4)]
+    learner = BatchedLearner(
+        envs, BatchedPolicy(model, dev, amp=amp), opt, Counters(n_slots=4), A3CConfig(rollout=5),
+        DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=20,
+    )  # fmt: skip
+    before = [p.detach().clone() for p in model.parameters()]
+    while learner.rollout()[0]:
+        pass
+    assert all(p.device.type == "cuda" for p in model.parameters())
+    assert any(not torch.equal(a, p.detach()) for a, p in zip(before, model.parameters(), strict=True))
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+def test_batched_run_checkpoints_and_resumes(tmp_path):
+    from colman.rl.a3c import train
+    from colman.rl.checkpoint import load_checkpoint
+    from colman.tracking.logger import read_metrics
+    from colman.tracking.run import open_run
+
+    def cfg(episodes: int) -> dict:
+        return {
+            "run": RunConfig(name="b", runs_dir=str(tmp_path), seed=4),
+            "model": ModelConfig(),
+            "train": A3CConfig(
+                episodes=episodes,
+                trainer="batched",
+                envs=3,
+                rollout=6,
+                device="cpu",
+                checkpoint_every=10,
+                log_every=5,
+                val_every=10,
+                val_episodes=3,
+                lr=1e-3,
+            ),  # fmt: skip
+            "dagger": DaggerConfig(warm_episodes=10),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+
+    first = cfg(20)
+    with open_run("train", first) as run:
+        r = train(first, run, problem="toy", progress=False)
+    assert r.episodes == 20 and r.updates > 0
+    ck = load_checkpoint(tmp_path / "b")
+    assert ck["counters"]["episodes"] == 20 and ck["configs"]["train"]["trainer"] == "batched"
+    rest = cfg(30)
+    with open_run("train", rest, resume=True) as run:
+        r2 = train(rest, run, problem="toy", progress=False)
+    assert r2.episodes == 30 and r2.updates > r.updates
+    rows = list(read_metrics(tmp_path / "b"))
+    assert [x["step"] for x in rows if "train/success" in x] == [5, 10, 15, 20, 25, 30]
+    assert [x["step"] for x in rows if "val/success" in x] == [10, 20, 30]
