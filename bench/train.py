@@ -15,6 +15,14 @@ simulator), against the CNN+SYNC model's forward+backward ceiling at the same ba
 Ceilings are the mean over several rollouts (like the trained figures, which are means over a run), not the best
 one: on a shared machine the best of a few is an optimistic outlier. The load average is reported before and after.
 Also: an estimate of the hours 100k training episodes take at the 2-worker rate.
+
+Batched mode (``--trainer batched``, ``COLMAN_BENCH_TRAIN_ENVS`` environments, default 4, on all the process's
+threads), on the same episodes as the hogwild pool (the same count, seeded by index):
+- its ceiling: the batched model's own forward+backward, 50 joint steps at ``[N, 2, 84, 84, 3]``, the same threads;
+- trained: agent-steps/s between the first and the last batch of episode reports (episodes here all run to the
+  cap, so the N environments finish theirs together: the first batch's time holds the start-up and is left out);
+- ratios: trained batched / 2 hogwild workers (goal >= 2) and / its ceiling (goal >= 0.8); hours for 100k episodes.
+``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode.
 """
 
 from __future__ import annotations
@@ -54,6 +62,8 @@ ROLLOUT = 50
 EPISODES = int(os.environ.get("COLMAN_BENCH_TRAIN_EPISODES", "12"))
 CEILING_ROLLOUTS = 4
 CAP = 200  # agent-steps per episode (100 joint steps: two rollouts each)
+ENVS = int(os.environ.get("COLMAN_BENCH_TRAIN_ENVS", "4"))
+QUICK = os.environ.get("COLMAN_BENCH_TRAIN_QUICK", "") == "1"
 
 
 def _ceiling_rollout() -> Any:
@@ -181,20 +191,88 @@ def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[floa
     return sum(steps[1:]) / max(t[-1] - t[0], 1e-9), sum(steps) / len(steps)
 
 
+def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
+    """Mean agent-steps/s of the batched model's forward+backward over 50 joint steps of ``n`` environments."""
+    from colman.rl.batched_policy import BatchedPolicy, prepare_model
+
+    cpu = torch.device("cpu")
+    policy = BatchedPolicy(prepare_model(build_model(ModelConfig(encoder="cnn", head="sync")), cpu), cpu)
+    frames = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (n, 2, 84, 84, 3), dtype=np.uint8))
+    gen = torch.Generator().manual_seed(0)
+
+    def rollout() -> None:
+        state, outs = policy.initial_state(n), []
+        for _ in range(ROLLOUT):
+            out, state = policy.forward(frames, state)
+            policy.sample(out, gen)
+            outs.append(out)
+        acts = torch.zeros(ROLLOUT, n, 2, dtype=torch.long)
+        lp, ent, val, _ = policy.terms(outs, acts, torch.zeros(ROLLOUT, n, dtype=torch.long), False)
+        policy.model.zero_grad()
+        (lp.sum() + ent.sum() + val.sum()).backward()
+
+    rollout()
+    t0 = time.perf_counter()
+    for _ in range(rollouts):
+        rollout()
+    return 2 * ROLLOUT * n * rollouts / (time.perf_counter() - t0)
+
+
+def trained_rate_batched(n: int, root: Path) -> float:
+    """agent-steps/s of ``--trainer batched`` with ``n`` environments, after its first batch of episodes."""
+    name = f"batched{n}"
+    cfg = {
+        "run": RunConfig(name=name, runs_dir=str(root), seed=1),
+        "sim": SimConfig(),
+        "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
+        "model": ModelConfig(encoder="cnn", head="sync"),
+        "train": A3CConfig(
+            episodes=EPISODES,
+            trainer="batched",
+            envs=n,
+            device="cpu",
+            log_every=1,
+            val_every=0,
+            checkpoint_every=10_000,
+        ),  # fmt: skip
+        "dagger": DaggerConfig(warm_episodes=0, imitation_coef=1.0),
+        "emissions": EmissionsConfig(emissions=False),
+    }
+    with open_run("train", cfg, tensorboard=False) as run:
+        Trainer(cfg, run, progress=False).train()
+    rows = [r for r in read_metrics(root / name) if "train/ep_length" in r]
+    first = min(n, len(rows) - 1)  # the first batch ends together; what follows is steady state
+    t = [r["time"] for r in rows]
+    return sum(r["train/ep_length"] for r in rows[first:]) / max(t[-1] - t[first - 1], 1e-9)
+
+
 def main() -> None:
     b = Bench("train")
     b.report("loadavg_1min_start", loadavg(), "runnable processes (2 cores)")
     ceil1, best1 = ceiling()
     b.report("ceiling_cnn_sync_fwd_bwd_1core", ceil1, "agent-steps/s (mean of rollouts)")
     b.report("ceiling_cnn_sync_fwd_bwd_1core_best", best1, "agent-steps/s (best rollout)")
-    b.compare("null_env_1worker", null_env_rate(), ceil1, "agent-steps/s")
     with tempfile.TemporaryDirectory() as tmp:
-        r1, _ = trained_rate(1, Path(tmp))
-        b.compare("furnlift_cnn_sync_1worker", r1, ceil1, "agent-steps/s")
-        conc2 = ceiling_concurrent(2)
-        b.report("ceiling_cnn_sync_fwd_bwd_2procs_concurrent", conc2, "agent-steps/s")
+        if not QUICK:
+            b.compare("null_env_1worker", null_env_rate(), ceil1, "agent-steps/s")
+            r1, _ = trained_rate(1, Path(tmp))
+            b.compare("furnlift_cnn_sync_1worker", r1, ceil1, "agent-steps/s")
+            conc2 = ceiling_concurrent(2)
+            b.report("ceiling_cnn_sync_fwd_bwd_2procs_concurrent", conc2, "agent-steps/s")
         r2, _ = trained_rate(2, Path(tmp))
         b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
+        threads = torch.get_num_threads()
+        ceil_b = batched_ceiling(ENVS)
+        b.report(f"ceiling_batched{ENVS}_fwd_bwd_{threads}threads", ceil_b, "agent-steps/s")
+        rb = trained_rate_batched(ENVS, Path(tmp))
+        b.compare(f"furnlift_cnn_sync_batched{ENVS}_vs_2workers", rb, r2, "agent-steps/s (goal ratio >= 2)")
+        b.compare(f"furnlift_cnn_sync_batched{ENVS}_vs_ceiling", rb, ceil_b, "agent-steps/s (goal ratio >= 0.8)")
+        for steps in (500, 200):
+            b.report(f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}", 100_000 * steps / rb / 3600, "h")
+        if QUICK:
+            b.report("loadavg_1min_end", loadavg(), "runnable processes (2 cores)")
+            b.save()
+            return
         b.compare("furnlift_cnn_sync_2workers_vs_concurrent", r2, conc2, "agent-steps/s")
         # the same without the expert (imitation off): what the trainer and simulator cost without its planning
         r1x, _ = trained_rate(1, Path(tmp), expert=False)

@@ -91,10 +91,15 @@ def _toy_cmd(runs: Path, *extra: str) -> list[str]:
             "--name", "k", "--workers", "2", "--val-every", "0", "--no-emissions", "--no-progress", *extra]  # fmt: skip
 
 
-def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
+BATCHED = ["--trainer", "batched", "--envs", "3", "--rollout", "6", "--device", "cpu"]
+
+
+@pytest.mark.parametrize("mode", ["hogwild", "batched"])
+def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path, mode):
     runs = tmp_path / "runs"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(_toy_cmd(runs, "--episodes", "100000", "--checkpoint-every", "10"), env=env,
+    how = BATCHED if mode == "batched" else []
+    proc = subprocess.Popen(_toy_cmd(runs, "--episodes", "100000", "--checkpoint-every", "10", *how), env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     last = runs / "k" / "checkpoints" / "last.pt"
     deadline = time.time() + 240
@@ -114,11 +119,17 @@ def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path):
     # the one that made the count a multiple of 10 was reported
     assert at_kill >= 20
     time.sleep(3)  # the orphaned workers notice their parent is gone and exit
-    cmd = [a for a in _toy_cmd(runs) if a not in ("--name", "k")] + ["--resume", "k", "--episodes", str(at_kill + 30)]
+    cmd = [a for a in _toy_cmd(runs) if a not in ("--name", "k")] + [
+        "--resume",
+        "k",
+        "--episodes",
+        str(at_kill + 30),
+    ]  # the run's own configs (its trainer too) are kept
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert f"resuming {runs / 'k'} at episode {at_kill}" in " ".join(r.stderr.split())
     assert load_checkpoint(last)["counters"]["episodes"] == at_kill + 30
+    assert load_checkpoint(last)["configs"]["train"]["trainer"] == mode
     assert not list((runs / "k").rglob(".*.tmp")), "resume left a killed writer's temporary file behind"
 
 

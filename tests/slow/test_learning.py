@@ -3,7 +3,8 @@
 - toy lifting task, hogwild pool of 2 workers with validation: validation success goes from ~0 to a clear
   success rate and the imitation loss falls;
 - FurnLift, easy configuration of the real task (one static scene, starts within 3 joint steps of a valid goal pair,
-  ``--max-start-steps 3``, 20 joint steps per episode), CNN+SYNC, hogwild pool of 2 workers, ~3 minutes: the policy
+  ``--max-start-steps 3``, 20 joint steps per episode), CNN+SYNC, hogwild pool of 2 workers and the batched learner
+  (``--trainer batched``) with the same assertions, ~3 minutes each: the policy
   evaluated alone (no expert) on 40 fixed episodes of the same configuration goes from ~0 untrained to a clear
   success rate, and the imitation loss falls. Margins from measured runs in docs/train.md.
 """
@@ -55,7 +56,14 @@ def _success(trainer: Trainer, env, keys) -> dict[str, float]:  # type: ignore[n
     return mean_metrics(run_episodes(env, policy, keys, seed=7))
 
 
-def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch):
+#: how each trainer runs the easy configuration: the hogwild pool of 2 workers (the paper's A3C), and the batched
+#: learner with 4 environments and 5-joint-step rollouts (episodes here are 5-20 joint steps: short rollouts keep
+#: the number of updates near the hogwild pool's ~1 per episode)
+TRAINERS = {"hogwild": {"workers": 2}, "batched": {"trainer": "batched", "envs": 4, "rollout": 5, "device": "cpu"}}
+
+
+@pytest.mark.parametrize("trainer", list(TRAINERS))
+def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch, trainer):
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))  # the fixed episodes are generated here
     scene = "FloorPlan201"
     cfg = {
@@ -64,7 +72,8 @@ def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch):
         "task": TaskConfig(scenes=scene, scene_type="static", max_start_steps=3, max_agent_steps=40),
         "model": ModelConfig(encoder="cnn", head="sync"),
         "train": A3CConfig(
-            episodes=800, workers=2, checkpoint_every=10_000, log_every=50, val_every=0, val_scenes=scene, lr=1e-3
+            episodes=800, checkpoint_every=10_000, log_every=50, val_every=0, val_scenes=scene, lr=1e-3,
+            **TRAINERS[trainer],
         ),  # fmt: skip
         # expert-led for the first half (probability 0.9 decaying to 0 at episode 400), then the policy alone
         "dagger": DaggerConfig(warm_episodes=400),
