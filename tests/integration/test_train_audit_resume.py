@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from colman.cli.app import main
 from colman.rl.checkpoint import load_checkpoint
 from colman.tracking.logger import read_metrics
@@ -40,11 +42,13 @@ def _one_line(args: list[str], capsys) -> tuple[int, list[str]]:
     return code, capsys.readouterr().err.strip().splitlines()
 
 
-def test_sigint_mid_run_logs_every_episode_once_and_resume_continues(tmp_path):
+@pytest.mark.parametrize("mode", ["hogwild", "batched"])
+def test_sigint_mid_run_logs_every_episode_once_and_resume_continues(tmp_path, mode):
     runs = tmp_path / "runs"
+    how = ["--trainer", "batched", "--envs", "3", "--rollout", "6", "--device", "cpu"] if mode == "batched" else []
     cmd = [sys.executable, "-m", "colman.cli.app", "train", "--config", str(_toy(tmp_path)), "--runs-dir", str(runs),
            "--name", "s", "--workers", "2", "--episodes", "100000", "--checkpoint-every", "10", "--log-every", "1000",
-           "--val-every", "0", "--no-emissions", "--no-progress"]  # fmt: skip
+           "--val-every", "0", "--no-emissions", "--no-progress", *how]  # fmt: skip
     proc = subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip

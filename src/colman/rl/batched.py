@@ -114,11 +114,13 @@ class BatchedLearner:
         slot = self.slots[i]
         assert slot.episode is not None
         agent_steps = slot.steps * self.n_agents
-        self.counters.complete(agent_steps, i)
+        # counted complete once the update holding its last steps is applied (in _log): a checkpoint written on
+        # Ctrl-C in the middle of a rollout then counts exactly the episodes that were logged
         self._ended.append((i, slot.episode, dict(info), agent_steps, slot.expert_steps))
         slot.episode = None
 
     def _log(self, i: int, e: int, info: dict[str, float], agent_steps: int, expert_steps: int) -> EpisodeLog:
+        self.counters.complete(agent_steps, i)
         sums, n = self._loss_sums.pop(e), self._loss_n.pop(e)
         log = EpisodeLog(
             episode=e, metrics=info, agent_steps=agent_steps, expert_steps=expert_steps,
