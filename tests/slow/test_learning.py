@@ -62,6 +62,7 @@ def _success(trainer: Trainer, env, keys) -> dict[str, float]:  # type: ignore[n
 TRAINERS = {"hogwild": {"workers": 2}, "batched": {"trainer": "batched", "envs": 4, "rollout": 5, "device": "cpu"}}
 
 
+@pytest.mark.timeout(1800)  # minutes each; more on a machine shared with other jobs
 @pytest.mark.parametrize("trainer", list(TRAINERS))
 def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch, trainer):
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))  # the fixed episodes are generated here
@@ -72,7 +73,12 @@ def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch, trainer):
         "task": TaskConfig(scenes=scene, scene_type="static", max_start_steps=3, max_agent_steps=40),
         "model": ModelConfig(encoder="cnn", head="sync"),
         "train": A3CConfig(
-            episodes=800, checkpoint_every=10_000, log_every=50, val_every=0, val_scenes=scene, lr=1e-3,
+            episodes=800,
+            checkpoint_every=10_000,
+            log_every=50,
+            val_every=0,
+            val_scenes=scene,
+            lr=1e-3,
             **TRAINERS[trainer],
         ),  # fmt: skip
         # expert-led for the first half (probability 0.9 decaying to 0 at episode 400), then the policy alone

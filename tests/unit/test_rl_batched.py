@@ -247,3 +247,24 @@ def test_batched_run_checkpoints_and_resumes(tmp_path):
     rows = list(read_metrics(tmp_path / "b"))
     assert [x["step"] for x in rows if "train/success" in x] == [5, 10, 15, 20, 25, 30]
     assert [x["step"] for x in rows if "val/success" in x] == [10, 20, 30]
+
+
+def test_amp_autocast_runs_in_bfloat16_and_keeps_the_losses_in_float32():
+    torch.manual_seed(0)
+    model = ToySyncModel()
+    policy = BatchedPolicy(model, torch.device("cpu"), amp=True)
+    frames = torch.randint(0, 256, (3, 2, 8, 8, 3), dtype=torch.uint8)
+    seen: list[torch.dtype] = []
+    hook = model.actor.register_forward_hook(lambda m, i, o: seen.append(o.dtype))
+    out, _ = policy.forward(frames, policy.initial_state(3))
+    hook.remove()
+    assert seen == [torch.bfloat16]  # the forward ran under autocast
+    assert out.log_pi.dtype == torch.float32 and out.values.dtype == torch.float32  # what the losses read
+    learner = BatchedLearner(
+        [ToyLiftEnv(length=4, max_joint_steps=6) for _ in range(3)], policy, make_optimizer(model, 1e-3),
+        Counters(n_slots=3), A3CConfig(rollout=5), DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=9,
+        record=True,
+    )  # fmt: skip
+    learner.rollout()
+    assert learner.last is not None and learner.last.loss != 0.0
+    assert all(torch.isfinite(p).all() for p in model.parameters())
