@@ -9,7 +9,7 @@ import torch
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.errors import ConfigError
 from colman.rl.adapters import rollout_terms
-from colman.rl.batched import BatchedLearner
+from colman.rl.batched import BatchedLearner, ledger_slots
 from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
 from colman.rl.counters import Counters
 from colman.rl.problems import Problem
@@ -79,7 +79,7 @@ def _hogwild_losses(problem: Problem, learner: BatchedLearner, model: torch.nn.M
 def _learner(problem: Problem, envs: list, model: torch.nn.Module, train: A3CConfig, dagger: DaggerConfig):  # type: ignore[no-untyped-def]
     policy = BatchedPolicy(model, torch.device("cpu"))
     frozen = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=0.0)  # the weights stay put
-    return BatchedLearner(envs, policy, frozen, Counters(n_slots=len(envs)), train, dagger, run_seed=3,
+    return BatchedLearner(envs, policy, frozen, Counters(n_slots=ledger_slots(len(envs), train.rollout)), train, dagger, run_seed=3,
                           total_episodes=10_000, record=True)  # fmt: skip
 
 
@@ -134,7 +134,7 @@ def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_furnlift(tmp_path
 def test_every_episode_runs_once_and_the_update_count_is_one_per_rollout():
     envs = [ToyLiftEnv(length=4, max_joint_steps=6) for _ in range(4)]
     model = ToySyncModel()
-    counters = Counters(n_slots=4)
+    counters = Counters(n_slots=ledger_slots(4, 5))
     learner = BatchedLearner(
         envs, BatchedPolicy(model, torch.device("cpu")), make_optimizer(model, 1e-3), counters,
         A3CConfig(rollout=5), DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=37,
@@ -143,6 +143,12 @@ def test_every_episode_runs_once_and_the_update_count_is_one_per_rollout():
     while True:
         more, logs = learner.rollout()
         seen += [log.episode for log in logs]
+        # what a checkpoint now would store: the logged episodes complete, every running one pending (a resume
+        # runs those again), none forgotten
+        state = counters.checkpoint_state()
+        running = {s.episode for s in learner.slots if s.episode is not None}
+        assert state["episodes"] == len(seen) and set(state["pending_episodes"]) == running
+        assert sorted([*seen, *running]) == list(range(state["next_episode"]))
         if not more:
             break
         rollouts += 1
@@ -197,7 +203,7 @@ def test_cuda_path_trains_on_the_gpu(amp):
     opt = make_optimizer(model, 1e-3)
     envs = [ToyLiftEnv(length=4, max_joint_steps=6) for _ in range(4)]
     learner = BatchedLearner(
-        envs, BatchedPolicy(model, dev, amp=amp), opt, Counters(n_slots=4), A3CConfig(rollout=5),
+        envs, BatchedPolicy(model, dev, amp=amp), opt, Counters(n_slots=ledger_slots(4, 5)), A3CConfig(rollout=5),
         DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=20,
     )  # fmt: skip
     before = [p.detach().clone() for p in model.parameters()]
@@ -262,7 +268,7 @@ def test_amp_autocast_runs_in_bfloat16_and_keeps_the_losses_in_float32():
     assert out.log_pi.dtype == torch.float32 and out.values.dtype == torch.float32  # what the losses read
     learner = BatchedLearner(
         [ToyLiftEnv(length=4, max_joint_steps=6) for _ in range(3)], policy, make_optimizer(model, 1e-3),
-        Counters(n_slots=3), A3CConfig(rollout=5), DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=9,
+        Counters(n_slots=ledger_slots(3, 5)), A3CConfig(rollout=5), DaggerConfig(warm_episodes=10), run_seed=1, total_episodes=9,
         record=True,
     )  # fmt: skip
     learner.rollout()

@@ -129,7 +129,12 @@ class Trainer:
         if self.batched:
             self.n_workers = self.cfg.envs  # type: ignore[attr-defined]  # one counter slot per environment
         self.ctx = mp.get_context("spawn")
-        self.counters = Counters(self.ctx, n_slots=self.n_workers, start=start)
+        slots = self.n_workers
+        if self.batched:
+            from colman.rl.batched import ledger_slots
+
+            slots = ledger_slots(self.cfg.envs, self.cfg.rollout)  # type: ignore[attr-defined]
+        self.counters = Counters(self.ctx, n_slots=slots, start=start)
         self.done = start["episodes"]
         self.window = _Window()
         self.recent: deque[float] = deque(maxlen=100)

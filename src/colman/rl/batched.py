@@ -36,11 +36,17 @@ from colman.rl.shared_optim import clip_grad_inf_norm_
 from colman.rl.worker import EpisodeLog, episode_seed
 
 
+def ledger_slots(envs: int, rollout: int) -> int:
+    """Counter slots the batched learner needs: each environment can hold T ended episodes and one running."""
+    return envs * (rollout + 1)
+
+
 @dataclass
 class _Slot:
     """One environment's current episode."""
 
     episode: int | None = None
+    ledger_slot: int = -1  # the counters' slot holding this episode until it is counted complete
     steps: int = 0
     expert_steps: int = 0
     rng: random.Random = field(default_factory=random.Random)
@@ -82,6 +88,9 @@ class BatchedLearner:
         record: bool = False,
     ) -> None:
         self.envs, self.policy, self.optimizer, self.counters = envs, policy, optimizer, counters
+        # an episode holds a ledger slot from its claim until it is counted complete after the update, and an
+        # environment can end up to T episodes in one rollout: N * (T + 1) slots (see ledger_slots)
+        self.free = list(range(ledger_slots(len(envs), train.rollout)))[::-1]
         self.cfg, self.dagger, self.run_seed, self.total = train, dagger, run_seed, total_episodes
         self.n = len(envs)
         self.n_agents = envs[0].n_agents
@@ -94,15 +103,18 @@ class BatchedLearner:
         self.last: Batch | None = None
         self._loss_sums: dict[int, dict[str, float]] = {}
         self._loss_n: dict[int, dict[str, int]] = {}
-        self._ended: list[tuple[int, int, dict[str, float], int, int]] = []  # (slot, episode, info, steps, expert)
+        self._ended: list[tuple[int, int, dict[str, float], int, int]] = []  # (ledger slot, episode, info, ...)
 
     # ---- episodes ------------------------------------------------------------------------------------------------
     def _start(self, i: int) -> bool:
-        e = self.counters.claim(self.total, i)
+        ledger = self.free.pop()
+        e = self.counters.claim(self.total, ledger)
         slot = self.slots[i]
         if e is None:
+            self.free.append(ledger)
             slot.episode = None
             return False
+        slot.ledger_slot = ledger
         seed = episode_seed(self.run_seed, e)
         slot.rng.seed(seed)
         slot.episode, slot.steps, slot.expert_steps = e, 0, 0
@@ -116,15 +128,16 @@ class BatchedLearner:
         agent_steps = slot.steps * self.n_agents
         # counted complete once the update holding its last steps is applied (in _log): a checkpoint written on
         # Ctrl-C in the middle of a rollout then counts exactly the episodes that were logged
-        self._ended.append((i, slot.episode, dict(info), agent_steps, slot.expert_steps))
+        self._ended.append((slot.ledger_slot, slot.episode, dict(info), agent_steps, slot.expert_steps))
         slot.episode = None
 
-    def _log(self, i: int, e: int, info: dict[str, float], agent_steps: int, expert_steps: int) -> EpisodeLog:
-        self.counters.complete(agent_steps, i)
+    def _log(self, ledger: int, e: int, info: dict[str, float], agent_steps: int, expert_steps: int) -> EpisodeLog:
+        self.counters.complete(agent_steps, ledger)
+        self.free.append(ledger)
         sums, n = self._loss_sums.pop(e), self._loss_n.pop(e)
         log = EpisodeLog(
             episode=e, metrics=info, agent_steps=agent_steps, expert_steps=expert_steps,
-            losses={k: v / n[k] for k, v in sums.items()}, worker=i,
+            losses={k: v / n[k] for k, v in sums.items()}, worker=ledger,
         )  # fmt: skip
         steps = agent_steps // self.n_agents
         log.metrics["expert_prob"] = expert_probability(e, self.dagger)
