@@ -274,3 +274,37 @@ def test_amp_autocast_runs_in_bfloat16_and_keeps_the_losses_in_float32():
     learner.rollout()
     assert learner.last is not None and learner.last.loss != 0.0
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+def test_a_goal_conditioned_policy_gets_each_environments_target(tmp_path, monkeypatch):
+    """--target A,B with --goal-embedding: each environment's episode has its own class, and the batched forward
+    gets them in environment order (the model refuses a forward without goals)."""
+    monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
+    cfgs = {
+        "sim": SimConfig(),
+        "task": TaskConfig(scenes="FloorPlan201", target="Television,ArmChair", max_start_steps=2, max_agent_steps=12),
+        "model": ModelConfig(encoder="cnn", head="sync", goal_embedding="learned"),
+        "train": A3CConfig(rollout=8),
+        "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
+    }
+    problem = Problem("furnlift", cfgs)
+    torch.manual_seed(1)
+    model = problem.build_model()
+    seen: list[list[str]] = []
+    forward = model.forward
+
+    def spy(frames, state=None, goal=None):  # type: ignore[no-untyped-def]
+        seen.append(list(goal))
+        return forward(frames, state, goal=goal)
+
+    monkeypatch.setattr(model, "forward", spy)
+    envs = [problem.make_env("train", i, size=84) for i in range(3)]
+    learner = _learner(problem, envs, model, cfgs["train"], cfgs["dagger"])  # type: ignore[arg-type]
+    try:
+        learner.rollout()
+        assert learner.last is not None and learner.last.loss is not None
+        assert seen and all(len(g) == 3 for g in seen)
+        assert seen[-1] == [env.env.task.target for env in envs]  # the bootstrap forward: the current episodes
+        assert {c for g in seen for c in g} <= {"Television", "ArmChair"}
+    finally:
+        learner.close()

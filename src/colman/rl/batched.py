@@ -96,6 +96,7 @@ class BatchedLearner:
         self.n_agents = envs[0].n_agents
         self.slots = [_Slot() for _ in range(self.n)]
         self.frames = FrameBuffer(self.n, policy.device)
+        self.goals: list[str | None] = [None] * self.n  # each environment's target class (goal-conditioned models)
         self.state = policy.initial_state(self.n)
         self.gen = torch.Generator()
         self.params = [p for p in policy.model.parameters() if p.requires_grad]
@@ -118,7 +119,9 @@ class BatchedLearner:
         seed = episode_seed(self.run_seed, e)
         slot.rng.seed(seed)
         slot.episode, slot.steps, slot.expert_steps = e, 0, 0
-        self.frames.put(i, self.envs[i].reset(seed))
+        obs = self.envs[i].reset(seed)
+        self.goals[i] = getattr(obs, "goal", None)  # the env's frames carry the episode's target (GoalFrames)
+        self.frames.put(i, obs)
         self._loss_sums[e], self._loss_n[e] = {}, {}
         return True
 
@@ -175,7 +178,7 @@ class BatchedLearner:
             x = self.frames.tensor()
             if self.record:
                 frames_seen.append(self.frames.view.copy())  # type: ignore[union-attr]
-            out, state = self.policy.forward(x, state)
+            out, state = self.policy.forward(x, state, self.goals)
             act, comp = self.policy.sample(out, self.gen)
             outs.append(out)
             for i, slot in enumerate(self.slots):
@@ -211,7 +214,7 @@ class BatchedLearner:
                 state = self.policy.reset_state(state, dones[t])
         self.state = state
         with torch.no_grad():
-            nxt, _ = self.policy.forward(self.frames.tensor(), state)
+            nxt, _ = self.policy.forward(self.frames.tensor(), state, self.goals)
             bootstrap = self.policy.values(nxt).float().cpu()
         rewards = torch.stack([self.policy.agent_rewards(raw_rewards[t]) for t in range(t_max)])
         batch = Batch(

@@ -112,10 +112,13 @@ class BatchedPolicy:
     def detach_state(state: State) -> State:
         return tuple(s.detach() for s in state)
 
-    def forward(self, frames: Tensor, state: State) -> tuple[PolicyOutput, State]:
-        """frames ``[N, A, H, W, 3]`` uint8 on the device -> (output in float32, new state)."""
+    def forward(
+        self, frames: Tensor, state: State, goals: list[str | None] | None = None
+    ) -> tuple[PolicyOutput, State]:
+        """frames ``[N, A, H, W, 3]`` uint8 on the device, each env's target class -> (output in float32, new state)."""
+        goal = list(goals) if goals is not None and getattr(self.model, "goal_conditioned", False) else None
         with self.autocast():
-            out = self.model(frames, state)
+            out = self.model(frames, state, goal=goal)
         if self.amp:  # the losses and the sampling in float32
             for name in ("values", "log_alpha", "log_pi", "log_joint"):
                 v = getattr(out, name)
