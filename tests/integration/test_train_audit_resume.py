@@ -54,6 +54,7 @@ def test_sigint_mid_run_logs_every_episode_once_and_resume_continues(tmp_path, m
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     deadline = time.time() + 240
     while time.time() < deadline and not list((runs / "s" / "checkpoints").glob("ep*.pt")):
+        assert proc.poll() is None, proc.communicate()[1]  # a trainer that died says why at once
         time.sleep(0.2)
     time.sleep(0.5)  # mid-run, between two log steps (every 1000 episodes)
     proc.send_signal(signal.SIGINT)

@@ -265,9 +265,9 @@ class Trainer:
         val: dict[str, Any] = {}
         try:
             while True:
-                more, logs = learner.rollout()
-                for log in logs:  # after the update that holds their last steps: a checkpoint here includes it
-                    self._on_episode(log)
+                more, ended = learner.rollout(count=False)
+                for e in ended:  # after the update that holds their last steps: a checkpoint here includes it
+                    learner.complete(e, self._on_episode)
                     self._validate_inline(val)
                 if not more:
                     break

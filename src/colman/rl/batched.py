@@ -22,6 +22,9 @@ Episode accounting, checkpoints, ``--resume``, validation and metrics are the tr
 from __future__ import annotations
 
 import random
+import signal
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,6 +37,27 @@ from colman.rl.dagger import expert_probability, imitation_active, take_expert
 from colman.rl.losses import a3c_step_terms, expert_log_probs
 from colman.rl.shared_optim import clip_grad_inf_norm_
 from colman.rl.worker import EpisodeLog, episode_seed
+
+#: An episode that ended in a rollout, not yet counted: (ledger slot, episode, info, agent-steps, expert steps).
+Ended = tuple[int, int, dict[str, float], int, int]
+
+
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the block, then deliver the first that came (to the handlers as they were).
+
+    A Python-level hold, not a signal mask: another thread of the process (TensorBoard's writer) may take a
+    process-directed signal and trip the main thread's handler anyway."""
+    got: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, _frame: got.append(signum)) for s in held}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if got:
+            signal.raise_signal(got[0])
 
 
 def ledger_slots(envs: int, rollout: int) -> int:
@@ -104,7 +128,7 @@ class BatchedLearner:
         self.last: Batch | None = None
         self._loss_sums: dict[int, dict[str, float]] = {}
         self._loss_n: dict[int, dict[str, int]] = {}
-        self._ended: list[tuple[int, int, dict[str, float], int, int]] = []  # (ledger slot, episode, info, ...)
+        self._ended: list[Ended] = []
 
     # ---- episodes ------------------------------------------------------------------------------------------------
     def _start(self, i: int) -> bool:
@@ -147,11 +171,18 @@ class BatchedLearner:
         log.metrics["expert_step_share"] = expert_steps / max(steps, 1)
         return log
 
+    def complete(self, ended: Ended, on_episode: Callable[[EpisodeLog], None]) -> None:
+        """Count an ended episode complete and hand its log to ``on_episode``, with Ctrl-C and SIGTERM held until
+        both are done: a checkpoint written on the interrupt then counts exactly the logged episodes."""
+        with signals_held():
+            on_episode(self._log(*ended))
+
     # ---- one rollout ---------------------------------------------------------------------------------------------
-    def rollout(self) -> tuple[bool, list[EpisodeLog]]:
+    def rollout(self, count: bool = True) -> tuple[bool, list[Any]]:
         """T joint steps of every environment with an episode, and one update.
 
-        Returns (work left, the logs of the episodes that ended in this rollout, after the update).
+        Returns (work left, the episodes that ended in this rollout): their logs, counted complete after the update;
+        with ``count=False`` the ended episodes uncounted, for :meth:`complete` (what the trainer does).
         """
         for i, slot in enumerate(self.slots):
             if slot.episode is None:
@@ -224,9 +255,8 @@ class BatchedLearner:
         self._update(outs, batch)
         if self.record:
             self.last = batch
-        logs = [self._log(*ended) for ended in self._ended]
-        self._ended = []
-        return True, logs
+        ended, self._ended = self._ended, []
+        return True, [self._log(*e) for e in ended] if count else ended
 
     # ---- loss and update -----------------------------------------------------------------------------------------
     def loss(self, outs: list[Any], b: Batch) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:

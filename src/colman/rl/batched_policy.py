@@ -118,7 +118,7 @@ class BatchedPolicy:
         """frames ``[N, A, H, W, 3]`` uint8 on the device, each env's target class -> (output in float32, new state)."""
         goal = list(goals) if goals is not None and getattr(self.model, "goal_conditioned", False) else None
         with self.autocast():
-            out = self.model(frames, state, goal=goal)
+            out = self.model(frames, state) if goal is None else self.model(frames, state, goal=goal)
         if self.amp:  # the losses and the sampling in float32
             for name in ("values", "log_alpha", "log_pi", "log_joint"):
                 v = getattr(out, name)
