@@ -261,15 +261,21 @@ def main() -> None:
             b.report("ceiling_cnn_sync_fwd_bwd_2procs_concurrent", conc2, "agent-steps/s")
         r2, _ = trained_rate(2, Path(tmp))
         b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
-        threads = os.cpu_count() or 1  # the learner's process has every core (the ceiling loops above set 1)
-        torch.set_num_threads(threads)
-        ceil_b = batched_ceiling(ENVS)
-        b.report(f"ceiling_batched{ENVS}_fwd_bwd_{threads}threads", ceil_b, "agent-steps/s")
-        rb = trained_rate_batched(ENVS, Path(tmp))
-        b.compare(f"furnlift_cnn_sync_batched{ENVS}_vs_2workers", rb, r2, "agent-steps/s (goal ratio >= 2)")
-        b.compare(f"furnlift_cnn_sync_batched{ENVS}_vs_ceiling", rb, ceil_b, "agent-steps/s (goal ratio >= 0.8)")
-        for steps in (500, 200):
-            b.report(f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}", 100_000 * steps / rb / 3600, "h")
+        # 1 thread is what `colman train --trainer batched` runs with (the console script pins its thread pools);
+        # every core of the process is what a library caller who sets torch's threads gets
+        for threads in sorted({1, os.cpu_count() or 1}):
+            torch.set_num_threads(threads)
+            tag = f"{threads}thread" + ("s" if threads > 1 else "")
+            ceil_b = batched_ceiling(ENVS)
+            b.report(f"ceiling_batched{ENVS}_fwd_bwd_{tag}", ceil_b, "agent-steps/s")
+            (Path(tmp) / tag).mkdir()
+            rb = trained_rate_batched(ENVS, Path(tmp) / tag)
+            b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_2workers", rb, r2, "agent-steps/s (goal ratio >= 2)")
+            b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_ceiling", rb, ceil_b, "agent-steps/s (goal >= 0.8)")
+            for steps in (500, 200):
+                b.report(
+                    f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}_{tag}", 100_000 * steps / rb / 3600, "h"
+                )
         if QUICK:
             b.report("loadavg_1min_end", loadavg(), "runnable processes (2 cores)")
             b.save()
