@@ -8,6 +8,9 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+#: Seconds of logged episodes before the bar shows a rate.
+MIN_RATE_WINDOW_S = 1.0
+
 
 class TrainProgress:
     """A context manager around a rich Progress; ``enabled=False`` makes every call a no-op."""
@@ -51,8 +54,10 @@ class TrainProgress:
         if now - self._last < 0.2 and done < self.total:
             return
         self._last = now
-        sps = (agent_steps - self._steps0) / max(now - self._t0, 1e-9)
-        self._progress.update(self._task, completed=done, sps=f"{sps:.0f}", succ=f"{recent_success:.2f}")
+        window = now - self._t0  # since the first logged episode: a burst (the batched learner logs the episodes
+        # of one update together) measured over microseconds would show millions of agent-steps/s
+        sps = f"{(agent_steps - self._steps0) / window:.0f}" if window >= MIN_RATE_WINDOW_S else "-"
+        self._progress.update(self._task, completed=done, sps=sps, succ=f"{recent_success:.2f}")
 
     def note(self, message: str) -> None:
         """A line above the bar (worker replaced, errors)."""
