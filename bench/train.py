@@ -9,9 +9,9 @@ simulator), against the CNN+SYNC model's forward+backward ceiling at the same ba
   process start-up is excluded.
 - trainer overhead without the simulator: the same worker loop in-process over a null environment (fixed frames).
 - the trained figures again without the imitation loss (the expert never plans): the expert's share of the time.
-- the 2-core ceiling two ways: twice the 1-core figure (what the issue's goal, >= 0.65 of it, is stated against),
+- the 2-core ceiling two ways: twice the 1-core figure (the goal, >= 0.65 of it, is stated against that),
   and two processes running the ceiling loop at the same time (what two cores of this machine give the model
-  while the other engineers' jobs and the memory system are shared: the attainable ceiling).
+  while the other users' jobs and the memory system are shared: the attainable ceiling).
 Ceilings are the mean over several rollouts (like the trained figures, which are means over a run), not the best
 one: on a shared machine the best of a few is an optimistic outlier. The load average is reported before and after.
 Also: an estimate of the hours 100k training episodes take at the 2-worker rate.

@@ -4,7 +4,8 @@
 writes a slurm.conf into a private folder, starts its own munged (own key and socket, so a system munged is
 never touched), slurmctld and slurmd (``-N localhost``), and waits until the node is idle. ``stop()`` ends the
 three daemons by the PIDs in their pid files, nothing else. Ports are picked free, so two clusters (or a
-system SLURM) do not collide. The recipe is the one measured in platform-facts.md section 5.
+system SLURM) do not collide. The recipe was tried by hand on Debian 12
+(slurm-wlm 22.05 and munge from apt, no systemd): the daemons are up and the node idle within a second.
 
 When SLURM cannot start (not installable, daemons refuse to run), :class:`SlurmUnavailable` carries the
 reason and the ``slurm`` fixture skips with it.

@@ -1,4 +1,4 @@
-"""What a first run on a real AI2-THOR build would hit (issue 23), through the real ai2thor Controller and the stand-in.
+"""What a first run on a real AI2-THOR build would hit, through the real ai2thor Controller and the stand-in.
 
 ``thor_fake_unity.py`` copies the Unity behaviours at stake (see its docstring): Initialize refusing snapToGrid with
 a 30-degree step, an unknown Initialize parameter, a non-kinematic scene TV that settles after TeleportObject, a

@@ -11,7 +11,7 @@ from colman.config.core import option
 from colman.errors import ConfigError
 
 
-def test_defaults_follow_the_anchor_code():
+def test_defaults_follow_the_reference_code():
     sim, task, a3c = SimConfig(), TaskConfig(), A3CConfig()
     assert sim.grid_size == 0.25 and sim.visibility_distance == 1.25 and sim.fov == 90.0 and sim.horizon == 0.0
     assert task.max_agent_steps == 500 and task.min_pickup_distance == 8 and task.action_set == "code"

@@ -39,7 +39,7 @@ def test_manhattan_distances_by_hand():
 
 def test_difficulty_bins_have_no_gaps():
     assert difficulty(10.0) == "easy"
-    assert difficulty(10.5) == "medium"  # fell in no bin in the anchors' script
+    assert difficulty(10.5) == "medium"  # fell in no bin in Cordial Sync's summarize_furnlift_eval_results.py
     assert difficulty(17.0) == "medium"
     assert difficulty(17.25) == "hard"  # ditto
     assert difficulty(30) == "hard"

@@ -9,7 +9,7 @@ from colman.policies import build_model
 from colman.policies.tbone import TBONECore, heard_index
 
 
-def test_sizes_follow_the_anchor_code() -> None:
+def test_sizes_follow_cordial_syncs_models() -> None:
     core = TBONECore(1024, n_agents=2)
     assert core.agent_embedding.shape == (2, 8)
     assert (core.lstm.input_size, core.lstm.hidden_size) == (1032, 512)

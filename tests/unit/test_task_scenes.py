@@ -9,7 +9,7 @@ from colman.errors import ConfigError
 from colman.tasks.scenes import SCENE_SETS, resolve_scenes, scene_number, split_scenes
 
 
-def test_sets_are_the_anchors_split():
+def test_sets_are_cordial_syncs_split():
     assert resolve_scenes("living-train") == [f"FloorPlan{i}" for i in range(201, 221)]
     assert resolve_scenes("living-val") == [f"FloorPlan{i}" for i in range(221, 226)]
     assert resolve_scenes("living-test") == [f"FloorPlan{i}" for i in range(226, 231)]

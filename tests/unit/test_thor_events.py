@@ -8,7 +8,8 @@ The metadata dictionaries below carry the fields AI2-THOR 5 sends, with their na
 - ``ai2thor/controller.py:1002-1009``: ``lastActionSuccess``, ``errorCode``, ``errorMessage``;
 - ``ai2thor/server.py:390`` (``MetadataWrapper``): ``lastAction``, ``actionReturn``;
 - the per-object and per-agent schema (``ObjectMetadata``/``AgentMetadata`` of upstream
-  ``unity/Assets/Scripts/AgentManager.cs``), as listed in /work/shared/reference/platform-facts.md section 4,
+  ``unity/Assets/Scripts/AgentManager.cs`` in the allenai/ai2thor repository, at the commit ai2thor 5.0.0's
+  ``ai2thor/_builds.py`` names as ``COMMIT_ID``),
   and the ai2thor documentation's metadata page (``agent.position/rotation/cameraHorizon/isStanding``).
 """
 

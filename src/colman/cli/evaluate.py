@@ -9,7 +9,7 @@ import typer
 from colman.cli.options import Configs, Given, config_command
 from colman.config import EmissionsConfig, RecordConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
-from colman.rl.eval_cli import EVAL_EXTRA  # --compare RUN..., --plot DIR (training issue)
+from colman.rl.eval_cli import EVAL_EXTRA  # --checkpoint, --compare RUN..., --plot DIR
 
 SECTIONS = (RunConfig, SimConfig, TaskConfig, EvalConfig, RecordConfig, EmissionsConfig)
 

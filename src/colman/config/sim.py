@@ -33,12 +33,12 @@ class SimConfig(ConfigBase):
     )
     visibility_distance: float = option(
         1.25,
-        "An object counts as visible only within this many metres (the anchors' code uses 1.25, the paper says 1.5).",
+        "An object counts as visible only within this many metres (Cordial Sync's and the COLMAN code use 1.25, the paper says 1.5).",
         min=0.1,
         max=20.0,
     )
     visible_agents: bool = option(
-        True, "Agents see each other's bodies (the anchors' visible_agents; False for the 'noimplicit' variants)."
+        True, "Agents see each other's bodies (Cordial Sync's visible_agents; False for its 'noimplicit' variants)."
     )
     cache_mb: int = option(
         256,

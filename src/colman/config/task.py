@@ -60,7 +60,7 @@ class TaskConfig(ConfigBase):
     failed_pickup_penalty: float = option(
         -0.1,
         "Extra reward for a Pickup on a step that does not lift the TV "
-        "(in the anchors' code, not in the paper; 0 turns it off).",
+        "(in Cordial Sync's code, not in the paper; 0 turns it off).",
         min=-10.0,
         max=10.0,
     )
@@ -72,7 +72,7 @@ class TaskConfig(ConfigBase):
         max=1000,
     )
     pickup_height: float = option(
-        1.0, "Metres the TV is raised on success (the anchors' PICK_UP_HEIGHT).", min=0.0, max=5.0, cli_hidden=True
+        1.0, "Metres the TV is raised on success (Cordial Sync's PICK_UP_HEIGHT).", min=0.0, max=5.0, cli_hidden=True
     )
     sample_tries: int = option(
         10,

@@ -25,9 +25,13 @@ class A3CConfig(ConfigBase):
         50, "Joint steps per rollout; gradients are truncated at rollout boundaries.", min=1, max=1000
     )
     gamma: float = option(0.99, "Discount factor.", min=0.0, max=1.0)
-    gae_lambda: float = option(1.0, "GAE lambda (1.0 = plain n-step advantages, as the anchors use).", min=0.0, max=1.0)
+    gae_lambda: float = option(
+        1.0, "GAE lambda (1.0 = plain n-step advantages, as Cordial Sync uses).", min=0.0, max=1.0
+    )
     entropy_coef: float = option(0.01, "Weight of the entropy bonus.", min=0.0)
-    value_coef: float = option(0.5, "Weight of the value loss 0.5*adv^2 (0.5 gives the anchors' 0.25*adv^2).", min=0.0)
+    value_coef: float = option(
+        0.5, "Weight of the value loss 0.5*adv^2 (0.5 gives Cordial Sync's 0.25*adv^2).", min=0.0
+    )
     lr: float = option(1e-4, "Adam learning rate.", min=0.0, max=1.0)
     grad_clip: float = option(3.0, "Clip gradients to this infinity norm (0 disables).", min=0.0)
     checkpoint_every: int = option(5000, "Write a checkpoint every this many episodes.", min=1)
@@ -86,5 +90,5 @@ class DaggerConfig(ConfigBase):
     imitation_coef: float = option(
         1.0, "Weight of the imitation loss -log P_joint(expert pair), on every step.", min=0.0
     )
-    imitation_whole_run: bool = option(True, "Keep the imitation loss after the warm start (as the anchors do).")
+    imitation_whole_run: bool = option(True, "Keep the imitation loss after the warm start (as Cordial Sync does).")
     a3c_on_expert_rollouts: bool = option(False, "Also apply the A3C loss to rollouts that contain expert steps.")

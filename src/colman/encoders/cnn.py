@@ -1,6 +1,6 @@
 """The 4-layer CNN of TBONE / Cordial Sync on 3x84x84 ImageNet-normalised frames.
 
-Layers (anchor code, DESIGN.md section 6), each conv followed by 2x2 max-pooling and then ReLU:
+Layers (Cordial Sync's ``rl_multi_agent/models.py``; docs/models.md), each conv followed by 2x2 max-pooling and then ReLU:
 
     conv 3->32 k5 s1 p2  84 -> pool 42
     conv 32->32 k5 p1    40 -> pool 20
@@ -8,7 +8,7 @@ Layers (anchor code, DESIGN.md section 6), each conv followed by 2x2 max-pooling
     conv 64->C  k3 p1     9 -> pool 4      C = final_channels (64; the marginal model widens it to match SYNC)
 
 giving C * 4 * 4 = 1024 features for C = 64. Frames of another size are scaled on both sides to 84 first
-(the anchors' ScaleBothSides(84)). Weights are initialised by the policy (colman.policies.init), as the anchors do
+(Cordial Sync's ``ScaleBothSides(84)``). Weights are initialised by the policy (colman.policies.init), as Cordial Sync does
 for the whole model at once.
 """
 

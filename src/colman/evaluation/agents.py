@@ -88,8 +88,6 @@ def make_agent(name: str, configs: Mapping[str, Any], target: str | None = None)
     """Build agent ``name``: a registered name, or ``package.module:factory`` (``--agent my_pkg.agents:make``)."""
     target = target or AGENTS.get(name) or (name if ":" in name else None)
     if target is None:
-        if name == "checkpoint":
-            raise NotBuiltError("--agent checkpoint comes with the training issue (colman train); nothing was written")
         raise NotBuiltError(f"no evaluation agent named {name!r}; known: {', '.join(AGENTS)}, or module:factory")
     return _check_agent(_factory(target)(configs), target)
 

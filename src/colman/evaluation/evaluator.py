@@ -24,7 +24,7 @@ def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec, observer: Any
     """Play one episode to its end; returns its record (scene, index and every metric).
 
     An agent with an ``episode_metrics()`` method adds its entries to the record (a checkpoint policy: the
-    joint-policy diagnostics of DESIGN.md section 5). ``observer`` (recordings, :mod:`colman.evaluation.recording`)
+    joint-policy diagnostics of docs/eval.md). ``observer`` (recordings, :mod:`colman.evaluation.recording`)
     only reads: ``begin(env, spec, infos)``,
     ``step(env, actions, rewards, infos)`` after each joint step, ``end(env, record)``.
     """

@@ -111,7 +111,7 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
                     observer=recorder,
                 )  # fmt: skip
                 seconds = time.perf_counter() - t0
-            if recorder is not None:  # recordings issue: --record N / --record-failures
+            if recorder is not None:  # --record N / --record-failures (docs/recordings.md)
                 recorder.finish(records, console)
             return _report(run, console, records, seconds, label, ev, sim, task, scenes, source)
     finally:

@@ -1,6 +1,6 @@
 """DAgger warm start: when to take the expert's action, and how the rollout's losses combine.
 
-As in the anchors' code (Cordial Sync, ``take_expert_action_prob = 0.9 * (1 - ep / 10000)``):
+As in Cordial Sync's code (``rl_multi_agent/agents.py``: ``take_expert_action_prob = 0.9 * (1 - ep / 10000)``):
 
 - for episode e <= warm_episodes, each joint step takes the expert's joint action with probability
   expert_prob * (1 - e / warm_episodes) (a per-step coin flip, training only), afterwards never;

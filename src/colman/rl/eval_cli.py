@@ -1,6 +1,6 @@
-"""The training issue's additions to ``colman eval``: ``--checkpoint``, ``--compare RUN ...`` and ``--plot DIR``.
+"""What ``colman eval`` gets from training: ``--checkpoint``, ``--compare RUN ...`` and ``--plot DIR``.
 
-Kept here so that ``colman/cli/evaluate.py`` (the task engineer's) only wires them in:
+Kept next to training so that ``colman/cli/evaluate.py`` only wires them in:
 
 - ``colman eval --checkpoint PATH [--split val|test]``: score a training checkpoint with the evaluator;
 - ``colman eval --compare RUN1 RUN2 ...``: the runs side by side (Tables I/II layout);

@@ -16,7 +16,7 @@ from colman.rl.adapters import PolicyAdapter, TrainEnv
 
 
 class JointDiagnostics:
-    """The joint-policy diagnostics of DESIGN.md section 5 over one episode: the means over its joint steps of the
+    """The joint-policy diagnostics (docs/eval.md) over one episode: the means over its joint steps of the
     invalid probability mass (exactly one agent picks up) and of the L1 distance to the product of the marginals."""
 
     def __init__(self, pickup_index: int) -> None:

@@ -1,6 +1,6 @@
 """A3C actor-critic loss, SYNC log-probabilities and the imitation cross-entropy: pure functions on tensors.
 
-Conventions (as the anchors' code, Cordial Sync's ``A3CAgent.a3c_loss`` and ``MultiAgent.loss``):
+Conventions (as Cordial Sync's ``A3CAgent.a3c_loss`` in ``rl_base/agent.py`` and ``MultiAgent.loss`` in ``rl_multi_agent/agents.py``):
 
 - per agent: policy = -sum_t log pi(a_t) * A_t (A_t is GAE, detached), value = value_coef * sum_t 0.5 * (R_t - V_t)^2
   (with value_coef 0.5 that is 0.25 * adv^2 per step), entropy = -entropy_coef * sum_t H_t;

@@ -41,7 +41,7 @@ def gae_advantages(
 ) -> Tensor:
     """GAE: A_t = sum_k (gamma lam)^k delta_{t+k}, delta_t = r_t + gamma (1 - done_t) V_{t+1} - V_t.
 
-    With lam = 1 (the anchors' tau) this equals the n-step return minus the value, R_t - V_t.
+    With lam = 1 (Cordial Sync's tau) this equals the n-step return minus the value, R_t - V_t.
     values: [T, ...] (detached or not; the result carries their graph); bootstrap: [...] = V_T.
     """
     d = _done_mask(rewards, dones)

@@ -2,8 +2,8 @@
 
 Every worker process holds the same optimiser object (inherited through ``torch.multiprocessing``), and the
 moment estimates and step counts are shared tensors, so a step taken by any worker updates the one state. As in
-the anchors, steps are not locked against each other (hogwild): two workers may interleave their updates.
-Defaults follow the anchors: betas (0.9, 0.999), eps 1e-3, amsgrad.
+Cordial Sync's ``rl_base/shared_optim.py``, steps are not locked against each other (hogwild): two workers may interleave their updates.
+Defaults follow Cordial Sync's (its ``SharedAdam`` and ``utils/flag_parser.py``): betas (0.9, 0.999), eps 1e-3, amsgrad.
 
 Speed (bench/train.py): the step uses torch's fused Adam kernel (one pass over each tensor instead of ~8, about
 4x faster on the CNN+SYNC model's 4.35 M weights; it updates the shared tensors in place like the per-tensor path),

@@ -31,7 +31,7 @@ from colman.tasks.episodes import VERSION, EpisodeSpec, key_digest, read_episode
 from colman.tasks.furnlift import FIXED_SET_TRIES, FurnLiftTask, TargetAbsentError
 from colman.tasks.scenes import scene_number
 
-FIXED_SEED = 20_200_229  # any fixed number: the date of the anchors' released FurnLift checkpoints
+FIXED_SEED = 20_200_229  # any fixed number: the date of Cordial Sync's released FurnLift checkpoints
 DEFAULT_PER_SCENE = 200
 #: Frame size at which the embedded backend draws fixed episodes, whatever size the caller renders at. Its
 #: visibility (an object with at least one pixel in the frame) depends on the resolution, and the goal poses of a

@@ -1,6 +1,6 @@
 """The shortest-path expert: both agents walk shortest pose-graph paths to the best valid goal pose pair, then Pickup.
 
-Rules (DESIGN.md section 4; Cordial Sync's ``FurnLiftNApartStateEpisode.next_expert_action`` read as facts):
+Rules (docs/task.md; Cordial Sync's ``FurnLiftNApartStateEpisode.next_expert_action`` read as facts):
 
 - when the pickup conditions hold now (TV visible to both, agents far enough apart), both agents Pickup;
 - otherwise a goal pose pair is chosen: goal poses are the poses from which the TV is visible, a pair is valid
@@ -11,7 +11,7 @@ Rules (DESIGN.md section 4; Cordial Sync's ``FurnLiftNApartStateEpisode.next_exp
   on arrival: joint steps = min over pairs of max(d0, d1), plus the Pickup step);
 - each agent takes the first action of a shortest path to its goal pose, or Pass once there;
 - a pair both agents stand on whose conditions fail in the simulator (for instance one agent's body hides the
-  TV from the other) is dropped and the agents re-plan, as in the anchors' expert.
+  TV from the other) is dropped and the agents re-plan, as in Cordial Sync's expert.
 
 Agents block each other in the simulator, and the pose graph ignores the other agent (as Cordial Sync's expert
 does). colman adds two things: among the shortest-path first moves it prefers one that does not walk into the other

@@ -1,7 +1,7 @@
 """One FurnLift episode on a backend: setting it up (sampled or replayed), stepping it, its expert and its metrics.
 
 Talks to the simulator only through :mod:`colman.sim.protocol`, so it runs on the embedded simulator and on
-AI2-THOR alike. Episode set-up (DESIGN.md section 4; the anchors' sampler read as facts):
+AI2-THOR alike. Episode set-up (docs/task.md; Cordial Sync's ``rl_multi_agent/furnlift_episode_samplers.py`` read as facts):
 
 0. the episode's target class is drawn from ``task.targets`` (``--target``; only when it lists more than one,
    so the paper's Television-only task draws exactly what it drew before targets existed). "The TV" below is
@@ -211,7 +211,7 @@ class FurnLiftTask:
                 goals.append(self.graph.node(c, rotation_index(rot)))
         self.expert = ExpertPlanner(self.graph, goals, self.task.min_pickup_distance, self.actions)
         tv = self._tv_object()["position"]
-        # the anchors round the TV centre to 2 decimals before MD-SPL's m and the final distance are measured from it
+        # Cordial Sync's FurnLiftNApartStateEpisode rounds the TV centre to 2 decimals before MD-SPL's m and the final distance are measured from it
         self.tv_xz = (round(float(tv["x"]), 2), round(float(tv["z"]), 2))
 
     def _begin(self, spec: EpisodeSpec) -> None:

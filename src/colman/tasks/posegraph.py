@@ -2,8 +2,8 @@
 
 A node is ``cell_index * 4 + rotation_index`` for rotations 0, 90, 180, 270 degrees (AI2-THOR yaw: 0 faces +z,
 90 faces +x). Edges: MoveAhead (and, with the paper's action set, MoveLeft / MoveRight) to the neighbouring
-reachable cell, RotateLeft / RotateRight to the neighbouring rotation, *including* 270 -> 0 and 0 -> 270 (the
-anchors' graph tested ``abs(a - b) % 360 == 90`` and so missed that edge, making their expert turn three times
+reachable cell, RotateLeft / RotateRight to the neighbouring rotation, *including* 270 -> 0 and 0 -> 270 (Cordial
+Sync's graph tested ``abs(a - b) % 360 == 90`` and so missed that edge, making their expert turn three times
 where once would do). Shortest paths are breadth-first searches on numpy arrays: one search touches each node
 once, about a millisecond for a living room's ~1,500 poses.
 

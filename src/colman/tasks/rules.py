@@ -1,6 +1,6 @@
 """FurnLift step rules as pure functions of one joint step's facts: success, rewards, counters.
 
-These follow the code that produced the anchors' numbers (Cordial Sync ``FurnLiftNApartStateEpisode``), read as
+These follow the code that produced the paper's numbers (Cordial Sync's ``FurnLiftNApartStateEpisode``), read as
 facts, not copied:
 
 - the pickup conditions are judged on the state *before* the joint step: the TV is visible to every agent and
@@ -13,7 +13,7 @@ facts, not copied:
 - counters: a *missed pickup* is a joint step on which the conditions held but not every agent chose Pickup
   (one per joint step); a *failed pickup* is one agent's Pickup on a step that did not lift the TV, also
   counted by cause (*distance*: the agents were too close; *visibility*: the TV was not visible to all; a
-  Pickup whose partner did not pick up counts in neither cause, as in the anchors' code); *failed actions* are
+  Pickup whose partner did not pick up counts in neither cause, as in Cordial Sync's code); *failed actions* are
   all actions that failed (failed pickups included, as they carry the failed-action penalty) and *failed
   moves* the navigation actions among them (blocked by walls, furniture or the other agent).
 """
@@ -28,7 +28,7 @@ from colman.errors import ConfigError
 PICKUP = "Pickup"
 PASS = "Pass"
 
-#: Actions per agent, by ``TaskConfig.action_set``. The first five are the anchors' code order in both sets, so a
+#: Actions per agent, by ``TaskConfig.action_set``. The first five are in Cordial Sync's order in both sets, so a
 #: policy's action index means the same thing in both; the paper's two strafing moves come last.
 ACTION_SETS: dict[str, tuple[str, ...]] = {
     "code": ("MoveAhead", "RotateLeft", "RotateRight", PASS, PICKUP),
@@ -148,7 +148,7 @@ def judge_step(
 
 @dataclass
 class EpisodeCounters:
-    """Running totals of one episode; ``agent_steps`` counts both agents (the anchors' episode length)."""
+    """Running totals of one episode; ``agent_steps`` counts both agents (Cordial Sync's episode length)."""
 
     n_agents: int = 2
     agent_steps: int = 0

@@ -1,6 +1,6 @@
 """Scene sets of the FurnLift task: the 30 living rooms FloorPlan201-230 and their train / val / test split.
 
-The split is the anchors' (Cordial Sync ``TRAIN_SCENE_NAMES[20:40]``, COLMAN's ``constants.py``): FloorPlan201-220
+The split is Cordial Sync's (``TRAIN_SCENE_NAMES[20:40]`` in its ``constants.py``) and the COLMAN code's (``src/core/utils/constants.py``): FloorPlan201-220
 train, 221-225 validation, 226-230 test. A scene spec is one of the set names or a comma-separated list of scene
 names (``FloorPlan201,FloorPlan202``); sets and names can be mixed (``living-val,FloorPlan201``).
 """

@@ -5,7 +5,7 @@ tens of joint steps of search before the agents can lift the TV. For learning te
 draws instead: one valid goal pose pair (uniformly over the valid ordered pairs of the TV placement), then for each
 agent a pose uniformly among those at most K steps (shortest pose-graph path) from its goal pose, on two different
 cells. The expert then needs at most K joint steps to reach a valid pair (fewer when another pair is nearer;
-blocking by the other agent can add a step or two). Not in the paper or the anchors' code.
+blocking by the other agent can add a step or two). Not in the paper, Cordial Sync's code or the COLMAN code.
 """
 
 from __future__ import annotations

@@ -70,7 +70,7 @@ def experiment_name(configs: Mapping[str, Mapping[str, Any]]) -> str:
     if model.get("comm") is False:
         parts.append("nocomm")
     if (configs.get("sim") or {}).get("visible_agents") is False:
-        parts.append("noimplicit")  # the anchors' name for agents that cannot see each other
+        parts.append("noimplicit")  # Cordial Sync's name for agents that cannot see each other
     return "-".join(parts)
 
 
