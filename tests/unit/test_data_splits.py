@@ -1,10 +1,15 @@
-"""Splits: by scene (disjoint, 60:20:20, seeded, order-free) and by image (stable hash)."""
+"""Splits: by scene (disjoint, 60:20:20, seeded, order-free) and by image (stable hash); a split switched when the
+dataset is read keeps the dataset's split seed."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
-from colman.data.splits import image_split, scene_split
+from colman.data.reader import open_index
+from colman.data.splits import SPLITS, image_split, scene_split
+from colman.data.synthetic import write_synthetic_dataset
 from colman.errors import DataError
 
 TRAIN20 = [f"FloorPlan{i}" for i in range(201, 221)]
@@ -36,3 +41,16 @@ def test_image_split_is_stable_and_near_the_ratios():
     shares = {s: first.count(s) / len(keys) for s in ("train", "val", "test")}
     assert abs(shares["train"] - 0.6) < 0.02 and abs(shares["val"] - 0.2) < 0.02 and abs(shares["test"] - 0.2) < 0.02
     assert [image_split(k, seed=1) for k in keys[:200]] != first[:200]
+
+
+def test_split_by_scene_override_uses_the_datasets_split_seed(tmp_path):
+    data = write_synthetic_dataset(tmp_path / "d", scenes=5, frames_per_scene=4, frames_per_shard=4, split_by="image")
+    m = json.loads((data / "manifest.json").read_text())
+    m["split"]["seed"] = 3  # as colman collect --split-by image --split-seed 3 records it
+    (data / "manifest.json").write_text(json.dumps(m))
+    idx = open_index(data, verify=False, split_by="scene")
+    expected = scene_split(m["plan"]["scenes"], 3)
+    assert expected != scene_split(m["plan"]["scenes"], 0)  # the seed matters for these 5 scenes
+    for i, s in enumerate(SPLITS):
+        scenes = {idx.scenes[k] for k in idx.scene[idx.split == i]}
+        assert scenes == set(expected[s])  # whole scenes, the dataset's seed: no scene in two splits

@@ -1,4 +1,4 @@
-"""Audit: what a resumed collection must match (colman.data.resume.plan_differences)."""
+"""What a resumed collection must match (colman.data.resume.plan_differences)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Audit findings on ``colman collect`` as a user runs it: resuming a named run, a file as --out, the options that
+"""``colman collect`` as a user runs it: resuming a named run, a file as --out, the options that
 change the frames but were not part of the resume check."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Audit: the joint-policy maths of real model outputs recomputed by brute force, and --no-comm isolation.
+"""The joint-policy maths of real model outputs recomputed by brute force, and --no-comm isolation.
 
 Every quantity here is recomputed with plain Python loops over the 25 joint actions (and the m components), not with
 the vectorised formulas of colman.policies.distributions, so a broadcasting or axis mistake there shows up.

@@ -1,4 +1,4 @@
-"""Audit: what a user sees when CLIP weights cannot be loaded (one informative line, nothing else on stderr)."""
+"""What a user sees when CLIP weights cannot be loaded (one informative line, nothing else on stderr)."""
 
 from __future__ import annotations
 

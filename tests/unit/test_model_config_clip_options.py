@@ -1,4 +1,4 @@
-"""Audit: CLIP-only options given with the CNN encoder are refused (they used to be ignored, so a run meant to use a
+"""CLIP-only options given with the CNN encoder are refused (they used to be ignored, so a run meant to use a
 fine-tuned CLIP trained a CNN without a word)."""
 
 from __future__ import annotations

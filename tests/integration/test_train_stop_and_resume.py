@@ -1,4 +1,4 @@
-"""Audit of colman train's stop / resume edges and eval's checkpoint diagnostics.
+"""colman train's stop / resume edges and eval's checkpoint diagnostics.
 
 - Ctrl-C mid-run: exit 130 and one line, a loadable checkpoint, and every episode in exactly one train/* row
   (the rows since the last log step were lost, so a resumed run's curves had holes);

@@ -1,4 +1,5 @@
-"""Audit: the joint-policy diagnostics reach validation rows and eval records; resume honours explicit options."""
+"""The joint-policy diagnostics reach validation rows and eval records; resume honours explicit options; episode
+loss means are over the rollouts each loss was applied to."""
 
 from __future__ import annotations
 

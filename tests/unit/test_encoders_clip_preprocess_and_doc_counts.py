@@ -1,4 +1,4 @@
-"""Audit: CLIP preprocessing against open_clip's own eval transform on non-square frames, and the doc's numbers."""
+"""CLIP preprocessing against open_clip's own eval transform on non-square frames, and the doc's numbers."""
 
 from __future__ import annotations
 

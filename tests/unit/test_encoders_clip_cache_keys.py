@@ -1,4 +1,4 @@
-"""Audit: the frame-digest cache never hands one frame's or one model's embedding to another."""
+"""The frame-digest cache never hands one frame's or one model's embedding to another."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Bad ``--config`` files and bad paths on the command line: one ``error:`` line, exit 2, nothing written.
 
-Found by a sweep of every command with wrong inputs (a JSON list, a binary file, a folder given to --config;
-a NaN number; a file where a folder is needed), which used to end in ``internal error: ...`` (exit 1).
+Every command, with wrong inputs: a JSON list, a binary file, a folder given to --config; a NaN number; a file
+where a folder is needed (these used to end in ``internal error: ...``, exit 1).
 """
 
 from __future__ import annotations
