@@ -111,13 +111,11 @@ def allreduce_seconds(sizes: list[int]) -> dict[int, float]:
 
 def gradient_floats() -> int:
     """Length of the round's buffer for the default FurnLift model on 2 ranks (what one update all-reduces)."""
-    from colman.config import A3CConfig, DaggerConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+    from colman.config import ModelConfig, SimConfig, TaskConfig
     from colman.rl.furnlift import build_furnlift_model
     from colman.rl.shared_optim import trainable_parameters
 
-    configs = {"sim": SimConfig(), "task": TaskConfig(), "model": ModelConfig(), "train": A3CConfig(),
-               "dagger": DaggerConfig(), "run": RunConfig()}  # fmt: skip
-    params = trainable_parameters(build_furnlift_model(configs))
+    params = trainable_parameters(build_furnlift_model(ModelConfig(), SimConfig(), TaskConfig()))
     return sum(p.numel() for p in params) + len(params) + 3 + 2 * 2
 
 

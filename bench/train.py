@@ -49,6 +49,7 @@ from colman.config import (  # noqa: E402
     SimConfig,
     TaskConfig,
 )
+from colman.config.settings import TrainSettings
 from colman.policies.registry import build_model  # noqa: E402
 from colman.rl.a3c import Trainer  # noqa: E402
 from colman.rl.counters import Counters  # noqa: E402
@@ -172,17 +173,19 @@ def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[floa
     expert=False: no imitation loss, so the expert never plans (isolates the expert's cost).
     """
     name = f"w{workers}" + ("" if expert else "-noexpert")
-    cfg = {
-        "run": RunConfig(name=name, runs_dir=str(root), seed=1),
-        "sim": SimConfig(),
-        "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
-        "model": ModelConfig(encoder="cnn", head="sync"),
-        "train": A3CConfig(
-            episodes=EPISODES, workers=workers, serial=False, log_every=1, val_every=0, checkpoint_every=10_000
-        ),  # fmt: skip
-        "dagger": DaggerConfig(warm_episodes=0, imitation_coef=1.0 if expert else 0.0),
-        "emissions": EmissionsConfig(emissions=False),
-    }
+    cfg = TrainSettings.from_configs(
+        {
+            "run": RunConfig(name=name, runs_dir=str(root), seed=1),
+            "sim": SimConfig(),
+            "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
+            "model": ModelConfig(encoder="cnn", head="sync"),
+            "train": A3CConfig(
+                episodes=EPISODES, workers=workers, serial=False, log_every=1, val_every=0, checkpoint_every=10_000
+            ),  # fmt: skip
+            "dagger": DaggerConfig(warm_episodes=0, imitation_coef=1.0 if expert else 0.0),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
     with open_run("train", cfg, tensorboard=False) as run:
         Trainer(cfg, run, progress=False).train()
     rows = [r for r in read_metrics(root / name) if "train/ep_length" in r]
@@ -221,23 +224,25 @@ def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
 def trained_rate_batched(n: int, root: Path) -> float:
     """agent-steps/s of ``--trainer batched`` with ``n`` environments, after its first batch of episodes."""
     name = f"batched{n}"
-    cfg = {
-        "run": RunConfig(name=name, runs_dir=str(root), seed=1),
-        "sim": SimConfig(),
-        "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
-        "model": ModelConfig(encoder="cnn", head="sync"),
-        "train": A3CConfig(
-            episodes=EPISODES,
-            trainer="batched",
-            envs=n,
-            device="cpu",
-            log_every=1,
-            val_every=0,
-            checkpoint_every=10_000,
-        ),  # fmt: skip
-        "dagger": DaggerConfig(warm_episodes=0, imitation_coef=1.0),
-        "emissions": EmissionsConfig(emissions=False),
-    }
+    cfg = TrainSettings.from_configs(
+        {
+            "run": RunConfig(name=name, runs_dir=str(root), seed=1),
+            "sim": SimConfig(),
+            "task": TaskConfig(scenes="FloorPlan201,FloorPlan202", scene_type="static", max_agent_steps=CAP),
+            "model": ModelConfig(encoder="cnn", head="sync"),
+            "train": A3CConfig(
+                episodes=EPISODES,
+                trainer="batched",
+                envs=n,
+                device="cpu",
+                log_every=1,
+                val_every=0,
+                checkpoint_every=10_000,
+            ),  # fmt: skip
+            "dagger": DaggerConfig(warm_episodes=0, imitation_coef=1.0),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
     with open_run("train", cfg, tensorboard=False) as run:
         Trainer(cfg, run, progress=False).train()
     rows = [r for r in read_metrics(root / name) if "train/ep_length" in r]

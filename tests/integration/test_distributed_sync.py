@@ -16,6 +16,7 @@ import torch
 import torch.multiprocessing as mp
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.settings import TrainSettings
 from colman.rl.checkpoint import load_checkpoint
 from colman.rl.problems import Problem
 from colman.rl.shared_optim import SharedAdam, trainable_parameters
@@ -25,28 +26,30 @@ EPISODES = 8
 
 
 def _configs(runs: Path) -> dict:
-    return {
-        "run": RunConfig(name="sync", runs_dir=str(runs), seed=3),
-        "sim": SimConfig(),
-        "task": TaskConfig(),
-        "model": ModelConfig(),
-        # clip 0.3: the mean gradient is clipped in some updates and not in others
-        "train": A3CConfig(
-            problem="toy",
-            episodes=EPISODES,
-            rollout=10,
-            lr=1e-3,
-            grad_clip=0.3,
-            serial=True,
-            val_every=0,
-            log_every=2,
-            checkpoint_every=100,
-            distributed=True,
-        ),  # fmt: skip
-        # a short warm start: rollouts with expert steps (imitation only) and without (A3C + imitation)
-        "dagger": DaggerConfig(warm_episodes=4),
-        "emissions": EmissionsConfig(emissions=False),
-    }
+    return TrainSettings.from_configs(
+        {
+            "run": RunConfig(name="sync", runs_dir=str(runs), seed=3),
+            "sim": SimConfig(),
+            "task": TaskConfig(),
+            "model": ModelConfig(),
+            # clip 0.3: the mean gradient is clipped in some updates and not in others
+            "train": A3CConfig(
+                problem="toy",
+                episodes=EPISODES,
+                rollout=10,
+                lr=1e-3,
+                grad_clip=0.3,
+                serial=True,
+                val_every=0,
+                log_every=2,
+                checkpoint_every=100,
+                distributed=True,
+            ),  # fmt: skip
+            # a short warm start: rollouts with expert steps (imitation only) and without (A3C + imitation)
+            "dagger": DaggerConfig(warm_episodes=4),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
 
 
 def _rank_main(rank: int, port: int, runs: Path, trace: Path) -> None:
@@ -91,7 +94,9 @@ class _Stream:
         return 0
 
 
-def _reference(configs: dict, start: list[torch.Tensor]) -> list[tuple[list[torch.Tensor], list[torch.Tensor]]]:
+def _reference(
+    configs: TrainSettings, start: list[torch.Tensor]
+) -> list[tuple[list[torch.Tensor], list[torch.Tensor]]]:
     train, problem = configs["train"], Problem("toy", configs)
     model = problem.build_model()
     with torch.no_grad():

@@ -14,6 +14,7 @@ from __future__ import annotations
 import pytest
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.settings import TrainSettings
 from colman.rl.a3c import Trainer, train
 from colman.rl.adapters import copy_weights
 from colman.rl.evaluate import mean_metrics, run_episodes
@@ -31,15 +32,17 @@ def _curves(run_dir):
 
 
 def test_toy_agents_learn_to_lift(tmp_path):
-    cfg = {
-        "run": RunConfig(name="toy", runs_dir=str(tmp_path), seed=2),
-        "model": ModelConfig(),
-        "train": A3CConfig(
-            episodes=800, workers=2, checkpoint_every=400, log_every=50, val_every=100, val_episodes=40, lr=1e-3
-        ),  # fmt: skip
-        "dagger": DaggerConfig(warm_episodes=300),
-        "emissions": EmissionsConfig(emissions=False),
-    }
+    cfg = TrainSettings.from_configs(
+        {
+            "run": RunConfig(name="toy", runs_dir=str(tmp_path), seed=2),
+            "model": ModelConfig(),
+            "train": A3CConfig(
+                episodes=800, workers=2, checkpoint_every=400, log_every=50, val_every=100, val_episodes=40, lr=1e-3
+            ),  # fmt: skip
+            "dagger": DaggerConfig(warm_episodes=300),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
     with open_run("train", cfg) as run:
         result = train(cfg, run, problem="toy", progress=False)
     assert result.episodes == 800
@@ -67,24 +70,26 @@ TRAINERS = {"hogwild": {"workers": 2}, "batched": {"trainer": "batched", "envs":
 def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch, trainer):
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))  # the fixed episodes are generated here
     scene = "FloorPlan201"
-    cfg = {
-        "run": RunConfig(name="fl", runs_dir=str(tmp_path), seed=1),
-        "sim": SimConfig(),
-        "task": TaskConfig(scenes=scene, scene_type="static", max_start_steps=3, max_agent_steps=40),
-        "model": ModelConfig(encoder="cnn", head="sync"),
-        "train": A3CConfig(
-            episodes=800,
-            checkpoint_every=10_000,
-            log_every=50,
-            val_every=0,
-            val_scenes=scene,
-            lr=1e-3,
-            **TRAINERS[trainer],
-        ),  # fmt: skip
-        # expert-led for the first half (probability 0.9 decaying to 0 at episode 400), then the policy alone
-        "dagger": DaggerConfig(warm_episodes=400),
-        "emissions": EmissionsConfig(emissions=False),
-    }
+    cfg = TrainSettings.from_configs(
+        {
+            "run": RunConfig(name="fl", runs_dir=str(tmp_path), seed=1),
+            "sim": SimConfig(),
+            "task": TaskConfig(scenes=scene, scene_type="static", max_start_steps=3, max_agent_steps=40),
+            "model": ModelConfig(encoder="cnn", head="sync"),
+            "train": A3CConfig(
+                episodes=800,
+                checkpoint_every=10_000,
+                log_every=50,
+                val_every=0,
+                val_scenes=scene,
+                lr=1e-3,
+                **TRAINERS[trainer],
+            ),  # fmt: skip
+            # expert-led for the first half (probability 0.9 decaying to 0 at episode 400), then the policy alone
+            "dagger": DaggerConfig(warm_episodes=400),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
     with open_run("train", cfg, tensorboard=False) as run:
         trainer = Trainer(cfg, run, progress=False)
         env = trainer.problem.make_env("val", 0, size=84)  # val = fixed episodes of the same easy configuration

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.adapters import rollout_terms
 from colman.rl.batched import BatchedLearner, ledger_slots
@@ -88,7 +89,7 @@ def _learner(problem: Problem, envs: list, model: torch.nn.Module, train: A3CCon
 )
 def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, a3c_on_expert):
     torch.manual_seed(0)
-    cfgs = {"model": ModelConfig(), "train": A3CConfig(rollout=9), "dagger": DaggerConfig()}
+    cfgs = TrainSettings.from_configs({"model": ModelConfig(), "train": A3CConfig(rollout=9), "dagger": DaggerConfig()})
     problem = Problem("toy", cfgs)
     model = ToySyncModel()
     dagger = DaggerConfig(warm_episodes=1_000_000, expert_prob=expert_prob, a3c_on_expert_rollouts=a3c_on_expert)
@@ -109,13 +110,15 @@ def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, 
 @pytest.mark.parametrize("head", ["sync", "central"])
 def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_furnlift(tmp_path, monkeypatch, head):
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
-    cfgs = {
-        "sim": SimConfig(),
-        "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_start_steps=2, max_agent_steps=12),
-        "model": ModelConfig(encoder="cnn", head=head),
-        "train": A3CConfig(rollout=8),
-        "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
-    }
+    cfgs = TrainSettings.from_configs(
+        {
+            "sim": SimConfig(),
+            "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_start_steps=2, max_agent_steps=12),
+            "model": ModelConfig(encoder="cnn", head=head),
+            "train": A3CConfig(rollout=8),
+            "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
+        }
+    )
     problem = Problem("furnlift", cfgs)
     torch.manual_seed(1)
     model = problem.build_model()
@@ -221,24 +224,26 @@ def test_batched_run_checkpoints_and_resumes(tmp_path):
     from colman.tracking.run import open_run
 
     def cfg(episodes: int) -> dict:
-        return {
-            "run": RunConfig(name="b", runs_dir=str(tmp_path), seed=4),
-            "model": ModelConfig(),
-            "train": A3CConfig(
-                episodes=episodes,
-                trainer="batched",
-                envs=3,
-                rollout=6,
-                device="cpu",
-                checkpoint_every=10,
-                log_every=5,
-                val_every=10,
-                val_episodes=3,
-                lr=1e-3,
-            ),  # fmt: skip
-            "dagger": DaggerConfig(warm_episodes=10),
-            "emissions": EmissionsConfig(emissions=False),
-        }
+        return TrainSettings.from_configs(
+            {
+                "run": RunConfig(name="b", runs_dir=str(tmp_path), seed=4),
+                "model": ModelConfig(),
+                "train": A3CConfig(
+                    episodes=episodes,
+                    trainer="batched",
+                    envs=3,
+                    rollout=6,
+                    device="cpu",
+                    checkpoint_every=10,
+                    log_every=5,
+                    val_every=10,
+                    val_episodes=3,
+                    lr=1e-3,
+                ),  # fmt: skip
+                "dagger": DaggerConfig(warm_episodes=10),
+                "emissions": EmissionsConfig(emissions=False),
+            }
+        )
 
     first = cfg(20)
     with open_run("train", first) as run:
@@ -280,13 +285,17 @@ def test_a_goal_conditioned_policy_gets_each_environments_target(tmp_path, monke
     """--target A,B with --goal-embedding: each environment's episode has its own class, and the batched forward
     gets them in environment order (the model refuses a forward without goals)."""
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
-    cfgs = {
-        "sim": SimConfig(),
-        "task": TaskConfig(scenes="FloorPlan201", target="Television,ArmChair", max_start_steps=2, max_agent_steps=12),
-        "model": ModelConfig(encoder="cnn", head="sync", goal_embedding="learned"),
-        "train": A3CConfig(rollout=8),
-        "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
-    }
+    cfgs = TrainSettings.from_configs(
+        {
+            "sim": SimConfig(),
+            "task": TaskConfig(
+                scenes="FloorPlan201", target="Television,ArmChair", max_start_steps=2, max_agent_steps=12
+            ),
+            "model": ModelConfig(encoder="cnn", head="sync", goal_embedding="learned"),
+            "train": A3CConfig(rollout=8),
+            "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
+        }
+    )
     problem = Problem("furnlift", cfgs)
     torch.manual_seed(1)
     model = problem.build_model()

@@ -7,6 +7,7 @@ import torch
 import torch.multiprocessing as mp
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig
+from colman.config.settings import TrainSettings
 from colman.errors import CheckpointError, ConfigError
 from colman.rl.a3c import train
 from colman.rl.checkpoint import load_checkpoint, save_checkpoint
@@ -98,13 +99,15 @@ def test_a3c_loss_only_without_expert_steps():
 
 
 def _configs(tmp_path, name, episodes):
-    return {
-        "run": RunConfig(name=name, runs_dir=str(tmp_path), seed=4),
-        "model": ModelConfig(),
-        "train": A3CConfig(episodes=episodes, serial=True, checkpoint_every=10, log_every=5, val_every=0, lr=1e-3),
-        "dagger": DaggerConfig(warm_episodes=10),
-        "emissions": EmissionsConfig(emissions=False),
-    }
+    return TrainSettings.from_configs(
+        {
+            "run": RunConfig(name=name, runs_dir=str(tmp_path), seed=4),
+            "model": ModelConfig(),
+            "train": A3CConfig(episodes=episodes, serial=True, checkpoint_every=10, log_every=5, val_every=0, lr=1e-3),
+            "dagger": DaggerConfig(warm_episodes=10),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
 
 
 def test_serial_resume_continues_exactly(tmp_path):

@@ -8,10 +8,9 @@ from pathlib import Path
 import typer
 
 from colman.cli.options import Configs, config_command
-from colman.config import EmissionsConfig, RunConfig, SimConfig
-from colman.config.collect import CollectConfig
+from colman.config.settings import CollectSettings
 
-SECTIONS = (RunConfig, SimConfig, CollectConfig, EmissionsConfig)
+SECTIONS = CollectSettings.classes()
 
 VERIFY = inspect.Parameter(
     "verify",
@@ -37,4 +36,4 @@ def register(app: typer.Typer) -> None:
         if verify is not None:
             verify_command(verify)
         else:
-            run_collection(configs)
+            run_collection(CollectSettings.from_configs(configs))

@@ -7,11 +7,10 @@ from pathlib import Path
 import typer
 
 from colman.cli.options import Configs, Given, config_command
-from colman.config import EmissionsConfig, RecordConfig, RunConfig, SimConfig, TaskConfig
-from colman.config.eval import EvalConfig
+from colman.config.settings import EvalSettings
 from colman.rl.eval_cli import EVAL_EXTRA  # --checkpoint, --compare RUN..., --plot DIR
 
-SECTIONS = (RunConfig, SimConfig, TaskConfig, EvalConfig, RecordConfig, EmissionsConfig)
+SECTIONS = EvalSettings.classes()
 
 
 def register(app: typer.Typer) -> None:
@@ -37,6 +36,7 @@ def register(app: typer.Typer) -> None:
         from colman.evaluation.runner import run_evaluation
         from colman.rl.eval_cli import checkpoint_or_compare
 
-        configs = checkpoint_or_compare(configs, runs, compare, plot, given, export_policy)  # --checkpoint, --compare
-        if configs is not None:
-            run_evaluation(configs)
+        settings = EvalSettings.from_configs(configs)
+        scored = checkpoint_or_compare(settings, runs, compare, plot, given, export_policy)  # --checkpoint, --compare
+        if scored is not None:
+            run_evaluation(scored)

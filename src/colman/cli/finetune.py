@@ -5,10 +5,9 @@ from __future__ import annotations
 import typer
 
 from colman.cli.options import Configs, config_command
-from colman.config import EmissionsConfig, RunConfig
-from colman.config.finetune import FinetuneConfig
+from colman.config.settings import FinetuneSettings
 
-SECTIONS = (RunConfig, FinetuneConfig, EmissionsConfig)
+SECTIONS = FinetuneSettings.classes()
 
 
 def register(app: typer.Typer) -> None:
@@ -22,4 +21,4 @@ def register(app: typer.Typer) -> None:
     def finetune_clip(configs: Configs) -> None:
         from colman.finetune.clip import run_finetune
 
-        run_finetune(configs)
+        run_finetune(FinetuneSettings.from_configs(configs))

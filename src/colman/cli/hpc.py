@@ -21,7 +21,9 @@ def register(app: typer.Typer) -> None:
     def hpc_pack(configs: Configs) -> None:
         from colman.hpc.pack import write_bundle
 
-        bundle = write_bundle(configs["hpc"])  # type: ignore[arg-type]
+        hpc = configs["hpc"]
+        assert isinstance(hpc, HpcConfig)  # the command's one section
+        bundle = write_bundle(hpc)
         typer.echo(f"wrote {bundle.dir} ({len(bundle.files)} files) and {bundle.tarball}")
         typer.echo(f"next: see {bundle.dir / 'README.md'} (build colman.sif, ./prefetch.sh, ./copy.sh, sbatch)")
 

@@ -17,7 +17,15 @@ from typing import Any
 
 import typer
 
-from colman.config.core import ConfigBase, _strip_optional, build_configs, dump_toml, field_types, load_config_file
+from colman.config.core import (
+    ConfigBase,
+    _strip_optional,
+    build_configs,
+    dump_toml,
+    field_default,
+    field_types,
+    load_config_file,
+)
 from colman.errors import ConfigError
 
 Configs = dict[str, ConfigBase]
@@ -69,7 +77,7 @@ def _option_for(f: dataclasses.Field, tp: Any, panel: str | None = None) -> tupl
     meta = f.metadata
     cli_name = meta.get("cli") or f.name
     base, _ = _strip_optional(tp)
-    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+    default = field_default(f)
     help_text = meta.get("help", "")
     metavar: str | None = None
     choices = meta.get("choices")
@@ -134,7 +142,7 @@ def config_command(
         where: dict[str, tuple[str, str]] = {}
         for cls in sections:
             hints = field_types(cls)
-            for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+            for f in dataclasses.fields(cls):
                 if f.metadata.get("cli") == "" or f.name in hidden_fields:
                     continue
                 panel = COMMON_PANEL if (f.metadata.get("cli") or f.name) in common else None

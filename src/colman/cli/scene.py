@@ -53,7 +53,9 @@ def register(app: typer.Typer) -> None:
     def show(configs: Configs, scene: str, out: Path | None = None, views: int = 4, view_size: int = 224) -> None:
         from colman.evaluation.scene_show import show_scene
 
-        info = show_scene(scene, configs["sim"], out=out, views=views, view_size=view_size)
+        sim = configs["sim"]
+        assert isinstance(sim, SimConfig)  # the command's one section
+        info = show_scene(scene, sim, out=out, views=views, view_size=view_size)
         typer.echo(f"wrote {info['out']} ({info['size'][0]}x{info['size'][1]}): {info['title']}")
 
     app.add_typer(scene_app, name="scene")

@@ -7,9 +7,9 @@ import inspect
 import typer
 
 from colman.cli.options import Configs, Given, config_command
-from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.settings import TrainSettings
 
-SECTIONS = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConfig, EmissionsConfig)
+SECTIONS = TrainSettings.classes()
 
 EXTRA = [
     inspect.Parameter(
@@ -48,11 +48,12 @@ def register(app: typer.Typer) -> None:
             from colman.errors import ConfigError
 
             raise ConfigError("--resume needs the name of the run to continue (a folder in --runs-dir)")
-        if configs["train"].distributed:  # type: ignore[attr-defined]  # one rank of torchrun / srun
+        settings = TrainSettings.from_configs(configs)
+        if settings.train.distributed:  # one rank of torchrun / srun
             from colman.rl.distributed import run_distributed
 
-            run_distributed(dict(configs), resume=resume, progress=not no_progress, explicit=given)
+            run_distributed(settings, resume=resume, progress=not no_progress, explicit=given)
             return
         from colman.rl.session import run_training
 
-        run_training(dict(configs), resume=resume, progress=not no_progress, explicit=given)
+        run_training(settings, resume=resume, progress=not no_progress, explicit=given)

@@ -87,6 +87,13 @@ def _strip_optional(tp: Any) -> tuple[Any, bool]:
     return tp, False
 
 
+def field_default(f: dataclasses.Field[Any]) -> Any:
+    """A config field's default value (every config field has a default or a default factory)."""
+    if callable(f.default_factory):  # (dataclasses.MISSING is not callable)
+        return f.default_factory()
+    return f.default
+
+
 def field_types(cls: type) -> dict[str, Any]:
     """Resolved annotations of a config class (handles ``from __future__ import annotations``)."""
     return typing.get_type_hints(cls)
@@ -138,10 +145,12 @@ class ConfigBase:
     """Mixin for config dataclasses: validation on construction, dict/TOML round trips, overrides."""
 
     section: ClassVar[str] = ""
+    #: Set by ``@dataclass`` on every subclass; declared so that type checkers see a config as a dataclass.
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
         hints = field_types(type(self))
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        for f in dataclasses.fields(self):
             value = _coerce(f.name, hints[f.name], getattr(self, f.name), self.section)
             object.__setattr__(self, f.name, value)
             self._check_bounds(f, value)
@@ -176,7 +185,7 @@ class ConfigBase:
         """Build from a mapping (e.g. one TOML table) plus overrides; unknown keys are an error."""
         merged = dict(data or {})
         merged.update({k: v for k, v in overrides.items()})
-        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(merged) - names)
         if unknown:
             where = f"[{cls.section}]" if cls.section else cls.__name__
@@ -188,7 +197,7 @@ class ConfigBase:
 
     def to_dict(self) -> dict[str, Any]:
         out = {}
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             out[f.name] = list(v) if isinstance(v, tuple) else v
         return out

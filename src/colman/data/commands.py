@@ -5,11 +5,13 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from colman.config.collect import CollectConfig
+from colman.config.run import RunConfig
+from colman.config.settings import CollectSettings
 from colman.config.sim import SimConfig
 from colman.data import dataset as ds
 from colman.data.collect import CollectResult, collect_dataset
@@ -18,7 +20,7 @@ from colman.errors import DataError, RunExistsError
 from colman.paths import folder_target
 
 
-def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = print) -> CollectResult:
+def run_collection(settings: CollectSettings, log: Callable[[str], None] = print) -> CollectResult:
     """``colman collect``: collect inside a run (run dir, config.json, metrics, emissions); the dataset goes to
     ``--out`` or RUN_DIR/dataset.
 
@@ -27,18 +29,17 @@ def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = prin
     """
     from colman.tracking.run import open_run
 
-    cfg: CollectConfig = configs["collect"]
-    sim: SimConfig = configs["sim"]
-    resume = _existing_collect_run(configs["run"], cfg)
-    default_out = Path(configs["run"].runs_dir) / configs["run"].name / "dataset" if resume else None
+    cfg, sim, run_cfg = settings.collect, settings.sim, settings.run
+    resume = _existing_collect_run(run_cfg, cfg)
+    default_out = Path(run_cfg.runs_dir) / str(run_cfg.name) / "dataset" if resume else None
     # fail on bad settings before a run directory is made (or an existing one is reopened)
-    _precheck(cfg, sim, configs["run"].seed, Path(cfg.out) if cfg.out else default_out)
-    with open_run("collect", configs, default_name="collect", resume=resume) as run:
+    _precheck(cfg, sim, run_cfg.seed, Path(cfg.out) if cfg.out else default_out)
+    with open_run("collect", settings, default_name="collect", resume=resume) as run:
         out = Path(cfg.out) if cfg.out else run.path("dataset")
         try:
-            res = collect_dataset(cfg, sim, seed=configs["run"].seed, out=out, log=log)
+            res = collect_dataset(cfg, sim, seed=run_cfg.seed, out=out, log=log)
         except KeyboardInterrupt:  # Ctrl-C / SIGTERM: finished shards are on disk; say how to continue
-            log(f"collection interrupted; finished shards are kept in {out}: {_resume_hint(configs, out)}")
+            log(f"collection interrupted; finished shards are kept in {out}: {_resume_hint(settings, out)}")
             raise
         run.log(
             0,
@@ -50,7 +51,7 @@ def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = prin
             },
         )
         run.write_json("collect.json", {"out": str(out.resolve()), **res.__dict__, "frames_per_s": res.frames_per_s})
-    state = "complete" if res.complete else f"unfinished ({_resume_hint(configs, out)})"
+    state = "complete" if res.complete else f"unfinished ({_resume_hint(settings, out)})"
     log(
         f"{out}: {res.frames_total} frames, {state}; this run collected {res.frames_new} frames in "
         f"{res.seconds:.1f} s ({res.frames_per_s:.0f} frames/s); run directory {run.dir}"
@@ -58,13 +59,13 @@ def run_collection(configs: Mapping[str, Any], log: Callable[[str], None] = prin
     return res
 
 
-def _resume_hint(configs: Mapping[str, Any], out: Path) -> str:
-    if configs["collect"].out or configs["run"].name:
+def _resume_hint(settings: CollectSettings, out: Path) -> str:
+    if settings.collect.out or settings.run.name:
         return "resume it by running the same command again"
     return f"resume it by running the same command again with --out {out}"  # a new run would get a new dataset
 
 
-def _existing_collect_run(run_cfg: Any, cfg: CollectConfig) -> bool:
+def _existing_collect_run(run_cfg: RunConfig, cfg: CollectConfig) -> bool:
     """Whether ``--name`` names an existing collect run of the same ``--out`` (then it is resumed); RunExistsError
     for a run of another command or of another dataset."""
     from colman.tracking.run import check_run_name

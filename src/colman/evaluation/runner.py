@@ -16,12 +16,14 @@ import json
 import os
 import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from colman.config import SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
+from colman.config.run import RunConfig
+from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
 from colman.evaluation.agents import make_agent
 from colman.evaluation.evaluator import evaluate
@@ -57,22 +59,20 @@ def _progress(console: Any) -> Any:
     )
 
 
-def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[str, Any]:
-    """Score ``configs["eval"].agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}."""
+def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, Any]:
+    """Score ``settings.eval.agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}."""
     from rich.console import Console
 
     if console is None:
         console = Console()
         if not console.is_terminal and not os.environ.get("COLUMNS"):  # logs and pipes: one line per table row
             console = Console(width=160)
-    ev: EvalConfig = configs["eval"]
-    sim: SimConfig = configs["sim"]
-    task: TaskConfig = configs["task"]
+    ev, sim, task = settings.eval, settings.sim, settings.task
     scenes = resolve_scenes(ev.only_scenes) if ev.only_scenes else split_scenes(ev.split)
     if ev.episodes_file is None and ev.default_episodes < 1:
         raise ConfigError("--episodes must be at least 1")
     # Check what can be checked before a run directory exists (bad input writes nothing).
-    agent = make_agent(ev.agent, configs)
+    agent = make_agent(ev.agent, settings)
     preloaded = None
     if ev.episodes_file is not None:
         preloaded = load_episodes(ev.episodes_file, sim, task, scenes if ev.only_scenes else None, ev.episodes)
@@ -97,16 +97,16 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
         # named after what it scored (a checkpoint: its training run and episode), so --compare tells models apart
         scored = getattr(agent, "name", None)
         scored = re.sub(r"[^\w.+-]+", "-", scored if isinstance(scored, str) and scored else ev.agent)[:80]
-        with open_run("eval", configs, name=_eval_name(configs, f"eval-{scored}-{ev.split}")) as run:
+        with open_run("eval", settings, name=_eval_name(settings.run, f"eval-{scored}-{ev.split}")) as run:
             with _progress(console) as progress:
                 key = episode_key(sim, task, ev.episode_seed)
                 write_episode_file(run.path("episodes.json"), key, digests, episodes)
                 console.print(f"scoring {label} on {_count(episodes, scenes)}", highlight=False)
                 bar = progress.add_task(f"eval {label}", total=len(episodes))
-                recorder = make_recorder(configs.get("record"), episodes, run.path("recordings"), console)
+                recorder = make_recorder(settings.record, episodes, run.path("recordings"), console)
                 t0 = time.perf_counter()
                 records = evaluate(
-                    ev.agent, episodes, sim, task, configs=configs, workers=ev.workers,
+                    ev.agent, episodes, sim, task, configs=settings, workers=ev.workers,
                     on_episode=lambda r: progress.advance(bar), env=env if ev.workers <= 1 else None,
                     observer=recorder,
                 )  # fmt: skip
@@ -118,13 +118,12 @@ def run_evaluation(configs: Mapping[str, Any], *, console: Any = None) -> dict[s
         env.close()
 
 
-def _eval_name(configs: Mapping[str, Any], base: str) -> str:
+def _eval_name(run: RunConfig, base: str) -> str:
     """--name, else ``base`` (eval-RUN-epN-split: what was scored), else base-2, base-3, ... (no time stamp: the
     scored training run has one already, and the name is what --compare shows)."""
-    run = configs.get("run")
-    if getattr(run, "name", None):
-        return run.name  # type: ignore[union-attr]
-    root = Path(getattr(run, "runs_dir", None) or "runs")
+    if run.name:
+        return run.name
+    root = Path(run.runs_dir or "runs")
     name, k = base, 1
     while (root / name).exists():
         k += 1

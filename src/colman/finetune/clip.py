@@ -20,7 +20,7 @@ import contextlib
 import copy
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ import torch
 import colman
 from colman.classes import CLASSES, prompts
 from colman.config.finetune import FinetuneConfig
+from colman.config.settings import FinetuneSettings
 from colman.data.dataset import manifest_digest
 from colman.data.reader import FrameIndex, ImageStore, open_index
 from colman.errors import ConfigError, DataError, RunExistsError
@@ -329,13 +330,12 @@ def _checkpoint_meta(cfg: FinetuneConfig, name: str, pre: dict[str, Any], source
     }
 
 
-def run_finetune(configs: Mapping[str, Any], log: Callable[[str], None] = print) -> FinetuneResult:
+def run_finetune(settings: FinetuneSettings, log: Callable[[str], None] = print) -> FinetuneResult:
     """``colman finetune-clip``: fine-tune inside a run (run dir, config.json, TensorBoard, emissions)."""
     from colman.tracking.run import open_run
 
-    cfg: FinetuneConfig = configs["finetune"]
+    cfg, run_cfg = settings.finetune, settings.run
     _check_data_folder(cfg)
-    run_cfg = configs["run"]
     if run_cfg.name:  # open_run would suggest --resume, which finetune-clip does not have
         d = Path(run_cfg.runs_dir) / run_cfg.name
         if d.exists() and any(d.iterdir()):
@@ -346,9 +346,9 @@ def run_finetune(configs: Mapping[str, Any], log: Callable[[str], None] = print)
             )
             raise RunExistsError(f"run {d} already exists; choose another --name{hint}")
     index = open_index(cfg.dataset, verify=True, checksums=cfg.verify, split_by=cfg.split_by)  # refuse bad data first
-    seed = configs["run"].seed
+    seed = run_cfg.seed
     built = build_model(cfg.model, cfg.pretrained, seed)  # a missing download fails before a run directory exists
-    with open_run("finetune-clip", configs, default_name="finetune-clip") as run:
+    with open_run("finetune-clip", settings, default_name="finetune-clip") as run:
         res = finetune_clip(cfg, run, seed=seed, index=index, built=built, log=log)
     log(f"checkpoint: {res.checkpoint} (load it with colman train --encoder clip --clip-checkpoint {res.checkpoint})")
     return res

@@ -28,7 +28,7 @@ import torch
 import torch.multiprocessing as mp
 from torch import nn
 
-from colman.config.core import ConfigBase
+from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
 from colman.rl.adapters import copy_weights
 from colman.rl.capacity import usable_cpus
@@ -81,34 +81,34 @@ class _Window:
         return sorted(r.episode for r in self.rows)
 
 
-def build_seeded_model(configs: dict[str, ConfigBase], problem: str = "furnlift") -> nn.Module:
+def build_seeded_model(settings: TrainSettings, problem: str = "furnlift") -> nn.Module:
     """The run's initial model, seeded by the run seed (a bad encoder setting fails here, before any run exists)."""
-    torch.manual_seed(configs["run"].seed)  # type: ignore[attr-defined]
-    return Problem(problem, configs).build_model()
+    torch.manual_seed(settings.run.seed)
+    return Problem(problem, settings).build_model()
 
 
 class Trainer:
     """One training run inside an open :class:`~colman.tracking.run.Run`."""
 
-    def __init__(self, configs: dict[str, ConfigBase], run: Run, *, problem: str = "furnlift", progress: bool = True,
+    def __init__(self, settings: TrainSettings, run: Run, *, problem: str = "furnlift", progress: bool = True,
                  model: nn.Module | None = None) -> None:  # fmt: skip
         """``model``: the run's model from :func:`build_seeded_model` (built before the run directory was made)."""
-        self.configs, self.run = configs, run
-        self.cfg = configs["train"]
-        self.problem = Problem(problem, configs)
-        self.model = model if model is not None else build_seeded_model(configs, problem)
-        self.batched = getattr(self.cfg, "trainer", "hogwild") == "batched"
+        self.settings, self.run = settings, run
+        self.cfg = settings.train
+        self.problem = Problem(problem, settings)
+        self.model = model if model is not None else build_seeded_model(settings, problem)
+        self.batched = self.cfg.trainer == "batched"
         self.optimizer: torch.optim.Optimizer
         if self.batched:  # one process owns the model, on --device (rl/batched.py)
             from colman.rl.batched_policy import make_optimizer, prepare_model, resolve_device
 
-            self.device = resolve_device(self.cfg.device, note=self._note)  # type: ignore[attr-defined]
+            self.device = resolve_device(self.cfg.device, note=self._note)
             self.model = prepare_model(self.model, self.device)
-            self.optimizer = make_optimizer(self.model, self.cfg.lr)  # type: ignore[attr-defined]
+            self.optimizer = make_optimizer(self.model, self.cfg.lr)
         else:
             self.device = torch.device("cpu")
             self.model.share_memory()
-            self.optimizer = SharedAdam(trainable_parameters(self.model), lr=self.cfg.lr)  # type: ignore[attr-defined]
+            self.optimizer = SharedAdam(trainable_parameters(self.model), lr=self.cfg.lr)
         start: dict[str, Any] = {"episodes": 0, "agent_steps": 0, "updates": 0}
         self.last_checkpoint: Path | None = None
         if run.resumed and self.last_path.is_file():
@@ -125,21 +125,21 @@ class Trainer:
             set_rng_states(ck["rng"])
             run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
         self.start = start
-        self.n_workers = 1 if self.cfg.serial else resolve_workers(self.cfg.workers)  # type: ignore[attr-defined]
+        self.n_workers = 1 if self.cfg.serial else resolve_workers(self.cfg.workers)
         if self.batched:
-            self.n_workers = self.cfg.envs  # type: ignore[attr-defined]  # one counter slot per environment
+            self.n_workers = self.cfg.envs  # one counter slot per environment
         self.ctx = mp.get_context("spawn")
         slots = self.n_workers
         if self.batched:
             from colman.rl.batched import ledger_slots
 
-            slots = ledger_slots(self.cfg.envs, self.cfg.rollout)  # type: ignore[attr-defined]
+            slots = ledger_slots(self.cfg.envs, self.cfg.rollout)
         self.counters = Counters(self.ctx, n_slots=slots, start=start)
         self.done = start["episodes"]
         self.window = _Window()
         self.recent: deque[float] = deque(maxlen=100)
-        self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every  # type: ignore[attr-defined]
-        self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress)  # type: ignore[attr-defined]
+        self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
+        self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress)
         self.replaced = 0
         self.failures = EpisodeFailures()
         self._stopping = False
@@ -160,12 +160,12 @@ class Trainer:
         self.done += 1
         self.window.rows.append(log)
         self.recent.append(float(log.metrics.get("success", 0.0)))
-        if self.done % self.cfg.log_every == 0:  # type: ignore[attr-defined]
+        if self.done % self.cfg.log_every == 0:
             self._log_window()
         self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent))
         if self.done >= self.next_ckpt and not self._stopping:  # (stopping: the final checkpoint holds it all)
             self.checkpoint()
-            self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every  # type: ignore[attr-defined]
+            self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
 
     def _log_window(self) -> None:
         """Log the means over the episodes since the last train/* row (none: nothing to log).
@@ -206,7 +206,7 @@ class Trainer:
             model=self.model,
             optimizer=self.optimizer,
             counters=state,
-            configs=self.configs,
+            configs=self.settings,
             problem=self.problem.name,
         )
         self.run.log(snap["episodes"], {"perf/checkpoint": 1.0}, checkpoint=str(ep.name))
@@ -219,8 +219,8 @@ class Trainer:
         env = self.problem.make_env("train", 0, size=size)
         worker = Worker(
             0, env, self.problem.policy(self.problem.build_model()), self.model, self.optimizer, self.counters,
-            self.cfg, self.configs["dagger"], run_seed=self.configs["run"].seed,  # type: ignore[arg-type, attr-defined]
-            total_episodes=self.cfg.episodes,  # type: ignore[attr-defined]
+            self.cfg, self.settings.dagger, run_seed=self.settings.run.seed,
+            total_episodes=self.cfg.episodes,
         )  # fmt: skip
         val: dict[str, Any] = {}
         try:
@@ -237,13 +237,13 @@ class Trainer:
 
     def _validate_inline(self, val: dict[str, Any]) -> None:
         """Score the model on the val episodes in this process when ``done`` is a multiple of ``val_every``."""
-        every = self.cfg.val_every  # type: ignore[attr-defined]
+        every = self.cfg.val_every
         if not every or self.done % every != 0:
             return
         if not val:
             size = getattr(self.model, "input_size", None)
             val["env"] = self.problem.make_env("val", 0, size=size)
-            val["keys"] = self.problem.eval_keys(val["env"], "val", self.cfg.val_episodes)  # type: ignore[attr-defined]
+            val["keys"] = self.problem.eval_keys(val["env"], "val", self.cfg.val_episodes)
             val["policy"] = self.problem.policy(self.problem.build_model())  # on the CPU, batch 1
         copy_weights(val["policy"].model, self.model, trainable_only=False)
         rows = run_episodes(val["env"], val["policy"], val["keys"], seed=self.done)
@@ -255,12 +255,12 @@ class Trainer:
         from colman.rl.batched_policy import BatchedPolicy
 
         size = getattr(self.model, "input_size", None)
-        n = self.cfg.envs  # type: ignore[attr-defined]
+        n = self.cfg.envs
         envs = [self.problem.make_env("train", i, size=size) for i in range(n)]
         learner = BatchedLearner(
-            envs, BatchedPolicy(self.model, self.device, amp=self.cfg.amp), self.optimizer, self.counters,  # type: ignore[attr-defined]
-            self.cfg, self.configs["dagger"], run_seed=self.configs["run"].seed,  # type: ignore[arg-type, attr-defined]
-            total_episodes=self.cfg.episodes,  # type: ignore[attr-defined]
+            envs, BatchedPolicy(self.model, self.device, amp=self.cfg.amp), self.optimizer, self.counters,
+            self.cfg, self.settings.dagger, run_seed=self.settings.run.seed,
+            total_episodes=self.cfg.episodes,
         )  # fmt: skip
         val: dict[str, Any] = {}
         try:
@@ -327,7 +327,7 @@ class Trainer:
         try:  # from the first start on: a Ctrl-C while the workers start stops those already started
             for r in range(self.n_workers):
                 procs[r], generation[r] = self._spawn_worker(r, 0, q, stop), 0
-            if self.cfg.val_every:  # type: ignore[attr-defined]
+            if self.cfg.val_every:
                 val = self._start_process(
                     validation_main,
                     (self.problem, self.model, self.counters, q, stop, os.getpid(), self.done),
@@ -392,10 +392,10 @@ class Trainer:
         )
         try:
             with self.progress:
-                if self.done < self.cfg.episodes:  # type: ignore[attr-defined]
+                if self.done < self.cfg.episodes:
                     if self.batched:
                         self._run_batched()
-                    elif self.cfg.serial:  # type: ignore[attr-defined]
+                    elif self.cfg.serial:
                         self._run_serial()
                     else:
                         self._run_pool()
@@ -453,6 +453,6 @@ def resolve_workers(workers: int) -> int:
     return int(workers) if workers else usable_cpus()
 
 
-def train(configs: dict[str, ConfigBase], run: Run, *, problem: str = "furnlift", progress: bool = True) -> TrainResult:
+def train(settings: TrainSettings, run: Run, *, problem: str = "furnlift", progress: bool = True) -> TrainResult:
     """Train (or resume, when ``run.resumed``) and return the final counters and checkpoint."""
-    return Trainer(configs, run, problem=problem, progress=progress).train()
+    return Trainer(settings, run, problem=problem, progress=progress).train()

@@ -14,6 +14,7 @@ import io
 import os
 import random
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +67,7 @@ def save_checkpoint(
     model: nn.Module,
     optimizer: torch.optim.Optimizer | None,
     counters: dict[str, int],
-    configs: dict[str, ConfigBase],
+    configs: Mapping[str, ConfigBase],
     problem: str,
     extra: dict[str, Any] | None = None,
 ) -> Path:

@@ -38,7 +38,7 @@ import torch.distributed as dist
 from torch import nn
 
 import colman.errors as errors
-from colman.config.core import ConfigBase
+from colman.config.settings import TrainSettings
 from colman.errors import ColmanError, ConfigError
 
 #: SLURM rendezvous port when MASTER_PORT is not set: BASE + job id % RANGE (as train-multinode.sbatch).
@@ -219,27 +219,27 @@ def process_group(launch: Launch, backend: str) -> Iterator[Group]:
 
 
 def _resolved_configs(
-    configs: dict[str, ConfigBase], resume: str | None, explicit: Mapping[str, set[str]] | None = None
-) -> dict[str, ConfigBase]:
+    settings: TrainSettings, resume: str | None, explicit: Mapping[str, set[str]] | None = None
+) -> TrainSettings:
     """The configs of the run (a resumed run keeps its stored ones, as ``colman train --resume`` does)."""
     if not resume:
         from colman.rl.session import absolute_model_paths
 
-        return absolute_model_paths(configs)
+        return absolute_model_paths(settings)
     from colman.rl.session import check_resumable, resumed_configs
     from colman.tracking.run import read_run_config
 
-    stored = read_run_config(Path(configs["run"].runs_dir) / resume)  # type: ignore[attr-defined]
+    stored = read_run_config(Path(settings.run.runs_dir) / resume)
     if stored.get("kind") != "train":
         raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
-    out = resumed_configs(stored["configs"], configs, explicit)
-    out["run"] = out["run"].replace(name=resume)
-    check_resumable(Path(configs["run"].runs_dir) / resume, resume, out["train"].episodes)  # type: ignore[attr-defined]
+    out = resumed_configs(stored["configs"], settings, explicit)
+    out = out.replace(run=out.run.replace(name=resume))
+    check_resumable(Path(settings.run.runs_dir) / resume, resume, out.train.episodes)
     return out
 
 
 def run_distributed(
-    configs: dict[str, ConfigBase],
+    settings: TrainSettings,
     *,
     resume: str | None = None,
     progress: bool = True,
@@ -266,7 +266,7 @@ def run_distributed(
         box: dict[str, Any] = {}
 
         def start_run() -> dict[str, dict[str, Any]]:
-            resolved = _resolved_configs(dict(configs), resume, explicit)
+            resolved = _resolved_configs(settings, resume, explicit)
             box["run"] = stack.enter_context(
                 open_run(
                     "train",
@@ -281,7 +281,7 @@ def run_distributed(
             return {section: cfg.to_dict() for section, cfg in resolved.items()}
 
         shared = group.share(start_run if group.rank == 0 else None)
-        mine = {s: type(configs[s]).from_dict(d) for s, d in shared.items() if s in configs}
+        mine = TrainSettings.from_configs({s: type(settings[s]).from_dict(d) for s, d in shared.items()})
         run = box.get("run")
         trainer = DistributedTrainer(mine, group, run, progress=progress, on_update=on_update)
         if run is not None:

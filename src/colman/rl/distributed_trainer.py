@@ -37,7 +37,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from torch import nn
 
-from colman.config.core import ConfigBase
+from colman.config.settings import TrainSettings
 from colman.rl.a3c import TrainResult, _Window
 from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import (
@@ -64,18 +64,18 @@ class DistributedTrainer:
 
     def __init__(
         self,
-        configs: dict[str, ConfigBase],
+        settings: TrainSettings,
         group: Group,
         run: Run | None,
         *,
         progress: bool = True,
         on_update: Callable[[int, nn.Module], None] | None = None,
     ) -> None:
-        self.configs, self.group, self.run, self.on_update = configs, group, run, on_update
-        self.cfg: Any = configs["train"]
+        self.settings, self.group, self.run, self.on_update = settings, group, run, on_update
+        self.cfg = settings.train
         self.rank, self.world = group.rank, group.world
-        self.seed = int(configs["run"].seed)  # type: ignore[attr-defined]
-        self.problem = Problem(self.cfg.problem, configs)
+        self.seed = settings.run.seed
+        self.problem = Problem(self.cfg.problem, settings)
         torch.manual_seed(self.seed)
         self.model = self.problem.build_model()
         self.params = trainable_parameters(self.model)
@@ -149,14 +149,14 @@ class DistributedTrainer:
             self.on_update(0, self.model)
 
     def _make_workers(self) -> None:
-        configs = dict(self.configs)
+        settings = self.settings
         if self.problem.name == "furnlift":  # this rank's shard of the training scenes
             from colman.tasks.scenes import resolve_scenes
 
-            task = configs["task"]
-            shard = scene_shard(resolve_scenes(task.scenes), self.rank, self.world)  # type: ignore[attr-defined]
-            configs["task"] = task.replace(scenes=",".join(shard))
-        problem = Problem(self.problem.name, configs)
+            task = settings.task
+            shard = scene_shard(resolve_scenes(task.scenes), self.rank, self.world)
+            settings = settings.replace(task=task.replace(scenes=",".join(shard)))
+        problem = Problem(self.problem.name, settings)
         train = self.cfg.replace(grad_clip=0.0)  # clipping happens after the all-reduce, on the mean
         torch.manual_seed(self.seed * 1000 + self.rank)  # rank-own streams (episodes are seeded by their index)
         for i in range(self.n_envs):
@@ -171,10 +171,10 @@ class DistributedTrainer:
                     self.model,
                     self.ready,
                     self.rank_counters,
-                    train,  # type: ignore[arg-type]
-                    self.configs["dagger"],
+                    train,
+                    self.settings.dagger,
                     run_seed=self.seed,
-                    total_episodes=self.cfg.episodes,  # type: ignore[arg-type]
+                    total_episodes=self.cfg.episodes,
                 )  # fmt: skip
             )
 
@@ -265,7 +265,7 @@ class DistributedTrainer:
         ranks = {"world_size": self.world, "base": self.base, "rank_episodes": list(self.rank_episodes)}
         save_checkpoint(
             [ep, self.last_path], model=self.model, optimizer=self.optimizer, counters=counters,
-            configs=self.configs, problem=self.problem.name, extra={"distributed": ranks},
+            configs=self.settings, problem=self.problem.name, extra={"distributed": ranks},
         )  # fmt: skip
         self.run.log(self.done, {"perf/checkpoint": 1.0}, checkpoint=ep.name)
         self.checkpoint_path = ep

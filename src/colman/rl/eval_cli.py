@@ -12,10 +12,11 @@ from __future__ import annotations
 import inspect
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import typer
 
+from colman.config.core import ConfigBase
+from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
 
 EVAL_EXTRA = [
@@ -55,7 +56,7 @@ EVAL_EXTRA = [
 
 
 def _options_set(
-    configs: Mapping[str, Any],
+    configs: Mapping[str, ConfigBase],
     given: Mapping[str, set[str]] | None,
     keep: set[tuple[str, str]],
     keep_sections: frozenset[str] = frozenset(),
@@ -75,14 +76,14 @@ def _options_set(
 
 
 def checkpoint_or_compare(
-    configs: dict[str, Any],
+    settings: EvalSettings,
     runs: list[str] | None,
     compare: bool,
     plot: Path | None,
     given: Mapping[str, set[str]] | None = None,
     export_policy: Path | None = None,
-) -> Any:
-    """Handle --compare/--plot (returns None: done) or prepare a --checkpoint evaluation (returns the configs)."""
+) -> EvalSettings | None:
+    """Handle --compare/--plot (returns None: done) or prepare a --checkpoint evaluation (returns its settings)."""
     if runs and not compare:
         raise ConfigError(f"unexpected argument {runs[0]!r}; to compare runs pass --compare RUN1 RUN2 ...")
     if plot is not None and not compare:
@@ -90,7 +91,7 @@ def checkpoint_or_compare(
     if compare:
         if not runs:
             raise ConfigError("--compare needs at least one run: colman eval --compare RUN1 RUN2 ...")
-        ignored = _options_set(configs, given, keep={("run", "runs_dir")}, keep_sections=frozenset({"emissions"}))
+        ignored = _options_set(settings, given, keep={("run", "runs_dir")}, keep_sections=frozenset({"emissions"}))
         if ignored:
             raise ConfigError(
                 f"--compare only reads finished runs (with --runs-dir and --plot); drop {', '.join(ignored)}, or "
@@ -102,7 +103,7 @@ def checkpoint_or_compare(
 
         from colman.rl.compare import compare_runs, compare_table, resolve_run
 
-        runs_dir = configs["run"].runs_dir
+        runs_dir = settings.run.runs_dir
         console = Console()
         console.print(compare_table(compare_runs(runs, runs_dir), console.width))
         if plot is not None:
@@ -111,14 +112,14 @@ def checkpoint_or_compare(
             paths = plot_figures([resolve_run(r, runs_dir) for r in runs], plot)
             console.print("figures: " + ", ".join(str(p) for p in paths))
         return None
-    ev = configs.get("eval")
-    if not getattr(ev, "checkpoint", None):
+    ev = settings.eval
+    if not ev.checkpoint:
         if export_policy is not None:
             raise ConfigError("--export-policy needs --checkpoint PATH|RUN (the checkpoint to export)")
-        return configs  # expert / random: do not pay for importing torch and the models
-    named = Path(configs["run"].runs_dir) / str(ev.checkpoint)
+        return settings  # expert / random: do not pay for importing torch and the models
+    named = Path(settings.run.runs_dir) / str(ev.checkpoint)
     if not Path(str(ev.checkpoint)).exists() and (named / "checkpoints").is_dir():  # a run's name: its last.pt
-        configs = {**configs, "eval": ev.replace(checkpoint=str(named / "checkpoints" / "last.pt"))}
+        settings = settings.replace(eval=ev.replace(checkpoint=str(named / "checkpoints" / "last.pt")))
     if export_policy is not None:
         from colman.rl.checkpoint import export_eval_checkpoint
 
@@ -126,9 +127,10 @@ def checkpoint_or_compare(
             raise ConfigError(f"--export-policy {export_policy} is a folder; give a file name such as policy.pt")
         if export_policy.exists():
             raise ConfigError(f"--export-policy {export_policy} exists; colman does not overwrite it: give a new name")
-        out = export_eval_checkpoint(configs["eval"].checkpoint, export_policy)
-        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): the policy of {configs['eval'].checkpoint} for eval")
+        checkpoint = str(settings.eval.checkpoint)
+        out = export_eval_checkpoint(checkpoint, export_policy)
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): the policy of {checkpoint} for eval")
         return None
     from colman.rl.policy_agent import prepare_checkpoint_eval
 
-    return prepare_checkpoint_eval(dict(configs), given)
+    return prepare_checkpoint_eval(settings, given)

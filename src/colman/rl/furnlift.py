@@ -18,19 +18,22 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from colman.config.core import ConfigBase
+from colman.config.model import ModelConfig
+from colman.config.settings import TrainSettings
+from colman.config.sim import SimConfig
+from colman.config.task import TaskConfig
 
 
-def n_actions(configs: Mapping[str, ConfigBase]) -> int:
+def n_actions(task: TaskConfig) -> int:
     from colman.tasks.rules import action_names
 
-    return len(action_names(configs["task"].action_set))  # type: ignore[attr-defined]
+    return len(action_names(task.action_set))
 
 
-def build_furnlift_model(configs: Mapping[str, ConfigBase]) -> nn.Module:
+def build_furnlift_model(model: ModelConfig, sim: SimConfig, task: TaskConfig) -> nn.Module:
     from colman.policies.registry import build_model
 
-    return build_model(configs["model"], n_agents=configs["sim"].agents, n_actions=n_actions(configs))  # type: ignore[arg-type, attr-defined]
+    return build_model(model, n_agents=sim.agents, n_actions=n_actions(task))
 
 
 def numeric_metrics(record: Mapping[str, Any]) -> dict[str, float]:
@@ -61,16 +64,15 @@ class GoalFrames(np.ndarray):
 class FurnLiftTrainEnv:
     """One FurnLift environment for the trainer (train: random episodes of the task's scenes; val/test: fixed)."""
 
-    def __init__(self, configs: Mapping[str, ConfigBase], split: str = "train", rank: int = 0, size: int | None = None):
+    def __init__(self, settings: TrainSettings, split: str = "train", rank: int = 0, size: int | None = None):
         from colman.tasks.env import FurnLiftEnv
 
-        sim, task = configs["sim"], configs["task"]
-        if size is not None and size != sim.size:  # type: ignore[attr-defined]
+        sim, task = settings.sim, settings.task
+        if size is not None and size != sim.size:
             sim = sim.replace(size=size)
         if split != "train":
-            scenes = getattr(configs["train"], "val_scenes", "living-val") if split == "val" else "living-test"
-            task = task.replace(scenes=scenes)
-        self.env = FurnLiftEnv(sim, task)  # type: ignore[arg-type]
+            task = task.replace(scenes=settings.train.val_scenes if split == "val" else "living-test")
+        self.env = FurnLiftEnv(sim, task)
         self.agents = list(self.env.possible_agents)
         self.n_agents = len(self.agents)
         self.n_actions = len(self.env.action_names)

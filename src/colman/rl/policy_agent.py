@@ -15,22 +15,22 @@ from typing import Any
 import numpy as np
 import torch
 
-from colman.config.core import ConfigBase
+from colman.config.settings import EvalSettings, TrainSettings
 from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights
 from colman.rl.problems import Problem
 
 TARGET = "colman.rl.policy_agent:CheckpointAgent"
 
 
-def configs_of_checkpoint(ck: Mapping[str, Any]) -> dict[str, ConfigBase]:
-    """The configs a checkpoint was trained with, as config objects."""
-    from colman.cli.train import SECTIONS
+def configs_of_checkpoint(ck: Mapping[str, Any]) -> TrainSettings:
+    """The configs a checkpoint was trained with (sections it does not hold: their defaults)."""
+    by_section = {c.section: c for c in TrainSettings.classes()}
+    return TrainSettings.from_configs(
+        {s: by_section[s].from_dict(d) for s, d in ck["configs"].items() if s in by_section}
+    )
 
-    by_section = {c.section: c for c in SECTIONS}
-    return {s: by_section[s].from_dict(d) for s, d in ck["configs"].items() if s in by_section}
 
-
-def load_policy(path: str) -> tuple[Any, dict[str, ConfigBase], dict[str, Any]]:
+def load_policy(path: str) -> tuple[Any, TrainSettings, dict[str, Any]]:
     """(policy adapter, training configs, checkpoint dict) of a checkpoint file or run directory."""
     ck = load_checkpoint(path)
     configs = configs_of_checkpoint(ck)
@@ -52,14 +52,14 @@ def checkpoint_name(path: str, episodes: int) -> str:
 
 
 class CheckpointAgent:
-    """Evaluator agent over a training checkpoint (``configs["eval"].checkpoint``)."""
+    """Evaluator agent over a training checkpoint (``settings.eval.checkpoint``)."""
 
     needs_frames = True
 
     def __init__(self, configs: Mapping[str, Any]) -> None:
-        path = configs["eval"].checkpoint
-        self.policy, self.train_configs, ck = load_policy(str(path))
-        self.seed = int(getattr(configs.get("run"), "seed", 1))
+        settings = EvalSettings.from_configs(configs)  # the evaluator hands every agent factory its mapping
+        self.policy, self.train_configs, ck = load_policy(str(settings.eval.checkpoint))
+        self.seed = settings.run.seed
         self.state: Any = None
         self.gen = torch.Generator()
         self.agents: list[str] = []
@@ -93,9 +93,7 @@ class CheckpointAgent:
         return self.diag.metrics() if self.diag is not None else {}
 
 
-def prepare_checkpoint_eval(
-    configs: dict[str, ConfigBase], given: Mapping[str, set[str]] | None = None
-) -> dict[str, ConfigBase]:
+def prepare_checkpoint_eval(settings: EvalSettings, given: Mapping[str, set[str]] | None = None) -> EvalSettings:
     """For ``colman eval --checkpoint``: use the checkpoint agent, render at the model's input size, and take the
     task rules the policy was trained with (its action set, episode cap, pickup distance) so its action indices mean
     the same thing. Registers the agent with the evaluator.
@@ -105,33 +103,29 @@ def prepare_checkpoint_eval(
     ``task.scene_type`` (``--scene-type`` scores a model on the other kind)."""
     from colman.evaluation.agents import register_agent
 
-    ev = configs["eval"]
-    if not getattr(ev, "checkpoint", None):
-        return configs
+    ev = settings.eval
+    if not ev.checkpoint:
+        return settings
     register_agent("checkpoint", TARGET)
-    out = dict(configs)
-    if ev.agent != "checkpoint":  # type: ignore[attr-defined]
-        out["eval"] = ev.replace(agent="checkpoint")
+    if ev.agent != "checkpoint":
+        settings = settings.replace(eval=ev.replace(agent="checkpoint"))
     from colman.errors import ConfigError
     from colman.rl.checkpoint import load_checkpoint
 
-    problem = load_checkpoint(str(ev.checkpoint)).get("problem", "furnlift")  # type: ignore[attr-defined]
+    problem = load_checkpoint(str(ev.checkpoint)).get("problem", "furnlift")
     if problem != "furnlift":  # its model does not read FurnLift frames: refuse before a run directory exists
         raise ConfigError(
-            f"checkpoint {ev.checkpoint} was trained on the {problem!r} problem (trainer tests), not FurnLift; "  # type: ignore[attr-defined]
+            f"checkpoint {ev.checkpoint} was trained on the {problem!r} problem (trainer tests), not FurnLift; "
             f"colman eval scores FurnLift policies"
         )
-    policy, train_cfgs, _ = load_policy(str(ev.checkpoint))  # type: ignore[attr-defined]
+    policy, trained, _ = load_policy(str(ev.checkpoint))
     size = getattr(policy.model, "input_size", None)
-    if size and "sim" in out:
-        out["sim"] = out["sim"].replace(size=int(size))
-    if "task" in out and "task" in train_cfgs:
-        t = train_cfgs["task"]
-        out["task"] = out["task"].replace(
-            action_set=t.action_set,  # type: ignore[attr-defined]
-            max_agent_steps=t.max_agent_steps,  # type: ignore[attr-defined]
-            min_pickup_distance=t.min_pickup_distance,  # type: ignore[attr-defined]
-        )
-        if "scene_type" not in (given or {}).get("task", set()):
-            out["task"] = out["task"].replace(scene_type=t.scene_type)  # type: ignore[attr-defined]
-    return out
+    if size:
+        settings = settings.replace(sim=settings.sim.replace(size=int(size)))
+    t = trained.task
+    task = settings.task.replace(
+        action_set=t.action_set, max_agent_steps=t.max_agent_steps, min_pickup_distance=t.min_pickup_distance
+    )
+    if "scene_type" not in (given or {}).get("task", set()):
+        task = task.replace(scene_type=t.scene_type)
+    return settings.replace(task=task)

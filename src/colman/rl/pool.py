@@ -116,15 +116,15 @@ def worker_main(
 ) -> None:
     """A training worker: rollouts until no episode is left or the stop event is set (it dies with its parent)."""
     _child_setup(parent_pid)
-    train, dagger = problem.configs["train"], problem.configs["dagger"]
-    seed = problem.configs["run"].seed  # type: ignore[attr-defined]
+    train, dagger = problem.settings.train, problem.settings.dagger
+    seed = problem.settings.run.seed
     torch.manual_seed(seed * 1000 + rank + 7 * generation)
     local = problem.policy(problem.build_model())
     env = problem.make_env("train", rank, size=getattr(local.model, "input_size", None))
     try:
         worker = Worker(
-            rank, env, local, shared_model, optimizer, counters, train, dagger,  # type: ignore[arg-type]
-            run_seed=seed, total_episodes=train.episodes,  # type: ignore[attr-defined]
+            rank, env, local, shared_model, optimizer, counters, train, dagger,
+            run_seed=seed, total_episodes=train.episodes,
         )  # fmt: skip
         _crash_hook(worker, env, queue)
         while not stop.is_set():
@@ -151,12 +151,12 @@ def validation_main(
 ) -> None:
     """Score the live model on the fixed val episodes each time another ``val_every`` episodes are done."""
     _child_setup(parent_pid)
-    train = problem.configs["train"]
-    every, total = train.val_every, train.episodes  # type: ignore[attr-defined]
+    train = problem.settings.train
+    every, total = train.val_every, train.episodes
     local = problem.policy(problem.build_model())
     env = problem.make_env("val", 0, size=getattr(local.model, "input_size", None))
     try:
-        keys = problem.eval_keys(env, "val", train.val_episodes)  # type: ignore[attr-defined]
+        keys = problem.eval_keys(env, "val", train.val_episodes)
         target = (start_episode // every + 1) * every
         while target <= total and not stop.is_set():
             if counters.completed < target:

@@ -1,18 +1,17 @@
 """What the trainer trains on, by name: ``furnlift`` (the real task and models) or ``toy`` (machinery tests).
 
-A :class:`Problem` is built from the run's configs in every process (it is cheap and picklable: a name plus the
-frozen configs), and gives the shared model, the policy adapter over a model, and environments per split.
+A :class:`Problem` is built from the run's settings in every process (it is cheap and picklable: a name plus the
+frozen :class:`~colman.config.settings.TrainSettings`), and gives the shared model, the policy adapter over a model, and environments per split.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from torch import nn
 
-from colman.config.core import ConfigBase
+from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.adapters import PolicyAdapter, TrainEnv
 
@@ -22,7 +21,7 @@ PROBLEMS = ("furnlift", "toy")
 @dataclass(frozen=True)
 class Problem:
     name: str
-    configs: Mapping[str, ConfigBase]
+    settings: TrainSettings
 
     def __post_init__(self) -> None:
         if self.name not in PROBLEMS:
@@ -32,10 +31,11 @@ class Problem:
         if self.name == "toy":
             from colman.rl.toy import ToySyncModel
 
-            return ToySyncModel(mixture=getattr(self.configs.get("model"), "mixture", 2))
+            return ToySyncModel(mixture=self.settings.model.mixture)
         from colman.rl.furnlift import build_furnlift_model
 
-        return build_furnlift_model(self.configs)
+        s = self.settings
+        return build_furnlift_model(s.model, s.sim, s.task)
 
     def policy(self, model: nn.Module) -> PolicyAdapter:
         if self.name == "toy":
@@ -57,7 +57,7 @@ class Problem:
             return ToyLiftEnv()
         from colman.rl.furnlift import FurnLiftTrainEnv
 
-        return FurnLiftTrainEnv(self.configs, split=split, rank=rank, size=size)
+        return FurnLiftTrainEnv(self.settings, split=split, rank=rank, size=size)
 
     def eval_keys(self, env: Any, split: str, n: int | None) -> list[Any]:
         """The fixed evaluation episodes of a split (the same for every model), as keys for ``env.reset_eval``."""

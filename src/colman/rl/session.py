@@ -14,7 +14,8 @@ from typing import Any
 
 from rich.console import Console
 
-from colman.config.core import ConfigBase
+from colman.config.core import ConfigBase, field_default
+from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.a3c import Trainer, TrainResult, build_seeded_model, resolve_workers
 from colman.rl.capacity import check_worker_count
@@ -29,14 +30,14 @@ RESUME_MAY_CHANGE = {
 }
 
 
-def default_run_name(configs: Mapping[str, ConfigBase]) -> str:
+def default_run_name(settings: TrainSettings) -> str:
     """The paper's experiment name (CNN-S, CNN-D, CLIP-S-WOT, CLIP-D-WOT, CLIP-D-WT; other heads suffixed)."""
-    if getattr(configs.get("train"), "problem", "furnlift") == "toy":
+    if settings.train.problem == "toy":
         return "toy"
     try:
         from colman.tracking.emissions_report import experiment_name
 
-        return experiment_name({k: v.to_dict() for k, v in configs.items()}) or "train"
+        return experiment_name({k: v.to_dict() for k, v in settings.items()}) or "train"
     except ImportError:  # pragma: no cover - the emissions report ships with colman
         return "train"
 
@@ -44,8 +45,8 @@ def default_run_name(configs: Mapping[str, ConfigBase]) -> str:
 def _given(cfg: ConfigBase) -> dict[str, Any]:
     """Fields whose value differs from the class default (what the user passed, as far as we can tell)."""
     out = {}
-    for f in dataclasses.fields(cfg):  # type: ignore[arg-type]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+    for f in dataclasses.fields(cfg):
+        default = field_default(f)
         value = getattr(cfg, f.name)
         if value != default and not (isinstance(default, list) and list(value) == default):
             out[f.name] = value
@@ -56,7 +57,7 @@ def resumed_configs(
     stored: Mapping[str, Mapping[str, Any]],
     given: Mapping[str, ConfigBase],
     explicit: Mapping[str, set[str]] | None = None,
-) -> dict[str, ConfigBase]:
+) -> TrainSettings:
     """The stored configs of a run plus the allowed changes passed now; a forbidden change is a ConfigError.
 
     A change is a field whose value differs from the class default, or a field named in ``explicit``
@@ -66,7 +67,7 @@ def resumed_configs(
     out: dict[str, ConfigBase] = {}
     for section, cfg in given.items():
         base = dict(stored.get(section) or {})
-        known = {f.name for f in dataclasses.fields(cfg)}  # type: ignore[arg-type]
+        known = {f.name for f in dataclasses.fields(cfg)}
         base = {k: v for k, v in base.items() if k in known}  # fields added since the run started: defaults
         changes = _given(cfg)
         for name in sorted((explicit or {}).get(section, set()) & known):
@@ -81,21 +82,19 @@ def resumed_configs(
                     f"drop {flag}, or start a new run"
                 )
         out[section] = type(cfg).from_dict(base)
-    return out
+    return TrainSettings.from_configs(out)
 
 
-def absolute_model_paths(configs: dict[str, ConfigBase]) -> dict[str, ConfigBase]:
+def absolute_model_paths(settings: TrainSettings) -> TrainSettings:
     """A new run stores its CLIP weight files as absolute paths: ``eval --checkpoint`` and ``--resume`` rebuild the
     model from the stored config, maybe from another folder, where a relative path would name another file."""
-    model = configs.get("model")
-    if model is None:
-        return configs
+    model = settings.model
     changes = {}
     for name in ("clip_checkpoint", "clip_pretrained"):
-        value = getattr(model, name, None)
+        value = getattr(model, name)
         if value and Path(value).expanduser().is_file():  # a file (a tag such as "openai" stays as it is)
             changes[name] = str(Path(value).expanduser().resolve())
-    return {**configs, "model": model.replace(**changes)} if changes else configs
+    return settings.replace(model=model.replace(**changes)) if changes else settings
 
 
 def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
@@ -127,7 +126,7 @@ def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
 
 
 def run_training(
-    configs: dict[str, ConfigBase],
+    settings: TrainSettings,
     *,
     resume: str | None = None,
     progress: bool = True,
@@ -140,36 +139,36 @@ def run_training(
     from colman.threads import pin_role
 
     pin_role("train")  # the parent (validation, logging); each pool worker pins itself to 1 as well
-    run_cfg = configs["run"]
+    runs_dir = settings.run.runs_dir
     console = Console(stderr=True)
     if resume:
-        stored = read_run_config(Path(run_cfg.runs_dir) / resume)  # type: ignore[attr-defined]
+        stored = read_run_config(Path(runs_dir) / resume)
         if stored.get("kind") != "train":
             raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
-        configs = resumed_configs(stored["configs"], configs, explicit)
-        configs["run"] = configs["run"].replace(name=resume)
-        if configs["train"].distributed:  # type: ignore[attr-defined]  # (it cannot be changed on resume)
+        settings = resumed_configs(stored["configs"], settings, explicit)
+        settings = settings.replace(run=settings.run.replace(name=resume))
+        if settings.train.distributed:  # (it cannot be changed on resume)
             raise ConfigError(
                 f"run {resume} was trained with --distributed; resume it the same way, under torchrun or srun: "
                 f"colman train --distributed --resume {resume}"
             )
-        check_resumable(Path(run_cfg.runs_dir) / resume, resume, configs["train"].episodes)  # type: ignore[attr-defined]
+        check_resumable(Path(runs_dir) / resume, resume, settings.train.episodes)
     else:
-        configs = absolute_model_paths(configs)
-    problem = configs["train"].problem  # type: ignore[attr-defined]
-    model = build_seeded_model(configs, problem)  # a bad model setting stops here: no run directory is made
-    train_cfg = configs["train"]
-    if not train_cfg.serial:  # type: ignore[attr-defined]  # a count the machine cannot run is refused here too
-        check_worker_count(resolve_workers(train_cfg.workers), model, extra=1 if train_cfg.val_every else 0)  # type: ignore[attr-defined]
-    last = Path(run_cfg.runs_dir) / str(resume) / "checkpoints" / "last.pt"  # type: ignore[attr-defined]
+        settings = absolute_model_paths(settings)
+    problem = settings.train.problem
+    model = build_seeded_model(settings, problem)  # a bad model setting stops here: no run directory is made
+    train_cfg = settings.train
+    if not train_cfg.serial:  # a count the machine cannot run is refused here too
+        check_worker_count(resolve_workers(train_cfg.workers), model, extra=1 if train_cfg.val_every else 0)
+    last = Path(runs_dir) / str(resume) / "checkpoints" / "last.pt"
     if resume and last.is_file():  # a replaced CLIP file is refused before the run is reopened
         from colman.rl.checkpoint import check_encoder, load_checkpoint
 
         check_encoder(model, load_checkpoint(last))
-    with open_run("train", configs, resume=bool(resume), default_name=default_run_name(configs)) as run:
-        trainer = Trainer(configs, run, problem=problem, progress=progress, model=model)
+    with open_run("train", settings, resume=bool(resume), default_name=default_run_name(settings)) as run:
+        trainer = Trainer(settings, run, problem=problem, progress=progress, model=model)
         if resume:
-            console.print(f"resuming {run.dir} at episode {trainer.done} of {configs['train'].episodes}")  # type: ignore[attr-defined]
+            console.print(f"resuming {run.dir} at episode {trainer.done} of {settings.train.episodes}")
         else:
             console.print(f"training run {run.dir}")
         result = trainer.train()
