@@ -51,6 +51,15 @@ class A3CConfig(ConfigBase):
     )
     envs: int = option(8, "Environments stepped in lockstep by --trainer batched (the batch of each forward).",
                        min=1, max=4096)  # fmt: skip
+    samplers: int = option(
+        -1,
+        "Sampler processes that step --trainer batched's environments (frames in shared memory; a dead one is "
+        "replaced and its unfinished episodes run again): 0 steps them in the learner process; -1 (auto) is 0 "
+        "below 8 usable CPUs, else one per CPU left after two for the learner (at most --envs). The same numbers "
+        "either way on the same seeds.",
+        min=-1,
+        max=4096,
+    )
     device: str = option(
         "auto",
         "Where --trainer batched runs the model and optimiser: cuda, cpu, or auto (cuda when available, else cpu).",

@@ -253,10 +253,11 @@ class Trainer:
     def _run_batched(self) -> None:
         from colman.rl.batched import BatchedLearner
         from colman.rl.batched_policy import BatchedPolicy
+        from colman.rl.samplers import make_bank
 
         size = getattr(self.model, "input_size", None)
         n = self.cfg.envs
-        envs = [self.problem.make_env("train", i, size=size) for i in range(n)]
+        envs = make_bank(self.problem, n, self.cfg.samplers, size, self.ctx, note=self._note)
         learner = BatchedLearner(
             envs, BatchedPolicy(self.model, self.device, amp=self.cfg.amp), self.optimizer, self.counters,
             self.cfg, self.settings.dagger, run_seed=self.settings.run.seed,

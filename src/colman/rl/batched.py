@@ -35,6 +35,7 @@ from colman.config import A3CConfig, DaggerConfig
 from colman.rl.batched_policy import BatchedPolicy, FrameBuffer
 from colman.rl.dagger import expert_probability, imitation_active, take_expert
 from colman.rl.losses import a3c_step_terms, expert_log_probs
+from colman.rl.samplers import LocalEnvs, SamplerDied
 from colman.rl.shared_optim import clip_grad_inf_norm_
 from colman.rl.worker import EpisodeLog, episode_seed
 
@@ -76,6 +77,22 @@ class _Slot:
     rng: random.Random = field(default_factory=random.Random)
 
 
+class _Rollout:
+    """The per-step records of the rollout in progress, ``[T, N, ...]``."""
+
+    def __init__(self, t_max: int, n: int, a: int) -> None:
+        self.actions = torch.zeros(t_max, n, a, dtype=torch.long)
+        self.components = torch.zeros(t_max, n, dtype=torch.long)
+        self.experts = torch.zeros(t_max, n, a, dtype=torch.long)
+        self.has_expert = torch.zeros(t_max, n, dtype=torch.bool)
+        self.took = torch.zeros(t_max, n, dtype=torch.bool)
+        self.dones = torch.zeros(t_max, n, dtype=torch.bool)
+        self.segment = torch.full((t_max, n), -1, dtype=torch.long)
+        self.raw_rewards = np.zeros((t_max, n, a), dtype=np.float32)
+        self.seg_of = [-1] * n  # each environment's current segment
+        self.seg_episode: list[int] = []
+
+
 @dataclass
 class Batch:
     """What one rollout recorded, ``[T, N, ...]`` (kept for tests and debugging with ``record=True``)."""
@@ -100,7 +117,7 @@ class BatchedLearner:
 
     def __init__(
         self,
-        envs: list[Any],
+        envs: list[Any] | Any,
         policy: BatchedPolicy,
         optimizer: torch.optim.Optimizer,
         counters: Any,
@@ -111,16 +128,24 @@ class BatchedLearner:
         total_episodes: int,
         record: bool = False,
     ) -> None:
-        self.envs, self.policy, self.optimizer, self.counters = envs, policy, optimizer, counters
+        # the environments: a list (stepped in this process) or an environment bank (rl/samplers.py)
+        self.bank = (
+            envs
+            if hasattr(envs, "step") and hasattr(envs, "expert")
+            else LocalEnvs(list(envs), pin=policy.device.type == "cuda")
+        )
+        self.policy, self.optimizer, self.counters = policy, optimizer, counters
         # an episode holds a ledger slot from its claim until it is counted complete after the update, and an
         # environment can end up to T episodes in one rollout: N * (T + 1) slots (see ledger_slots)
-        self.free = list(range(ledger_slots(len(envs), train.rollout)))[::-1]
+        self.n = self.bank.n
+        self.free = list(range(ledger_slots(self.n, train.rollout)))[::-1]
         self.cfg, self.dagger, self.run_seed, self.total = train, dagger, run_seed, total_episodes
-        self.n = len(envs)
-        self.n_agents = envs[0].n_agents
+        self.n_agents = self.bank.n_agents
         self.slots = [_Slot() for _ in range(self.n)]
-        self.frames = FrameBuffer(self.n, policy.device)
-        self.goals: list[str | None] = [None] * self.n  # each environment's target class (goal-conditioned models)
+        self.frames = FrameBuffer(self.bank, policy.device)
+        self.goals = self.bank.goals  # each environment's target class (goal-conditioned models)
+        self._fresh: set[int] = set()  # environments whose episode started over: their state row is zeroed
+        self._roll: _Rollout | None = None  # the rollout in progress (what a re-run episode's steps are struck from)
         self.state = policy.initial_state(self.n)
         self.gen = torch.Generator()
         self.params = [p for p in policy.model.parameters() if p.requires_grad]
@@ -129,6 +154,7 @@ class BatchedLearner:
         self._loss_sums: dict[int, dict[str, float]] = {}
         self._loss_n: dict[int, dict[str, int]] = {}
         self._ended: list[Ended] = []
+        self.reruns = 0  # episodes started over after their sampler died
 
     # ---- episodes ------------------------------------------------------------------------------------------------
     def _start(self, i: int) -> bool:
@@ -143,11 +169,45 @@ class BatchedLearner:
         seed = episode_seed(self.run_seed, e)
         slot.rng.seed(seed)
         slot.episode, slot.steps, slot.expert_steps = e, 0, 0
-        obs = self.envs[i].reset(seed)
-        self.goals[i] = getattr(obs, "goal", None)  # the env's frames carry the episode's target (GoalFrames)
-        self.frames.put(i, obs)
         self._loss_sums[e], self._loss_n[e] = {}, {}
+        self._reset_env(i)
         return True
+
+    def _wants_expert(self, e: int) -> bool:
+        return expert_probability(e, self.dagger) > 0.0 or imitation_active(e, self.dagger)
+
+    def _reset_env(self, i: int) -> None:
+        slot = self.slots[i]
+        assert slot.episode is not None
+        try:
+            self.bank.reset(i, episode_seed(self.run_seed, slot.episode), self._wants_expert(slot.episode))
+        except SamplerDied as died:
+            self._rerun(died.envs)
+
+    def _rerun(self, envs: list[int]) -> None:
+        """The environments' sampler died: each unfinished episode runs again from its start (same index, seed and
+        coin flips; its steps in this rollout are struck from the loss; updates already applied stay, as when a
+        hogwild worker dies)."""
+        r = self._roll
+        for i in envs:
+            slot = self.slots[i]
+            if slot.episode is None:
+                continue
+            if r is not None and r.seg_of[i] >= 0:
+                gone = r.segment[:, i] == r.seg_of[i]
+                r.segment[gone, i] = -1
+                r.took[gone, i] = False
+                r.has_expert[gone, i] = False
+                r.dones[gone, i] = False
+                r.seg_of[i] = -1
+            slot.rng.seed(episode_seed(self.run_seed, slot.episode))
+            slot.steps, slot.expert_steps = 0, 0
+            self._loss_sums[slot.episode], self._loss_n[slot.episode] = {}, {}
+            self._fresh.add(i)
+            self.reruns += 1
+        for i in envs:
+            if self.slots[i].episode is not None:
+                self._reset_env(i)
 
     def _end(self, i: int, info: dict[str, float]) -> None:
         slot = self.slots[i]
@@ -192,19 +252,10 @@ class BatchedLearner:
         self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + self.counters.updates))
         self.policy.model.train()
         n, a, t_max = self.n, self.n_agents, self.cfg.rollout
-        state = self.policy.detach_state(self.state)
+        state = self._zero_fresh(self.policy.detach_state(self.state))
         start_state = state
         outs, frames_seen = [], []
-        actions = torch.zeros(t_max, n, a, dtype=torch.long)
-        components = torch.zeros(t_max, n, dtype=torch.long)
-        experts = torch.zeros(t_max, n, a, dtype=torch.long)
-        has_expert = torch.zeros(t_max, n, dtype=torch.bool)
-        took = torch.zeros(t_max, n, dtype=torch.bool)
-        dones = torch.zeros(t_max, n, dtype=torch.bool)
-        segment = torch.full((t_max, n), -1, dtype=torch.long)
-        raw_rewards = np.zeros((t_max, n, a), dtype=np.float32)
-        seg_of = [-1] * n  # each environment's current segment
-        seg_episode: list[int] = []
+        r = self._roll = _Rollout(t_max, n, a)
         for t in range(t_max):
             x = self.frames.tensor()
             if self.record:
@@ -212,51 +263,68 @@ class BatchedLearner:
             out, state = self.policy.forward(x, state, self.goals)
             act, comp = self.policy.sample(out, self.gen)
             outs.append(out)
+            todo: dict[int, list[int]] = {}
             for i, slot in enumerate(self.slots):
                 e = slot.episode
                 if e is None:
                     continue
-                if seg_of[i] < 0:
-                    seg_of[i] = len(seg_episode)
-                    seg_episode.append(e)
-                segment[t, i] = seg_of[i]
+                if r.seg_of[i] < 0:
+                    r.seg_of[i] = len(r.seg_episode)
+                    r.seg_episode.append(e)
+                r.segment[t, i] = r.seg_of[i]
                 p = expert_probability(e, self.dagger)
                 imitation = imitation_active(e, self.dagger)
-                expert = self.envs[i].expert_actions() if p > 0.0 or imitation else None
+                expert = self.bank.expert(i) if p > 0.0 or imitation else None
                 if expert is not None and take_expert(p, slot.rng):
                     act[i] = torch.as_tensor(list(expert))
-                    took[t, i] = True
+                    r.took[t, i] = True
                     slot.expert_steps += 1
                 if imitation and expert is not None:
-                    experts[t, i] = torch.as_tensor(list(expert))
-                    has_expert[t, i] = True
-                frames, reward, done, info = self.envs[i].step([int(v) for v in act[i]])
-                raw_rewards[t, i] = reward
+                    r.experts[t, i] = torch.as_tensor(list(expert))
+                    r.has_expert[t, i] = True
+                todo[i] = [int(v) for v in act[i]]
                 slot.steps += 1
+            want = {i: self._wants_expert(e) for i in todo if (e := self.slots[i].episode) is not None}
+            try:
+                results = self.bank.step(todo, want)
+            except SamplerDied as died:
+                results = died.steps
+                self._rerun(died.envs)
+            for i in sorted(results):
+                reward, done, info = results[i]
+                r.raw_rewards[t, i] = reward
                 if done:
-                    dones[t, i] = True
+                    r.dones[t, i] = True
                     self._end(i, info)
-                    seg_of[i] = -1
+                    r.seg_of[i] = -1
                     self._start(i)
-                else:
-                    self.frames.put(i, frames)
-            actions[t], components[t] = act, comp
-            if bool(dones[t].any()):
-                state = self.policy.reset_state(state, dones[t])
-        self.state = state
+            r.actions[t], r.components[t] = act, comp
+            if bool(r.dones[t].any()):
+                state = self.policy.reset_state(state, r.dones[t])
+            state = self._zero_fresh(state)
+        self.state, self._roll = state, None
         with torch.no_grad():
             nxt, _ = self.policy.forward(self.frames.tensor(), state, self.goals)
             bootstrap = self.policy.values(nxt).float().cpu()
-        rewards = torch.stack([self.policy.agent_rewards(raw_rewards[t]) for t in range(t_max)])
+        rewards = torch.stack([self.policy.agent_rewards(r.raw_rewards[t]) for t in range(t_max)])
         batch = Batch(
-            frames_seen, start_state, actions, components, rewards, dones, experts, has_expert, took, segment,
-            seg_episode, bootstrap,
+            frames_seen, start_state, r.actions, r.components, rewards, r.dones, r.experts, r.has_expert, r.took,
+            r.segment, r.seg_episode, bootstrap,
         )  # fmt: skip
         self._update(outs, batch)
         if self.record:
             self.last = batch
         ended, self._ended = self._ended, []
         return True, [self._log(*e) for e in ended] if count else ended
+
+    def _zero_fresh(self, state: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+        """Zero the state rows of the environments whose episode started over (see :meth:`_rerun`)."""
+        if not self._fresh:
+            return state
+        mask = torch.zeros(self.n, dtype=torch.bool)
+        mask[sorted(self._fresh)] = True
+        self._fresh.clear()
+        return self.policy.reset_state(state, mask)
 
     # ---- loss and update -----------------------------------------------------------------------------------------
     def loss(self, outs: list[Any], b: Batch) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:
@@ -303,6 +371,8 @@ class BatchedLearner:
         sums = {k: per_seg(v.detach().cpu()).tolist() for k, v in parts.items()}
         out: dict[int, dict[str, float]] = {}
         for s in range(n_seg):
+            if length[s] == 0:  # all its steps struck (its episode runs again, _rerun): nothing to log
+                continue
             row: dict[str, float] = {}
             if bool(a3c_seg[s]):
                 row.update({k: sums[k][s] for k in ("policy", "value", "entropy")})
@@ -334,5 +404,4 @@ class BatchedLearner:
         self.counters.add_update()
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        self.bank.close()

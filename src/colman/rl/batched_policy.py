@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
+from typing import Any
 
 import numpy as np
 import torch
@@ -62,29 +63,34 @@ def make_optimizer(model: nn.Module, lr: float) -> torch.optim.Adam:
 
 
 class FrameBuffer:
-    """The N environments' frames ``[N, A, H, W, 3]`` uint8, copied to the device once per joint step.
+    """The N environments' frames ``[N, A, H, W, 3]`` uint8 (the environment bank's ``frames``), copied to the
+    device once per joint step.
 
-    On CUDA the buffer is pinned host memory and the copy is asynchronous (the sampling that follows waits for it
-    before any environment writes the buffer again); on the CPU the model gets a copy of the buffer.
+    On CUDA the copy is asynchronous from pinned host memory: the bank's own frames where they are pinned (the
+    environments in this process), else a pinned staging copy (shared memory of the sampler processes); the
+    sampling that follows waits for it before any environment writes the frames again. On the CPU the model gets
+    a copy of the frames.
     """
 
-    def __init__(self, n: int, device: torch.device) -> None:
-        self.n, self.device = n, device
-        self.host: Tensor | None = None
-        self.view: np.ndarray | None = None
+    def __init__(self, bank: Any, device: torch.device) -> None:
+        self.bank, self.device = bank, device
+        self._staging: Tensor | None = None
 
-    def put(self, i: int, frames: np.ndarray) -> None:
-        if self.view is None:
-            t = torch.zeros((self.n, *frames.shape), dtype=torch.uint8)
-            self.host = t.pin_memory() if self.device.type == "cuda" else t
-            self.view = self.host.numpy()
-        self.view[i] = frames
+    @property
+    def view(self) -> np.ndarray | None:
+        return self.bank.frames
 
     def tensor(self) -> Tensor:
-        assert self.host is not None, "no frames yet"
-        if self.device.type == "cuda":
-            return self.host.to(self.device, non_blocking=True)
-        return self.host.clone()
+        view = self.bank.frames
+        assert view is not None, "no frames yet"
+        host = torch.from_numpy(view)
+        if self.device.type != "cuda":
+            return host.clone()
+        if not self.bank.pinned:
+            if self._staging is None:
+                self._staging = torch.empty(host.shape, dtype=torch.uint8).pin_memory()
+            host = self._staging.copy_(host)
+        return host.to(self.device, non_blocking=True)
 
 
 class BatchedPolicy:
