@@ -105,6 +105,8 @@ def test_a_sampler_killed_mid_rollout_is_replaced_and_every_episode_trains_once(
     assert learner.reruns >= 3  # the running episodes of environments 0, 2 (sampler 0) and 1, 3 (sampler 1)
     assert sorted(x.episode for x in logs) == list(range(30))  # each index once: none lost, none doubled
     assert learner.counters.snapshot()["episodes"] == 30
+    # a re-run episode started over in the environment and in the learner alike: their step counts agree
+    assert all(x.agent_steps == x.metrics["ep_length"] for x in logs)
 
 
 def test_a_sampler_that_keeps_dying_stops_the_run_with_one_line():
