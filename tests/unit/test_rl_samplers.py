@@ -31,22 +31,30 @@ def _toy_env(rank: int) -> ToyLiftEnv:
 
 
 class _DyingToyEnv(ToyLiftEnv):
-    """Environment 1 SIGKILLs its own sampler at its 4th step, once (the marker file says it already did)."""
+    """Environment 1 SIGKILLs its own sampler in its 4th step (or its 4th expert plan), once (the marker file says
+    it already did)."""
 
-    def __init__(self, rank: int, marker: str) -> None:
+    def __init__(self, rank: int, marker: str, where: str) -> None:
         super().__init__(length=4, max_joint_steps=5 + rank)
-        self.rank, self.marker, self.steps = rank, marker, 0
+        self.rank, self.marker, self.where, self.calls = rank, marker, where, 0
 
-    def step(self, actions):  # type: ignore[no-untyped-def]
-        self.steps += 1
-        if self.rank == 1 and self.steps == 4 and not os.path.exists(self.marker):
+    def _maybe_die(self, where: str) -> None:
+        self.calls += where == self.where
+        if self.rank == 1 and self.calls == 4 and where == self.where and not os.path.exists(self.marker):
             Path(self.marker).touch()
             os.kill(os.getpid(), signal.SIGKILL)
+
+    def step(self, actions):  # type: ignore[no-untyped-def]
+        self._maybe_die("step")
         return super().step(actions)
 
+    def expert_actions(self) -> list[int]:
+        self._maybe_die("expert")
+        return super().expert_actions()
 
-def _dying_env(marker: str, rank: int) -> ToyLiftEnv:
-    return _DyingToyEnv(rank, marker)
+
+def _dying_env(marker: str, where: str, rank: int) -> ToyLiftEnv:
+    return _DyingToyEnv(rank, marker, where)
 
 
 def _always_dies(rank: int) -> ToyLiftEnv:
@@ -90,13 +98,15 @@ def test_samplers_give_the_numbers_of_the_environments_in_the_learner_process():
     assert pool.replaced == 0 and not any(p.is_alive() for p in pool.procs)  # closed: the samplers exited
 
 
-def test_a_sampler_killed_mid_rollout_is_replaced_and_every_episode_trains_once(tmp_path):
+@pytest.mark.parametrize("where", ["step", "expert"])
+def test_a_sampler_killed_mid_rollout_is_replaced_and_every_episode_trains_once(tmp_path, where):
     marker = tmp_path / "killed"
-    pool = _pool(partial(_dying_env, str(marker)))
+    pool = _pool(partial(_dying_env, str(marker), where))
     first = pool.pids
     notes: list[str] = []
     pool.note = notes.append
-    # sampler 0 is killed from outside after the first rollout; sampler 1 kills itself inside its 4th step
+    # sampler 0 is killed from outside after the first rollout; sampler 1 kills itself inside its 4th step (or
+    # while it plans the expert's next actions, overlapped with the learner's forward)
     learner, logs, _, _ = _run(pool, episodes=30, record=True, after_first=lambda: os.kill(first[0], signal.SIGKILL))
     assert marker.exists() and pool.replaced == 2  # both died, and both were replaced
     assert pool.pids[0] != first[0] and pool.pids[1] != first[1]

@@ -263,10 +263,14 @@ class BatchedLearner:
             out, state = self.policy.forward(x, state, self.goals)
             act, comp = self.policy.sample(out, self.gen)
             outs.append(out)
+            try:
+                self.bank.sync()  # the samplers' expert actions for this step
+            except SamplerDied as died:
+                self._rerun(died.envs)
             todo: dict[int, list[int]] = {}
             for i, slot in enumerate(self.slots):
                 e = slot.episode
-                if e is None:
+                if e is None or i in self._fresh:  # started over after this forward: it steps from the next one
                     continue
                 if r.seg_of[i] < 0:
                     r.seg_of[i] = len(r.seg_episode)

@@ -4,6 +4,7 @@ Both are an *environment bank* of N environments with the same four calls, so :c
 BatchedLearner` reads the same either way:
 
 - ``reset(i, seed, want_expert)``: start environment i's episode (its frames land in ``frames[i]``);
+- ``sync()``: wait for what the environments still compute for the next step (the samplers' expert);
 - ``expert(i)``: the expert's joint action in environment i's current state (None where not wanted);
 - ``step({i: actions}, want_expert)``: step those environments, each with its joint action -> ``{i: (rewards,
   done, info)}``; the frames of every one whose episode goes on land in ``frames[i]``;
@@ -12,7 +13,8 @@ BatchedLearner` reads the same either way:
 :class:`LocalEnvs` (``--samplers 0``) steps them one after the other in this process. :class:`SamplerPool`
 (``--samplers K``) spreads them over K processes (environment i in sampler ``i % K``), which write the frames
 straight into one shared-memory tensor ``[N, A, H, W, 3]`` that the learner's forward reads, and send back only the
-rewards, the episode ends and the expert's actions (computed there, right after the step, for the next one). Each
+rewards and the episode ends, then the expert's actions for the next step in a second message (computed while the
+learner runs its forward on the new frames: the expert's planning overlaps the model). Each
 environment sees the same calls in the same order as in :class:`LocalEnvs` (reset, then expert and step per
 joint step), so on the same seeds the learner's numbers are the same with or without samplers.
 
@@ -82,6 +84,9 @@ class LocalEnvs:
         self.goals[i] = _goal(obs)
         self._put(i, obs)
 
+    def sync(self) -> None:
+        pass
+
     def expert(self, i: int) -> list[int] | None:
         return self.envs[i].expert_actions()
 
@@ -126,14 +131,17 @@ def sampler_main(
                 view[i] = obs
                 conn.send(("ok", (_goal(obs), envs[i].expert_actions() if want else None)))
             else:  # ("step", [(i, actions, want_expert), ...])
-                out = []
+                out, later = [], []
                 for i, act, want in msg[1]:
                     obs, reward, done, info = envs[i].step(list(act))
                     if not done:
                         view[i] = obs
-                    expert = envs[i].expert_actions() if want and not done else None
-                    out.append((i, list(reward), bool(done), info, expert))
+                        if want:
+                            later.append(i)
+                    out.append((i, list(reward), bool(done), info))
                 conn.send(("ok", out))
+                # the expert plans while the learner runs its forward on these frames: sent as a second answer
+                conn.send(("ok", {i: envs[i].expert_actions() for i in later}))
     except (EOFError, BrokenPipeError, KeyboardInterrupt):
         pass
     except Exception:  # an environment failed: the learner reports it and stops the run
@@ -175,6 +183,7 @@ class SamplerPool:
         self.procs: list[Any] = [None] * self.k
         self.conns: list[Any] = [None] * self.k
         self.deaths = [0] * self.k
+        self.pending = [False] * self.k  # the sampler's experts for the next step are still to be read
         self.replaced = 0
         for j in range(self.k):
             self._spawn(j)
@@ -212,6 +221,9 @@ class SamplerPool:
                 "progress so far is checkpointed): see the errors above, fix the cause and --resume"
             )
         self._spawn(j)
+        self.pending[j] = False
+        for i in self.ranks[j]:
+            self.experts[i] = None
         self.replaced += 1
         if self.note is not None:
             self.note(f"sampler {j} died (exit code {code}); replaced it, its unfinished episodes run again")
@@ -234,9 +246,28 @@ class SamplerPool:
         except (BrokenPipeError, ConnectionResetError, OSError):
             raise self._died(j) from None
 
+    def _drain(self, j: int) -> None:
+        if self.pending[j]:
+            experts = self._recv(j)
+            self.pending[j] = False
+            for i, expert in experts.items():
+                self.experts[i] = expert
+
     # ---- the bank ------------------------------------------------------------------------------------------------
+    def sync(self) -> None:
+        """Read every sampler's experts for the next step (a sampler that died: :class:`SamplerDied`)."""
+        dead = []
+        for j in range(self.k):
+            try:
+                self._drain(j)
+            except SamplerDied as e:
+                dead.append(e)
+        if dead:
+            raise SamplerDied({k: c for e in dead for k, c in e.died.items()}, sorted(i for e in dead for i in e.envs))
+
     def reset(self, i: int, seed: int, want_expert: bool) -> None:
         j = self.owner[i]
+        self._drain(j)
         self._send(j, ("reset", i, seed, want_expert))
         self.goals[i], self.experts[i] = self._recv(j)
 
@@ -249,10 +280,12 @@ class SamplerPool:
         work: list[list[tuple[int, list[int], bool]]] = [[] for _ in range(self.k)]
         for i, act in actions.items():
             work[self.owner[i]].append((i, [int(a) for a in act], bool(want_expert.get(i, False))))
+            self.experts[i] = None
         busy, dead = [], []
         for j in range(self.k):
             if work[j]:
                 try:
+                    self._drain(j)
                     self._send(j, ("step", work[j]))
                     busy.append(j)
                 except SamplerDied as e:
@@ -264,8 +297,8 @@ class SamplerPool:
             except SamplerDied as e:
                 dead.append(e)
                 continue
-            for i, reward, done, info, expert in rows:
-                self.experts[i] = expert
+            self.pending[j] = True
+            for i, reward, done, info in rows:
                 out[i] = (reward, done, info)
         if dead:
             died = {k: c for e in dead for k, c in e.died.items()}
