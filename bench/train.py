@@ -22,6 +22,8 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
 - trained: agent-steps/s between the first and the last batch of episode reports (episodes here all run to the
   cap, so the N environments finish theirs together: the first batch's time holds the start-up and is left out);
 - ratios: trained batched / 2 hogwild workers (goal >= 2) and / its ceiling (goal >= 0.8); hours for 100k episodes.
+- the same with the environments in sampler processes (``--samplers K``, frames in shared memory, the expert
+  planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
 ``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode.
 """
 
@@ -221,9 +223,9 @@ def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
     return 2 * ROLLOUT * n * rollouts / (time.perf_counter() - t0)
 
 
-def trained_rate_batched(n: int, root: Path) -> float:
+def trained_rate_batched(n: int, root: Path, samplers: int = 0) -> float:
     """agent-steps/s of ``--trainer batched`` with ``n`` environments, after its first batch of episodes."""
-    name = f"batched{n}"
+    name = f"batched{n}-k{samplers}"
     cfg = TrainSettings.from_configs(
         {
             "run": RunConfig(name=name, runs_dir=str(root), seed=1),
@@ -234,6 +236,7 @@ def trained_rate_batched(n: int, root: Path) -> float:
                 episodes=EPISODES,
                 trainer="batched",
                 envs=n,
+                samplers=samplers,
                 device="cpu",
                 log_every=1,
                 val_every=0,
@@ -281,6 +284,16 @@ def main() -> None:
                 b.report(
                     f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}_{tag}", 100_000 * steps / rb / 3600, "h"
                 )
+            # the environments in sampler processes; the same episodes and numbers (tests/unit/test_rl_samplers.py)
+            for k in (1, 2) if threads == 1 else (2,):
+                (Path(tmp) / f"{tag}-k{k}").mkdir()
+                rk = trained_rate_batched(ENVS, Path(tmp) / f"{tag}-k{k}", samplers=k)
+                name = f"furnlift_cnn_sync_batched{ENVS}_{tag}_samplers{k}"
+                b.compare(f"{name}_vs_2workers", rk, r2, "agent-steps/s (goal ratio >= 2)")
+                b.compare(f"{name}_vs_ceiling", rk, ceil_b, "agent-steps/s (goal >= 0.8)")
+                b.compare(f"{name}_vs_in_process", rk, rb, "agent-steps/s")
+                b.report(f"hours_100k_episodes_at_200_agent_steps_batched{ENVS}_{tag}_samplers{k}",
+                         100_000 * 200 / rk / 3600, "h")  # fmt: skip
         if QUICK:
             b.report("loadavg_1min_end", loadavg(), "runnable processes (2 cores)")
             b.save()
