@@ -24,7 +24,8 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
 - ratios: trained batched / 2 hogwild workers (goal >= 2) and / its ceiling (goal >= 0.8); hours for 100k episodes.
 - the same with the environments in sampler processes (``--samplers K``, frames in shared memory, the expert
   planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
-``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode.
+``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode;
+``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at.
 """
 
 from __future__ import annotations
@@ -67,6 +68,9 @@ CEILING_ROLLOUTS = 4
 CAP = 200  # agent-steps per episode (100 joint steps: two rollouts each)
 ENVS = int(os.environ.get("COLMAN_BENCH_TRAIN_ENVS", "4"))
 QUICK = os.environ.get("COLMAN_BENCH_TRAIN_QUICK", "") == "1"
+#: Learner threads batched mode is timed at (comma-separated; default: 1 and every core). On an oversubscribed
+#: machine 2 threads run 5-10x slower than 1 (the threads wait for each other): "1" then keeps the run short.
+THREADS = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_THREADS", "").split(",") if x.strip()]
 
 
 def _ceiling_rollout() -> Any:
@@ -271,7 +275,7 @@ def main() -> None:
         b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
         # 1 thread is what `colman train --trainer batched` runs with (the console script pins its thread pools);
         # every core of the process is what a library caller who sets torch's threads gets
-        for threads in sorted({1, os.cpu_count() or 1}):
+        for threads in THREADS or sorted({1, os.cpu_count() or 1}):
             torch.set_num_threads(threads)
             tag = f"{threads}thread" + ("s" if threads > 1 else "")
             ceil_b = batched_ceiling(ENVS)

@@ -61,6 +61,15 @@ def _always_dies(rank: int) -> ToyLiftEnv:
     os._exit(3)
 
 
+class _BrokenToyEnv(ToyLiftEnv):
+    def step(self, actions):  # type: ignore[no-untyped-def]
+        raise ValueError("the simulator lost its scene")
+
+
+def _broken_env(rank: int) -> ToyLiftEnv:
+    return _BrokenToyEnv()
+
+
 def _run(envs, *, episodes: int, seed: int = 0, record: bool = False, after_first=None):  # type: ignore[no-untyped-def]
     """Train a toy SYNC model to the end on ``envs`` (a list or a bank); returns (learner, logs, per-rollout loss)."""
     torch.manual_seed(seed)
@@ -124,6 +133,17 @@ def test_a_sampler_that_keeps_dying_stops_the_run_with_one_line():
         _pool(_always_dies, 2, 1)
     msg = str(e.value)
     assert msg.startswith(f"sampler 0 died {MAX_DEATHS} times in a row (last exit code 3)") and "\n" not in msg
+
+
+def test_an_environment_error_in_a_sampler_stops_the_run_naming_it():
+    pool = _pool(_broken_env, 2, 1)
+    try:
+        pool.reset(0, seed=1, want_expert=False)
+        with pytest.raises(TrainingError, match="an environment of sampler 0 failed") as e:
+            pool.step({0: [0, 0]}, {0: False})
+        assert "ValueError: the simulator lost its scene" in str(e.value) and pool.replaced == 0
+    finally:
+        pool.close()
 
 
 def test_the_default_sampler_count_follows_the_cpus():
