@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
 from colman.rl.batched import BatchedLearner, ledger_slots
 from colman.rl.batched_policy import BatchedPolicy, make_optimizer
@@ -158,13 +159,13 @@ def test_the_default_sampler_count_follows_the_cpus():
 def test_furnlift_samplers_give_the_numbers_of_the_learner_process(tmp_path, monkeypatch):
     """The real task: frames rendered in two sampler processes give the same losses as in the learner process."""
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
-    cfgs = {
+    cfgs = TrainSettings.from_configs({
         "sim": SimConfig(),
         "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_start_steps=2, max_agent_steps=12),
         "model": ModelConfig(encoder="cnn", head="sync"),
         "train": A3CConfig(rollout=8),
         "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
-    }
+    })  # fmt: skip
     problem = Problem("furnlift", cfgs)
 
     def losses(envs):  # type: ignore[no-untyped-def]
@@ -200,7 +201,7 @@ def test_batched_training_with_samplers_counts_every_episode_once(tmp_path):
     from colman.rl.checkpoint import load_checkpoint
     from colman.tracking.run import open_run
 
-    cfg = {
+    cfg = TrainSettings.from_configs({
         "run": RunConfig(name="s", runs_dir=str(tmp_path), seed=4),
         "model": ModelConfig(),
         "train": A3CConfig(
@@ -217,7 +218,7 @@ def test_batched_training_with_samplers_counts_every_episode_once(tmp_path):
         ),  # fmt: skip
         "dagger": DaggerConfig(warm_episodes=10),
         "emissions": EmissionsConfig(emissions=False),
-    }
+    })  # fmt: skip
     with open_run("train", cfg) as run:
         r = train(cfg, run, problem="toy", progress=False)
     ck = load_checkpoint(tmp_path / "s")["counters"]
