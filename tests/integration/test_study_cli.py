@@ -1,4 +1,5 @@
-"""colman study end to end on a tiny config: spec -> runs -> evaluations -> report, killed half-way and resumed."""
+"""colman study end to end on a tiny config: spec -> runs -> evaluations (scene splits x seen / unseen target
+classes) -> report, killed half-way and resumed."""
 
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ splits = ["val", "test"]
 episodes = 2
 scenes = {{ val = "FloorPlan221", test = "FloorPlan226" }}
 baselines = ["random"]
+targets = ["seen", "unseen"]
 
 [[run]]
 name = "sync"
@@ -43,7 +45,8 @@ config = "marginal.toml"
 COMMON = """
 [task]
 scenes = "FloorPlan201"
-scene_type = "static"
+scene_type = "dynamic"
+target_split = "seen"
 max_agent_steps = 24
 
 [train]
@@ -62,13 +65,21 @@ def _study(tmp_path: Path) -> Path:
     d.mkdir()
     (d / "study.toml").write_text(SPEC)
     (d / "common.toml").write_text(COMMON)
-    (d / "sync.toml").write_text('[model]\nhead = "sync"\n')
+    (d / "sync.toml").write_text('[model]\nhead = "sync"\ngoal_embedding = "learned"\n')
     (d / "marginal.toml").write_text('[model]\nhead = "marginal"\n')
     return d
 
 
 def _files(folder: Path) -> dict[str, tuple[int, int]]:
     return {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in sorted(folder.iterdir())}
+
+
+SLOTS = ("val-seen", "val-unseen", "test-seen", "test-unseen")
+
+
+def _episodes(run_dir: Path) -> list[tuple[str, int, str]]:
+    rows = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines()]
+    return sorted((r["scene"], r["index"], r["target"]) for r in rows)
 
 
 def test_study_killed_in_its_second_run_resumes_and_reports(tmp_path, capsys):
@@ -88,13 +99,21 @@ def test_study_killed_in_its_second_run_resumes_and_reports(tmp_path, capsys):
     stopped_at, _ = final_checkpoint(out, "marginal")
     assert 1 <= stopped_at < BUDGET  # killed in the middle of the second run
     sync_ckpts = _files(out / "runs" / "sync" / "checkpoints")
-    assert (out / "runs" / f"sync-val-ep{BUDGET}" / "results.json").is_file()
+    for slot in SLOTS:  # the first run was scored on every scene split x target-class split
+        assert (out / "runs" / f"sync-{slot}-ep{BUDGET}" / "results.json").is_file()
+    cfg = json.loads((out / "configs" / f"sync-val-unseen-ep{BUDGET}.json").read_text())
+    assert cfg["task"]["target_split"] == "unseen" and "target" not in cfg["task"]  # colman eval --target-split
+    unfinished = out / "runs" / f"sync-test-unseen-ep{BUDGET}"
+    scored_before = _episodes(unfinished)
+    (unfinished / "results.json").unlink()  # as if killed while scoring it
 
     capsys.readouterr()
     assert main(["study", "status", str(spec), "--out", str(out)]) == 0
     status = capsys.readouterr().out
     assert "done     train  sync" in status and "partial  train  marginal" in status
     assert f"{stopped_at} of {BUDGET} episodes" in status
+    assert f"done     eval   sync-val-unseen-ep{BUDGET}" in status
+    assert f"todo     eval   sync-test-unseen-ep{BUDGET}" in status and "test, unseen classes" in status
 
     assert main(["study", "run", str(spec), "--out", str(out), "--in-process"]) == 0
     assert _files(out / "runs" / "sync" / "checkpoints") == sync_ckpts  # the finished run is not retrained
@@ -105,22 +124,45 @@ def test_study_killed_in_its_second_run_resumes_and_reports(tmp_path, capsys):
     steps = [r["step"] for r in map(json.loads, (out / "runs" / "marginal" / "metrics.jsonl").read_text().splitlines())
              if "train/success" in r]  # fmt: skip
     assert steps == list(range(1, BUDGET + 1))  # every episode logged once across the kill
+    assert (unfinished.with_name(unfinished.name + ".interrupted-1") / "episodes.jsonl").is_file()  # kept aside
+    assert _episodes(unfinished) == scored_before  # scored again, on the same fixed episodes
+
+    from colman.classes import SEEN_TARGETS, UNSEEN_TARGETS
+
+    for slot in SLOTS:  # one fixed episode set per scene split x target split, the same for every run and baseline
+        split, targets = slot.split("-")
+        dirs = [f"sync-{slot}-ep{BUDGET}", f"marginal-{slot}-ep{BUDGET}", f"baseline-random-{slot}"]
+        sets = [_episodes(out / "runs" / d) for d in dirs]
+        assert sets[0] == sets[1] == sets[2] and len(sets[0]) == 2
+        assert {t for _, _, t in sets[0]} <= set(SEEN_TARGETS if targets == "seen" else UNSEEN_TARGETS)
+    assert _episodes(out / "runs" / f"sync-val-seen-ep{BUDGET}") != _episodes(
+        out / "runs" / f"sync-val-unseen-ep{BUDGET}"
+    )
 
     report = json.loads((out / "report.json").read_text())
     assert report["complete"] and report["missing"] == []
+    assert [s["key"] for s in report["slots"]] == list(SLOTS) and report["targets"] == ["seen", "unseen"]
     assert [r["name"] for r in report["runs"]] == ["sync", "marginal"]
     for r in report["runs"]:
         assert r["episodes"] == BUDGET and r["train"]["source"] == f"train @ {BUDGET} ep"
-        for split in ("val", "test"):
-            assert r["eval"][split]["episodes"] == 2 and r["eval"][split]["success"]["ci"] is not None
-    assert report["baselines"][0]["eval"]["val"]["episodes"] == 2
+        for slot in SLOTS:
+            assert r["eval"][slot]["episodes"] == 2 and r["eval"][slot]["success"]["ci"] is not None
+            assert sum(v["n"] for v in r["eval"][slot]["by_target"].values()) == 2
+    assert report["baselines"][0]["eval"]["val-unseen"]["episodes"] == 2
     comps = report["comparisons"]
     assert [(c["a"], c["b"], c["split"], c["paired_episodes"]) for c in comps] == [
-        ("sync", "marginal", "val", 2), ("sync", "marginal", "test", 2)]  # fmt: skip
+        ("sync", "marginal", "val, seen classes", 2), ("sync", "marginal", "val, unseen classes", 2),
+        ("sync", "marginal", "test, seen classes", 2), ("sync", "marginal", "test, unseen classes", 2)]  # fmt: skip
     assert all(0.0 <= c["success"]["mcnemar"]["p"] <= 1.0 and "significant" in c["statement"] for c in comps)
+    within = report["target_splits"]  # seen vs unseen of each run and baseline, per scene split
+    assert [(w["name"], w["split"]) for w in within] == [
+        (n, s) for n in ("sync", "marginal", "random") for s in ("val", "test")]  # fmt: skip
+    assert all(0.0 <= w["fisher_p"] <= 1.0 and w["a_success"][1] == w["b_success"][1] == 2 for w in within)
     md = (out / "report.md").read_text()
-    assert "Table II-style" in md and "0.3603" in md  # the paper's CNN-D validation success beside the runs
+    assert "Table II-style: validation, unseen target classes" in md and "0.3603" in md  # the paper's CNN-D
     assert "Which differences are significant" in md and "random agent (reference)" in md
+    assert "| Run | Success, seen | Success, unseen | MD-SPL, seen | MD-SPL, unseen |" in md
+    assert "Success per target class" in md and "Fisher's exact test" in md
     for fig in ("fig5", "fig6", "fig7"):
         assert (out / "figures" / f"{fig}.png").read_bytes()[:4] == b"\x89PNG" and f"figures/{fig}.png" in md
 

@@ -35,6 +35,19 @@ def test_run_config_is_common_then_run_file_and_eval_keeps_the_task(tmp_path):
     assert ev["eval"] == {"agent": "checkpoint", "split": "test", "episodes": 40, "workers": 1, "checkpoint": "ck.pt"}
 
 
+def test_eval_targets_score_each_target_split_through_colman_evals_target_split(tmp_path):
+    spec = load_spec(_spec(tmp_path, '[eval]\ntargets = ["seen", "unseen"]\n'))
+    (tmp_path / "common.toml").write_text('[task]\ntarget = "Television,Safe"\nmax_start_steps = 6\n')
+    assert spec.eval.targets == ("seen", "unseen")
+    ev = eval_config(spec, "a", "val", Path("ck.pt"), targets="unseen")
+    assert ev["task"] == {"max_start_steps": 6, "target_split": "unseen"}  # the split picks the classes, not --target
+    from colman.config import TaskConfig
+
+    assert TaskConfig.from_dict(ev["task"]).targets == ("SideTable", "HousePlant", "DogBed", "Stool")
+    assert eval_config(spec, "a", "val", Path("ck.pt"))["task"]["target"] == "Television,Safe"  # no split: its own
+    assert load_spec(_spec(tmp_path)).eval.targets == ()  # absent: the run's own targets, one evaluation per split
+
+
 def test_a_trainer_colman_does_not_have_is_refused(tmp_path):
     spec = load_spec(_spec(tmp_path, 'trainer = "batched"\n'))
     from dataclasses import fields
@@ -57,6 +70,10 @@ def test_a_trainer_colman_does_not_have_is_refused(tmp_path):
         ('[eval]\nsplits = ["train"]\n', "'val' and/or 'test'"),
         ('[eval]\nbaselines = ["oracle"]\n', "random, expert"),
         ('[eval]\nscenes = { test = "FloorPlan226" }\nsplits = ["val"]\n', "[eval].scenes"),
+        ('[eval]\ntargets = ["all"]\n', "[eval].targets must be a list of 'seen' and/or 'unseen'"),
+        ('[eval]\ntargets = ["seen", "seen"]\n', "each once"),
+        ("[eval]\ntargets = []\n", "or left out"),
+        ('[eval]\ntargets = "seen"\n', "[eval].targets"),
     ],
 )
 def test_bad_specs_name_the_problem(tmp_path, extra, words):
@@ -66,4 +83,4 @@ def test_bad_specs_name_the_problem(tmp_path, extra, words):
     (tmp_path / "study.toml").write_text(head + extra + "[[run]]" + runs)
     with pytest.raises(ConfigError, match=None) as e:
         load_spec(tmp_path)
-    assert words in str(e.value)
+    assert words in str(e.value) and str(tmp_path / "study.toml") in str(e.value)  # the file and the problem

@@ -55,3 +55,16 @@ def test_interval_overlap():
     assert not stats.intervals_overlap(0.5, 0.1, 0.75, 0.1)  # [0.4, 0.6] and [0.65, 0.85]
     assert stats.intervals_overlap(0.5, 0.1, 0.65, 0.05)  # they touch at 0.6
     assert stats.intervals_overlap(0.75, 0.1, 0.5, 0.2)  # order does not matter
+
+
+def test_fisher_exact_matches_hand_computed_hypergeometric_sums():
+    # 3/4 vs 1/4: tables x = 0..4 have C(4,x) C(4,4-x) / 70 = 1, 16, 36, 16, 1 (/70); x = 3 is 16/70
+    assert stats.fisher_exact(3, 4, 1, 4) == pytest.approx(34 / 70)
+    assert stats.fisher_exact(1, 4, 3, 4) == pytest.approx(34 / 70)  # symmetric
+    # 5/5 vs 0/5: C(5,x) C(5,5-x) / 252 = 1, 25, 100, 100, 25, 1; only the two extreme tables count
+    assert stats.fisher_exact(5, 5, 0, 5) == pytest.approx(2 / 252) and stats.fisher_exact(5, 5, 0, 5) < stats.ALPHA
+    # 2/2 vs 0/3 (unequal sizes): x = 0, 1, 2 have 3, 6, 1 (/10); only x = 2 is as unlikely
+    assert stats.fisher_exact(2, 2, 0, 3) == pytest.approx(1 / 10)
+    assert stats.fisher_exact(0, 4, 0, 6) == 1.0 and stats.fisher_exact(0, 0, 1, 3) == 1.0  # nothing to test
+    with pytest.raises(ValueError):
+        stats.fisher_exact(3, 2, 0, 1)

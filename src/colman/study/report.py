@@ -20,7 +20,8 @@ from typing import Any
 
 from colman.errors import ColmanError
 from colman.study import paper, stats
-from colman.study.runner import baseline_name, final_checkpoint, plan
+from colman.study.report_targets import slot_key, slot_label, target_split_comparisons, targets_markdown
+from colman.study.runner import baseline_name, eval_name, final_checkpoint, plan, target_splits
 from colman.study.spec import StudySpec
 from colman.tracking.atomic import atomic_write_text
 
@@ -39,7 +40,17 @@ def _eval_summary(run_dir: Path) -> dict[str, Any] | None:
         return None
     res = json.loads(path.read_text(encoding="utf-8"))
     allbin = res.get("summary", {}).get("all", {})
-    return {k: allbin.get(k) for k, _ in paper.METRICS} | {"episodes": res.get("episodes")}
+    by_target = {t: {"success": (v.get("success") or {}).get("mean"), "n": v.get("n")}
+                 for t, v in res.get("by_target", {}).items()}  # fmt: skip
+    if not by_target and len(res.get("targets") or []) == 1:  # one class drawn: colman eval writes no breakdown
+        by_target = {
+            res["targets"][0]: {"success": (allbin.get("success") or {}).get("mean"), "n": res.get("episodes")}
+        }
+    return {k: allbin.get(k) for k, _ in paper.METRICS} | {
+        "episodes": res.get("episodes"),
+        "targets": res.get("targets"),
+        "by_target": by_target,
+    }
 
 
 def _train_means(run_dir: Path) -> dict[str, Any] | None:
@@ -162,30 +173,37 @@ def build(spec: StudySpec, out: Path) -> dict[str, Any]:
     data: dict[str, Any] = {
         "format": "colman-study-report", "version": 1, "study": spec.name, "title": spec.title,
         "about": spec.about, "trainer": spec.trainer, "episodes": spec.episodes, "splits": list(spec.eval.splits),
+        "targets": list(spec.eval.targets),
         "eval_episodes_per_scene": spec.eval.episodes, "commit": rev, "tree": state,
         "generated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "complete": all(i.state == "done" for i in items),
         "missing": [f"{i.kind} {i.name}: {i.detail}" for i in items if i.state != "done"],
         "clip_notes": _clip_notes(spec, out), "runs": [], "baselines": [], "comparisons": [],
     }  # fmt: skip
-    records: dict[str, dict[str, dict]] = {split: {} for split in spec.eval.splits}
+    slots = [(split, t) for split in spec.eval.splits for t in target_splits(spec)]
+    data["slots"] = [{"key": slot_key(*sl), "split": sl[0], "targets": sl[1]} for sl in slots]
+    records: dict[str, dict[str, dict]] = {slot_key(*sl): {} for sl in slots}
     for run in spec.runs:
         episodes, _ = final_checkpoint(out, run.name)
         entry: dict[str, Any] = {"name": run.name, "paper": paper.paper_name(run.paper), "episodes": episodes,
                                  "experiment": _experiment(runs_dir / run.name),
                                  "train": _train_means(runs_dir / run.name), "eval": {}}  # fmt: skip
-        for split in spec.eval.splits:
-            ev_dir = runs_dir / f"{run.name}-{split}-ep{episodes}"
-            entry["eval"][split] = _eval_summary(ev_dir) if episodes >= spec.episodes else None
-            if entry["eval"][split] is not None:
-                records[split][run.name] = _records(ev_dir)
+        for split, targets in slots:
+            key = slot_key(split, targets)
+            ev_dir = runs_dir / eval_name(run.name, split, targets, episodes)
+            entry["eval"][key] = _eval_summary(ev_dir) if episodes >= spec.episodes else None
+            if entry["eval"][key] is not None:
+                records[key][run.name] = _records(ev_dir)
         data["runs"].append(entry)
     for agent in spec.eval.baselines:
-        data["baselines"].append({"name": agent, "eval": {s: _eval_summary(runs_dir / baseline_name(agent, s))
-                                                          for s in spec.eval.splits}})  # fmt: skip
-    for split in spec.eval.splits:
-        for a, b in combinations([r.name for r in spec.runs if r.name in records[split]], 2):
-            data["comparisons"].append(compare(a, records[split][a], b, records[split][b], split))
+        data["baselines"].append({"name": agent, "eval": {slot_key(*sl): _eval_summary(runs_dir / baseline_name(agent, *sl))
+                                                          for sl in slots}})  # fmt: skip
+    for split, targets in slots:
+        key = slot_key(split, targets)
+        for a, b in combinations([r.name for r in spec.runs if r.name in records[key]], 2):
+            data["comparisons"].append(compare(a, records[key][a], b, records[key][b], slot_label(split, targets))
+                                       | {"scene_split": split, "targets": targets})  # fmt: skip
+    data["target_splits"] = target_split_comparisons(data) if spec.eval.targets else []
     data["figures"] = _figures(spec, out)
     data["emissions_markdown"], data["emissions_note"] = _emissions(out)
     log = out / "commands.jsonl"
@@ -228,7 +246,8 @@ def to_markdown(d: dict[str, Any]) -> str:
     lines += [f"Made by `colman study run` (study `{d['study']}`) at commit `{d['commit']}` ({d['tree']} tree), "
               f"{d['generated']}. Trainer: `{d['trainer']}`; budget {d['episodes']} training episodes per run; "
               f"evaluation: {d['eval_episodes_per_scene']} fixed episodes per scene of "
-              f"{' and '.join(d['splits'])}.", ""]  # fmt: skip
+              f"{' and '.join(d['splits'])}"
+              + (f", each on the {' and '.join(d['targets'])} target classes" if d["targets"] else "") + ".", ""]  # fmt: skip
     if not d["complete"]:
         lines += ["**Unfinished study**: not done yet: " + "; ".join(d["missing"]) + ".", ""]
     if d["about"]:
@@ -244,21 +263,25 @@ def to_markdown(d: dict[str, Any]) -> str:
     for name in dict.fromkeys(r["paper"] for r in d["runs"] if r["paper"]):
         lines.append(f"| *paper, Table I (100k episodes)* | {name} | "
                      + " | ".join(_cell(paper.TABLE_I[name][k]) for k, _ in paper.METRICS) + " |")  # fmt: skip
-    for split in d["splits"]:
+    for sl in d["slots"]:
+        split, key = sl["split"], sl["key"]
         title = "Table II-style: validation" if split == "val" else "Test split (the paper reports none)"
-        lines += ["", f"## {title}: fixed {split} episodes, mean ± 95% CI", "", head, rule]
+        if sl["targets"]:
+            title += f", {sl['targets']} target classes"
+        lines += ["", f"## {title}: fixed {slot_label(split, sl['targets'])} episodes, mean ± 95% CI", "", head, rule]
         for r in d["runs"]:
-            s = r["eval"].get(split)
+            s = r["eval"].get(key)
             n = f", {s['episodes']} ep" if s else ""
             lines.append(f"| {r['name']} ({r['episodes']} training ep{n}) | {r['experiment'] or '-'} | "
                          + " | ".join(_eval_cell(s, k) for k, _ in paper.METRICS) + " |")  # fmt: skip
         for b in d["baselines"]:
-            s = b["eval"].get(split)
+            s = b["eval"].get(key)
             lines.append(f"| *{b['name']} agent (reference)* | - | " + " | ".join(_eval_cell(s, k) for k, _ in paper.METRICS) + " |")  # fmt: skip
         if split == "val":
             for name in dict.fromkeys(r["paper"] for r in d["runs"] if r["paper"]):
                 lines.append(f"| *paper, Table II (100k episodes)* | {name} | "
                              + " | ".join(_cell(paper.TABLE_II[name][k]) for k, _ in paper.METRICS) + " |")  # fmt: skip
+    lines += ["", *targets_markdown(d)]
     lines += ["", "## Which differences are significant", ""]
     lines += [f"- {c['statement']}" for c in d["comparisons"]] or ["- nothing to compare yet"]
     lines += ["", f"Tests on the same fixed episodes, two-sided, at {stats.ALPHA}: McNemar's exact test on success, "

@@ -13,7 +13,8 @@ What is finished is read from the study's folder, never from a separate state fi
 - a training run: a checkpoint ``ep<N>.pt`` with N >= the budget; a run with a checkpoint short of it resumes;
   a run folder without a checkpoint (stopped while starting) is moved aside (``<name>.interrupted-K``) and started
   again, so nothing is deleted;
-- an evaluation: ``results.json`` in ``runs/<run>-<split>-ep<N>`` (N: the scored checkpoint); an unfinished one is
+- an evaluation: ``results.json`` in ``runs/<run>-<split>-ep<N>`` (N: the scored checkpoint; with ``[eval] targets``
+  one per target-class split, ``runs/<run>-<split>-<seen|unseen>-ep<N>``); an unfinished one is
   moved aside and run again (``colman eval`` has no resume).
 
 Ctrl-C reaches the running command too (same process group): it saves what it has, the study stops, and the same
@@ -52,6 +53,7 @@ class Item:
     detail: str  # what the state means (episodes trained, ...)
     run: str = ""  # the training run an evaluation scores
     split: str = ""  # the evaluation's split
+    targets: str = ""  # the evaluation's target-class split (seen, unseen; "": the run's own targets)
 
 
 def default_out(spec: StudySpec) -> Path:
@@ -109,6 +111,17 @@ def final_checkpoint(out: Path, run: str) -> tuple[int, Path | None]:
     return (_episodes_of(best), best) if best is not None else (0, None)
 
 
+def target_splits(spec: StudySpec) -> tuple[str, ...]:
+    """The target-class splits each scene split is scored on: ``[eval] targets``, or ("",): the run's own."""
+    return spec.eval.targets or ("",)
+
+
+def eval_name(run: str, split: str, targets: str, episodes: int | None) -> str:
+    """``<run>-<split>[-<targets>]-ep<N>``: the evaluation of checkpoint ``ep<N>.pt`` (N None: not trained yet)."""
+    base = f"{run}-{split}" + (f"-{targets}" if targets else "")
+    return base if episodes is None else f"{base}-ep{episodes}"
+
+
 def plan(spec: StudySpec, out: Path) -> list[Item]:
     """Every step, run and evaluation of the study with its state, in the order they run."""
     items = []
@@ -126,22 +139,28 @@ def plan(spec: StudySpec, out: Path) -> list[Item]:
         else:
             items.append(Item("train", run.name, "todo", f"0 of {spec.episodes} episodes"))
         for split in spec.eval.splits:
-            name = f"{run.name}-{split}-ep{episodes}" if episodes >= spec.episodes else f"{run.name}-{split}"
-            has = (out / "runs" / name / "results.json").is_file()
-            state = "done" if has and episodes >= spec.episodes else "todo"
-            items.append(
-                Item("eval", name, state, f"{split}, {spec.eval.episodes} episodes per scene", run.name, split)
-            )
+            for targets in target_splits(spec):
+                name = eval_name(run.name, split, targets, episodes if episodes >= spec.episodes else None)
+                has = (out / "runs" / name / "results.json").is_file()
+                state = "done" if has and episodes >= spec.episodes else "todo"
+                items.append(Item("eval", name, state, f"{_where(split, targets)}, {spec.eval.episodes} episodes "
+                                  "per scene", run.name, split, targets))  # fmt: skip
     for agent in spec.eval.baselines:
         for split in spec.eval.splits:
-            name = baseline_name(agent, split)
-            state = "done" if (out / "runs" / name / "results.json").is_file() else "todo"
-            items.append(Item("eval", name, state, f"{agent} agent, {split}", agent, split))
+            for targets in target_splits(spec):
+                name = baseline_name(agent, split, targets)
+                state = "done" if (out / "runs" / name / "results.json").is_file() else "todo"
+                items.append(Item("eval", name, state, f"{agent} agent, {_where(split, targets)}", agent, split,
+                                  targets))  # fmt: skip
     return items
 
 
-def baseline_name(agent: str, split: str) -> str:
-    return f"baseline-{agent}-{split}"
+def _where(split: str, targets: str) -> str:
+    return f"{split}, {targets} classes" if targets else split
+
+
+def baseline_name(agent: str, split: str, targets: str = "") -> str:
+    return f"baseline-{agent}-{split}" + (f"-{targets}" if targets else "")
 
 
 def _command(args: list[str]) -> list[str]:
@@ -271,8 +290,9 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
         _evaluate(spec, out, run.name, call, echo)
     for agent in spec.eval.baselines if only is None else ():
         for split in spec.eval.splits:
-            name = baseline_name(agent, split)
-            _eval_command(out, name, eval_config(spec, spec.runs[0].name, split, None, agent), call, echo)
+            for targets in target_splits(spec):
+                cfg = eval_config(spec, spec.runs[0].name, split, None, agent, targets)
+                _eval_command(out, baseline_name(agent, split, targets), cfg, call, echo)
     from colman.study.report import write_report
 
     return write_report(spec, out)
@@ -302,12 +322,17 @@ def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call:
     call(["train", "--config", str(cfg_path), "--name", name, *budget, *_substitute(run.args, outputs)])
 
 
-def eval_config(spec: StudySpec, run_name: str, split: str, checkpoint: Path | None,
-                agent: str = "checkpoint") -> dict[str, dict[str, Any]]:  # fmt: skip
-    """`colman eval` config: the run's simulator and task (the same fixed episodes for every run)."""
+def eval_config(spec: StudySpec, run_name: str, split: str, checkpoint: Path | None, agent: str = "checkpoint",
+                targets: str = "") -> dict[str, dict[str, Any]]:  # fmt: skip
+    """`colman eval` config: the run's simulator and task (the same fixed episodes for every run); ``targets``
+    (seen, unseen) scores that target-class split instead of the run's own targets (``--target-split``)."""
     data = run_config(spec, run_name)
     cfg = {s: dict(data[s]) for s in EVAL_SECTIONS if s in data}
     cfg.get("task", {}).pop("scenes", None)  # training scenes; eval scores the split's
+    if targets:  # the split picks the classes; the fixed episode sets are keyed by them, the same for every run
+        task = cfg.setdefault("task", {})
+        task.pop("target", None)
+        task["target_split"] = targets
     ev: dict[str, Any] = {"agent": agent, "split": split, "episodes": spec.eval.episodes, "workers": spec.eval.workers}
     if checkpoint is not None:
         ev["checkpoint"] = str(checkpoint)
@@ -323,7 +348,9 @@ def _evaluate(spec: StudySpec, out: Path, name: str, call: Call, echo: Call) -> 
     if ckpt is None or episodes < spec.episodes:
         raise ColmanError(f"run {name} has no final checkpoint after training; see {runs_dir / name}")
     for split in spec.eval.splits:
-        _eval_command(out, f"{name}-{split}-ep{episodes}", eval_config(spec, name, split, ckpt), call, echo)
+        for targets in target_splits(spec):
+            cfg = eval_config(spec, name, split, ckpt, targets=targets)
+            _eval_command(out, eval_name(name, split, targets, episodes), cfg, call, echo)
 
 
 def _eval_command(out: Path, name: str, cfg: dict[str, Any], call: Call, echo: Call) -> None:

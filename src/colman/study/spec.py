@@ -13,6 +13,7 @@
     splits = ["val", "test"]
     episodes = 40                 # fixed episodes per scene (the first N of the fixed list)
     baselines = ["random"]        # reference agents scored on the same episodes (optional)
+    targets = ["seen", "unseen"]  # target-class splits scored for each scene split (optional; absent: the run's own)
 
     [[step]]                      # a command run before the runs (collect, finetune-clip), optional
     name = "frames"
@@ -43,6 +44,8 @@ SPEC_FILE = "study.toml"
 STEP_COMMANDS = ("collect", "finetune-clip")
 #: Reference agents a study may score beside its runs (``colman eval --agent``).
 BASELINES = ("random", "expert")
+#: Target-class splits an evaluation may score (``colman eval --target-split``; docs/task.md).
+TARGET_SPLITS = ("seen", "unseen")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
@@ -69,6 +72,7 @@ class EvalSpec:
     scenes: dict[str, str]  # split -> scenes scored instead of the split's (small test studies)
     workers: int  # evaluation processes
     baselines: tuple[str, ...]  # reference agents scored on the same episodes (random, expert)
+    targets: tuple[str, ...] = ()  # target-class splits (seen, unseen) per scene split; () = the run's own targets
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,7 +159,7 @@ def load_spec(folder: str | Path) -> StudySpec:
     study = _table(data.get("study", {}), f"{where} [study]")
     _keys(study, {"title", "about", "trainer", "episodes", "common"}, f"{where} [study]")
     ev = _table(data.get("eval", {}), f"{where} [eval]")
-    _keys(ev, {"splits", "episodes", "scenes", "workers", "baselines"}, f"{where} [eval]")
+    _keys(ev, {"splits", "episodes", "scenes", "workers", "baselines", "targets"}, f"{where} [eval]")
     splits = ev.get("splits", ["val", "test"])
     if not isinstance(splits, list) or not splits or any(s not in ("val", "test") for s in splits):
         raise ConfigError(f"{where} [eval].splits must be a list of 'val' and/or 'test', got {splits!r}")
@@ -165,8 +169,13 @@ def load_spec(folder: str | Path) -> StudySpec:
     baselines = ev.get("baselines", [])
     if not isinstance(baselines, list) or any(b not in BASELINES for b in baselines):
         raise ConfigError(f"{where} [eval].baselines must be a list of {', '.join(BASELINES)}, got {baselines!r}")
+    targets = ev.get("targets", [])
+    if (not isinstance(targets, list) or any(t not in TARGET_SPLITS for t in targets)
+            or len(set(targets)) != len(targets) or ("targets" in ev and not targets)):  # fmt: skip
+        raise ConfigError(f"{where} [eval].targets must be a list of 'seen' and/or 'unseen' (each once; the target "
+                          f"class splits of docs/task.md), or left out to score the run's own targets; got {targets!r}")  # fmt: skip
     eval_spec = EvalSpec(tuple(splits), _int(ev, "episodes", f"{where} [eval]", 40), dict(scenes),
-                         _int(ev, "workers", f"{where} [eval]", 1), tuple(baselines))  # fmt: skip
+                         _int(ev, "workers", f"{where} [eval]", 1), tuple(baselines), tuple(targets))  # fmt: skip
     seen: set[str] = set()
     steps = []
     for i, raw in enumerate(data.get("step", [])):

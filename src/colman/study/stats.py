@@ -7,6 +7,9 @@ Two runs evaluated on the same fixed val/test episodes give paired outcomes, so 
 - MD-SPL (continuous, many ties at 0): the two-sided exact sign test on the non-zero differences, and a paired
   bootstrap 95% interval of the mean difference (percentile method, seeded: the same inputs give the same interval);
 - the 95% intervals of the two means (1.96 sd / sqrt(n), as the evaluation tables print): overlap or not.
+
+One test is unpaired: a policy's success on the seen and on the unseen target classes comes from two different
+fixed episode sets, so those two are compared with Fisher's exact test on the 2x2 table of successes and failures.
 """
 
 from __future__ import annotations
@@ -72,6 +75,22 @@ def paired_bootstrap_ci(
 def intervals_overlap(mean_a: float, ci_a: float, mean_b: float, ci_b: float) -> bool:
     """Whether [mean_a - ci_a, mean_a + ci_a] and [mean_b - ci_b, mean_b + ci_b] share a point."""
     return mean_a - ci_a <= mean_b + ci_b and mean_b - ci_b <= mean_a + ci_a
+
+
+def fisher_exact(success_a: int, n_a: int, success_b: int, n_b: int) -> float:
+    """Two-sided p-value of Fisher's exact test: ``success_a`` of ``n_a`` vs ``success_b`` of ``n_b`` (independent
+    samples). The p-value sums the hypergeometric probabilities of every table with the same margins that is no
+    more likely than the observed one (the usual two-sided definition; a relative tolerance of 1e-7 keeps tables
+    as likely as the observed one, up to rounding, in the sum)."""
+    if not (0 <= success_a <= n_a and 0 <= success_b <= n_b):
+        raise ValueError(f"need 0 <= successes <= n, got {success_a}/{n_a} and {success_b}/{n_b}")
+    k, n = success_a + success_b, n_a + n_b
+    if n_a == 0 or n_b == 0 or k in (0, n):
+        return 1.0
+    total = math.comb(n, k)
+    probs = {x: math.comb(n_a, x) * math.comb(n_b, k - x) / total for x in range(max(0, k - n_b), min(k, n_a) + 1)}
+    observed = probs[success_a]
+    return min(1.0, sum(p for p in probs.values() if p <= observed * (1 + 1e-7)))
 
 
 def _same_length(a: Sequence[float], b: Sequence[float]) -> None:
