@@ -84,3 +84,31 @@ def test_bad_specs_name_the_problem(tmp_path, extra, words):
     with pytest.raises(ConfigError, match=None) as e:
         load_spec(tmp_path)
     assert words in str(e.value) and str(tmp_path / "study.toml") in str(e.value)  # the file and the problem
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("name", ["heads", "encoders", "targets"])
+def test_shipped_studies_load_and_every_run_checks_with_its_arguments(tmp_path, name):
+    from colman.study.runner import _substitute, check_run_config, step_outputs
+
+    spec = load_spec(ROOT / "configs" / "study" / name)
+    outputs = step_outputs(spec, tmp_path)
+    for run in spec.runs:
+        check_run_config(run.name, run_config(spec, run.name), _substitute(run.args, outputs))
+    if name == "targets":  # CNN + SYNC on the seen classes, text vs learned goal, scored on seen and unseen
+        assert spec.eval.targets == ("seen", "unseen") and [r.name for r in spec.runs] == ["text", "learned"]
+        assert {run_config(spec, r.name)["task"]["target_split"] for r in spec.runs} == {"seen"}
+        assert [s.command for s in spec.steps] == ["collect", "finetune-clip"]
+
+
+def test_a_runs_clip_checkpoint_argument_counts_in_the_config_check(tmp_path):
+    """A CNN with a text goal needs CLIP weights for its text tower: the run's --clip-checkpoint argument gives them."""
+    from colman.study.runner import check_run_config
+
+    data = {"model": {"encoder": "cnn", "goal_embedding": "text"}, "task": {"target_split": "seen"}}
+    check_run_config("text", data, ["--clip-checkpoint", str(tmp_path / "clip_best.pt")])
+    check_run_config("text", data, [f"--clip-checkpoint={tmp_path / 'clip_best.pt'}"])
+    with pytest.raises(ConfigError, match="needs CLIP weights for its text tower"):
+        check_run_config("text", data, [])

@@ -88,13 +88,34 @@ def run_config(spec: StudySpec, run_name: str) -> dict[str, dict[str, Any]]:
     return data
 
 
-def check_run_config(name: str, data: dict[str, dict[str, Any]]) -> None:
-    """Build the configs `colman train` would build from ``data``: a bad key or value is an error now."""
+def check_run_config(name: str, data: dict[str, dict[str, Any]], args: list[str] | tuple[str, ...] = ()) -> None:
+    """Build the configs `colman train` would build from ``data`` and the run's string options in ``args`` (such
+    as ``--clip-checkpoint``, which a text goal with the CNN needs): a bad key or value is an error now."""
     from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
     from colman.config.core import build_configs
 
     sections = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConfig, EmissionsConfig)
-    build_configs(sections, data, source=f"run {name}'s config (the study's common file and its own)")
+    build_configs(sections, data, _string_options(sections, list(args)),
+                  source=f"run {name}'s config (the study's common file and its own)")  # fmt: skip
+
+
+def _string_options(sections: tuple[type, ...], args: list[str]) -> dict[str, dict[str, Any]]:
+    """{section: {field: value}} of the ``--option VALUE`` / ``--option=VALUE`` pairs in ``args`` that set a string
+    option of ``sections``; other arguments are left to the command itself to check."""
+    flags = {}
+    for c in sections:
+        for f in dataclasses.fields(c):
+            cli = f.metadata.get("cli")
+            if cli != "" and "str" in str(f.type):
+                flags[f"--{(cli or f.name).replace('_', '-')}"] = (c.section, f.name)  # type: ignore[attr-defined]
+    pairs = [tuple(a.split("=", 1)) for a in args if a.startswith("--") and "=" in a]
+    pairs += [(a, b) for a, b in zip(args, args[1:], strict=False) if "=" not in a and not b.startswith("--")]
+    out: dict[str, dict[str, Any]] = {}
+    for flag, value in pairs:
+        if flag in flags:
+            section, field = flags[flag]
+            out.setdefault(section, {})[field] = value
+    return out
 
 
 def _episodes_of(path: Path) -> int:
@@ -265,13 +286,13 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
         raise ConfigError(
             f"--only {only!r} is not a run of the study; its runs: {', '.join(r.name for r in spec.runs)}"
         )
+    outputs = step_outputs(spec, out)
     for r in spec.runs:  # every config problem stops the study before anything runs
-        check_run_config(r.name, run_config(spec, r.name))
+        check_run_config(r.name, run_config(spec, r.name), _substitute(r.args, outputs))
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     (out / "configs").mkdir(exist_ok=True)
     (out / "done").mkdir(exist_ok=True)
-    outputs = step_outputs(spec, out)
     common = ["--runs-dir", str(runs_dir)]
     for step in spec.steps:
         if (out / "done" / f"{step.name}.json").is_file():
