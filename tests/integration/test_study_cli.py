@@ -159,7 +159,9 @@ def test_study_killed_in_its_second_run_resumes_and_reports(tmp_path, capsys):
         (n, s) for n in ("sync", "marginal", "random") for s in ("val", "test")]  # fmt: skip
     assert all(0.0 <= w["fisher_p"] <= 1.0 and w["a_success"][1] == w["b_success"][1] == 2 for w in within)
     md = (out / "report.md").read_text()
-    assert "Table II-style: validation, unseen target classes" in md and "0.3603" in md  # the paper's CNN-D
+    assert (
+        "Table II-style: validation: fixed val episodes of the unseen target classes" in md and "0.3603" in md
+    )  # the paper's CNN-D
     assert "Which differences are significant" in md and "random agent (reference)" in md
     assert "| Run | Success, seen | Success, unseen | MD-SPL, seen | MD-SPL, unseen |" in md
     assert "Success per target class" in md and "Fisher's exact test" in md

@@ -266,9 +266,8 @@ def to_markdown(d: dict[str, Any]) -> str:
     for sl in d["slots"]:
         split, key = sl["split"], sl["key"]
         title = "Table II-style: validation" if split == "val" else "Test split (the paper reports none)"
-        if sl["targets"]:
-            title += f", {sl['targets']} target classes"
-        lines += ["", f"## {title}: fixed {slot_label(split, sl['targets'])} episodes, mean ± 95% CI", "", head, rule]
+        which = f" of the {sl['targets']} target classes" if sl["targets"] else ""
+        lines += ["", f"## {title}: fixed {split} episodes{which}, mean ± 95% CI", "", head, rule]
         for r in d["runs"]:
             s = r["eval"].get(key)
             n = f", {s['episodes']} ep" if s else ""
