@@ -208,7 +208,8 @@ def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
         '[[run]]\nname = "clip-text"\nconfig = "clip.toml"\npaper = "CLIP-D-WT"\n'
         'args = ["--clip-checkpoint", "{finetune}"]\n'
     )
-    (d / "common.toml").write_text(COMMON)
+    # the paper's task (static TV, no target classes, one evaluation per split): the study without [eval] targets
+    (d / "common.toml").write_text(COMMON.replace('"dynamic"', '"static"').replace('target_split = "seen"\n', ""))
     (d / "clip.toml").write_text('[model]\nencoder = "clip"\ntext = true\n')
     (d / "collect.toml").write_text(
         '[collect]\nscenes = "FloorPlan201,FloorPlan202,FloorPlan203"\npositions_per_scene = 2\nframe_size = 64\n'
@@ -225,6 +226,8 @@ def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
     assert Path(cfg["configs"]["model"]["clip_checkpoint"]) == clip.resolve()
     report = json.loads((out / "report.json").read_text())
     assert report["complete"] and report["runs"][0]["experiment"] == "CLIP-S-WT"
+    assert (out / "runs" / "clip-text-val-ep1" / "results.json").is_file()  # no [eval] targets: one per split
+    assert [sl["key"] for sl in report["slots"]] == ["val"] and report["target_splits"] == []
     (note,) = report["clip_notes"]
     assert "random initialisation" in note and "not the paper's CLIP" in note
     import torch
