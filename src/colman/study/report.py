@@ -20,8 +20,8 @@ from typing import Any
 
 from colman.errors import ColmanError
 from colman.study import paper, stats
-from colman.study.report_targets import slot_key, slot_label, target_split_comparisons, targets_markdown
-from colman.study.runner import baseline_name, eval_name, final_checkpoint, plan, target_splits
+from colman.study.report_targets import slot_key, target_split_comparisons, targets_markdown
+from colman.study.runner import baseline_name, eval_name, final_checkpoint, plan, slot_label, target_splits
 from colman.study.spec import StudySpec
 from colman.tracking.atomic import atomic_write_text
 
@@ -280,7 +280,7 @@ def to_markdown(d: dict[str, Any]) -> str:
             for name in dict.fromkeys(r["paper"] for r in d["runs"] if r["paper"]):
                 lines.append(f"| *paper, Table II (100k episodes)* | {name} | "
                              + " | ".join(_cell(paper.TABLE_II[name][k]) for k, _ in paper.METRICS) + " |")  # fmt: skip
-    lines += ["", *targets_markdown(d)]
+    lines += ["", *targets_markdown(d)[:-1]] if d["targets"] else []  # its own blank line ends it: not two
     lines += ["", "## Which differences are significant", ""]
     lines += [f"- {c['statement']}" for c in d["comparisons"]] or ["- nothing to compare yet"]
     lines += ["", f"Tests on the same fixed episodes, two-sided, at {stats.ALPHA}: McNemar's exact test on success, "

@@ -19,11 +19,6 @@ def slot_key(split: str, targets: str) -> str:
     return f"{split}-{targets}" if targets else split
 
 
-def slot_label(split: str, targets: str) -> str:
-    """How the report names a slot: ``val``, or ``val, unseen classes``."""
-    return f"{split}, {targets} classes" if targets else split
-
-
 def _metric(summary: dict[str, Any] | None, key: str) -> tuple[float, float] | None:
     v = (summary or {}).get(key)
     if not isinstance(v, dict) or v.get("mean") is None:

@@ -164,19 +164,20 @@ def plan(spec: StudySpec, out: Path) -> list[Item]:
                 name = eval_name(run.name, split, targets, episodes if episodes >= spec.episodes else None)
                 has = (out / "runs" / name / "results.json").is_file()
                 state = "done" if has and episodes >= spec.episodes else "todo"
-                items.append(Item("eval", name, state, f"{_where(split, targets)}, {spec.eval.episodes} episodes "
+                items.append(Item("eval", name, state, f"{slot_label(split, targets)}, {spec.eval.episodes} episodes "
                                   "per scene", run.name, split, targets))  # fmt: skip
     for agent in spec.eval.baselines:
         for split in spec.eval.splits:
             for targets in target_splits(spec):
                 name = baseline_name(agent, split, targets)
                 state = "done" if (out / "runs" / name / "results.json").is_file() else "todo"
-                items.append(Item("eval", name, state, f"{agent} agent, {_where(split, targets)}", agent, split,
+                items.append(Item("eval", name, state, f"{agent} agent, {slot_label(split, targets)}", agent, split,
                                   targets))  # fmt: skip
     return items
 
 
-def _where(split: str, targets: str) -> str:
+def slot_label(split: str, targets: str) -> str:
+    """How the status and the report name an evaluation's episodes: ``val``, or ``val, unseen classes``."""
     return f"{split}, {targets} classes" if targets else split
 
 
