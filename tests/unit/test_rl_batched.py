@@ -174,8 +174,7 @@ def test_device_auto_falls_back_to_the_cpu_with_a_note(monkeypatch):
 
 def test_batched_trainer_config_rules():
     assert A3CConfig().trainer == "hogwild"  # the paper's A3C stays the default
-    with pytest.raises(ConfigError, match="--distributed"):
-        A3CConfig(trainer="batched", distributed=True)
+    A3CConfig(trainer="batched", distributed=True)  # --distributed is the batched learner over ranks
     with pytest.raises(ConfigError):
         A3CConfig(trainer="nope")
 
@@ -218,8 +217,8 @@ def test_cuda_path_trains_on_the_gpu(amp):
 
 
 def test_batched_run_checkpoints_and_resumes(tmp_path):
-    from colman.rl.a3c import train
     from colman.rl.checkpoint import load_checkpoint
+    from colman.rl.loop import train
     from colman.tracking.logger import read_metrics
     from colman.tracking.run import open_run
 

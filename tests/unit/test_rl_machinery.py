@@ -9,9 +9,9 @@ import torch.multiprocessing as mp
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig
 from colman.config.settings import TrainSettings
 from colman.errors import CheckpointError, ConfigError
-from colman.rl.a3c import train
 from colman.rl.checkpoint import load_checkpoint, save_checkpoint
 from colman.rl.counters import Counters
+from colman.rl.loop import train
 from colman.rl.session import resumed_configs
 from colman.rl.shared_optim import SharedAdam, push_gradients
 from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel

@@ -49,7 +49,8 @@ class A3CConfig(ConfigBase):
         "(--envs environments in lockstep in this process, one forward per joint step, one update per rollout).",
         choices=("hogwild", "batched"),
     )
-    envs: int = option(8, "Environments stepped in lockstep by --trainer batched (the batch of each forward).",
+    envs: int = option(8, "Environments stepped in lockstep by --trainer batched (the batch of each forward; "
+                       "with --distributed: per rank).",
                        min=1, max=4096)  # fmt: skip
     samplers: int = option(
         -1,
@@ -62,11 +63,16 @@ class A3CConfig(ConfigBase):
     )
     device: str = option(
         "auto",
-        "Where --trainer batched runs the model and optimiser: cuda, cpu, or auto (cuda when available, else cpu).",
+        "Where --trainer batched and --distributed run the model and optimiser: cuda, cpu, or auto (cuda when "
+        "available, else cpu).",
         choices=("auto", "cpu", "cuda"),
     )
     amp: bool = option(False, "bfloat16 autocast of the policy forward in --trainer batched (the losses stay float32).")
-    distributed: bool = option(False, "Synchronous data-parallel training over torch.distributed (torchrun or srun).")
+    distributed: bool = option(
+        False,
+        "Data-parallel training over torch.distributed ranks (torchrun or srun): the batched learner on --envs "
+        "environments per rank, gradients summed over the ranks before each step (--trainer does not apply).",
+    )
     problem: str = option(
         "furnlift",
         "What to train on: the FurnLift task, or a toy lifting task that tests the trainer in seconds.",
@@ -75,11 +81,6 @@ class A3CConfig(ConfigBase):
     )
 
     def validate(self) -> None:
-        if self.distributed and self.trainer == "batched":
-            raise ConfigError(
-                "--distributed runs the hogwild worker's batch-1 rollouts on each rank; drop --trainer batched "
-                "(batched over ranks is not there yet)"
-            )
         from colman.tasks.scenes import resolve_scenes  # light module: a bad name stops the command before training
 
         try:

@@ -16,7 +16,7 @@ One :meth:`BatchedLearner.rollout` reads top to bottom:
 4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step.
 
 Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
-(:class:`colman.rl.a3c.Trainer`); this class only turns episodes into updates.
+(:class:`colman.rl.loop.Trainer`); this class only turns episodes into updates.
 """
 
 from __future__ import annotations
@@ -127,7 +127,13 @@ class BatchedLearner:
         run_seed: int,
         total_episodes: int,
         record: bool = False,
+        reduce_gradients: Callable[[list[torch.nn.Parameter], bool], bool] | None = None,
+        stream: int = 0,
     ) -> None:
+        """``reduce_gradients(params, has_gradient)`` (a distributed rank's all-reduce) runs between the backward
+        and the clip of every rollout, and says whether any rank had a gradient; ``stream`` (the rank) gives each
+        rank its own sampling stream."""
+        self.reduce_gradients, self.stream = reduce_gradients, stream
         # the environments: a list (stepped in this process) or an environment bank (rl/samplers.py)
         self.bank = (
             envs
@@ -249,7 +255,7 @@ class BatchedLearner:
                 self._start(i)
         if all(s.episode is None for s in self.slots):
             return False, []
-        self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + self.counters.updates))
+        self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + self.counters.updates) + (self.stream << 32))
         self.policy.model.train()
         n, a, t_max = self.n, self.n_agents, self.cfg.rollout
         state = self._zero_fresh(self.policy.detach_state(self.state))
@@ -397,11 +403,17 @@ class BatchedLearner:
             for k, v in row.items():
                 sums[k] = sums.get(k, 0.0) + v
                 n[k] = n.get(k, 0) + 1
-        if total is None or not total.requires_grad:
+        has_gradient = total is not None and total.requires_grad
+        if has_gradient or self.reduce_gradients is not None:
+            self.optimizer.zero_grad(set_to_none=True)
+        if has_gradient:
+            assert total is not None
+            b.loss = float(total.detach())
+            total.backward()
+        if self.reduce_gradients is not None:  # every rank, with a gradient or not: the ranks' sum
+            has_gradient = self.reduce_gradients(self.params, has_gradient)
+        if not has_gradient:
             return
-        b.loss = float(total.detach())
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
         if self.cfg.grad_clip > 0:
             clip_grad_inf_norm_(self.params, self.cfg.grad_clip)
         self.optimizer.step()

@@ -1,12 +1,12 @@
-"""``colman train --distributed``: synchronous data-parallel A3C over torch.distributed, launched by torchrun or srun.
+"""``colman train --distributed``: the batched learner over torch.distributed ranks, launched by torchrun or srun.
 
-The hogwild pool (:mod:`colman.rl.a3c`) is the single-node mode: W processes share one model and step one shared
-Adam whenever each of them likes. This mode spreads training over several processes (ranks), on one node or many,
-and keeps them in lockstep instead: each update, every rank runs one rollout per environment of its own (own
-episodes, own seeds, own shard of the training scenes), the gradients of all rollouts are summed in one all-reduce,
-and every rank applies the same mean gradient to its own copy of the model, so the ranks hold identical weights
-after every update (see :mod:`colman.rl.distributed_trainer` for the round). Rank 0 alone opens the run directory,
-logs, validates and writes checkpoints; a resumed run restarts every rank from rank 0's checkpoint.
+The hogwild pool and ``--trainer batched`` run on one machine. This mode spreads training over several processes
+(ranks), on one node or many, in lockstep: every rank runs the batched learner on its own environments (own
+episodes, own sampling stream, own shard of the training scenes), the gradients are summed over the ranks in one
+all-reduce, and every rank applies the same step to its own copy of the model, so the ranks hold identical
+weights after every update (the strategy: :mod:`colman.rl.strategies.distributed`; the loop around it:
+:class:`colman.rl.loop.Trainer`). Rank 0 alone opens the run directory, logs, validates and writes checkpoints;
+a resumed run restarts every rank from rank 0's checkpoint.
 
 This module is the launch side: who am I (rank, world size) and where do we meet (rendezvous), read from the
 launcher's environment as habitat-lab's DD-PPO does:
@@ -18,7 +18,7 @@ launcher's environment as habitat-lab's DD-PPO does:
 - neither: a group of one on localhost (the same code path, for trying the mode out).
 
 Backend: NCCL when CUDA is available (one GPU per rank), else gloo; ``COLMAN_DIST_BACKEND=gloo|nccl`` overrides.
-The policy runs on the CPU either way; with NCCL only the gradient buffer visits the GPU for the all-reduce.
+The model runs on ``--device`` (with CUDA: the rank's GPU, ``cuda:LOCAL_RANK``).
 """
 
 from __future__ import annotations
@@ -243,17 +243,19 @@ def run_distributed(
     *,
     resume: str | None = None,
     progress: bool = True,
-    on_update: Callable[[int, nn.Module], None] | None = None,
+    on_update: Callable[[int, nn.Module, Any], None] | None = None,
     explicit: Mapping[str, set[str]] | None = None,
+    record: bool = False,
 ) -> tuple[Any, str | None]:
     """Train (or resume) as one rank of the group; returns the TrainResult and, on rank 0, the run directory.
 
-    Every rank calls this with the same command line. ``on_update(update, model)`` runs on every rank after
-    each update (and with update 0 once the ranks hold rank 0's starting weights): tests compare the ranks.
+    Every rank calls this with the same command line. ``on_update(update, model, batch)`` runs on every rank
+    after each update (and with update 0 once the ranks hold rank 0's starting weights); ``batch`` is the rank's
+    rollout (:class:`colman.rl.batched.Batch`) with ``record``, else None: tests compare the ranks.
     """
     from rich.console import Console
 
-    from colman.rl.distributed_trainer import DistributedTrainer
+    from colman.rl.loop import Trainer
     from colman.rl.session import default_run_name
     from colman.threads import threads_for, use_threads
     from colman.tracking.run import open_run
@@ -283,12 +285,14 @@ def run_distributed(
         shared = group.share(start_run if group.rank == 0 else None)
         mine = TrainSettings.from_configs({s: type(settings[s]).from_dict(d) for s, d in shared.items()})
         run = box.get("run")
-        trainer = DistributedTrainer(mine, group, run, progress=progress, on_update=on_update)
+        problem = mine.train.problem
+        trainer = Trainer(mine, run, problem=problem, progress=progress, group=group, on_update=on_update,
+                          record=record)  # fmt: skip
         if run is not None:
             what = f"resuming {run.dir} at episode {trainer.done}" if run.resumed else f"training run {run.dir}"
             console.print(
                 f"{what} on {group.world} rank(s) ({launch.source}, {backend}, "
-                f"{trainer.n_envs} environment(s) per rank)"
+                f"{mine.train.envs} environment(s) per rank)"
             )
         result = trainer.train()
         if run is not None:

@@ -1,10 +1,12 @@
 """The data-parallel pieces of ``colman train --distributed``, kept free of run directories and logging.
 
-- :class:`RankCounters`: which episodes a rank plays (base + rank + world * j) for the trainer's Worker;
-- :class:`GradientSync`: the one flat buffer a round all-reduces: the gradient sums of the round's rollouts, how many
-  rollouts gave each parameter a gradient, and the round's control numbers (rollouts, work left, stop requested,
-  episodes and agent-steps per rank), so that a round costs exactly one collective;
-- :func:`stop_flag`: SIGINT/SIGTERM set a flag, so that every rank stops at the end of the same round.
+- :class:`RankLedger`: the episodes a rank plays, ``base + rank + world * j`` (j = 0, 1, ...), with the hogwild
+  ledger's guarantees (:class:`~colman.rl.counters.Counters`: each index handed out once, the unfinished ones
+  handed out again first after a resume);
+- :class:`GradientAllReduce`: the one collective of an update: [gradients | which parameters got one | had a
+  gradient, had a rollout, stop requested], summed over the ranks, so that every rank steps its Adam on the
+  gradient of the concatenated batch and all ranks decide together when to stop;
+- :func:`stop_flag`: SIGINT/SIGTERM set a flag, so that every rank stops at the end of the same update.
 """
 
 from __future__ import annotations
@@ -21,103 +23,116 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from colman.rl.counters import Counters
 
-class RankCounters:
-    """The counters a :class:`Worker` reports to, for one rank: episodes ``base + rank + world * j``, j = 0, 1, ..."""
 
-    def __init__(self, rank: int, world: int, *, base: int = 0, completed: int = 0) -> None:
+class RankLedger:
+    """The counters a rank's batched learner reports to: episodes ``base + rank + world * j``, j = 0, 1, ...
+
+    ``state``: this rank's entry of a checkpoint (:meth:`state`), or None: a new stream after ``completed``
+    episodes (a checkpoint written before the ledger was recorded per rank).
+    """
+
+    def __init__(
+        self, rank: int, world: int, *, base: int = 0, completed: int = 0, updates: int = 0,
+        state: dict[str, Any] | None = None, n_slots: int = 1,
+    ) -> None:  # fmt: skip
         self.rank, self.world, self.base = rank, world, base
-        self.next = completed  # on resume the rank continues after the episodes it completed
-        self.completed = completed
+        start: dict[str, Any] = {"episodes": completed, "updates": updates}
+        if state is not None:
+            start["next_episode"] = self._j(int(state["next_episode"]))
+            start["pending_episodes"] = [self._j(int(e)) for e in state.get("pending_episodes", [])]
+        self.counters = Counters(n_slots=n_slots, start=start)
+
+    def _j(self, e: int) -> int:
+        return (e - self.base - self.rank) // self.world
+
+    def _e(self, j: int) -> int:
+        return self.base + self.rank + self.world * j
 
     def claim(self, total: int, slot: int = 0) -> int | None:
-        e = self.base + self.rank + self.world * self.next
-        if e >= total:
-            return None
-        self.next += 1
-        return e
+        mine = max(0, -(-(total - self.base - self.rank) // self.world))  # the j with base + rank + world j < total
+        j = self.counters.claim(mine, slot)
+        return None if j is None else self._e(j)
 
     def complete(self, agent_steps: int, slot: int = 0) -> int:
-        self.completed += 1
-        return self.completed
+        return self.counters.complete(agent_steps, slot)
 
     def add_update(self) -> int:
-        return 0  # updates are counted per round, by the trainer
+        return self.counters.add_update()
 
+    @property
+    def updates(self) -> int:
+        return self.counters.updates
 
-class GradientReady:
-    """Stands in for the optimiser inside ``Worker.rollout``: ``step()`` only records that a gradient is ready."""
+    @property
+    def completed(self) -> int:
+        return self.counters.completed
 
-    def __init__(self) -> None:
-        self.ready = False
-
-    def step(self, closure: Any = None) -> None:
-        self.ready = True
+    def state(self) -> dict[str, Any]:
+        """Episodes completed, the next new episode and the unfinished ones below it (episode indices)."""
+        s = self.counters.checkpoint_state()
+        return {
+            "completed": s["episodes"],
+            "next_episode": self._e(s["next_episode"]),
+            "pending_episodes": [self._e(j) for j in s["pending_episodes"]],
+        }
 
 
 @dataclass
-class RoundTotals:
-    rollouts: int
-    working: bool
-    stop: bool
-    episodes: list[int]
-    agent_steps: list[int]
-    seconds: float
+class UpdateTotals:
+    """What the ranks' one collective of an update said."""
+
+    gradients: int  # ranks that had a gradient (0: nobody steps)
+    working: int  # ranks that had a rollout (0: the run is over)
+    stop: bool  # a rank was asked to stop (SIGINT / SIGTERM)
+    seconds: float  # the all-reduce, waiting for the slowest rank included
 
 
-class GradientSync:
-    """The round's flat buffer: gradient sums, a has-gradient count per parameter and the control numbers."""
+class GradientAllReduce:
+    """``reduce_gradients`` of :class:`~colman.rl.batched.BatchedLearner` on a rank: the ranks' gradient sum.
 
-    def __init__(self, params: list[nn.Parameter], world: int, device: torch.device) -> None:
-        self.params, self.world, self.device = params, world, device
+    The batched loss is the sum of its segments' losses, so the sum over the ranks of their gradients is the
+    gradient of the loss of the concatenated batch (all ranks' environments). A parameter that got no gradient
+    on any rank keeps ``grad = None``. ``working`` (had a rollout) and ``flag["stop"]`` travel in the same buffer.
+    """
+
+    def __init__(self, params: list[nn.Parameter], device: torch.device) -> None:
+        self.params, self.device = params, device
         self.numels = [p.numel() for p in params]
         self.n = sum(self.numels)
-        self.ctl = self.n + len(params)  # [rollouts, working, stop, episodes x world, agent-steps x world]
-        self.buf = torch.zeros(self.ctl + 3 + 2 * world)
+        self.ctl = self.n + len(params)
+        self.buf = torch.zeros(self.ctl + 3, device=device)
+        self.working = True
+        self.flag: dict[str, bool] = {"stop": False}
+        self.last = UpdateTotals(0, 0, False, 0.0)
 
-    def reset(self) -> None:
-        self.buf.zero_()
-
-    def add_gradients(self) -> None:
-        """Add the gradient now on the parameters (one rollout's; a worker pushed it there) to the sums."""
-        off = 0
+    def __call__(self, params: list[nn.Parameter], has_gradient: bool) -> bool:
+        buf, off = self.buf, 0
+        buf.zero_()
         for i, (p, k) in enumerate(zip(self.params, self.numels, strict=True)):
             if p.grad is not None:
-                self.buf[off : off + k].add_(p.grad.reshape(-1))
-                self.buf[self.n + i] += 1.0
+                buf[off : off + k].copy_(p.grad.reshape(-1))
+                buf[self.n + i] = 1.0
             off += k
-        self.buf[self.ctl] += 1.0
-
-    def reduce(self, *, rank: int, working: bool, stop: bool, episodes: int, agent_steps: int) -> RoundTotals:
-        """The one collective of a round (episode and step counts per round are small: exact in float32)."""
-        c, w = self.ctl, self.world
-        self.buf[c + 1], self.buf[c + 2] = float(working), float(stop)
-        self.buf[c + 3 + rank], self.buf[c + 3 + w + rank] = float(episodes), float(agent_steps)
+        c = self.ctl
+        buf[c], buf[c + 1], buf[c + 2] = float(has_gradient), float(self.working), float(self.flag["stop"])
         t0 = time.perf_counter()
-        if self.device.type == "cpu":
-            dist.all_reduce(self.buf)
-        else:  # NCCL: the buffer visits the GPU for the collective only
-            on_device = self.buf.to(self.device)
-            dist.all_reduce(on_device)
-            self.buf.copy_(on_device.cpu())
-        tail = self.buf[c:].round().long().tolist()
-        return RoundTotals(
-            rollouts=tail[0], working=tail[1] > 0, stop=tail[2] > 0, episodes=tail[3 : 3 + w],
-            agent_steps=tail[3 + w : 3 + 2 * w], seconds=time.perf_counter() - t0,
-        )  # fmt: skip
-
-    def apply_mean(self, rollouts: int) -> None:
-        """Set each parameter's gradient to the mean over the round's rollouts (None where no rollout had one)."""
-        self.buf[: self.n].div_(rollouts)
+        dist.all_reduce(buf)
+        tail = buf[c:].round().long().tolist()  # (waits for the collective)
+        seconds = time.perf_counter() - t0
+        got = buf[self.n : self.ctl].tolist()
         off = 0
         for i, (p, k) in enumerate(zip(self.params, self.numels, strict=True)):
-            p.grad = self.buf[off : off + k].view_as(p) if self.buf[self.n + i] > 0 else None
+            p.grad = buf[off : off + k].view_as(p).to(p.device, copy=True) if got[i] > 0 else None
             off += k
+        self.last = UpdateTotals(gradients=tail[0], working=tail[1], stop=tail[2] > 0, seconds=seconds)
+        return tail[0] > 0
 
 
 @contextmanager
 def stop_flag() -> Iterator[dict[str, bool]]:
-    """SIGINT/SIGTERM set a flag instead of raising: the ranks stop together at the end of a round."""
+    """SIGINT/SIGTERM set a flag instead of raising: the ranks stop together at the end of an update."""
     flag = {"stop": False}
     if threading.current_thread() is not threading.main_thread():
         yield flag

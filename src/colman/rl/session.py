@@ -17,8 +17,9 @@ from rich.console import Console
 from colman.config.core import ConfigBase, field_default
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
-from colman.rl.a3c import Trainer, TrainResult, build_seeded_model, resolve_workers
 from colman.rl.capacity import check_worker_count
+from colman.rl.loop import Trainer, TrainResult, build_seeded_model
+from colman.rl.strategies.hogwild import resolve_workers
 from colman.tracking.run import open_run, read_run_config
 
 #: Fields a resumed run may change.

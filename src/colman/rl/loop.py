@@ -1,0 +1,284 @@
+"""The training loop of ``colman train``, written once; the update strategy is its plug-in.
+
+Start reading ``rl/`` here. :class:`Trainer` owns what every run has, whatever updates the model: the resume
+(the checkpoint's weights, optimiser, counters, ledger and RNG states; the rows a killed job logged after it are
+rewound), the checkpoints (every ``checkpoint_every`` episodes, on SIGINT/SIGTERM, on a stopping error and at the
+end, each only when something was learned since the last one), the train/*, loss/*, perf/* rows every
+``log_every`` episodes (every episode in exactly one row), val/* rows, the progress bar, and the final result.
+
+The strategy (:mod:`colman.rl.strategies`) decides where the model lives, how it is stepped and which process
+plays which episode; it reports each finished episode to :meth:`Trainer.on_episode` and each validation round to
+:meth:`Trainer.on_val`:
+
+- ``hogwild`` (the default, the paper's A3C): W worker processes share the model and one Adam, batch-1 updates;
+- ``batched`` (``--trainer batched``): N environments in lockstep in this process, one update per rollout;
+- ``distributed`` (``--distributed``): ``batched`` on every torch.distributed rank, gradients summed over the
+  ranks before the one optimiser step; rank 0 alone has the run (``run`` is None on the other ranks).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from colman.config.settings import TrainSettings
+from colman.errors import TrainingError
+from colman.rl.adapters import copy_weights
+from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights, save_checkpoint, set_rng_states
+from colman.rl.counters import EpisodeFailures
+from colman.rl.evaluate import mean_metrics, run_episodes
+from colman.rl.problems import Problem
+from colman.rl.progress import TrainProgress
+from colman.rl.worker import EpisodeLog
+from colman.tracking.run import Run
+
+
+@dataclass
+class TrainResult:
+    episodes: int
+    agent_steps: int
+    updates: int
+    seconds: float
+    checkpoint: Path | None
+    workers_replaced: int = 0
+    val: list[dict[str, Any]] = field(default_factory=list)
+
+
+class _Window:
+    """Means over the episodes since the last log line."""
+
+    def __init__(self) -> None:
+        self.rows: list[EpisodeLog] = []
+        self.t0 = time.perf_counter()
+
+    def flush(self) -> dict[str, float]:
+        out = {f"train/{k}": v for k, v in mean_metrics([r.metrics for r in self.rows]).items()}
+        out.update({f"loss/{k}": v for k, v in mean_metrics([r.losses for r in self.rows]).items()})
+        dt = max(time.perf_counter() - self.t0, 1e-9)
+        out["perf/agent_steps_per_s"] = sum(r.agent_steps for r in self.rows) / dt
+        out["perf/episodes_per_s"] = len(self.rows) / dt
+        self.rows, self.t0 = [], time.perf_counter()
+        return out
+
+    def episodes(self) -> list[int]:
+        """The episode indices in the window (logged with its row: each index of a run appears in one row)."""
+        return sorted(r.episode for r in self.rows)
+
+
+def build_seeded_model(settings: TrainSettings, problem: str = "furnlift") -> nn.Module:
+    """The run's initial model, seeded by the run seed (a bad encoder setting fails here, before any run exists)."""
+    torch.manual_seed(settings.run.seed)
+    return Problem(problem, settings).build_model()
+
+
+class Trainer:
+    """One training run inside an open :class:`~colman.tracking.run.Run` (None: a distributed rank other than 0)."""
+
+    def __init__(
+        self,
+        settings: TrainSettings,
+        run: Run | None,
+        *,
+        problem: str = "furnlift",
+        progress: bool = True,
+        model: nn.Module | None = None,
+        group: Any = None,
+        on_update: Any = None,
+        record: bool = False,
+    ) -> None:
+        """``model``: the run's model from :func:`build_seeded_model` (built before the run directory was made);
+        ``group``: the torch.distributed group of a ``--distributed`` run; ``on_update(update, model, batch)``
+        and ``record`` (keep each rollout's batch): test hooks of the distributed strategy."""
+        from colman.rl.strategies import make_strategy
+
+        self.settings, self.run = settings, run
+        self.cfg: Any = settings.train
+        self.problem = Problem(problem, settings)
+        model = model if model is not None else build_seeded_model(settings, problem)
+        self.strategy = make_strategy(self, group=group, on_update=on_update, record=record)
+        self.model, self.optimizer = self.strategy.setup(model)
+        self.last_checkpoint: Path | None = None
+        self.start = start = self.strategy.start(self._resume)  # distributed: rank 0's state on every rank
+        self.counters = self.strategy.make_counters(start)
+        self.n_workers = self.strategy.workers
+        self.done = int(start["episodes"])
+        self.window = _Window()
+        self.recent: deque[float] = deque(maxlen=100)
+        self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
+        self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress and run is not None)
+        self.replaced = 0
+        self.failures = EpisodeFailures()
+        self._stopping = False
+        self.val_rounds: list[dict[str, Any]] = []
+        self._val: dict[str, Any] = {}
+        # what the run holds already: a checkpoint of the same counters would hold nothing new
+        self._last_snap: dict[str, int] = {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")}
+
+    def _resume(self) -> tuple[dict[str, Any], dict[str, Any] | None]:
+        """The counters to start from and the checkpoint read (None: a new run): the model, the optimiser and the
+        RNG states are the checkpoint's, and the rows a killed job logged after it are rewound."""
+        start: dict[str, Any] = {"episodes": 0, "agent_steps": 0, "updates": 0}
+        run = self.run
+        if run is None or not run.resumed or not self.last_path.is_file():
+            return start, None
+        ck = load_checkpoint(self.last_path)
+        load_model_weights(self.model, ck["model"], str(self.last_path))
+        check_encoder(self.model, ck)
+        if ck.get("optimizer") is not None:
+            self.optimizer.load_state_dict(ck["optimizer"])
+        start = {k: int(ck["counters"].get(k, 0)) for k in start}
+        for k in ("next_episode", "pending_episodes"):  # the ledger (checkpoints written before it: none)
+            if k in ck["counters"]:
+                start[k] = ck["counters"][k]
+        self.last_checkpoint = self.last_path
+        set_rng_states(ck["rng"])
+        run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
+        return start, ck
+
+    @staticmethod
+    def note(message: str) -> None:
+        print(message, file=sys.stderr)
+
+    @property
+    def last_path(self) -> Path:
+        assert self.run is not None
+        return self.run.path("checkpoints", "last.pt")
+
+    # ---- reports -----------------------------------------------------------------------------------------------
+    def on_episode(self, log: EpisodeLog) -> None:
+        """One training episode finished and is counted complete: log it, draw it, checkpoint at the boundary."""
+        self.done += 1
+        if self.run is None:
+            return
+        self.window.rows.append(log)
+        self.recent.append(float(log.metrics.get("success", 0.0)))
+        if self.done % self.cfg.log_every == 0:
+            self._log_window()
+        self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent))
+        if self.done >= self.next_ckpt and not self._stopping:  # (stopping: the final checkpoint holds it all)
+            self.checkpoint()
+            self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
+
+    def _log_window(self) -> None:
+        """Log the means over the episodes since the last train/* row (none: nothing to log).
+
+        Called every ``log_every`` episodes, and when the run ends or is interrupted between two of those, so
+        that every training episode is in exactly one row (a resumed run starts a new window after the
+        checkpoint's episode count, which is the step of that last row).
+        """
+        n = len(self.window.rows)
+        if n == 0 or self.run is None:
+            return
+        indices = self.window.episodes()
+        metrics = self.window.flush()
+        metrics["perf/workers"] = float(self.n_workers)
+        metrics["perf/agent_steps_total"] = float(self.counters.agent_steps)
+        metrics.update(self.strategy.perf())
+        # window: how many episodes the means are over; episodes: their indices (jsonl only)
+        self.run.log(self.done, metrics, window=n, episodes=indices)
+
+    def on_val(self, report: dict[str, Any]) -> None:
+        assert self.run is not None
+        metrics = {f"val/{k}": v for k, v in report["metrics"].items()}
+        self.run.log(report["episode"], metrics, val_episodes=report.get("n", 0))
+        self.val_rounds.append(report)
+
+    def validate_inline(self) -> None:
+        """Score the model on the val episodes in this process when ``done`` is a multiple of ``val_every``.
+
+        On the CPU at batch 1 (the evaluator's adapter), whatever device trains; rank 0 alone in a group."""
+        every = self.cfg.val_every
+        if self.run is None or not every or self.done % every != 0:
+            return
+        val = self._val
+        if not val:
+            size = getattr(self.model, "input_size", None)
+            val["env"] = self.problem.make_env("val", 0, size=size)
+            val["keys"] = self.problem.eval_keys(val["env"], "val", self.cfg.val_episodes)
+            val["policy"] = self.problem.policy(self.problem.build_model())
+        copy_weights(val["policy"].model, self.model, trainable_only=False)
+        rows = run_episodes(val["env"], val["policy"], val["keys"], seed=self.done)
+        self.on_val({"episode": self.done, "metrics": mean_metrics(rows), "n": len(rows)})
+
+    def checkpoint(self) -> Path | None:
+        """Write ep<N>.pt and last.pt (atomically) with the current model, optimiser, counters, ledger and RNG states.
+
+        Nothing is written when the run's last checkpoint (or, before any, its start) already holds these counters:
+        no episode ended and no update happened since (the periodic checkpoint of the final episode is the
+        end-of-run one; a Ctrl-C during start-up has nothing to save). Returns the run's last checkpoint.
+        """
+        if self.run is None:
+            return None
+        state, extra = self.strategy.checkpoint_state()
+        snap = {k: state[k] for k in ("episodes", "agent_steps", "updates")}
+        if snap == self._last_snap:
+            return self.last_checkpoint
+        ep = self.run.path("checkpoints", f"ep{snap['episodes']:07d}.pt")
+        save_checkpoint(
+            [ep, self.last_path], model=self.model, optimizer=self.optimizer, counters=state,
+            configs=self.settings, problem=self.problem.name, extra=extra,
+        )  # fmt: skip
+        self.run.log(snap["episodes"], {"perf/checkpoint": 1.0}, checkpoint=str(ep.name))
+        self.last_checkpoint, self._last_snap = ep, snap
+        return ep
+
+    # ---- entry -------------------------------------------------------------------------------------------------
+    def train(self) -> TrainResult:
+        t0, steps0 = time.perf_counter(), self.counters.agent_steps
+        if self.run is not None:
+            event = "start" if not self.run.resumed else "resume"
+            self.run.log(self.done, {"perf/workers": float(self.n_workers), **self.strategy.perf()}, event=event)
+        try:
+            try:
+                with self.progress:
+                    if self.done < self.cfg.episodes:
+                        self.strategy.run()
+            finally:
+                self._stopping = True
+                if self._val:
+                    self._val["env"].close()
+        except (KeyboardInterrupt, TrainingError):  # SIGINT, SIGTERM through open_run: keep what was learned
+            self._log_window()
+            ckpt = self.checkpoint()
+            self.strategy.finish(ckpt, interrupted=True)
+            raise
+        except Exception:
+            if self.strategy.checkpoint_on_error and self.run is not None:  # the group's last applied update
+                try:
+                    self.checkpoint()
+                    self.progress.note(
+                        f"training failed at episode {self.done} (on this rank or another: see every rank's log); "
+                        f"checkpoint written, continue with --resume {self.run.name}"
+                    )
+                except Exception:  # pragma: no cover - do not hide the first error
+                    pass
+            raise
+        self._log_window()
+        seconds = time.perf_counter() - t0
+        if self.run is not None and self.strategy.name == "distributed":
+            steps = self.counters.agent_steps - steps0
+            self.run.log(self.done, {"perf/run_seconds": seconds, "perf/run_agent_steps_per_s": steps / seconds})
+        ckpt = self.checkpoint()
+        self.strategy.finish(ckpt, interrupted=False)
+        snap = self.counters.snapshot()
+        return TrainResult(
+            episodes=snap["episodes"],
+            agent_steps=snap["agent_steps"],
+            updates=snap["updates"],
+            seconds=time.perf_counter() - t0,
+            checkpoint=ckpt,
+            workers_replaced=self.replaced,
+            val=self.val_rounds,
+        )
+
+
+def train(settings: TrainSettings, run: Run, *, problem: str = "furnlift", progress: bool = True) -> TrainResult:
+    """Train (or resume, when ``run.resumed``) and return the final counters and checkpoint."""
+    return Trainer(settings, run, problem=problem, progress=progress).train()

@@ -1,0 +1,78 @@
+"""The update strategies of the training loop (:class:`colman.rl.loop.Trainer`): how the model is stepped.
+
+A strategy decides where the model lives and how it is updated (:meth:`Strategy.setup`), which process plays
+which episode (:meth:`Strategy.make_counters`: the ledger), and plays the run (:meth:`Strategy.run`), reporting
+each episode it counts complete to ``loop.on_episode`` and each validation round to ``loop.on_val``. Everything
+else (resume, checkpoints, logs, progress, the result) is the loop's.
+
+- :mod:`~colman.rl.strategies.hogwild` (``--trainer hogwild``, the default: the paper's A3C);
+- :mod:`~colman.rl.strategies.batched` (``--trainer batched``: :class:`colman.rl.batched.BatchedLearner`);
+- :mod:`~colman.rl.strategies.distributed` (``--distributed``: the batched learner on every torch.distributed
+  rank, gradients summed over the ranks before the one optimiser step).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import nn
+
+if TYPE_CHECKING:
+    from colman.rl.counters import Counters
+    from colman.rl.loop import Trainer
+
+
+class Strategy:
+    """The defaults; a strategy overrides :meth:`setup`, :meth:`make_counters` and :meth:`run` at least."""
+
+    name = ""
+    #: Write a checkpoint when an unexpected error stops the run (distributed: another rank died).
+    checkpoint_on_error = False
+
+    def __init__(self, loop: Trainer) -> None:
+        self.loop, self.cfg = loop, loop.cfg
+        self.workers = 1  # perf/workers: processes or environments that play episodes at once
+
+    def setup(self, model: nn.Module) -> tuple[nn.Module, torch.optim.Optimizer]:
+        """The model where it trains, and its optimiser (before a resume loads their states)."""
+        raise NotImplementedError
+
+    def start(self, resume: Callable[[], tuple[dict[str, Any], dict[str, Any] | None]]) -> dict[str, Any]:
+        """The counters the run starts from; ``resume()`` loads the run's checkpoint into this process (the loop's
+        :meth:`~colman.rl.loop.Trainer._resume`) and returns (its counters, the checkpoint or None)."""
+        return resume()[0]
+
+    def make_counters(self, start: dict[str, Any]) -> Counters:
+        raise NotImplementedError
+
+    def run(self) -> None:
+        raise NotImplementedError
+
+    def checkpoint_state(self) -> tuple[dict[str, Any], dict[str, Any] | None]:
+        """(the checkpoint's counters and ledger, extra top-level entries)."""
+        return self.loop.counters.checkpoint_state(), None
+
+    def perf(self) -> dict[str, float]:
+        """perf/* values of this strategy added to each train/* row."""
+        return {}
+
+    def finish(self, checkpoint: Any, *, interrupted: bool) -> None:
+        """After the final checkpoint (the end, or a stop by a signal)."""
+
+
+def make_strategy(loop: Trainer, *, group: Any = None, on_update: Any = None, record: bool = False) -> Strategy:
+    """The strategy of the run's ``train`` config: distributed when ``--distributed``, else ``--trainer``."""
+    cfg = loop.cfg
+    if getattr(cfg, "distributed", False):
+        from colman.rl.strategies.distributed import Distributed
+
+        return Distributed(loop, group=group, on_update=on_update, record=record)
+    if getattr(cfg, "trainer", "hogwild") == "batched":
+        from colman.rl.strategies.batched import Batched
+
+        return Batched(loop)
+    from colman.rl.strategies.hogwild import Hogwild
+
+    return Hogwild(loop)

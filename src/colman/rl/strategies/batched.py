@@ -1,0 +1,64 @@
+"""The batched strategy (``--trainer batched``): N environments in lockstep in this process, one update per rollout.
+
+The learner (:class:`colman.rl.batched.BatchedLearner`) turns episodes into updates; this strategy places the
+model on ``--device`` and hands each ended episode to the loop once the update that holds its last steps is
+applied (:meth:`BatchedLearner.complete`, with Ctrl-C and SIGTERM held: a checkpoint written on the interrupt
+counts exactly the logged episodes). Validation runs inline, in this process.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch import nn
+
+from colman.rl.batched_policy import make_optimizer, prepare_model, resolve_device
+from colman.rl.counters import Counters
+from colman.rl.strategies import Strategy
+
+
+class Batched(Strategy):
+    name = "batched"
+
+    def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
+        self.device = resolve_device(self.cfg.device, note=self.loop.note)
+        model = prepare_model(model, self.device)
+        self.workers = self.cfg.envs  # one counter slot per environment
+        return model, make_optimizer(model, self.cfg.lr)
+
+    def make_counters(self, start: dict[str, Any]) -> Counters:
+        from colman.rl.batched import ledger_slots
+
+        return Counters(n_slots=ledger_slots(self.cfg.envs, self.cfg.rollout), start=start)
+
+    def make_learner(self, envs: list[Any], counters: Any, **kwargs: Any) -> Any:
+        from colman.rl.batched import BatchedLearner
+        from colman.rl.batched_policy import BatchedPolicy
+
+        loop = self.loop
+        return BatchedLearner(
+            envs, BatchedPolicy(loop.model, self.device, amp=self.cfg.amp), loop.optimizer, counters, self.cfg,
+            loop.settings.dagger, run_seed=loop.settings.run.seed,
+            total_episodes=self.cfg.episodes, **kwargs,
+        )  # fmt: skip
+
+    def run(self) -> None:
+        loop = self.loop
+        import torch.multiprocessing as mp
+
+        from colman.rl.samplers import make_bank
+
+        size = getattr(loop.model, "input_size", None)
+        # in this process, or in --samplers sampler processes (rl/samplers.py)
+        envs = make_bank(loop.problem, self.cfg.envs, self.cfg.samplers, size, mp.get_context("spawn"), note=loop.note)
+        learner = self.make_learner(envs, loop.counters)
+        try:
+            while True:
+                more, ended = learner.rollout(count=False)
+                for e in ended:  # after the update that holds their last steps: a checkpoint here includes it
+                    learner.complete(e, loop.on_episode)
+                    loop.validate_inline()
+                if not more:
+                    break
+        finally:
+            learner.close()
