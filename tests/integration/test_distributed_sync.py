@@ -1,9 +1,11 @@
-"""Two gloo ranks on localhost (spawned processes): identical weights after every update, and the same weights as a
-single process that applies, per update, the mean gradient of both ranks' rollouts (the concatenated batch).
+"""Two gloo ranks on localhost (spawned processes), each running the batched learner on 2 environments: identical
+weights after every update, and the same gradient and weights as one process that takes each update on the
+concatenated batch of both ranks' rollouts (4 environments).
 
-The reference below uses only the trainer's Worker and plain torch: the rollouts of rank r are episodes r, r+2,
-r+4, ... (what each rank plays), one per update and stream, and the update is Adam on the mean gradient of the
-update's rollouts, clipped after averaging. By linearity that mean gradient is the gradient of the mean rollout loss.
+The reference below uses only the batched learner's own loss and plain torch: each update, it replays the
+policy's forward over the two ranks' recorded rollouts side by side (frames, start states, episode ends), takes
+the learner's loss of that 4-environment batch, backpropagates, clips and steps Adam. By linearity, the gradient
+of the summed batch loss is the sum of the ranks' gradients, which is what the all-reduce gives each rank.
 """
 
 from __future__ import annotations
@@ -12,44 +14,51 @@ import os
 import socket
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.multiprocessing as mp
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.settings import TrainSettings
+from colman.rl.batched import Batch, BatchedLearner, ledger_slots
+from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model
 from colman.rl.checkpoint import load_checkpoint
+from colman.rl.counters import Counters
 from colman.rl.problems import Problem
-from colman.rl.shared_optim import SharedAdam, trainable_parameters
-from colman.rl.worker import Worker
+from colman.rl.shared_optim import clip_grad_inf_norm_
 
-EPISODES = 8
+EPISODES, ENVS = 12, 2
 
 
-def _configs(runs: Path) -> dict:
+def _configs(runs: Path) -> TrainSettings:
     return TrainSettings.from_configs(
         {
             "run": RunConfig(name="sync", runs_dir=str(runs), seed=3),
             "sim": SimConfig(),
             "task": TaskConfig(),
             "model": ModelConfig(),
-            # clip 0.3: the mean gradient is clipped in some updates and not in others
+            # clip 0.3: the summed gradient is clipped in some updates and not in others
             "train": A3CConfig(
                 problem="toy",
                 episodes=EPISODES,
-                rollout=10,
+                envs=ENVS,
+                rollout=7,
                 lr=1e-3,
                 grad_clip=0.3,
-                serial=True,
                 val_every=0,
                 log_every=2,
                 checkpoint_every=100,
                 distributed=True,
+                device="cpu",
             ),  # fmt: skip
-            # a short warm start: rollouts with expert steps (imitation only) and without (A3C + imitation)
-            "dagger": DaggerConfig(warm_episodes=4),
+            # a short warm start: segments with expert steps (imitation only) and without (A3C + imitation)
+            "dagger": DaggerConfig(warm_episodes=6),
             "emissions": EmissionsConfig(emissions=False),
         }
     )
+
+
+_FIELDS = ("actions", "components", "rewards", "dones", "experts", "has_expert", "took", "segment", "bootstrap")
 
 
 def _rank_main(rank: int, port: int, runs: Path, trace: Path) -> None:
@@ -58,86 +67,69 @@ def _rank_main(rank: int, port: int, runs: Path, trace: Path) -> None:
     torch.set_num_threads(1)
     from colman.rl.distributed import run_distributed
 
-    def on_update(update: int, model: torch.nn.Module) -> None:  # the weights, and the gradient that was applied
+    def on_update(update: int, model: torch.nn.Module, batch: Batch | None) -> None:
         grads = [torch.zeros(0) if p.grad is None else p.grad.clone() for p in model.parameters()]
-        torch.save([[p.detach().clone() for p in model.parameters()], grads], trace / f"r{rank}-u{update:03d}.pt")
+        rollout = None
+        if batch is not None:  # the rank's rollout of this update, as tensors
+            rollout = {k: getattr(batch, k) for k in _FIELDS}
+            rollout["frames"] = torch.from_numpy(np.stack(batch.frames))
+            rollout["start_state"] = list(batch.start_state)
+            rollout["episodes"] = torch.tensor(batch.episodes, dtype=torch.long)
+        torch.save(
+            [[p.detach().clone() for p in model.parameters()], grads, rollout], trace / f"r{rank}-u{update:03d}.pt"
+        )
 
-    run_distributed(_configs(runs), progress=False, on_update=on_update)
+    run_distributed(_configs(runs), progress=False, on_update=on_update, record=True)
 
 
-class _Ready:
-    """The worker's optimiser stand-in: its step() marks the rollout's gradient as pushed."""
-
-    ready = False
-
-    def step(self) -> None:
-        self.ready = True
-
-
-class _Stream:
-    """Episodes r, r + 2, r + 4, ... (rank r's share of a 2-rank run)."""
-
-    def __init__(self, r: int) -> None:
-        self.r, self.j = r, 0
-
-    def claim(self, total: int, slot: int = 0) -> int | None:
-        e = self.r + 2 * self.j
-        if e >= total:
-            return None
-        self.j += 1
-        return e
-
-    def complete(self, agent_steps: int, slot: int = 0) -> int:
-        return 0
-
-    def add_update(self) -> int:
-        return 0
+def _concatenated(rollouts: list[dict]) -> tuple[Batch, torch.Tensor, list[torch.Tensor]]:
+    """The ranks' rollouts side by side: one batch of 2 x ENVS environments (segments renumbered)."""
+    segments, offset = [], 0
+    for r in rollouts:
+        segments.append(torch.where(r["segment"] >= 0, r["segment"] + offset, -1))
+        offset += len(r["episodes"])
+    cat = {k: torch.cat([r[k] for r in rollouts], dim=1) for k in _FIELDS if k not in ("segment", "bootstrap")}
+    batch = Batch(
+        frames=[], start_state=(), segment=torch.cat(segments, dim=1),
+        episodes=[int(e) for r in rollouts for e in r["episodes"]],
+        bootstrap=torch.cat([r["bootstrap"] for r in rollouts]), **cat,
+    )  # fmt: skip
+    frames = torch.cat([r["frames"] for r in rollouts], dim=1)  # [T, 2 x ENVS, ...]
+    state = [torch.cat([r["start_state"][i] for r in rollouts]) for i in range(len(rollouts[0]["start_state"]))]
+    return batch, frames, state
 
 
 def _reference(
-    configs: TrainSettings, start: list[torch.Tensor]
-) -> list[tuple[list[torch.Tensor], list[torch.Tensor]]]:
+    configs: TrainSettings, start: list[torch.Tensor], rollouts: list[list[dict]]
+) -> list[tuple[list, list]]:
+    """One process, one update per entry of ``rollouts`` (the ranks' rollouts of that update)."""
     train, problem = configs["train"], Problem("toy", configs)
     model = problem.build_model()
     with torch.no_grad():
         for p, t in zip(model.parameters(), start, strict=True):
             p.copy_(t)
-    params = trainable_parameters(model)
-    opt = SharedAdam(params, lr=train.lr)
-    ready = _Ready()
-    workers = [
-        Worker(
-            r,
-            problem.make_env("train", r),
-            problem.policy(problem.build_model()),
-            model,
-            ready,
-            _Stream(r),
-            train.replace(grad_clip=0.0),
-            configs["dagger"],
-            run_seed=3,
-            total_episodes=EPISODES,
-        )  # fmt: skip
-        for r in (0, 1)
-    ]
-    out, idle = [], set()
-    while len(idle) < 2:
-        grads = []
-        for r, w in enumerate(workers):
-            if r in idle:
-                continue
-            ready.ready = False
-            more, _ = w.rollout()
-            if not more:
-                idle.add(r)
-            elif ready.ready:
-                grads.append([None if p.grad is None else p.grad.clone() for p in params])
-        if not grads:
-            continue
-        for i, p in enumerate(params):
-            got = [g[i] for g in grads if g[i] is not None]
-            p.grad = sum(got) / len(grads) if got else None
-        torch.nn.utils.clip_grad_norm_(params, train.grad_clip, norm_type=float("inf"))
+    model = prepare_model(model, torch.device("cpu"))
+    opt = make_optimizer(model, train.lr)
+    policy = BatchedPolicy(model, torch.device("cpu"))
+    n = 2 * ENVS
+    learner = BatchedLearner([problem.make_env() for _ in range(n)], policy, opt,
+                             Counters(n_slots=ledger_slots(n, train.rollout)), train, configs["dagger"], run_seed=3,
+                             total_episodes=EPISODES)  # fmt: skip
+    params = [p for p in model.parameters() if p.requires_grad]
+    out = []
+    for parts in rollouts:
+        batch, frames, state = _concatenated(parts)
+        model.train()
+        outs, st = [], tuple(state)
+        for t in range(frames.shape[0]):
+            o, st = policy.forward(frames[t].clone(), st)
+            outs.append(o)
+            if bool(batch.dones[t].any()):
+                st = policy.reset_state(st, batch.dones[t])
+        loss, _ = learner.loss(outs, batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        clip_grad_inf_norm_(params, train.grad_clip)
         opt.step()
         applied = [torch.zeros(0) if p.grad is None else p.grad.clone() for p in model.parameters()]
         out.append(([p.detach().clone() for p in model.parameters()], applied))
@@ -150,28 +142,32 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_two_ranks_stay_identical_and_equal_the_concatenated_batch(tmp_path: Path) -> None:
+def test_two_ranks_stay_identical_and_equal_one_process_on_the_concatenated_batch(tmp_path: Path) -> None:
     runs, trace = tmp_path / "runs", tmp_path / "trace"
     trace.mkdir()
     mp.start_processes(_rank_main, args=(_free_port(), runs, trace), nprocs=2, start_method="spawn")
     updates = sorted(int(p.stem.split("-u")[1]) for p in trace.glob("r0-u*.pt"))
-    assert updates == list(range(len(updates))) and len(updates) >= 9  # update 0: the starting weights
+    assert updates == list(range(len(updates))) and len(updates) >= 6  # update 0: the starting weights
     load = lambda r, u: torch.load(trace / f"r{r}-u{u:03d}.pt", weights_only=True)  # noqa: E731
     same = lambda xs, ys: all(torch.equal(a, b) for a, b in zip(xs, ys, strict=True))  # noqa: E731
-    close = lambda xs, ys: all(torch.allclose(a, b, rtol=1e-5, atol=1e-7) for a, b in zip(xs, ys, strict=True))  # noqa: E731
+    close = lambda xs, ys: all(torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(xs, ys, strict=True))  # noqa: E731
     for u in updates:  # bit-identical on both ranks, at the start and after every update
-        (w0, g0), (w1, g1) = load(0, u), load(1, u)
+        (w0, g0, _), (w1, g1, _) = load(0, u), load(1, u)
         assert same(w0, w1) and same(g0, g1), f"update {u}"
-    reference = _reference(_configs(runs), load(0, 0)[0])
-    assert len(reference) == len(updates) - 1
+    rollouts = [[x for x in (load(0, u)[2], load(1, u)[2]) if x is not None] for u in updates[1:]]
+    assert all(len(r) == 2 for r in rollouts[:3])  # both ranks' environments in the batch
+    reference = _reference(_configs(runs), load(0, 0)[0], rollouts)
     clipped = 0
     for u, (ref_w, ref_g) in enumerate(reference, start=1):
-        w, g = load(0, u)
+        w, g, _ = load(0, u)
         assert close(g, ref_g), f"gradient of update {u}"
         assert close(w, ref_w), f"weights after update {u}"
         clipped += max(x.abs().max().item() for x in g if x.numel()) >= 0.3 - 1e-6
     assert 0 < clipped < len(reference)  # both cases were exercised
+    assert any(bool(r["took"].any()) for parts in rollouts for r in parts)  # expert steps were in some batches
     assert not same(load(0, 0)[0], load(0, updates[-1])[0])  # it learned
     ck = load_checkpoint(runs / "sync")
     assert ck["counters"]["episodes"] == EPISODES and ck["counters"]["updates"] == len(reference)
-    assert ck["distributed"] == {"world_size": 2, "base": 0, "rank_episodes": [4, 4]}
+    ranks = ck["distributed"]
+    assert (ranks["world_size"], ranks["base"], ranks["rank_episodes"]) == (2, 0, [6, 6])
+    assert [x["pending_episodes"] for x in ranks["rank_ledgers"]] == [[], []]

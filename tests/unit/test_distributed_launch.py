@@ -1,5 +1,5 @@
 """Launch side of --distributed: ranks and rendezvous from torchrun / SLURM variables, backend, scene shards, episode
-streams, and the gradient buffer's bookkeeping (no process group needed)."""
+streams and their ledger, and the gradient all-reduce's bookkeeping (a gloo group of one)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import torch
 
 from colman.errors import ConfigError
 from colman.rl.distributed import choose_backend, detect_launch, first_host, scene_shard, slurm_port
-from colman.rl.distributed_sync import GradientSync, RankCounters
+from colman.rl.distributed_sync import GradientAllReduce, RankLedger
 
 
 @pytest.mark.parametrize(
@@ -99,23 +99,45 @@ def test_scene_shards_cover_the_scenes_once():
                                                                    [scenes[0]]]  # fmt: skip
 
 
-def test_rank_counters_interleave_and_resume():
-    a, b = RankCounters(0, 2), RankCounters(1, 2)
-    assert [a.claim(7), b.claim(7), a.claim(7), b.claim(7), a.claim(7), b.claim(7), a.claim(7)] == [0, 1, 2, 3, 4, 5, 6]
-    assert b.claim(7) is None and a.claim(7) is None
-    resumed = RankCounters(1, 2, base=10, completed=3)  # rank 1 had completed 3 episodes since episode 10
-    assert resumed.claim(100) == 10 + 1 + 2 * 3 and resumed.complete(9) == 4
+def test_rank_ledgers_interleave_and_resume_their_unfinished_episodes_first():
+    a, b = RankLedger(0, 2, n_slots=2), RankLedger(1, 2, n_slots=2)
+    got = [a.claim(7, 0), b.claim(7, 0), a.claim(7, 1), b.claim(7, 1)]
+    assert got == [0, 1, 2, 3]
+    a.complete(5, 1)  # rank 0's second episode (2) ends first; episode 0 is still running
+    assert a.state() == {"completed": 1, "next_episode": 4, "pending_episodes": [0]}
+    assert [a.claim(7, 1), a.claim(7, 1), b.claim(7, 1), b.claim(7, 1)] == [4, 6, 5, None]
+    assert a.claim(7, 0) is None
+    # a resume from rank 0's state: its unfinished episode 0 runs first, then the stream goes on after 4
+    resumed = RankLedger(0, 2, completed=1, state={"next_episode": 4, "pending_episodes": [0]}, n_slots=2)
+    assert [resumed.claim(100, 0), resumed.claim(100, 1)] == [0, 4]
+    assert resumed.complete(9, 0) == 2
+    # a checkpoint without a per-rank ledger (written by the batch-1 distributed mode): on after its count
+    old = RankLedger(1, 2, base=10, completed=3)
+    assert old.claim(100) == 10 + 1 + 2 * 3
 
 
-def test_gradient_buffer_sums_means_and_keeps_missing_gradients_none():
+@pytest.fixture
+def group_of_one():  # type: ignore[no-untyped-def]
+    import socket
+
+    import torch.distributed as dist
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=0, world_size=1)
+    yield
+    dist.destroy_process_group()
+
+
+def test_gradient_all_reduce_keeps_sums_missing_gradients_and_the_control_numbers(group_of_one):
     a, b = torch.nn.Parameter(torch.zeros(2, 2)), torch.nn.Parameter(torch.zeros(3))
-    sync = GradientSync([a, b], world=1, device=torch.device("cpu"))
-    a.grad, b.grad = torch.ones(2, 2), None
-    sync.add_gradients()
-    a.grad = torch.full((2, 2), 3.0)
-    sync.add_gradients()
-    assert sync.buf[sync.ctl].item() == 2 and sync.buf[sync.n].item() == 2 and sync.buf[sync.n + 1].item() == 0
-    sync.apply_mean(2)
-    assert torch.equal(a.grad, torch.full((2, 2), 2.0)) and b.grad is None
-    sync.reset()
-    assert not sync.buf.any()
+    sync = GradientAllReduce([a, b], device=torch.device("cpu"))
+    a.grad, b.grad = torch.full((2, 2), 3.0), None
+    assert sync([a, b], True) is True
+    assert torch.equal(a.grad, torch.full((2, 2), 3.0)) and b.grad is None  # a group of one: its own gradient
+    assert (sync.last.gradients, sync.last.working, sync.last.stop) == (1, 1, False)
+    a.grad = None
+    sync.working, sync.flag = False, {"stop": True}
+    assert sync([a, b], False) is False  # nobody had a gradient: nobody steps
+    assert a.grad is None and (sync.last.working, sync.last.stop) == (0, True)
