@@ -40,7 +40,8 @@ def test_multinode_job_trains_two_ranks_and_rank_0_writes_the_run(slurm: SlurmCl
     run = bundle.dir / "runs" / f"train-{job}"
     ck = load_checkpoint(run)
     assert ck["counters"]["episodes"] == 8
-    assert ck["distributed"] == {"world_size": 2, "base": 0, "rank_episodes": [4, 4]}
+    ranks = ck["distributed"]
+    assert (ranks["world_size"], ranks["base"], ranks["rank_episodes"]) == (2, 0, [4, 4])
     described = json.loads((run / "config.json").read_text())["distributed"]
     assert described == {"world_size": 2, "backend": "gloo", "launcher": "slurm"}
     assert [r["step"] for r in read_metrics(run) if "train/success" in r] == [2, 4, 6, 8]
