@@ -4,7 +4,8 @@ estimate for N nodes.
 Figures (all measured in this run):
 
 - ``furnlift_2ranks_agent_steps_per_s`` vs the 1-rank baseline: FurnLift on the embedded simulator, the default
-  CNN SYNC model, the first episodes of the DAgger warm start, ranks started by torchrun (gloo). Steady state: agent
+  CNN SYNC model, the first episodes of the DAgger warm start, ranks started by torchrun (gloo), each running the
+  batched learner on ``ENVS`` environments. Steady state: agent
   steps between the first and the last metric row over the time between them (start-up and imports excluded).
   ``furnlift_hogwild_2workers_agent_steps_per_s``, the single-node default on the same episodes, for reference;
 - ``rollout_ms_per_update``: rank 0's rollout time per update in the 1-rank run (an update's cost without
@@ -64,6 +65,10 @@ def mean_of(run: Path, key: str) -> float:
     return statistics.fmean(values) if values else float("nan")
 
 
+#: Environments per rank (the batched learner's batch on each rank).
+ENVS = 2
+
+
 def train(runs: Path, name: str, ranks: int | None, workers: int = 1) -> Path:
     common = ["--runs-dir", str(runs), "--name", name, "--episodes", str(EPISODES), "--scenes", "living-train",
               "--val-every", "0", "--log-every", "2", "--checkpoint-every", "1000", "--no-emissions", "--no-progress"]  # fmt: skip
@@ -71,7 +76,7 @@ def train(runs: Path, name: str, ranks: int | None, workers: int = 1) -> Path:
         cmd = [str(BIN / "colman"), "train", "--workers", str(workers), *common]
     else:
         cmd = [str(BIN / "torchrun"), "--nproc-per-node", str(ranks), "--master-addr", "127.0.0.1",
-               "--master-port", str(_port()), "-m", "colman.cli.app", "train", "--distributed", "--serial", *common]  # fmt: skip
+               "--master-port", str(_port()), "-m", "colman.cli.app", "train", "--distributed", "--envs", str(ENVS), "--device", "cpu", *common]  # fmt: skip
     env = {**os.environ, "COLMAN_DIST_BACKEND": "gloo"}
     subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=900)
     return runs / name
@@ -110,13 +115,13 @@ def allreduce_seconds(sizes: list[int]) -> dict[int, float]:
 
 
 def gradient_floats() -> int:
-    """Length of the round's buffer for the default FurnLift model on 2 ranks (what one update all-reduces)."""
+    """Length of the update's all-reduce buffer for the default FurnLift model (what one update all-reduces)."""
     from colman.config import ModelConfig, SimConfig, TaskConfig
     from colman.rl.furnlift import build_furnlift_model
     from colman.rl.shared_optim import trainable_parameters
 
     params = trainable_parameters(build_furnlift_model(ModelConfig(), SimConfig(), TaskConfig()))
-    return sum(p.numel() for p in params) + len(params) + 3 + 2 * 2
+    return sum(p.numel() for p in params) + len(params) + 3  # gradients, has-gradient flags, 3 control numbers
 
 
 def main() -> None:

@@ -1,1 +1,23 @@
-"""Training: returns and losses (pure), DAgger, the hogwild A3C pool, checkpoints."""
+"""Training (``colman train``): one loop, three update strategies, the pure maths they share, a toy test bed.
+
+Where to start reading:
+
+- the loop, once for every strategy: :mod:`colman.rl.loop` (``Trainer``: resume, checkpoints, validation,
+  metrics, TensorBoard, progress, signals, the result); ``colman train`` calls it through
+  :mod:`colman.rl.session` (open or resume the run), ``--distributed`` through :mod:`colman.rl.distributed`
+  (the launch: ranks, rendezvous, the process group);
+- the update strategies, :mod:`colman.rl.strategies`: ``hogwild`` (the default, the paper's A3C: worker processes
+  :mod:`~colman.rl.pool` running :class:`~colman.rl.worker.Worker`, the shared Adam :mod:`~colman.rl.shared_optim`,
+  the worker-count check :mod:`~colman.rl.capacity`), ``batched`` (:mod:`colman.rl.batched` and
+  :mod:`colman.rl.batched_policy`: N environments in lockstep, on CPU or CUDA), ``distributed`` (the batched
+  learner on every rank; the all-reduce and the ranks' ledgers in :mod:`colman.rl.distributed_sync`);
+- the episode ledger and failure counts: :mod:`colman.rl.counters`;
+- the pure maths: :mod:`colman.rl.returns` (n-step and GAE), :mod:`colman.rl.losses` (A3C, imitation, SYNC
+  mixture quantities), :mod:`colman.rl.mixture` (a mixture policy at batch 1), :mod:`colman.rl.dagger` (the
+  expert schedule and how its loss combines);
+- the toy test bed: :mod:`colman.rl.problems` (what is trained on, by name), :mod:`colman.rl.toy` (a two-agent
+  lifting task that learns in seconds);
+- FurnLift's side: :mod:`colman.rl.furnlift` (the environment and policy adapters), :mod:`colman.rl.adapters`
+  (the protocols the worker talks to), checkpoints (:mod:`colman.rl.checkpoint`), validation episodes
+  (:mod:`colman.rl.evaluate`).
+"""

@@ -206,7 +206,7 @@ class Distributed(Strategy):
         n = max(self.updates_since, 1)
         out = {
             "perf/ranks": float(self.world),
-            "perf/updates": float(self.loop.counters.updates) if hasattr(self.loop, "counters") else 0.0,
+            "perf/updates": float(self.loop.counters.updates),
             "perf/rollout_ms": 1000.0 * self.rollout_s / n,  # rank 0's rollouts per update
             "perf/sync_ms": 1000.0 * self.sync_s / n,  # the all-reduce, waiting for the slowest rank included
         }
