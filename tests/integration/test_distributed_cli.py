@@ -144,3 +144,39 @@ def test_furnlift_group_of_one_trains_and_eval_reads_its_checkpoint(tmp_path: Pa
     code = main(["eval", "--checkpoint", str(tmp_path / "runs" / "f" / "checkpoints" / "last.pt"), "--split", "val",
                  "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs, "--name", "ev", "--no-emissions"])  # fmt: skip
     assert code == 0
+
+
+def _group_of_one(runs: Path, *args: str) -> list[str]:
+    cfg = runs.parent / "toy.toml"
+    cfg.write_text('[train]\nproblem = "toy"\nlr = 0.001\n')
+    return [sys.executable, "-m", "colman.cli.app", "train", "--distributed", "--config", str(cfg), "--runs-dir",
+            str(runs), "--envs", "3", "--rollout", "6", "--device", "cpu", "--val-every", "0", "--log-every", "1",
+            "--no-emissions", "--no-progress", *args]  # fmt: skip
+
+
+@pytest.mark.parametrize("how", ["sigterm", "kill-9"])
+def test_a_stopped_group_resumes_and_trains_every_episode_once(tmp_path: Path, how: str) -> None:
+    """Stopped mid-run (SIGTERM: a checkpoint of the stop; kill -9: the last periodic one), then resumed: every
+    episode index of the run is logged exactly once, in-flight episodes included (each rank's ledger)."""
+    runs = tmp_path / "runs"
+    env = {**_env(), "COLMAN_DIST_BACKEND": "gloo"}
+    proc = subprocess.Popen(_group_of_one(runs, "--name", "g", "--episodes", "100000", "--checkpoint-every", "10"),
+                            env=env, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    ckpts = runs / "g" / "checkpoints"
+    deadline = time.time() + 240
+    while len(list(ckpts.glob("ep*.pt")) if ckpts.is_dir() else []) < 2:
+        assert time.time() < deadline and proc.poll() is None, "no second checkpoint"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM if how == "sigterm" else signal.SIGKILL)
+    proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    ck = load_checkpoint(runs / "g")
+    done = ck["counters"]["episodes"]
+    assert done >= 20 and ck["distributed"]["rank_ledgers"][0]["pending_episodes"], ck["distributed"]  # in flight
+    total = done + 12
+    r = subprocess.run(_group_of_one(runs, "--resume", "g", "--episodes", str(total)), env=env, capture_output=True,
+                       text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert load_checkpoint(runs / "g")["counters"]["episodes"] == total
+    logged = [e for row in read_metrics(runs / "g") if "train/success" in row for e in row["episodes"]]
+    assert sorted(logged) == list(range(total))  # none lost, none doubled

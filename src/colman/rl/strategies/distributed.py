@@ -167,13 +167,15 @@ class Distributed(Strategy):
                     totals = self.sync.last
                     self.rollout_s += time.perf_counter() - t0 - totals.seconds
                     self.sync_s += totals.seconds
+                    # the ledger before this update's episodes are counted: they are still pending in it, and are
+                    # taken off one by one below as the loop counts them, so that a checkpoint written between two
+                    # of them holds exactly the episodes logged (the others run again after a resume)
+                    before = self.ledger.state()
                     logs: list[EpisodeLog] = []
                     for e in ended:  # counted in this rank's ledger after the update that holds their last steps
                         learner.complete(e, logs.append)
                     parts: list[Any] = [None] * self.world
-                    dist.all_gather_object(
-                        parts, ([asdict(x) for x in logs], self.ledger.state()), group=self.group.cpu
-                    )
+                    dist.all_gather_object(parts, ([asdict(x) for x in logs], before), group=self.group.cpu)
                     if totals.gradients > 0:
                         loop.counters.add_update()
                         self.updates_since += 1
@@ -181,9 +183,11 @@ class Distributed(Strategy):
                             self.on_update(loop.counters.updates, loop.model, learner.last if more else None)
                     for r, (rows, ledger) in enumerate(parts):
                         self.ledgers[r] = ledger
-                        self.rank_episodes[r] = int(ledger["completed"])
                         for row in rows:
                             log = EpisodeLog(**row)
+                            ledger["pending_episodes"].remove(log.episode)
+                            ledger["completed"] += 1
+                            self.rank_episodes[r] = ledger["completed"]
                             loop.counters.complete(log.agent_steps)
                             loop.on_episode(log)
                             loop.validate_inline()
