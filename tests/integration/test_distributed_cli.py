@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from colman.cli.app import main
 from colman.rl.checkpoint import load_checkpoint
@@ -180,3 +181,19 @@ def test_a_stopped_group_resumes_and_trains_every_episode_once(tmp_path: Path, h
     assert load_checkpoint(runs / "g")["counters"]["episodes"] == total
     logged = [e for row in read_metrics(runs / "g") if "train/success" in row for e in row["episodes"]]
     assert sorted(logged) == list(range(total))  # none lost, none doubled
+
+
+@pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="no CUDA device here: the distributed CUDA path (NCCL, the model on the "
+    "rank's GPU) is tested where torch sees one",
+)  # fmt: skip
+def test_a_group_of_one_trains_on_its_gpu(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    cfg = tmp_path / "toy.toml"
+    cfg.write_text('[train]\nproblem = "toy"\nlr = 0.001\n')
+    assert main(["train", "--distributed", "--config", str(cfg), "--runs-dir", str(runs), "--name", "c", "--envs", "4",
+                 "--rollout", "6", "--device", "cuda", "--episodes", "12", "--val-every", "6", "--val-episodes", "2",
+                 "--no-emissions", "--no-progress"]) == 0  # fmt: skip
+    ck = load_checkpoint(runs / "c")
+    assert ck["counters"]["episodes"] == 12 and ck["counters"]["updates"] > 0
+    assert [r["step"] for r in read_metrics(runs / "c") if "val/success" in r] == [6, 12]
