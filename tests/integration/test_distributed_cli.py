@@ -173,7 +173,8 @@ def test_a_stopped_group_resumes_and_trains_every_episode_once(tmp_path: Path, h
     assert proc.returncode != 0
     ck = load_checkpoint(runs / "g")
     done = ck["counters"]["episodes"]
-    assert done >= 20 and ck["distributed"]["rank_ledgers"][0]["pending_episodes"], ck["distributed"]  # in flight
+    # (>= 10: a kill -9 between the second ep*.pt and its last.pt leaves last.pt at the first)
+    assert done >= 10 and ck["distributed"]["rank_ledgers"][0]["pending_episodes"], ck["distributed"]  # in flight
     total = done + 12
     r = subprocess.run(_group_of_one(runs, "--resume", "g", "--episodes", str(total)), env=env, capture_output=True,
                        text=True, timeout=300)  # fmt: skip
