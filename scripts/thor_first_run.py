@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     except ColmanError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from colman.sim.thor_check import run_checks
+    from colman.data.thor_check import run_checks
     from colman.tracking.atomic import atomic_write_json
 
     results = run_checks(sim, scene=args.scene, preflight=not args.no_preflight, say=lambda s: print(s, flush=True))

@@ -6,6 +6,10 @@ a traceback appears only with ``--debug``. Library users can catch ``ColmanError
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
+from typing import Any
+
 
 class ColmanError(Exception):
     """Base class: a problem the user can fix. The message names the problem and the fix."""
@@ -44,3 +48,10 @@ class TrainingError(ColmanError):
 class DiskFullError(ColmanError):
     """A write found its filesystem full (or over quota): the user's disk, not colman's bug. The message names the
     folder and how many bytes the write needed; the previous version of the file is intact, no partial file left."""
+
+
+def did_you_mean(word: Any, candidates: Iterable[Any]) -> str:
+    """' (did you mean X?)' for the candidates close to ``word`` (case aside), else ''."""
+    by_lower = {str(c).lower(): str(c) for c in candidates}
+    close = difflib.get_close_matches(str(word).lower(), list(by_lower), n=3, cutoff=0.6)
+    return f" (did you mean {' or '.join(by_lower[c] for c in close)}?)" if close else ""

@@ -9,9 +9,8 @@ import pytest
 
 from colman.cli.app import main
 from colman.config import build_configs, dump_toml, load_config_file
-from colman.config.core import did_you_mean
-from colman.errors import ConfigError
-from colman.tasks.scenes import resolve_scenes
+from colman.errors import ConfigError, did_you_mean
+from colman.scenes import resolve_scenes
 
 
 def _sections(command: str):

@@ -6,9 +6,9 @@ import subprocess
 
 import pytest
 
+from colman.config import hpc_validate as v
 from colman.config.hpc import HpcConfig
 from colman.errors import ConfigError
-from colman.hpc import validate as v
 from colman.hpc.render import fill, quote_words, sbatch_header
 
 

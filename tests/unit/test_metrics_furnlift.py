@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from colman.evaluation.metrics import (
+from colman.tasks.metrics import (
     difficulty,
     dist_to_low_rank,
     episode_metrics,

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from colman.evaluation import topdown as td
+from colman.sim.embedded.scenes import load_scene
+from colman.sim.rooms import room_geometry
 
 
 def pixel(img, t, x, z):
@@ -75,11 +77,9 @@ def test_metadata_map_draws_furniture_tv_and_cells_where_their_boxes_are(embedde
 
 
 def test_scene_map_draws_the_walls_and_the_door(embedded_room):
-    from colman.sim.embedded.scenes import load_scene
-
     _, objects, reach = embedded_room
     scene = load_scene("FloorPlan226")
-    room = td.map_from_scene(scene, objects, reach)
+    room = td.map_from_scene(room_geometry("embedded", "FloorPlan226"), objects, reach)
     assert room.source == "scene" and len(room.walls) == len(scene.outline) and room.doors
     t = td.MapTransform.fit(room.bounds, 300)
     img = td.draw_room(room, t)
@@ -90,10 +90,8 @@ def test_scene_map_draws_the_walls_and_the_door(embedded_room):
 
 
 def test_agents_are_drawn_at_their_true_grid_positions(embedded_room):
-    from colman.sim.embedded.scenes import load_scene
-
     c, objects, reach = embedded_room
-    room = td.map_from_scene(load_scene("FloorPlan226"), objects, reach)
+    room = td.map_from_scene(room_geometry("embedded", "FloorPlan226"), objects, reach)
     t = td.MapTransform.fit(room.bounds, 256)
     background = td.draw_room(room, t)
     # put the agents on two reachable cells far apart, facing different ways, through the simulator

@@ -1,4 +1,4 @@
-"""Tables fit the terminal: columns fold or split, names and numbers are never cut (colman.evaluation.fit)."""
+"""Tables fit the terminal: columns fold or split, names and numbers are never cut (colman.tablefit)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import io
 import pytest
 from rich.console import Console
 
-from colman.evaluation.fit import fit_tables, fold_ci
-from colman.evaluation.metrics import METRICS, OPTIONAL_METRICS, summarize
 from colman.evaluation.tables import cell, rich_table
+from colman.tablefit import fit_tables, fold_ci
+from colman.tasks.metrics import METRICS, OPTIONAL_METRICS, summarize
 
 
 def render(renderable, width: int) -> list[str]:

@@ -6,7 +6,7 @@ import pytest
 
 from colman.config import TaskConfig
 from colman.errors import ConfigError
-from colman.tasks.scenes import SCENE_SETS, resolve_scenes, scene_number, split_scenes
+from colman.scenes import SCENE_SETS, resolve_scenes, scene_number, split_scenes
 
 
 def test_sets_are_cordial_syncs_split():

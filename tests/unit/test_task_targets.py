@@ -11,12 +11,12 @@ import pytest
 from colman.classes import CLASSES, LIFTABLE, SEEN_TARGETS, UNSEEN_TARGETS
 from colman.config import SimConfig, TaskConfig
 from colman.errors import ConfigError, DataError
+from colman.scenes import resolve_scenes
 from colman.sim import make_backend
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episode_sets import episode_key, fixed_episodes, generate
 from colman.tasks.episodes import EpisodeSpec
 from colman.tasks.furnlift import FurnLiftTask, TargetAbsentError
-from colman.tasks.scenes import resolve_scenes
 
 SIM = SimConfig(size=84)
 TRAIN = resolve_scenes("living-train")

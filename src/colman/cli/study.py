@@ -37,11 +37,12 @@ def run(
         False, "--in-process", help="Run each colman command in this process, not as a subprocess (tests, debugging)."
     ),
 ) -> None:
+    from colman.cli.app import main  # cli.app imports this module to register the command: not at import time
     from colman.study.runner import run_study
 
     spec, target = _load(spec_dir, out)
     report = run_study(spec, target, echo=lambda line: typer.echo(line, err=True), only=only,
-                       in_process=in_process)  # fmt: skip
+                       in_process=main if in_process else None)  # fmt: skip
     typer.echo(f"report: {report}")
 
 

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
-from colman.errors import ConfigError
+from colman.errors import ConfigError, did_you_mean
 
 T = TypeVar("T", bound="ConfigBase")
 
@@ -67,15 +67,6 @@ def option(
         value = default
         return dataclasses.field(default_factory=lambda: type(value)(value), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
-
-
-def did_you_mean(word: Any, candidates: typing.Iterable[Any]) -> str:
-    """' (did you mean X?)' for the candidates close to ``word`` (case aside), else ''."""
-    import difflib
-
-    by_lower = {str(c).lower(): str(c) for c in candidates}
-    close = difflib.get_close_matches(str(word).lower(), list(by_lower), n=3, cutoff=0.6)
-    return f" (did you mean {' or '.join(by_lower[c] for c in close)}?)" if close else ""
 
 
 def _strip_optional(tp: Any) -> tuple[Any, bool]:

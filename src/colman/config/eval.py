@@ -64,7 +64,7 @@ class EvalConfig(ConfigBase):
         if self.agent == "checkpoint" and not self.checkpoint:
             raise ConfigError("--agent checkpoint needs --checkpoint PATH (a checkpoint written by colman train)")
         if self.only_scenes is not None:
-            from colman.tasks.scenes import resolve_scenes
+            from colman.scenes import resolve_scenes
 
             resolve_scenes(self.only_scenes)
         if self.episodes_dir:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from colman.config import hpc_validate as v
 from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
-from colman.hpc import validate as v
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ class TaskConfig(ConfigBase):
     )
 
     def validate(self) -> None:
-        from colman.tasks.scenes import resolve_scenes  # light module; checks names when the config is built
+        from colman.scenes import resolve_scenes  # light module; checks names when the config is built
 
         resolve_scenes(self.scenes)
         targets = parse_targets(self.target)

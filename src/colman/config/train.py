@@ -81,7 +81,7 @@ class A3CConfig(ConfigBase):
     )
 
     def validate(self) -> None:
-        from colman.tasks.scenes import resolve_scenes  # light module: a bad name stops the command before training
+        from colman.scenes import resolve_scenes  # light module: a bad name stops the command before training
 
         try:
             resolve_scenes(self.val_scenes)

@@ -211,7 +211,7 @@ def collect_dataset(
     log: Callable[[str], None] = print,
 ) -> CollectResult:
     """Collect (or resume) the dataset in ``out``; returns what was done. on_event sees every worker message."""
-    from colman.tasks.scenes import resolve_scenes
+    from colman.scenes import resolve_scenes
     from colman.threads import pin_role
 
     pin_role("collect")  # this process (the serial mode) and the workers it starts

@@ -98,7 +98,7 @@ def _existing_collect_run(run_cfg: RunConfig, cfg: CollectConfig) -> bool:
 
 def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -> None:
     """Every check collect_dataset makes before collecting, without writing anything."""
-    from colman.tasks.scenes import resolve_scenes
+    from colman.scenes import resolve_scenes
 
     sim = collection_sim(sim, cfg)
     if sim.backend == "ai2thor":  # a missing build or display: one line now, before a run or a manifest exists

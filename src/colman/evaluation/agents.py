@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from colman.errors import ConfigError, NotBuiltError
-from colman.tasks.scenes import scene_number
+from colman.scenes import scene_number
 
 
 @runtime_checkable

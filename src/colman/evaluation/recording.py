@@ -29,6 +29,7 @@ import numpy as np
 from colman.config.record import RecordConfig
 from colman.evaluation.recording_media import FrameComposer, StepState, resolve_format, write_animation
 from colman.evaluation.topdown import RoomMap, map_from_metadata, map_from_scene
+from colman.sim.rooms import room_geometry
 from colman.tracking.atomic import atomic_write_json
 
 ROTATIONS = (0.0, 90.0, 180.0, 270.0)
@@ -69,10 +70,9 @@ def room_map(env: Any) -> RoomMap:
     task = env.task
     objects = task.backend.last_event.events[0].metadata["objects"]
     cells = np.asarray(task.graph.cells, dtype=float).reshape(-1, 2) * task.grid + _grid_origin(task)
-    if env.sim.backend == "embedded":
-        from colman.sim.embedded.scenes import load_scene
-
-        return map_from_scene(load_scene(task.spec.scene), objects, cells, grid=task.grid, tv_id=task.tv_id)
+    geometry = room_geometry(env.sim.backend, task.spec.scene)
+    if geometry is not None:
+        return map_from_scene(geometry, objects, cells, grid=task.grid, tv_id=task.tv_id)
     return map_from_metadata(objects, cells, task.grid, name=task.spec.scene, tv_id=task.tv_id)
 
 

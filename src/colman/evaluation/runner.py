@@ -27,13 +27,13 @@ from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
 from colman.evaluation.agents import make_agent
 from colman.evaluation.evaluator import evaluate
-from colman.evaluation.metrics import summarize
 from colman.evaluation.recording import make_recorder
 from colman.evaluation.tables import csv_text, rich_table
+from colman.scenes import resolve_scenes, split_scenes
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episode_sets import episode_key, fixed_episodes, load_episodes
 from colman.tasks.episodes import write_episode_file
-from colman.tasks.scenes import resolve_scenes, split_scenes
+from colman.tasks.metrics import summarize
 from colman.tracking.atomic import atomic_open, atomic_write_text
 from colman.tracking.run import open_run
 

@@ -38,6 +38,8 @@ from colman.evaluation.topdown import (
     map_from_scene,
 )
 from colman.paths import file_target
+from colman.sim import make_backend
+from colman.sim.rooms import room_geometry, scene_name
 from colman.tracking.atomic import atomic_write_bytes
 
 ROTATIONS = (0.0, 90.0, 180.0, 270.0)
@@ -195,16 +197,11 @@ def show_scene(scene: str, sim: SimConfig, *, out: str | Path | None = None, vie
         raise ConfigError(f"--views {views} is out of range; pass 0 to 12")
     if not 32 <= view_size <= 1024:
         raise ConfigError(f"--view-size {view_size} is out of range; pass 32 to 1024 pixels")
-    if sim.backend == "embedded":
-        from colman.sim.embedded.scenes import canonical_scene_name, load_scene
-
-        scene = canonical_scene_name(scene)  # one-line ConfigError for an unknown room, before anything runs
+    scene = scene_name(sim.backend, scene)  # one-line ConfigError for an unknown embedded room, before anything runs
     target = Path(out) if out is not None else Path(f"{scene}.png")
     file_target(target, "--out", ".png")
     if target.exists() and target.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n":  # replace a picture, never other data
         raise ConfigError(f"--out {target} exists and is not a PNG picture; choose another file name")
-    from colman.sim import make_backend
-
     backend = make_backend(sim.replace(agents=1, size=view_size))
     try:
         ev = backend.reset(scene)
@@ -214,8 +211,9 @@ def show_scene(scene: str, sim: SimConfig, *, out: str | Path | None = None, vie
             raise BackendError(f"the backend returned no reachable positions for {scene}; the scene failed to load")
         tvs = sorted((o for o in objects if o["objectType"] == TV), key=lambda o: o["objectId"])
         tv_id = tvs[0]["objectId"] if tvs else None
-        if sim.backend == "embedded" and map_source != "metadata":
-            room = map_from_scene(load_scene(scene), objects, reach, grid=sim.grid_size, tv_id=tv_id)
+        geometry = room_geometry(sim.backend, scene) if map_source != "metadata" else None
+        if geometry is not None:
+            room = map_from_scene(geometry, objects, reach, grid=sim.grid_size, tv_id=tv_id)
         else:
             room = map_from_metadata(objects, reach, sim.grid_size, name=scene, tv_id=tv_id)
         tv_view = _tv_view(backend, tvs[0], sim.horizon) if tvs else None

@@ -8,7 +8,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from colman.evaluation.metrics import BINS, METRICS, OPTIONAL_METRICS
+from colman.tasks.metrics import BINS, METRICS, OPTIONAL_METRICS
 
 #: Columns of the printed table (the paper's five, then the counters).
 TABLE_KEYS = (
@@ -47,7 +47,7 @@ def rich_table(summary: Mapping[str, Mapping[str, Any]], title: str, width: int 
     the CI folds under its mean, then the metrics split over several tables (a rich Group), never a cut number."""
     from rich.console import Group
 
-    from colman.evaluation.fit import fit_tables, fold_ci
+    from colman.tablefit import fit_tables, fold_ci
 
     keys = [k for k in TABLE_KEYS if k in summary["all"]] + [k for k, _, _ in OPTIONAL_METRICS if k in summary["all"]]
     headers = ["Episodes", "n"]

@@ -3,9 +3,9 @@
 
 A map is built from one of two sources:
 
-- :func:`map_from_scene`: the embedded simulator's own geometry (floor outline, walls, the door) from
-  :mod:`colman.sim.embedded.scenes`, with the objects taken from the event metadata when given (so a TV that the
-  task placed for this episode, or removed, shows as it is);
+- :func:`map_from_scene`: the room's own geometry (floor outline, walls, the door) from
+  :func:`colman.sim.rooms.room_geometry`, which only the embedded simulator can answer, with the objects taken
+  from the event metadata (so a TV that the task placed for this episode, or removed, shows as it is);
 - :func:`map_from_metadata`: backend metadata alone (reachable positions and object axis-aligned bounding boxes),
   for AI2-THOR scenes, whose wall geometry colman cannot read. The walls drawn are then the outline of the
   reachable cells (the free space an agent can stand on), not the room's real walls.
@@ -19,13 +19,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-if TYPE_CHECKING:
-    from colman.sim.embedded.scenes import Scene
+from colman.sim.rooms import RoomGeometry, agent_rgb, class_rgb
 
 Rect = tuple[float, float, float, float]  # x0, z0, x1, z1 (metres)
 Pose2D = tuple[float, float, float]  # x, z, rotation (degrees)
@@ -46,23 +44,14 @@ TV_LIFTED = (60, 220, 90)
 HEADING = (16, 16, 16)
 
 
-def _rgb(colour: Sequence[float]) -> tuple[int, int, int]:
-    return (int(round(colour[0] * 255)), int(round(colour[1] * 255)), int(round(colour[2] * 255)))
-
-
 def agent_colour(i: int) -> tuple[int, int, int]:
     """The colour of agent ``i`` on maps and labels: the colour of its body in the embedded renderer's views."""
-    from colman.sim.embedded.shading import AGENT_COLOURS
-
-    return _rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)])
+    return agent_rgb(i)
 
 
 def class_colour(object_type: str) -> tuple[int, int, int]:
     """An object's fill colour: its class colour in the embedded renderer (grey for an unknown type)."""
-    from colman.sim.embedded.shading import CLASS_STYLE
-
-    style = CLASS_STYLE.get(object_type)
-    return _rgb(style[0]) if style else (150, 150, 150)
+    return class_rgb(object_type) or (150, 150, 150)
 
 
 # ---- what a map shows -------------------------------------------------------------------------------------------
@@ -181,18 +170,13 @@ def map_from_metadata(objects: Iterable[Mapping], reachable: Iterable[Mapping] |
                    "metadata")  # fmt: skip
 
 
-def map_from_scene(scene: Scene, objects: Iterable[Mapping] | None = None,
+def map_from_scene(room: RoomGeometry, objects: Iterable[Mapping],
                    reachable: Iterable[Mapping] | np.ndarray | None = None, *, grid: float = 0.25,
                    tv_id: str | None = None) -> RoomMap:  # fmt: skip
-    """A map from an embedded :class:`~colman.sim.embedded.scenes.Scene` (its outline, walls and door); objects
-    from ``objects`` metadata when given (the room as the backend has it now), else the scene's own."""
-    if objects is not None:
-        objs = objects_from_metadata(objects)
-    else:
-        objs = tuple(MapObject(o.object_id, o.object_type, o.footprint, o.parent is None)
-                     for o in scene.objects if o.object_type != "Floor")  # fmt: skip
-    doors = tuple((b[0], b[2], b[3], b[5]) for b in scene.structure)
-    return RoomMap(scene.name, float(grid), cells_array(reachable), scene.walls, tuple(scene.outline), doors, objs,
+    """A map from a room's geometry (:func:`colman.sim.rooms.room_geometry`: its outline, walls and door), with
+    the objects of ``objects`` metadata (the room as the backend has it now)."""
+    objs = objects_from_metadata(objects)
+    return RoomMap(room.name, float(grid), cells_array(reachable), room.walls, room.outline, room.doors, objs,
                    tv_id or _first_tv(objs), "scene")  # fmt: skip
 
 

@@ -24,10 +24,10 @@ from pathlib import Path
 
 import colman
 from colman.config.hpc import HpcConfig
+from colman.config.hpc_validate import clip_spec
 from colman.errors import ConfigError, RunExistsError
 from colman.hpc import render, wheel
 from colman.hpc.prefetch import known_clip_weights
-from colman.hpc.validate import clip_spec
 from colman.paths import folder_target
 from colman.tracking.atomic import atomic_open, atomic_write_text
 

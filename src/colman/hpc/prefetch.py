@@ -18,8 +18,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from colman.config.hpc_validate import clip_spec, commit_id
 from colman.errors import BackendError, ConfigError
-from colman.hpc.validate import clip_spec, commit_id
 from colman.paths import folder_target
 from colman.tracking.atomic import atomic_write_json
 

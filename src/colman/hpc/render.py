@@ -1,7 +1,7 @@
 """Fill the bundle's templates (src/colman/hpc/templates/) with validated, shell-quoted values.
 
 Placeholders are ``@@NAME@@`` (so they never collide with shell ``$`` syntax). Every placeholder of a template
-must be given and every value is a string the caller has already validated (colman.hpc.validate) and, where
+must be given and every value is a string the caller has already validated (colman.config.hpc_validate) and, where
 it lands in shell code, quoted with :func:`shlex.quote`. ``#SBATCH`` lines are built here from validated values
 only: sbatch reads them itself, not the shell, and the patterns admit no quotes or spaces.
 """

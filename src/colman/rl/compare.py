@@ -88,7 +88,7 @@ def compare_table(rows: Sequence[dict[str, Any]], width: int = 100_000) -> Any:
     """The rows as rich tables within ``width`` columns (CIs fold under the means, then the metrics split)."""
     from rich.console import Group
 
-    from colman.evaluation.fit import fit_tables, fold_ci
+    from colman.tablefit import fit_tables, fold_ci
 
     headers = ["Experiment", "Values", *(title for _, title in COLUMNS)]
     cells = [[r["run"], r["source"], *(_cell(r.get(k)) for k, _ in COLUMNS)] for r in rows]

@@ -27,7 +27,7 @@ class JointDiagnostics:
 
     def add(self, joint_log_probs: torch.Tensor) -> None:
         """One step's joint policy, log space, ``[n, n]``."""
-        from colman.evaluation.metrics import dist_to_low_rank, invalid_prob_mass
+        from colman.tasks.metrics import dist_to_low_rank, invalid_prob_mass
 
         p = joint_log_probs.detach().double().exp().cpu().numpy()
         self.invalid += invalid_prob_mass(p, self.pickup)

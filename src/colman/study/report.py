@@ -77,7 +77,7 @@ def _experiment(run_dir: Path) -> str | None:
 def compare(name_a: str, a: dict[tuple[str, int], dict[str, Any]], name_b: str,
             b: dict[tuple[str, int], dict[str, Any]], split: str) -> dict[str, Any]:  # fmt: skip
     """The paired tests of two runs' episode records on their common episodes, and a sentence saying what they show."""
-    from colman.evaluation.metrics import mean_ci
+    from colman.tasks.metrics import mean_ci
 
     keys = sorted(set(a) & set(b))
     out: dict[str, Any] = {"split": split, "a": name_a, "b": name_b, "paired_episodes": len(keys)}

@@ -197,18 +197,22 @@ def _move_aside(path: Path) -> Path:
     return target
 
 
-def _run_command(args: list[str], log: Path, echo: Callable[[str], None], in_process: bool = False) -> None:
+#: The ``colman`` entry point run in this process: ``main(argv) -> exit status`` (``colman.cli.app.main``, which the
+#: CLI hands in, so that the library never imports the CLI).
+CommandMain = Callable[[list[str]], int]
+
+
+def _run_command(args: list[str], log: Path, echo: Callable[[str], None], in_process: CommandMain | None = None
+                 ) -> None:  # fmt: skip
     """Run one colman command; a failure stops the study with one line naming the command.
 
-    ``in_process``: call the command's entry point in this process instead (the serial mode: tests, debugging).
+    ``in_process``: call this entry point in this process instead (the serial mode: tests, debugging).
     """
     echo("$ colman " + shlex.join(args))
     t0 = time.time()
     received: list[int] = []
-    if in_process:
-        from colman.cli.app import main
-
-        rc = main(list(args))  # Ctrl-C inside it: it saves, and returns 130
+    if in_process is not None:
+        rc = in_process(list(args))  # Ctrl-C inside it: it saves, and returns 130
     else:
         proc = subprocess.Popen(_command(args))
 
@@ -274,10 +278,11 @@ def _write_json(path: Path, data: Any) -> None:
 
 
 def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print, only: str | None = None,
-              in_process: bool = False) -> Path:  # fmt: skip
+              in_process: CommandMain | None = None) -> Path:  # fmt: skip
     """Do what is not done yet (only run ``only`` and its evaluations, if given), then write the report.
 
-    ``in_process``: run the commands in this process (the serial mode), not as subprocesses.
+    ``in_process``: the ``colman`` entry point to run the commands with in this process (the serial mode), instead
+    of subprocesses.
     """
 
     def call(args: list[str]) -> None:

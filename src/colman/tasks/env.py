@@ -4,7 +4,7 @@ Agents are ``agent_0`` and ``agent_1``; every dict (observations, rewards, termi
 actions) is keyed by them. Observation per agent: ``{"rgb": uint8 (size, size, 3)}``, the egocentric frame.
 Actions: integers indexing :data:`colman.tasks.rules.ACTION_SETS` (``env.action_names``). An episode ends for both
 agents at once: terminated when the TV is lifted, truncated at the agent-step cap. The episode's metric record
-(success, MD-SPL, episode length, final distance, reward, counters; see :mod:`colman.evaluation.metrics`) is in
+(success, MD-SPL, episode length, final distance, reward, counters; see :mod:`colman.tasks.metrics`) is in
 ``infos[agent]["episode"]`` on the last step.
 
 ``reset(options={"episode": spec})`` replays a stored :class:`~colman.tasks.episodes.EpisodeSpec` (fixed
@@ -28,9 +28,9 @@ from pettingzoo import ParallelEnv
 
 from colman.config import SimConfig, TaskConfig
 from colman.errors import DataError
+from colman.scenes import resolve_scenes
 from colman.tasks.episodes import EpisodeSpec
 from colman.tasks.furnlift import SCENE_TRIES, EpisodeDrawError, FurnLiftTask
-from colman.tasks.scenes import resolve_scenes
 
 AGENTS = ("agent_0", "agent_1")
 FAILED_DRAWS_PER_SCENE = 2  # reset() gives up after this many failed scene draws in a row per configured scene

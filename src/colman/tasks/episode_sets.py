@@ -27,9 +27,9 @@ import numpy as np
 from colman.classes import DEFAULT_TARGET
 from colman.config import SimConfig, TaskConfig
 from colman.errors import DataError
+from colman.scenes import scene_number
 from colman.tasks.episodes import VERSION, EpisodeSpec, key_digest, read_episode_file, write_episode_file
 from colman.tasks.furnlift import FIXED_SET_TRIES, FurnLiftTask, TargetAbsentError
-from colman.tasks.scenes import scene_number
 
 FIXED_SEED = 20_200_229  # any fixed number: the date of Cordial Sync's released FurnLift checkpoints
 DEFAULT_PER_SCENE = 200

@@ -34,7 +34,7 @@ from typing import Any
 
 from colman.classes import DEFAULT_TARGET, LIFTABLE
 from colman.errors import ConfigError, DataError
-from colman.tasks.scenes import resolve_scenes
+from colman.scenes import resolve_scenes
 from colman.tracking.atomic import atomic_write_json
 
 FORMAT = "colman-furnlift-episodes"

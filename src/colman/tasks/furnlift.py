@@ -35,9 +35,9 @@ import numpy as np
 
 from colman.config import SimConfig, TaskConfig
 from colman.errors import BackendError, ConfigError, DataError
-from colman.evaluation.metrics import episode_metrics
 from colman.tasks.episodes import EpisodeSpec
 from colman.tasks.expert import ExpertPlanner
+from colman.tasks.metrics import episode_metrics
 from colman.tasks.posegraph import ROTATIONS, Cell, PoseGraph, rotation_index
 from colman.tasks.rules import PASS, PICKUP, EpisodeCounters, RewardRules, StepOutcome, action_names, judge_step
 from colman.tasks.rules import pickup_conditions as _conditions
@@ -399,12 +399,12 @@ class FurnLiftTask:
 
     # ---- metrics ----------------------------------------------------------------------------------
     def initial_steps(self) -> float:
-        from colman.evaluation.metrics import initial_manhattan_steps
+        from colman.tasks.metrics import initial_manhattan_steps
 
         return initial_manhattan_steps(self.starts, self.tv_xz, self.grid)
 
     def metrics(self) -> dict[str, Any]:
-        """The episode's metric record (see :func:`colman.evaluation.metrics.episode_metrics`)."""
+        """The episode's metric record (see :func:`colman.tasks.metrics.episode_metrics`)."""
         c = self.counters
         counters = {
             k: getattr(c, k)

@@ -138,7 +138,7 @@ def to_table(report: EmissionsReport, width: int = 120) -> str:
     Run and Experiment share a column, then the figures split over several tables; no name or number is cut."""
     from rich.console import Console
 
-    from colman.evaluation.fit import fit_tables
+    from colman.tablefit import fit_tables
 
     rows: list[list[str]] = []
     ends: list[bool] = []

@@ -125,7 +125,7 @@ class Distributed(Strategy):
         loop = self.loop
         settings = loop.settings
         if loop.problem.name == "furnlift":  # this rank's shard of the training scenes
-            from colman.tasks.scenes import resolve_scenes
+            from colman.scenes import resolve_scenes
 
             shard = scene_shard(resolve_scenes(settings.task.scenes), self.rank, self.world)
             settings = settings.replace(task=settings.task.replace(scenes=",".join(shard)))

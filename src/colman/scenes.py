@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 
-from colman.errors import ConfigError
+from colman.errors import ConfigError, did_you_mean
 
 #: All FurnLift living rooms, in order.
 LIVING_ROOMS: tuple[str, ...] = tuple(f"FloorPlan{i}" for i in range(201, 231))
@@ -52,8 +52,6 @@ def resolve_scenes(spec: str | list[str] | tuple[str, ...]) -> list[str]:
         if names is None:
             canon = _canonical(item)
             if canon is None:
-                from colman.config.core import did_you_mean
-
                 hint = did_you_mean(item, [*SCENE_SETS, *LIVING_ROOMS])
                 raise ConfigError(
                     f"unknown scene {item!r}{hint}; use a set ({', '.join(SCENE_SETS)}) or living-room names "
