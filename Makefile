@@ -30,9 +30,11 @@ demo: install
 bench: install
 	$(BIN)/python bench/run_all.py
 
+# lint-imports checks the layer contracts of pyproject.toml on this tree's src/ (not on whichever colman is installed).
 lint: install
 	$(BIN)/ruff check src tests bench
 	$(BIN)/ruff format --check src tests bench
+	PYTHONPATH=src $(BIN)/lint-imports --no-logo
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache
