@@ -105,7 +105,7 @@ def _each_scene(backend, target: str, scenes: list[str], min_static: int) -> Non
     for scene in scenes:
         spec = dyn.sample(scene, np.random.default_rng([scene_seed(scene), 1]), tries=20)
         assert spec.target == target == dyn.target
-        obj = dyn._tv_object()
+        obj = dyn.tv_object()
         assert obj["objectType"] == target
         same = [o for o in backend.last_event.metadata["objects"] if o["objectType"] == target]
         assert [o["objectId"] for o in same] == [dyn.tv_id]  # the scene's own ones were removed
@@ -122,7 +122,7 @@ def _each_scene(backend, target: str, scenes: list[str], min_static: int) -> Non
             assert f"{target}-visible" in str(e)
             continue
         kept += 1
-        assert backend.last_event.metadata["objects"] and sta._tv_object()["objectType"] == target
+        assert backend.last_event.metadata["objects"] and sta.tv_object()["objectType"] == target
         assert spec.tv is None
     assert kept >= min_static, f"only {kept} static training scenes can lift a {target}"
 
