@@ -16,6 +16,6 @@ __all__ = ["__version__", "make_env"]
 
 def make_env(*args: Any, **kwargs: Any) -> Any:
     """A FurnLift PettingZoo ParallelEnv in one line; see :func:`colman.tasks.env.make_env` for the arguments."""
-    from colman.tasks.env import make_env as _make_env
+    from colman.tasks.env import make_env as _make_env  # start-up time: import colman stays cheap
 
     return _make_env(*args, **kwargs)

@@ -12,13 +12,15 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
 Rows = list[list[str]]
 
 
 def _table(title: str | None, headers: Sequence[str], justify: Sequence[str], rows: Rows, ends: Sequence[bool],
            cols: Sequence[int], styles: Sequence[str | None]) -> Any:  # fmt: skip
-    from rich.table import Table
-
     t = Table(title=title, title_justify="left")
     for c in cols:
         t.add_column(headers[c], justify=justify[c], overflow="fold")  # type: ignore[arg-type]
@@ -29,8 +31,6 @@ def _table(title: str | None, headers: Sequence[str], justify: Sequence[str], ro
 
 def natural_width(renderable: Any) -> int:
     """The width ``renderable`` takes when nothing limits it."""
-    from rich.console import Console
-
     console = Console(width=100_000, color_system=None, legacy_windows=False)
     return console.measure(renderable).maximum
 
@@ -85,8 +85,6 @@ def fit_tables(
 
 def _title(title: str | None) -> list[Any]:
     """The title as its own line (a table's title would wrap at the table's width)."""
-    from rich.text import Text
-
     return [Text(title, style="italic")] if title else []
 
 

@@ -57,7 +57,7 @@ def use_threads(threads: int, *, load: bool = True) -> int:
     threads = max(1, int(threads))
     if not load and "torch" not in sys.modules:
         return threads
-    import torch
+    import torch  # start-up time: torch loads only when asked, after the thread counts are pinned
 
     if torch.get_num_threads() != threads:
         torch.set_num_threads(threads)

@@ -15,8 +15,9 @@ import typer
 
 import colman
 from colman import threads
-from colman.cli import streams
+from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, streams, study, train
 from colman.errors import ColmanError
+from colman.tracking.atomic import NO_SPACE, disk_full
 
 app = typer.Typer(
     name="colman",
@@ -44,8 +45,6 @@ def _root(
 
 
 def _register() -> None:
-    from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, study, train
-
     for module in (collect, finetune, train, evaluate, emissions, hpc, scene, study):
         module.register(app)
 
@@ -170,8 +169,6 @@ def _finish(args: list[str], argv: list[str] | None, code: int) -> int:
 
 def _disk_full(e: BaseException) -> ColmanError | None:
     """The one-line error for an ENOSPC / EDQUOT that reached the top (the user's disk is full, not a bug)."""
-    from colman.tracking.atomic import NO_SPACE, disk_full
-
     seen: set[int] = set()
     while e is not None and id(e) not in seen:  # it may be wrapped (a writer thread's error re-raised)
         seen.add(id(e))

@@ -31,6 +31,7 @@ def register(app: typer.Typer) -> None:
         hidden_fields=("size", "rotate_step"),  # set by collect's --size and --turns
     )
     def collect(configs: Configs, verify: Path | None) -> None:
+        # start-up time: a command loads its library only when it runs
         from colman.data.commands import run_collection, verify_command
 
         if verify is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import typer
@@ -31,8 +32,6 @@ def report(
         show_default=f"{ICE_CAR_KG_CO2EQ_PER_KM:.4f}",
     ),
 ) -> None:
-    import shutil
-
     width = shutil.get_terminal_size((120, 24)).columns  # COLUMNS, else the terminal's, else 120 (pipes, files)
     text, notes = emissions_report(
         runs or [Path("runs")], fmt=fmt, plot=plot, output=output, car_kg_per_km=car_kg_per_km, width=width

@@ -33,7 +33,10 @@ def register(app: typer.Typer) -> None:
         export_policy: Path | None = None,
         given: Given | None = None,
     ) -> None:
+        # start-up time: a command loads its library only when it runs
         from colman.evaluation.runner import run_evaluation
+
+        # start-up time: a command loads its library only when it runs
         from colman.rl.eval_cli import checkpoint_or_compare
 
         settings = EvalSettings.from_configs(configs)

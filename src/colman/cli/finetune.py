@@ -19,6 +19,6 @@ def register(app: typer.Typer) -> None:
         "visible-pixel soft target; frozen trunk cached; best checkpoint by val loss.",
     )
     def finetune_clip(configs: Configs) -> None:
-        from colman.finetune.clip import run_finetune
+        from colman.finetune.clip import run_finetune  # start-up time: a command loads its library only when it runs
 
         run_finetune(FinetuneSettings.from_configs(configs))

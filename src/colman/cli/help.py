@@ -8,6 +8,8 @@ is short and below it when not, under a heading per panel; no name, value or def
 
 from __future__ import annotations
 
+import typing
+from pathlib import Path
 from typing import Any
 
 import typer.core
@@ -34,9 +36,6 @@ def _entry(param: Any) -> str:
 
 def _type_name(param: Any) -> str:
     """INT, FLOAT, PATH, TEXT for the annotation of a typer option (click's type, where there is one)."""
-    import typing
-    from pathlib import Path
-
     tp = getattr(getattr(param, "type_descriptor", None), "annotation", None)
     if typing.get_origin(tp) in (list, tuple):
         tp = (typing.get_args(tp) or (str,))[0]
@@ -56,7 +55,7 @@ def _help(param: Any) -> str:
 
 
 def _grid() -> Any:
-    from rich.table import Table
+    from rich.table import Table  # start-up time: only a --help page draws with rich
 
     grid = Table.grid(padding=(0, 2))
     grid.add_column(no_wrap=True, width=_ENTRY + 1)
@@ -66,15 +65,15 @@ def _grid() -> Any:
 
 def render(command: Any, ctx: Any) -> None:
     """Print the help of ``command`` (a click command whose options carry typer's ``rich_help_panel``)."""
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.text import Text
+    from rich.console import Console  # start-up time: only a --help page draws with rich
+    from rich.markup import escape  # start-up time: only a --help page draws with rich
+    from rich.text import Text  # start-up time: only a --help page draws with rich
 
     console = Console(highlight=False)
     pieces = " ".join(command.collect_usage_pieces(ctx))
     console.print(f"\n [bold]Usage:[/] {escape(ctx.command_path)} {escape(pieces)}\n")
     if command.help:
-        from rich.padding import Padding
+        from rich.padding import Padding  # start-up time: only a --help page draws with rich
 
         console.print(Padding(Text(command.help.strip().split("\n\n")[0]), (0, 1, 1, 1)))
     panels: dict[str, list[Any]] = {}

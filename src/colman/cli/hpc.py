@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
         "definition with a colman wheel, prefetch script, SLURM job scripts, copy script, README.",
     )
     def hpc_pack(configs: Configs) -> None:
-        from colman.hpc.pack import write_bundle
+        from colman.hpc.pack import write_bundle  # start-up time: a command loads its library only when it runs
 
         hpc = configs["hpc"]
         assert isinstance(hpc, HpcConfig)  # the command's one section
@@ -45,7 +45,7 @@ def register(app: typer.Typer) -> None:
         ),
         ai2thor: bool = typer.Option(True, "--ai2thor/--no-ai2thor", help="Fetch the AI2-THOR build."),
     ) -> None:
-        from colman.hpc.prefetch import prefetch
+        from colman.hpc.prefetch import prefetch  # start-up time: a command loads its library only when it runs
 
         prefetch(
             cache, clip=clip, platform=ai2thor_platform, commit=ai2thor_commit, with_ai2thor=ai2thor, say=typer.echo

@@ -17,6 +17,7 @@ from typing import Any
 
 import typer
 
+from colman.cli.help import ConfigCommand
 from colman.config.core import (
     ConfigBase,
     _strip_optional,
@@ -228,8 +229,6 @@ def config_command(
         command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
         command.__name__ = fn.__name__
         command.__doc__ = help
-        from colman.cli.help import ConfigCommand
-
         app.command(name, help=help, cls=ConfigCommand)(command)
         return fn
 

@@ -51,6 +51,7 @@ def register(app: typer.Typer) -> None:
         hidden_fields=("size", "agents"),
     )
     def show(configs: Configs, scene: str, out: Path | None = None, views: int = 4, view_size: int = 224) -> None:
+        # start-up time: a command loads its library only when it runs
         from colman.evaluation.scene_show import show_scene
 
         sim = configs["sim"]

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from colman.errors import ConfigError
+
 study_app = typer.Typer(
     help="A named study: a folder of configs plus study.toml; train every run, score it, write the report.",
     no_args_is_help=True,
@@ -16,8 +18,8 @@ _OUT = typer.Option(None, "--out", metavar="DIR", help="Where the study's runs a
 
 
 def _load(spec_dir: Path, out: Path | None):  # type: ignore[no-untyped-def]
-    from colman.study.runner import default_out
-    from colman.study.spec import load_spec
+    from colman.study.runner import default_out  # start-up time: a command loads its library only when it runs
+    from colman.study.spec import load_spec  # start-up time: a command loads its library only when it runs
 
     spec = load_spec(spec_dir)
     return spec, (out if out is not None else default_out(spec))
@@ -38,7 +40,7 @@ def run(
     ),
 ) -> None:
     from colman.cli.app import main  # cli.app imports this module to register the command: not at import time
-    from colman.study.runner import run_study
+    from colman.study.runner import run_study  # start-up time: a command loads its library only when it runs
 
     spec, target = _load(spec_dir, out)
     report = run_study(spec, target, echo=lambda line: typer.echo(line, err=True), only=only,
@@ -48,7 +50,7 @@ def run(
 
 @study_app.command("status", help="What is done, partly done and still to do, from the study's folder.")
 def status(spec_dir: Path = _SPEC, out: Path | None = _OUT) -> None:
-    from colman.study.runner import plan
+    from colman.study.runner import plan  # start-up time: a command loads its library only when it runs
 
     spec, target = _load(spec_dir, out)
     items = plan(spec, target)
@@ -62,12 +64,10 @@ def status(spec_dir: Path = _SPEC, out: Path | None = _OUT) -> None:
 
 @study_app.command("report", help="Write report.md / report.json from what is done so far (runs nothing).")
 def report(spec_dir: Path = _SPEC, out: Path | None = _OUT) -> None:
-    from colman.study.report import write_report
+    from colman.study.report import write_report  # start-up time: a command loads its library only when it runs
 
     spec, target = _load(spec_dir, out)
     if not target.is_dir():
-        from colman.errors import ConfigError
-
         raise ConfigError(f"no study folder {target}; run colman study run {spec_dir} first (or pass --out)")
     typer.echo(f"report: {write_report(spec, target)}")
 

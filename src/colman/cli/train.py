@@ -8,6 +8,7 @@ import typer
 
 from colman.cli.options import Configs, Given, config_command
 from colman.config.settings import TrainSettings
+from colman.errors import ConfigError
 
 SECTIONS = TrainSettings.classes()
 
@@ -45,15 +46,15 @@ def register(app: typer.Typer) -> None:
         configs: Configs, resume: str | None = None, no_progress: bool = False, given: Given | None = None
     ) -> None:
         if resume is not None and not resume.strip():  # '' would otherwise start a new run
-            from colman.errors import ConfigError
-
             raise ConfigError("--resume needs the name of the run to continue (a folder in --runs-dir)")
         settings = TrainSettings.from_configs(configs)
         if settings.train.distributed:  # one rank of torchrun / srun
-            from colman.rl.distributed import run_distributed
+            from colman.rl.distributed import (
+                run_distributed,  # start-up time: the command's library (torch) loads when it runs
+            )
 
             run_distributed(settings, resume=resume, progress=not no_progress, explicit=given)
             return
-        from colman.rl.session import run_training
+        from colman.rl.session import run_training  # start-up time: the command's library (torch) loads when it runs
 
         run_training(settings, resume=resume, progress=not no_progress, explicit=given)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
+from colman.paths import folder_target
+from colman.scenes import resolve_scenes
 
 
 @dataclass(frozen=True)
@@ -64,14 +67,8 @@ class EvalConfig(ConfigBase):
         if self.agent == "checkpoint" and not self.checkpoint:
             raise ConfigError("--agent checkpoint needs --checkpoint PATH (a checkpoint written by colman train)")
         if self.only_scenes is not None:
-            from colman.scenes import resolve_scenes
-
             resolve_scenes(self.only_scenes)
         if self.episodes_dir:
-            from pathlib import Path
-
-            from colman.paths import folder_target
-
             folder_target(Path(self.episodes_dir).expanduser(), "--episodes-dir")  # not a file, nor under one
 
     @property

@@ -14,6 +14,7 @@ from typing import Any
 
 from colman.config.core import ConfigBase, field_types, option
 from colman.errors import ConfigError
+from colman.paths import folder_target
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,6 @@ class RunConfig(ConfigBase):
     def validate(self) -> None:
         # Checked here, when the command line is parsed, because creating the run directory under a file fails
         # only later, with an OSError that is not a user error (an "internal error" line instead of exit 2).
-        from colman.paths import folder_target
-
         folder_target(Path(self.runs_dir).expanduser(), "run.runs_dir (--runs-dir)")
         if self.tracker == "wandb" and importlib.util.find_spec("wandb") is None:  # before a run directory exists
             raise ConfigError("--tracker wandb needs the wandb package: pip install -c constraints.txt 'colman[wandb]'")

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from colman.classes import DEFAULT_TARGET, LIFTABLE, SEEN_TARGETS, UNSEEN_TARGETS
 from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
+from colman.scenes import resolve_scenes
 
 
 @dataclass(frozen=True)
@@ -83,8 +84,6 @@ class TaskConfig(ConfigBase):
     )
 
     def validate(self) -> None:
-        from colman.scenes import resolve_scenes  # light module; checks names when the config is built
-
         resolve_scenes(self.scenes)
         targets = parse_targets(self.target)
         if self.target_split != "given" and targets != (DEFAULT_TARGET,):

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
+from colman.scenes import resolve_scenes
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,6 @@ class A3CConfig(ConfigBase):
     )
 
     def validate(self) -> None:
-        from colman.scenes import resolve_scenes  # light module: a bad name stops the command before training
-
         try:
             resolve_scenes(self.val_scenes)
         except ConfigError as e:

@@ -12,6 +12,7 @@ import contextlib
 import multiprocessing as mp
 import os
 import queue
+import shutil
 import time
 import traceback
 from collections.abc import Callable
@@ -19,12 +20,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
+from rich.text import Text
+
+import colman.errors as errors
 from colman.config.collect import CollectConfig
 from colman.config.sim import SimConfig
 from colman.data import dataset as ds
 from colman.data.plan import collect_shard, plan_scene
 from colman.data.resume import LOCK, adopt_finished, collection_sim, is_foreign, make_plan, make_split, open_dataset
 from colman.errors import BackendError, ColmanError, DataError
+from colman.scenes import resolve_scenes
+from colman.sim import make_backend
+from colman.threads import pin_role
+from colman.tracking.lock import hold
 
 Emit = Callable[[tuple[Any, ...]], None]
 
@@ -74,15 +84,11 @@ def collect_scene(backend: Any, scene: str, done: set[int], plan: dict[str, Any]
 
 
 def _make_backend(sim: SimConfig) -> Any:
-    from colman.sim import make_backend
-
     return make_backend(sim)
 
 
 def _worker(sim_dict: dict[str, Any], plan: dict[str, Any], out: str, tasks: Any, results: Any) -> None:
     """Worker process: one backend, whole scenes from ``tasks`` until the None sentinel."""
-    from colman.threads import pin_role
-
     pin_role("collect")
     backend = None
     try:
@@ -196,8 +202,6 @@ def _raise_worker_error(msg: tuple[Any, ...]) -> None:
         if os.environ.get("COLMAN_DEBUG"):
             print(tb)
         raise RuntimeError(f"collection worker failed: {text}")
-    import colman.errors as errors
-
     raise getattr(errors, kind, ColmanError)(text)
 
 
@@ -211,9 +215,6 @@ def collect_dataset(
     log: Callable[[str], None] = print,
 ) -> CollectResult:
     """Collect (or resume) the dataset in ``out``; returns what was done. on_event sees every worker message."""
-    from colman.scenes import resolve_scenes
-    from colman.threads import pin_role
-
     pin_role("collect")  # this process (the serial mode) and the workers it starts
     t0 = time.monotonic()
     out = Path(out)
@@ -240,8 +241,6 @@ def _discard_if_empty(out: Path) -> None:
     A backend that cannot start (an AI2-THOR build that crashes, a worker that dies at once) would otherwise leave a
     manifest of nothing, which a later collection into the same --out with other settings is refused by.
     """
-    import shutil
-
     keep = {ds.MANIFEST, LOCK}
     for p in out.rglob("*"):
         if p.is_file() and p.name not in keep and not p.name.endswith(".tmp"):
@@ -252,8 +251,6 @@ def _discard_if_empty(out: Path) -> None:
 @contextlib.contextmanager
 def _locked(out: Path) -> Any:
     """One collection per dataset folder at a time (two would write the same shards)."""
-    from colman.tracking.lock import hold
-
     if out.exists() and not out.is_dir():
         raise DataError(f"{out} is a file; pass --out with a folder")
     out.mkdir(parents=True, exist_ok=True)
@@ -318,9 +315,6 @@ def _collect(
 def _progress(cfg: CollectConfig) -> Any:
     if not cfg.progress:
         return None
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
-    from rich.text import Text
 
     class FramesPerSecond(ProgressColumn):
         def render(self, task: Any) -> Text:

@@ -18,6 +18,9 @@ from colman.data.collect import CollectResult, collect_dataset
 from colman.data.resume import collection_sim, is_foreign, make_plan, make_split, open_dataset, plan_differences
 from colman.errors import DataError, RunExistsError
 from colman.paths import folder_target
+from colman.scenes import resolve_scenes
+from colman.sim.thor_start import check_requirements, resolve_build
+from colman.tracking.run import check_run_name, open_run
 
 
 def run_collection(settings: CollectSettings, log: Callable[[str], None] = print) -> CollectResult:
@@ -27,8 +30,6 @@ def run_collection(settings: CollectSettings, log: Callable[[str], None] = print
     Running the same command again resumes (the docs' promise): with ``--name`` of an existing collect run, that run
     is reopened (``resumes.jsonl``) and its dataset continued; collect has no ``--resume`` option of its own.
     """
-    from colman.tracking.run import open_run
-
     cfg, sim, run_cfg = settings.collect, settings.sim, settings.run
     resume = _existing_collect_run(run_cfg, cfg)
     default_out = Path(run_cfg.runs_dir) / str(run_cfg.name) / "dataset" if resume else None
@@ -68,8 +69,6 @@ def _resume_hint(settings: CollectSettings, out: Path) -> str:
 def _existing_collect_run(run_cfg: RunConfig, cfg: CollectConfig) -> bool:
     """Whether ``--name`` names an existing collect run of the same ``--out`` (then it is resumed); RunExistsError
     for a run of another command or of another dataset."""
-    from colman.tracking.run import check_run_name
-
     if not run_cfg.name:
         return False
     d = Path(run_cfg.runs_dir) / check_run_name(run_cfg.name)
@@ -98,12 +97,8 @@ def _existing_collect_run(run_cfg: RunConfig, cfg: CollectConfig) -> bool:
 
 def _precheck(cfg: CollectConfig, sim: SimConfig, seed: int, out: Path | None) -> None:
     """Every check collect_dataset makes before collecting, without writing anything."""
-    from colman.scenes import resolve_scenes
-
     sim = collection_sim(sim, cfg)
     if sim.backend == "ai2thor":  # a missing build or display: one line now, before a run or a manifest exists
-        from colman.sim.thor_start import check_requirements, resolve_build
-
         check_requirements(sim, resolve_build(sim))
     scenes = resolve_scenes(cfg.scenes)
     plan, split = make_plan(cfg, sim, seed, scenes), make_split(cfg, scenes)

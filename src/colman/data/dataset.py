@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from colman.errors import DataError
 from colman.tracking.atomic import atomic_open, atomic_write_json
@@ -57,8 +58,6 @@ def _image_suffix(encoding: str) -> str:
 # ---- writing ------------------------------------------------------------------------------------------------------
 def encode_png(frame: np.ndarray, level: int = 1) -> bytes:
     """One frame as PNG bytes (zlib level 1: fast, still 4-8x smaller than raw for the embedded rooms)."""
-    from PIL import Image
-
     buf = io.BytesIO()
     Image.fromarray(frame).save(buf, format="PNG", compress_level=level)
     return buf.getvalue()
@@ -306,8 +305,6 @@ def load_shard_images(root: str | os.PathLike[str], meta: Mapping[str, Any]) -> 
     path = Path(root) / SHARDS / meta["images"]["file"]
     if meta["images"]["encoding"] == "raw":
         return np.load(path, mmap_mode="r")
-    from PIL import Image
-
     data = path.read_bytes()
     out = np.empty(tuple(meta["shape"]), dtype=np.uint8)
     for i, (off, length) in enumerate(meta["png_offsets"]):

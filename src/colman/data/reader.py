@@ -6,6 +6,7 @@ memory-mapped for raw shards.
 
 from __future__ import annotations
 
+import io
 import os
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -14,10 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from colman.classes import CLASSES
 from colman.data.dataset import load_shard_images, read_manifest, read_shard_meta, require_valid
-from colman.data.splits import SPLITS, image_split
+from colman.data.splits import SPLITS, image_split, scene_split
 from colman.errors import DataError
 
 
@@ -90,8 +92,6 @@ def open_index(
         require_valid(root, checksums=checksums)
     manifest = read_manifest(root)
     if split_by == "scene" and manifest["split"]["by"] != "scene":
-        from colman.data.splits import scene_split
-
         seed = int(manifest["split"].get("seed", 0))  # the dataset's --split-seed, as collect would have used it
         manifest["split"] = {
             **manifest["split"],
@@ -175,10 +175,6 @@ class ImageStore:
 
 
 def _decode_png_at(path: Path, offsets: list[list[int]], i: int) -> np.ndarray:
-    import io
-
-    from PIL import Image
-
     off, length = offsets[i]
     with open(path, "rb") as fh:
         fh.seek(off)

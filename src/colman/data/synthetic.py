@@ -16,6 +16,7 @@ import numpy as np
 from colman.classes import CLASSES
 from colman.config.collect import CollectConfig
 from colman.data import dataset as ds
+from colman.data.resume import make_split, open_dataset
 
 
 def write_synthetic_dataset(
@@ -35,8 +36,6 @@ def write_synthetic_dataset(
 
     n_classes: how many of the 50 classes appear at all (the first n); a smaller number makes it easier to learn.
     """
-    from colman.data.resume import make_split, open_dataset
-
     out = Path(out)
     rng = np.random.default_rng(seed)
     names = [f"FloorPlan{201 + i}" for i in range(scenes)]

@@ -24,11 +24,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from colman.config import SimConfig, TaskConfig
 from colman.config.collect import CollectConfig
+from colman.data.collect import collect_scene
+from colman.data.resume import collection_sim, make_plan
 from colman.errors import BackendError
 from colman.sim import thor_emulate
 from colman.sim.thor import ThorBackend
+from colman.tasks.furnlift import FurnLiftTask
 
 #: Steps after the lift over which the TV's height is watched; a TV that falls shows within a few.
 WATCH_STEPS = 5
@@ -85,10 +90,6 @@ def check_start(backend: ThorBackend, seconds: float) -> Check:
 
 
 def check_furnlift(backend: ThorBackend, sim: SimConfig, scene: str, scene_type: str, seed: int = 0) -> Check:
-    import numpy as np
-
-    from colman.tasks.furnlift import FurnLiftTask
-
     t0 = time.monotonic()
     task = FurnLiftTask(backend, sim, TaskConfig(scenes=scene, scene_type=scene_type))
     task.sample(scene, np.random.default_rng(seed))
@@ -119,9 +120,6 @@ def check_furnlift(backend: ThorBackend, sim: SimConfig, scene: str, scene_type:
 
 
 def check_collect(sim: SimConfig, scene: str, make: Callable[[SimConfig], ThorBackend], positions: int = 2) -> Check:
-    from colman.data.collect import collect_scene
-    from colman.data.resume import collection_sim, make_plan
-
     t0 = time.monotonic()
     cfg = CollectConfig(scenes=scene, positions_per_scene=positions, shard_positions=positions, frame_size=sim.size)
     csim = collection_sim(sim, cfg)

@@ -114,7 +114,7 @@ class ClipEncoder(Encoder):
             probe = torch.zeros(1, 3, self.input_size, self.input_size)
             image_dim = int(self._clip.encode_image(probe).shape[-1])
             if text:
-                import open_clip
+                import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
                 tokens = open_clip.get_tokenizer(self.model_name)(self.prompts)
                 feats = nn.functional.normalize(self._clip.encode_text(tokens).float(), dim=-1)

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from colman.config.record import RecordConfig
-from colman.evaluation.recording_media import FrameComposer, StepState, resolve_format, write_animation
+from colman.evaluation.recording_media import FrameComposer, StepState, mp4_encoder, resolve_format, write_animation
 from colman.evaluation.topdown import RoomMap, map_from_metadata, map_from_scene
 from colman.sim.rooms import room_geometry
 from colman.tracking.atomic import atomic_write_json
@@ -243,7 +243,5 @@ def make_recorder(cfg: RecordConfig | None, episodes: Sequence[Any], out_dir: st
         selected = frozenset(episode_stems(episodes)[: cfg.episodes])
     encoder = None
     if fmt == "mp4":
-        from colman.evaluation.recording_media import mp4_encoder
-
         encoder = mp4_encoder()
     return EpisodeRecorder(cfg, out_dir, selected, fmt, encoder, episodes=episodes)

@@ -236,7 +236,7 @@ def _mp4_file(frames: Sequence[Image.Image], fps: float, path: str, encoder: str
     seq = list(frames) + [frames[-1]] * (hold - 1)
     w, h = frames[0].size
     if encoder == "imageio-ffmpeg":
-        import imageio_ffmpeg
+        import imageio_ffmpeg  # start-up time: loads only to encode MP4
 
         gen = imageio_ffmpeg.write_frames(path, (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
                                           macro_block_size=2)  # fmt: skip
@@ -245,7 +245,7 @@ def _mp4_file(frames: Sequence[Image.Image], fps: float, path: str, encoder: str
             gen.send(np.ascontiguousarray(np.asarray(f.convert("RGB"))))
         gen.close()
         return
-    import cv2
+    import cv2  # start-up time: OpenCV loads only to encode a video
 
     writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
     if not writer.isOpened():

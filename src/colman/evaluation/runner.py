@@ -20,6 +20,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
 from colman.config import SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
 from colman.config.run import RunConfig
@@ -39,15 +42,6 @@ from colman.tracking.run import open_run
 
 
 def _progress(console: Any) -> Any:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -61,8 +55,6 @@ def _progress(console: Any) -> Any:
 
 def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, Any]:
     """Score ``settings.eval.agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}."""
-    from rich.console import Console
-
     if console is None:
         console = Console()
         if not console.is_terminal and not os.environ.get("COLUMNS"):  # logs and pipes: one line per table row

@@ -8,6 +8,9 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from rich.console import Group
+
+from colman.tablefit import fit_tables, fold_ci
 from colman.tasks.metrics import BINS, METRICS, OPTIONAL_METRICS
 
 #: Columns of the printed table (the paper's five, then the counters).
@@ -45,10 +48,6 @@ def cell(entry: Mapping[str, Any], key: str) -> str:
 def rich_table(summary: Mapping[str, Mapping[str, Any]], title: str, width: int = 100_000) -> Any:
     """One row per difficulty bin (all, easy, medium, hard), mean ± 95% CI per metric, within ``width`` columns:
     the CI folds under its mean, then the metrics split over several tables (a rich Group), never a cut number."""
-    from rich.console import Group
-
-    from colman.tablefit import fit_tables, fold_ci
-
     keys = [k for k in TABLE_KEYS if k in summary["all"]] + [k for k, _, _ in OPTIONAL_METRICS if k in summary["all"]]
     headers = ["Episodes", "n"]
     for k in keys:

@@ -38,7 +38,9 @@ from colman.errors import ConfigError, DataError, RunExistsError
 from colman.finetune.metrics import soft_cross_entropy, split_metrics
 from colman.finetune.models import build_model, preprocess_batch, preprocess_cfg
 from colman.finetune.towers import TowerSplit, logits
+from colman.threads import available_cpus, use_threads
 from colman.tracking.atomic import atomic_torch_save, atomic_write_json
+from colman.tracking.run import open_run
 
 CHECKPOINT = "clip_best.pt"
 PROMPT_TEMPLATE = "a photo of a {}"
@@ -166,8 +168,6 @@ def finetune_clip(
     built: the result of :func:`~colman.finetune.models.build_model` when the caller has already built the model.
     """
     _check_data_folder(cfg)
-    from colman.threads import available_cpus, use_threads
-
     use_threads(cfg.threads or available_cpus())  # batched training: every CPU the process may use
     device = _device(cfg.device)
     if index is None:
@@ -186,7 +186,7 @@ def finetune_clip(
     )
     model, name, source = built or build_model(cfg.model, cfg.pretrained, seed)
     pre = preprocess_cfg(model)
-    import open_clip
+    import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
     tokens = open_clip.get_tokenizer(name)(prompts(PROMPT_TEMPLATE))
     split = TowerSplit(model, cfg.freeze)
@@ -307,7 +307,7 @@ def _check_data_folder(cfg: FinetuneConfig) -> None:
 
 def _checkpoint_meta(cfg: FinetuneConfig, name: str, pre: dict[str, Any], source: str, index: FrameIndex) -> dict[str, Any]:  # fmt: skip
     """The self-describing part of the checkpoint: everything needed to rebuild and use the encoder."""
-    import open_clip
+    import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
     return {
         "format": "colman-finetune-clip",
@@ -332,8 +332,6 @@ def _checkpoint_meta(cfg: FinetuneConfig, name: str, pre: dict[str, Any], source
 
 def run_finetune(settings: FinetuneSettings, log: Callable[[str], None] = print) -> FinetuneResult:
     """``colman finetune-clip``: fine-tune inside a run (run dir, config.json, TensorBoard, emissions)."""
-    from colman.tracking.run import open_run
-
     cfg, run_cfg = settings.finetune, settings.run
     _check_data_folder(cfg)
     if run_cfg.name:  # open_run would suggest --resume, which finetune-clip does not have

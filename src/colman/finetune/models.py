@@ -34,7 +34,7 @@ _packaged = False
 
 def _oc() -> Any:
     global _packaged
-    import open_clip
+    import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
     if not _packaged:
         open_clip.add_model_config(PACKAGED_CONFIGS)
@@ -178,8 +178,8 @@ def _no_internet(name: str, tag: str) -> str:
 def _weights_cached(name: str, tag: str) -> bool | None:
     """Whether open_clip's Hugging Face copy of the weights is in the local cache (None: cannot tell)."""
     try:
-        from huggingface_hub import try_to_load_from_cache
-        from open_clip.pretrained import get_pretrained_cfg
+        from huggingface_hub import try_to_load_from_cache  # start-up time: loads only to look in the weights cache
+        from open_clip.pretrained import get_pretrained_cfg  # start-up time: open_clip (and torch) load only for CLIP
 
         hub = (get_pretrained_cfg(name, tag) or {}).get("hf_hub")
         if not hub:

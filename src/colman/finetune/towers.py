@@ -85,7 +85,7 @@ class _Text:
         return self.owner.transformer
 
     def pool(self, x: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
-        from open_clip.transformer import text_global_pool
+        from open_clip.transformer import text_global_pool  # start-up time: open_clip (and torch) load only for CLIP
 
         o = self.owner
         x = o.ln_final(x)
@@ -111,6 +111,7 @@ class TowerSplit:
         self.model = model
         self.freeze = freeze
         self.cut: int | None = None if freeze in (PROJECTION, "none") else int(freeze)
+        # start-up time: open_clip (and torch) load only for CLIP
         from open_clip.transformer import TextTransformer, VisionTransformer
 
         text = getattr(model, "text", None)

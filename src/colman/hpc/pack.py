@@ -43,7 +43,7 @@ class Bundle:
 
 def ai2thor_commit() -> str:
     """The AI2-THOR build commit the installed ai2thor package pins (what Controller() would download)."""
-    import ai2thor._builds
+    import ai2thor._builds  # start-up time: ai2thor loads only for the AI2-THOR backend
 
     return str(ai2thor._builds.COMMIT_ID)
 

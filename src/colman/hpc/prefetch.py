@@ -13,6 +13,7 @@ Layout of the cache folder (the bundle's ``cache/``), chosen so the jobs need no
 from __future__ import annotations
 
 import datetime as _dt
+import difflib
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -39,8 +40,8 @@ def ai2thor_build_dir(cache: Path, platform: str, commit: str) -> Path:
 
 def fetch_ai2thor(cache: Path, platform: str, commit: str) -> dict[str, Any]:
     """Download and unpack the AI2-THOR build with ai2thor's own downloader (sha256-checked), unless cached."""
-    from ai2thor import platform as thor_platform
-    from ai2thor.build import Build
+    from ai2thor import platform as thor_platform  # start-up time: ai2thor loads only for the AI2-THOR backend
+    from ai2thor.build import Build  # start-up time: ai2thor loads only for the AI2-THOR backend
 
     if platform not in PLATFORMS:
         raise ConfigError(f"--ai2thor-platform {platform!r} is not one of {', '.join(PLATFORMS)}")
@@ -60,12 +61,10 @@ def fetch_ai2thor(cache: Path, platform: str, commit: str) -> dict[str, Any]:
 
 def known_clip_weights(model: str, tag: str) -> dict[str, Any]:
     """open_clip's pretrained config of MODEL:TAG; a ConfigError when open_clip has no such weights."""
-    import open_clip
+    import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
     cfg = open_clip.get_pretrained_cfg(model, tag)
     if not cfg:
-        import difflib
-
         known = [f"{m}:{t}" for m, t in open_clip.list_pretrained()]
         close = difflib.get_close_matches(f"{model}:{tag}", known, n=3, cutoff=0.6)
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
@@ -78,7 +77,7 @@ def known_clip_weights(model: str, tag: str) -> dict[str, Any]:
 
 def fetch_clip(cache: Path, spec: str) -> dict[str, Any]:
     """Download open_clip weights MODEL:TAG into the cache, the way open_clip itself would."""
-    from open_clip import pretrained as pt
+    from open_clip import pretrained as pt  # start-up time: open_clip (and torch) load only for CLIP
 
     model, tag = clip_spec(spec)
     cfg = known_clip_weights(model, tag)
@@ -120,7 +119,7 @@ def prefetch(
     for spec in clip:
         known_clip_weights(*clip_spec(spec))
     if commit is None:
-        from ai2thor import _builds
+        from ai2thor import _builds  # start-up time: ai2thor loads only for the AI2-THOR backend
 
         commit = str(_builds.COMMIT_ID)
     commit_id(commit)

@@ -32,6 +32,7 @@ import torch
 from colman.config.model import ModelConfig
 from colman.errors import CheckpointError, ColmanError
 from colman.policies.model import PolicyModel
+from colman.policies.registry import build_model
 from colman.tracking.atomic import atomic_torch_save
 
 FORMAT = "colman-policy"
@@ -146,8 +147,6 @@ def model_from_payload(
     where: str = "checkpoint",
 ) -> tuple[PolicyModel, ModelConfig]:
     """Rebuild the model a payload describes and load its weights (bit-exact)."""
-    from colman.policies.registry import build_model
-
     check_architecture(payload, where)
     try:
         cfg = ModelConfig.from_dict(payload["model_config"], **(overrides or {}))

@@ -23,14 +23,14 @@ from typing import Any
 import torch
 from torch import nn
 
-from colman.classes import CLASSES, target_prompt
+from colman.classes import CLASS_INDEX, CLASSES, target_prompt
 
 GOAL_DIM = 64  # width of the goal vector appended to each agent's features (colman's choice; no reference has one)
 
 
 def text_goal_table(clip_model: nn.Module, model_name: str, template: str) -> torch.Tensor:
     """``[50, E]``: the normalised text embedding of every class's prompt, in class order (frozen tower)."""
-    import open_clip
+    import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
     prompts = [target_prompt(c, template) for c in CLASSES]
     with torch.no_grad():
@@ -78,8 +78,6 @@ class LearnedGoal(nn.Module):
 
 def goal_indices(goal: Any, batch: int) -> torch.Tensor:
     """``[B]`` long class indices from class names, indices or a tensor (one value is used for the whole batch)."""
-    from colman.classes import CLASS_INDEX
-
     if isinstance(goal, str):
         goal = [goal]
     if isinstance(goal, torch.Tensor):

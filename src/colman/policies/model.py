@@ -19,6 +19,7 @@ from torch import nn
 
 from colman.encoders.base import Encoder, as_frames
 from colman.policies.distributions import PolicyOutput
+from colman.policies.goal import goal_indices
 from colman.policies.init import init_policy_
 from colman.policies.tbone import TBONECore
 
@@ -80,8 +81,6 @@ class PolicyModel(nn.Module):
             return feats
         if goal is None:
             raise ValueError("this policy is goal-conditioned: pass goal= (the target class of each environment)")
-        from colman.policies.goal import goal_indices
-
         g = self.goal(goal_indices(goal, b)).to(feats.dtype)
         return torch.cat([feats, g[:, None, :].expand(b, a, g.shape[-1])], dim=-1)
 

@@ -21,9 +21,12 @@ import torch
 
 from colman.config.model import ModelConfig
 from colman.encoders.base import Encoder
+from colman.encoders.clip import build_clip_encoder
+from colman.encoders.clip_load import load_clip
 from colman.encoders.cnn import CNNEncoder
 from colman.errors import ConfigError
 from colman.policies.central import CENTRAL_CNN_CHANNELS, CentralPolicy
+from colman.policies.goal import LearnedGoal, TextGoal, text_goal_table
 from colman.policies.heads import MarginalHead, SyncHead
 from colman.policies.model import PolicyModel, TBONEPolicy
 
@@ -50,8 +53,6 @@ def _cnn(cfg: ModelConfig, channels: int) -> Encoder:
 
 
 def _clip(cfg: ModelConfig, channels: int) -> Encoder:
-    from colman.encoders.clip import build_clip_encoder
-
     return build_clip_encoder(
         cfg.clip_model, cfg.clip_pretrained, cfg.clip_checkpoint, text=cfg.text, cache_size=cfg.cache_size
     )
@@ -170,8 +171,6 @@ def build_model(
 
 def build_goal(cfg: ModelConfig, encoder: Encoder) -> torch.nn.Module | None:
     """The goal module of ``--goal-embedding`` (None: no goal input); see :mod:`colman.policies.goal`."""
-    from colman.policies.goal import LearnedGoal, TextGoal, text_goal_table
-
     if cfg.goal_embedding == "none":
         return None
     if cfg.goal_embedding == "learned":
@@ -179,8 +178,6 @@ def build_goal(cfg: ModelConfig, encoder: Encoder) -> torch.nn.Module | None:
     clip = getattr(encoder, "clip_model", None)
     if clip is not None:  # the CLIP encoder's own text tower
         return TextGoal(text_goal_table(clip, encoder.model_name, encoder.prompt_template))  # type: ignore[attr-defined]
-    from colman.encoders.clip_load import load_clip
-
     loaded = load_clip(cfg.clip_model, cfg.clip_pretrained, cfg.clip_checkpoint)  # for its text tower only
     return TextGoal(text_goal_table(loaded.model, loaded.model_name, loaded.prompt_template))
 

@@ -35,11 +35,16 @@ from typing import Any
 
 import torch
 import torch.distributed as dist
+from rich.console import Console
 from torch import nn
 
 import colman.errors as errors
 from colman.config.settings import TrainSettings
 from colman.errors import ColmanError, ConfigError
+from colman.rl.loop import Trainer
+from colman.rl.session import absolute_model_paths, check_resumable, default_run_name, resumed_configs
+from colman.threads import threads_for, use_threads
+from colman.tracking.run import open_run, read_run_config
 
 #: SLURM rendezvous port when MASTER_PORT is not set: BASE + job id % RANGE (as train-multinode.sbatch).
 SLURM_PORT_BASE, SLURM_PORT_RANGE = 20000, 20000
@@ -223,12 +228,7 @@ def _resolved_configs(
 ) -> TrainSettings:
     """The configs of the run (a resumed run keeps its stored ones, as ``colman train --resume`` does)."""
     if not resume:
-        from colman.rl.session import absolute_model_paths
-
         return absolute_model_paths(settings)
-    from colman.rl.session import check_resumable, resumed_configs
-    from colman.tracking.run import read_run_config
-
     stored = read_run_config(Path(settings.run.runs_dir) / resume)
     if stored.get("kind") != "train":
         raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
@@ -253,12 +253,6 @@ def run_distributed(
     after each update (and with update 0 once the ranks hold rank 0's starting weights); ``batch`` is the rank's
     rollout (:class:`colman.rl.batched.Batch`) with ``record``, else None: tests compare the ranks.
     """
-    from rich.console import Console
-
-    from colman.rl.loop import Trainer
-    from colman.rl.session import default_run_name
-    from colman.threads import threads_for, use_threads
-    from colman.tracking.run import open_run
 
     use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
     launch = detect_launch()

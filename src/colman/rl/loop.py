@@ -36,6 +36,7 @@ from colman.rl.counters import EpisodeFailures
 from colman.rl.evaluate import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
+from colman.rl.strategies import make_strategy
 from colman.rl.worker import EpisodeLog
 from colman.tracking.run import Run
 
@@ -96,8 +97,6 @@ class Trainer:
         """``model``: the run's model from :func:`build_seeded_model` (built before the run directory was made);
         ``group``: the torch.distributed group of a ``--distributed`` run; ``on_update(update, model, batch)``
         and ``record`` (keep each rollout's batch): test hooks of the distributed strategy."""
-        from colman.rl.strategies import make_strategy
-
         self.settings, self.run = settings, run
         self.cfg: Any = settings.train
         self.problem = Problem(problem, settings)

@@ -14,6 +14,8 @@ from torch import nn
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.adapters import PolicyAdapter, TrainEnv
+from colman.rl.furnlift import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
+from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 
 PROBLEMS = ("furnlift", "toy")
 
@@ -29,21 +31,13 @@ class Problem:
 
     def build_model(self) -> nn.Module:
         if self.name == "toy":
-            from colman.rl.toy import ToySyncModel
-
             return ToySyncModel(mixture=self.settings.model.mixture)
-        from colman.rl.furnlift import build_furnlift_model
-
         s = self.settings
         return build_furnlift_model(s.model, s.sim, s.task)
 
     def policy(self, model: nn.Module) -> PolicyAdapter:
         if self.name == "toy":
-            from colman.rl.toy import ToyPolicy
-
             return ToyPolicy(model)  # type: ignore[arg-type]
-        from colman.rl.furnlift import FurnLiftPolicy
-
         return FurnLiftPolicy(model)
 
     def make_env(self, split: str = "train", rank: int = 0, size: int | None = None) -> TrainEnv:
@@ -52,11 +46,7 @@ class Problem:
         ``size``: render frames at the model's input size (84 for the CNN, 224 for CLIP ViT-B-32).
         """
         if self.name == "toy":
-            from colman.rl.toy import ToyLiftEnv
-
             return ToyLiftEnv()
-        from colman.rl.furnlift import FurnLiftTrainEnv
-
         return FurnLiftTrainEnv(self.settings, split=split, rank=rank, size=size)
 
     def eval_keys(self, env: Any, split: str, n: int | None) -> list[Any]:

@@ -33,14 +33,19 @@ missing replacement, over a PettingZoo interface the two-agent env with expert a
 from __future__ import annotations
 
 import os
+import signal
 import traceback
 from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
 import torch
+import torch.multiprocessing as mp
 
 from colman.errors import TrainingError
+from colman.rl.capacity import usable_cpus
+from colman.rl.pool import die_with_parent
 
 #: Joint action per environment, and what a step returns per environment: (rewards, done, info).
 Step = tuple[list[float], bool, dict[str, float]]
@@ -108,12 +113,8 @@ def sampler_main(
     k: int, make_env: Callable[[int], Any], ranks: list[int], frames: torch.Tensor, conn: Any, parent: int
 ) -> None:
     """A sampler process: environments ``ranks`` (their indices in the learner), frames written into ``frames``."""
-    from colman.rl.pool import die_with_parent
-
     die_with_parent(parent)
     torch.set_num_threads(1)
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the learner coordinates the stop
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     view = frames.numpy()
@@ -167,8 +168,6 @@ class SamplerPool:
         ctx: Any = None,
         note: Callable[[str], None] | None = None,
     ) -> None:
-        import torch.multiprocessing as mp
-
         self.make_env, self.n, self.k = make_env, n, min(k, n)
         self.ctx = ctx if ctx is not None else mp.get_context("spawn")
         self.shared = torch.zeros((n, *frame_shape), dtype=torch.uint8).share_memory_()
@@ -192,8 +191,6 @@ class SamplerPool:
 
     # ---- processes -----------------------------------------------------------------------------------------------
     def _spawn(self, j: int) -> None:
-        import signal
-
         ours, theirs = self.ctx.Pipe()
         args = (j, self.make_env, self.ranks[j], self.shared, theirs, os.getpid())
         p = self.ctx.Process(target=sampler_main, args=args, name=f"colman-sampler-{j}", daemon=True)
@@ -339,10 +336,6 @@ def make_bank(
     problem: Any, n: int, samplers: int, size: int | None, ctx: Any = None, note: Callable[[str], None] | None = None
 ) -> LocalEnvs | SamplerPool | list[Any]:
     """The batched learner's N environments: a list (``--samplers`` resolving to 0) or a :class:`SamplerPool`."""
-    from functools import partial
-
-    from colman.rl.capacity import usable_cpus
-
     k = resolve_samplers(samplers, n, usable_cpus())
     if k == 0:
         return [problem.make_env("train", i, size=size) for i in range(n)]

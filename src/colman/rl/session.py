@@ -18,8 +18,11 @@ from colman.config.core import ConfigBase, field_default
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.capacity import check_worker_count
+from colman.rl.checkpoint import check_encoder, load_checkpoint
 from colman.rl.loop import Trainer, TrainResult, build_seeded_model
 from colman.rl.strategies.hogwild import resolve_workers
+from colman.threads import pin_role
+from colman.tracking.logger import read_metrics
 from colman.tracking.run import open_run, read_run_config
 
 #: Fields a resumed run may change.
@@ -107,9 +110,6 @@ def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
     steps in metrics.jsonl and TensorBoard. With ``--episodes`` at or below the episodes already trained there is
     nothing to do, and the checkpoints would be rewritten.
     """
-    from colman.rl.checkpoint import load_checkpoint
-    from colman.tracking.logger import read_metrics
-
     last = run_dir / "checkpoints" / "last.pt"
     if not last.is_file():
         if any(int(r.get("step", 0)) > 0 for r in read_metrics(run_dir)):
@@ -137,8 +137,6 @@ def run_training(
 
     ``explicit``: {section: field names} the user passed (see :func:`resumed_configs`).
     """
-    from colman.threads import pin_role
-
     pin_role("train")  # the parent (validation, logging); each pool worker pins itself to 1 as well
     runs_dir = settings.run.runs_dir
     console = Console(stderr=True)
@@ -163,8 +161,6 @@ def run_training(
         check_worker_count(resolve_workers(train_cfg.workers), model, extra=1 if train_cfg.val_every else 0)
     last = Path(runs_dir) / str(resume) / "checkpoints" / "last.pt"
     if resume and last.is_file():  # a replaced CLIP file is refused before the run is reopened
-        from colman.rl.checkpoint import check_encoder, load_checkpoint
-
         check_encoder(model, load_checkpoint(last))
     with open_run("train", settings, resume=bool(resume), default_name=default_run_name(settings)) as run:
         trainer = Trainer(settings, run, problem=problem, progress=progress, model=model)

@@ -37,6 +37,7 @@ def make_backend(cfg: SimConfig | None = None, **overrides: Any) -> Backend:
     """
     cfg = cfg or SimConfig()
     if cfg.backend == "embedded":
+        # start-up time: the AI2-THOR backend never builds the embedded rooms
         from colman.sim.embedded import EmbeddedController
 
         return EmbeddedController(**{**embedded_settings(cfg), **overrides})

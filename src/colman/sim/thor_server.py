@@ -98,7 +98,7 @@ def watchful_server_class() -> type:
     """``ai2thor.fifo_server.FifoServer`` with :meth:`_read_with_timeout` replaced (imported on first use)."""
     global _SERVER_CLASS
     if _SERVER_CLASS is None:
-        from ai2thor.fifo_server import FifoServer
+        from ai2thor.fifo_server import FifoServer  # start-up time: ai2thor loads only for the AI2-THOR backend
 
         class WatchfulFifoServer(FifoServer):  # type: ignore[misc]
             unity_proc: Any = None  # set by Controller._start_unity_thread

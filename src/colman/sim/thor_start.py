@@ -77,7 +77,7 @@ def thor_home() -> Path:
 def default_commit() -> str:
     """The build commit the installed ai2thor package is pinned to (``ai2thor/_builds.py``)."""
     try:
-        import ai2thor.build
+        import ai2thor.build  # start-up time: ai2thor loads only for the AI2-THOR backend
     except ImportError as e:  # pragma: no cover - ai2thor is a dependency of colman
         raise BackendError("the ai2thor package is not installed; run: pip install ai2thor==5.0.0") from e
     return str(ai2thor.build.COMMIT_ID)
@@ -205,7 +205,7 @@ class _LocalBuild:
     """
 
     def __init__(self, build: ThorBuild) -> None:
-        import ai2thor.platform
+        import ai2thor.platform  # start-up time: ai2thor loads only for the AI2-THOR backend
 
         self.executable_path = str(build.executable)
         self.platform = ai2thor.platform.STR_PLATFORM_MAP[build.platform]
@@ -220,7 +220,7 @@ class _LocalBuild:
 
     def lock_sh(self) -> None:
         """Take ai2thor's shared lock on a release folder (keeps other ai2thor processes from pruning it)."""
-        from ai2thor.util.lock import LockSh
+        from ai2thor.util.lock import LockSh  # start-up time: ai2thor loads only for the AI2-THOR backend
 
         try:
             self._lock = LockSh(str(self._release_dir))
@@ -244,7 +244,7 @@ def _controller_class() -> type:
     """A Controller subclass that uses colman's build object, never prunes releases and exposes itself early."""
     global _CONTROLLER_CLASS
     if _CONTROLLER_CLASS is None:
-        from ai2thor.controller import Controller
+        from ai2thor.controller import Controller  # start-up time: ai2thor loads only for the AI2-THOR backend
 
         class ColmanThorController(Controller):  # type: ignore[misc]
             def __init__(self, colman_build: _LocalBuild, colman_holder: dict[str, Any], **kwargs: Any) -> None:
@@ -260,7 +260,7 @@ def _controller_class() -> type:
 
             def _build_server(self, host: str, port: int, width: int, height: int) -> None:
                 """ai2thor's FIFO server, with the read that notices a dead Unity process (``thor_server``)."""
-                from ai2thor.fifo_server import FifoServer
+                from ai2thor.fifo_server import FifoServer  # start-up time: ai2thor loads only for the AI2-THOR backend
 
                 if self.server is None and self.server_class is FifoServer and "FIFO" in self._build.server_types:
                     self.server = watchful_server_class()(

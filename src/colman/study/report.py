@@ -19,11 +19,16 @@ from pathlib import Path
 from typing import Any
 
 from colman.errors import ColmanError
+from colman.evaluation.plots import plot_figures
+from colman.rl.compare import run_rows
 from colman.study import paper, stats
 from colman.study.report_targets import slot_key, target_split_comparisons, targets_markdown
 from colman.study.runner import baseline_name, eval_name, final_checkpoint, plan, slot_label, target_splits
 from colman.study.spec import StudySpec
+from colman.tasks.metrics import mean_ci
 from colman.tracking.atomic import atomic_write_text
+from colman.tracking.emissions_report import emissions_report, experiment_name
+from colman.tracking.run import git_description, read_run_config
 
 
 def _records(run_dir: Path) -> dict[tuple[str, int], dict[str, Any]]:
@@ -56,8 +61,6 @@ def _eval_summary(run_dir: Path) -> dict[str, Any] | None:
 def _train_means(run_dir: Path) -> dict[str, Any] | None:
     if not (run_dir / "config.json").is_file():
         return None
-    from colman.rl.compare import run_rows
-
     for row in run_rows(run_dir):
         if row["source"].startswith("train"):
             return {"source": row["source"]} | {k: (row[k][0] if row.get(k) else None) for k, _ in paper.METRICS}
@@ -66,9 +69,6 @@ def _train_means(run_dir: Path) -> dict[str, Any] | None:
 
 def _experiment(run_dir: Path) -> str | None:
     try:
-        from colman.tracking.emissions_report import experiment_name
-        from colman.tracking.run import read_run_config
-
         return experiment_name(read_run_config(run_dir)["configs"]) or None
     except (ColmanError, KeyError):
         return None
@@ -77,8 +77,6 @@ def _experiment(run_dir: Path) -> str | None:
 def compare(name_a: str, a: dict[tuple[str, int], dict[str, Any]], name_b: str,
             b: dict[tuple[str, int], dict[str, Any]], split: str) -> dict[str, Any]:  # fmt: skip
     """The paired tests of two runs' episode records on their common episodes, and a sentence saying what they show."""
-    from colman.tasks.metrics import mean_ci
-
     keys = sorted(set(a) & set(b))
     out: dict[str, Any] = {"split": split, "a": name_a, "b": name_b, "paired_episodes": len(keys)}
     if not keys:
@@ -124,7 +122,7 @@ def _statement(name_a: str, name_b: str, split: str, n: int, s: dict[str, Any], 
 
 def _clip_notes(spec: StudySpec, out: Path) -> list[str]:
     """What the study's own CLIP is: trained from which start on how many frames (not the paper's CLIP)."""
-    import torch
+    import torch  # start-up time: torch loads only to write or read a checkpoint
 
     notes = []
     for step in spec.steps:
@@ -163,8 +161,6 @@ def _eval_cell(summary: dict[str, Any] | None, key: str) -> str:
 
 def build(spec: StudySpec, out: Path) -> dict[str, Any]:
     """Everything the report says, as JSON-able data."""
-    from colman.tracking.run import git_description
-
     runs_dir = out / "runs"
     items = plan(spec, out)
     git = git_description() or ""
@@ -223,8 +219,6 @@ def _commands(log: Path) -> list[dict[str, Any]]:
 
 
 def _figures(spec: StudySpec, out: Path) -> list[str]:
-    from colman.evaluation.plots import plot_figures
-
     dirs = [out / "runs" / r.name for r in spec.runs if (out / "runs" / r.name / "metrics.jsonl").is_file()]
     if not dirs:
         return []
@@ -232,8 +226,6 @@ def _figures(spec: StudySpec, out: Path) -> list[str]:
 
 
 def _emissions(out: Path) -> tuple[str, str]:
-    from colman.tracking.emissions_report import emissions_report
-
     try:
         text, notes = emissions_report([out / "runs"], fmt="markdown")
     except ColmanError as e:

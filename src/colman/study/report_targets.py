@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from colman.classes import SEEN_TARGETS, UNSEEN_TARGETS
 from colman.study import stats
 
 
@@ -100,6 +101,4 @@ def targets_markdown(d: dict[str, Any]) -> list[str]:
 
 
 def _classes(targets: str) -> tuple[str, ...]:
-    from colman.classes import SEEN_TARGETS, UNSEEN_TARGETS
-
     return {"seen": SEEN_TARGETS, "unseen": UNSEEN_TARGETS}[targets]

@@ -29,12 +29,14 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from colman.config.core import load_config_file
+from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.core import build_configs, load_config_file
 from colman.errors import ColmanError, ConfigError
 from colman.study.spec import StudySpec
 from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
@@ -70,8 +72,6 @@ def merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, dict[str, Any]
 
 def run_config(spec: StudySpec, run_name: str) -> dict[str, dict[str, Any]]:
     """The config a run trains with: the spec's common file, the run's file over it, and the study's trainer."""
-    from colman.config import A3CConfig
-
     run = next(r for r in spec.runs if r.name == run_name)
     data = load_config_file(spec.common) if spec.common else {}
     if run.config:
@@ -91,9 +91,6 @@ def run_config(spec: StudySpec, run_name: str) -> dict[str, dict[str, Any]]:
 def check_run_config(name: str, data: dict[str, dict[str, Any]], args: list[str] | tuple[str, ...] = ()) -> None:
     """Build the configs `colman train` would build from ``data`` and the run's string options in ``args`` (such
     as ``--clip-checkpoint``, which a text goal with the CNN needs): a bad key or value is an error now."""
-    from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
-    from colman.config.core import build_configs
-
     sections = (RunConfig, SimConfig, TaskConfig, ModelConfig, A3CConfig, DaggerConfig, EmissionsConfig)
     build_configs(sections, data, _string_options(sections, list(args)),
                   source=f"run {name}'s config (the study's common file and its own)")  # fmt: skip
@@ -248,8 +245,6 @@ def _run_command(args: list[str], log: Path, echo: Callable[[str], None], in_pro
 
 
 def _main_thread() -> bool:
-    import threading
-
     return threading.current_thread() is threading.main_thread()
 
 
@@ -320,7 +315,7 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
             for targets in target_splits(spec):
                 cfg = eval_config(spec, spec.runs[0].name, split, None, agent, targets)
                 _eval_command(out, baseline_name(agent, split, targets), cfg, call, echo)
-    from colman.study.report import write_report
+    from colman.study.report import write_report  # import cycle: report imports this module
 
     return write_report(spec, out)
 

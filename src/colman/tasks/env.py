@@ -17,20 +17,24 @@ would retry forever).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import operator
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 from pettingzoo import ParallelEnv
+from PIL import Image
 
 from colman.config import SimConfig, TaskConfig
-from colman.errors import DataError
+from colman.errors import ConfigError, DataError
 from colman.scenes import resolve_scenes
+from colman.sim import make_backend
 from colman.tasks.episodes import EpisodeSpec
 from colman.tasks.furnlift import SCENE_TRIES, EpisodeDrawError, FurnLiftTask
+from colman.tasks.rules import action_names
 
 AGENTS = ("agent_0", "agent_1")
 FAILED_DRAWS_PER_SCENE = 2  # reset() gives up after this many failed scene draws in a row per configured scene
@@ -40,8 +44,6 @@ _log = logging.getLogger(__name__)
 def _resize(frame: np.ndarray, size: int) -> np.ndarray:
     if frame.shape[0] == size and frame.shape[1] == size:
         return frame
-    from PIL import Image
-
     return np.asarray(Image.fromarray(frame).resize((size, size), Image.BILINEAR))
 
 
@@ -65,8 +67,6 @@ class FurnLiftEnv(ParallelEnv):
         look, such as the expert and the random agent. render_mode: None or "rgb_array" (PettingZoo's convention:
         ``render()`` returns frames only when asked for at construction; wrappers such as SuperSuit read it)."""
         if render_mode not in (None, *self.metadata["render_modes"]):
-            from colman.errors import ConfigError
-
             raise ConfigError(f"render_mode {render_mode!r} is not supported; use None or 'rgb_array'")
         self.sim = sim or SimConfig()
         self.task_cfg = task or TaskConfig()
@@ -77,8 +77,6 @@ class FurnLiftEnv(ParallelEnv):
         self.render_mode = render_mode
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
-        from colman.tasks.rules import action_names
-
         self.action_names = action_names(self.task_cfg.action_set)
         size = self.sim.size
         self.observation_spaces = {
@@ -100,8 +98,6 @@ class FurnLiftEnv(ParallelEnv):
         """The FurnLift task over the backend (created, and the backend started, on first use)."""
         if self._task is None:
             if self._backend is None:
-                from colman.sim import make_backend
-
                 self._backend = make_backend(self.sim)
             self._task = FurnLiftTask(self._backend, self.sim, self.task_cfg)
         return self._task
@@ -153,8 +149,6 @@ class FurnLiftEnv(ParallelEnv):
         """Both agents' frames side by side, (size, 2 * size, 3) uint8, with ``render_mode="rgb_array"``; None
         (and a warning, as gymnasium does) without a render mode or before the first reset."""
         if self.render_mode is None:
-            from gymnasium import logger
-
             logger.warn("render() without a render mode returns nothing; create the env with render_mode='rgb_array'")
             return None
         if self._task is None or self._task.spec is None:
@@ -240,10 +234,6 @@ def make_env(
     overrides: any other SimConfig or TaskConfig field by name (``action_set="paper"``,
     ``visibility_distance=1.5``, ``horizon=30``, ``max_agent_steps=500`` ...). Bad values raise ConfigError.
     """
-    import dataclasses
-
-    from colman.errors import ConfigError
-
     sim_fields = {f.name for f in dataclasses.fields(SimConfig)}
     task_fields = {f.name for f in dataclasses.fields(TaskConfig)}
     unknown = sorted(set(overrides) - sim_fields - task_fields)

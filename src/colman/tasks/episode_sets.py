@@ -28,6 +28,7 @@ from colman.classes import DEFAULT_TARGET
 from colman.config import SimConfig, TaskConfig
 from colman.errors import DataError
 from colman.scenes import scene_number
+from colman.sim import make_backend
 from colman.tasks.episodes import VERSION, EpisodeSpec, key_digest, read_episode_file, write_episode_file
 from colman.tasks.furnlift import FIXED_SET_TRIES, FurnLiftTask, TargetAbsentError
 
@@ -150,8 +151,6 @@ def _drawing_task(task: FurnLiftTask) -> FurnLiftTask:
     same rules over a controller of its own at :data:`DRAW_SIZE` (AI2-THOR's visibility is a raycast, not pixels)."""
     if task.sim.backend != "embedded" or task.sim.size == DRAW_SIZE:
         return task
-    from colman.sim import make_backend
-
     sim = task.sim.replace(size=DRAW_SIZE)
     return FurnLiftTask(make_backend(sim), sim, task.task)
 

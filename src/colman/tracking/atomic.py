@@ -185,7 +185,7 @@ def _finite(o: Any) -> Any:
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> None:
     """``torch.save`` through a temporary file (the checkpoint is never half-written)."""
-    import torch
+    import torch  # start-up time: torch loads only to write or read a checkpoint
 
     buf = io.BytesIO()
     torch.save(obj, buf)

@@ -117,7 +117,7 @@ def make_tracker(run_dir: str | Path, cfg: EmissionsConfig, *, project_name: str
     """An ``OfflineEmissionsTracker`` writing ``run_dir/emissions.csv`` through :class:`AtomicCsvOutput`."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        from codecarbon import OfflineEmissionsTracker
+        from codecarbon import OfflineEmissionsTracker  # start-up time: CodeCarbon is slow to import
 
         _quiet_codecarbon()  # after the import, which sets CodeCarbon's logger up, before its constructor logs
         return OfflineEmissionsTracker(

@@ -22,6 +22,7 @@ from typing import Any
 from colman.errors import ColmanError, ConfigError, DataError
 from colman.tracking.atomic import atomic_write_text
 from colman.tracking.emissions import EMISSIONS_CSV
+from colman.tracking.run import read_run_config
 
 ICE_CAR_KG_CO2EQ_PER_KM: float = 0.400 / 1.609344
 """kg CO2 per km driven by an average internal-combustion passenger car: 0.2485.
@@ -223,8 +224,6 @@ def _why_no_csv(configs: Mapping[str, Any]) -> str:
 
 def read_run(run_dir: Path) -> RunEmissions | Skipped:
     """One run's emissions, or why it has none."""
-    from colman.tracking.run import read_run_config
-
     try:
         described = read_run_config(run_dir)
     except ColmanError as e:
@@ -363,6 +362,7 @@ def emissions_report(
         why = "; ".join(f"{s.path.name or s.path}: {s.reason}" for s in report.skipped[:5]) or "nothing found"
         more = f" (and {len(report.skipped) - 5} more)" if len(report.skipped) > 5 else ""
         raise DataError(f"no emissions data in {', '.join(map(str, paths))}: {why}{more}")
+    # import cycle: emissions_views imports this module
     from colman.tracking.emissions_views import format_report, plot_report
 
     text = format_report(report, fmt, width=width)

@@ -12,7 +12,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
+
 from colman.errors import ConfigError
+from colman.tablefit import fit_tables
 from colman.tracking.atomic import atomic_write_bytes
 from colman.tracking.emissions_report import (
     CAR_FACTOR_SOURCE,
@@ -136,10 +139,6 @@ def _merged_name(name: str, experiment: str) -> str:
 def to_table(report: EmissionsReport, width: int = 120) -> str:
     """The rich table within ``width`` columns: an all-zero GPU column is dropped (said below the table), then
     Run and Experiment share a column, then the figures split over several tables; no name or number is cut."""
-    from rich.console import Console
-
-    from colman.tablefit import fit_tables
-
     rows: list[list[str]] = []
     ends: list[bool] = []
     styles: list[str | None] = []
@@ -214,8 +213,8 @@ def emissions_figure(report: EmissionsReport) -> Any:
     """Horizontal bars, one row per run (so names never overlap, at 1 run or 100): energy by component (left) and
     kg CO2eq by group with car km on a second axis (right); each bar carries its value, so a run far smaller than
     the others still shows its figure; the legends sit below the panels, never over a bar."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # start-up time: matplotlib loads only to draw
+    from matplotlib.figure import Figure  # start-up time: matplotlib loads only to draw
 
     ordered = [(g, r) for g, runs, _ in report.groups() for r in runs]
     labels = [_plot_label(r) for _, r in ordered]

@@ -24,7 +24,7 @@ class WandbTracker:
 
     def __init__(self, run_dir: Path, kind: str, hparams: Mapping[str, Any], *, resumed: bool = False) -> None:
         try:
-            import wandb
+            import wandb  # optional dependency: the wandb extra (--tracker wandb)
         except ImportError:
             raise ConfigError(
                 "--tracker wandb needs the wandb package: pip install -c constraints.txt 'colman[wandb]'"
@@ -49,7 +49,7 @@ class WandbTracker:
         self._last_step = step
 
     def close(self) -> None:
-        import wandb
+        import wandb  # optional dependency: the wandb extra (--tracker wandb)
 
         self._run.finish()
         wandb.teardown()  # stop wandb's service process: its record file is complete when the job ends

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fcntl
 import json
 import os
 import socket
@@ -104,8 +105,6 @@ def hold(path: str | os.PathLike[str], *, subject: str, fix: str) -> Iterator[Ho
     ``subject`` says what is busy ("run runs/x is being written by another colman process"), ``fix`` what to do.
     The file is left behind, empty, when the block ends (an empty or stale file never blocks anyone).
     """
-    import fcntl
-
     p = Path(path)
     fh: Any = open(p, "a+", encoding="utf-8")  # noqa: SIM115 - held open for the block
     try:

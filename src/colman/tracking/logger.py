@@ -44,6 +44,7 @@ class MetricLogger:
     def _write_about(self) -> None:
         if self._about is None or self._tb is None:
             return
+        # start-up time: the writer loads torch and TensorBoard
         from torch.utils.tensorboard.summary import hparams as hparams_summaries
 
         text, hp, metrics = self._about
@@ -92,7 +93,7 @@ class MetricLogger:
     def tensorboard(self) -> Any:
         """The TensorBoard SummaryWriter (created on first use; its import is slow)."""
         if self._tb is None and self._tb_enabled:
-            from torch.utils.tensorboard import SummaryWriter
+            from torch.utils.tensorboard import SummaryWriter  # start-up time: the writer loads torch and TensorBoard
 
             self._tb = SummaryWriter(log_dir=str(self.dir / "tb"), purge_step=self._purge_step)
             self._write_about()

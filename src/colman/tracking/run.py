@@ -21,15 +21,18 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import colman
-from colman.config.core import ConfigBase
+from colman.config.core import ConfigBase, dump_toml
 from colman.errors import ColmanError, RunExistsError
 from colman.tracking.atomic import append_row, atomic_write_json, atomic_write_text, remove_stale_temps
+from colman.tracking.emissions import track_emissions
+from colman.tracking.experiment import make_tracker
 from colman.tracking.lock import run_lock
 from colman.tracking.logger import MetricLogger
 
@@ -141,8 +144,6 @@ def read_run_config(run_dir: str | Path) -> dict[str, Any]:
 @contextlib.contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
     """Turn SIGTERM (SLURM preemption, kill) into :class:`Interrupted` in the main thread."""
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -176,8 +177,6 @@ HPARAM_METRICS = {
 
 def tensorboard_config(kind: str, configs: Mapping[str, ConfigBase]) -> tuple[str, dict[str, Any], list[str]]:
     """(TOML text, flat hyperparameters ``section.field``, metric tags) of a run, for TensorBoard."""
-    from colman.config.core import dump_toml
-
     hparams = {f"{s}.{k}": v for s, c in configs.items() for k, v in c.to_dict().items()}
     return dump_toml(configs, header=f"colman {kind}"), hparams, list(HPARAM_METRICS.get(kind, ()))
 
@@ -248,13 +247,9 @@ def open_run(
             run.logger.describe(*about)
         tracker_name = getattr(configs.get("run"), "tracker", "none")
         if tracker_name != "none":  # closed with the logger
-            from colman.tracking.experiment import make_tracker
-
             run.logger.mirrors.append(make_tracker(tracker_name, run_dir, kind, about[1], resumed=resume))
         stack.enter_context(_sigterm_as_interrupt())
         em_cfg = configs.get("emissions")
         if em_cfg is not None and getattr(em_cfg, "emissions", False):
-            from colman.tracking.emissions import track_emissions
-
             stack.enter_context(track_emissions(run_dir, em_cfg, project_name=kind))
         yield run

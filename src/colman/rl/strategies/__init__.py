@@ -66,13 +66,13 @@ def make_strategy(loop: Trainer, *, group: Any = None, on_update: Any = None, re
     """The strategy of the run's ``train`` config: distributed when ``--distributed``, else ``--trainer``."""
     cfg = loop.cfg
     if getattr(cfg, "distributed", False):
-        from colman.rl.strategies.distributed import Distributed
+        from colman.rl.strategies.distributed import Distributed  # import cycle: each strategy imports this module
 
         return Distributed(loop, group=group, on_update=on_update, record=record)
     if getattr(cfg, "trainer", "hogwild") == "batched":
-        from colman.rl.strategies.batched import Batched
+        from colman.rl.strategies.batched import Batched  # import cycle: as above
 
         return Batched(loop)
-    from colman.rl.strategies.hogwild import Hogwild
+    from colman.rl.strategies.hogwild import Hogwild  # import cycle: as above
 
     return Hogwild(loop)

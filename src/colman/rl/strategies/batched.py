@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch.multiprocessing as mp
 from torch import nn
 
-from colman.rl.batched_policy import make_optimizer, prepare_model, resolve_device
+from colman.rl.batched import BatchedLearner, ledger_slots
+from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
 from colman.rl.counters import Counters
+from colman.rl.samplers import make_bank
 from colman.rl.strategies import Strategy
 
 
@@ -27,14 +30,9 @@ class Batched(Strategy):
         return model, make_optimizer(model, self.cfg.lr)
 
     def make_counters(self, start: dict[str, Any]) -> Counters:
-        from colman.rl.batched import ledger_slots
-
         return Counters(n_slots=ledger_slots(self.cfg.envs, self.cfg.rollout), start=start)
 
     def make_learner(self, envs: list[Any], counters: Any, **kwargs: Any) -> Any:
-        from colman.rl.batched import BatchedLearner
-        from colman.rl.batched_policy import BatchedPolicy
-
         loop = self.loop
         return BatchedLearner(
             envs, BatchedPolicy(loop.model, self.device, amp=self.cfg.amp), loop.optimizer, counters, self.cfg,
@@ -44,10 +42,6 @@ class Batched(Strategy):
 
     def run(self) -> None:
         loop = self.loop
-        import torch.multiprocessing as mp
-
-        from colman.rl.samplers import make_bank
-
         size = getattr(loop.model, "input_size", None)
         # in this process, or in --samplers sampler processes (rl/samplers.py)
         envs = make_bank(loop.problem, self.cfg.envs, self.cfg.samplers, size, mp.get_context("spawn"), note=loop.note)

@@ -31,6 +31,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from colman.rl.batched import ledger_slots
 from colman.rl.batched_policy import make_optimizer, prepare_model, resolve_device
 from colman.rl.checkpoint import load_model_weights, trainable_state_dict
 from colman.rl.counters import Counters
@@ -41,6 +42,7 @@ from colman.rl.shared_optim import clip_grad_inf_norm_
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched import Batched
 from colman.rl.worker import EpisodeLog
+from colman.scenes import resolve_scenes
 from colman.tracking.run import Interrupted
 
 
@@ -109,8 +111,6 @@ class Distributed(Strategy):
                     f"the group has {self.world} ranks, the checkpoint {info['world_size']}: episodes dealt anew",
                     file=sys.stderr,
                 )
-        from colman.rl.batched import ledger_slots
-
         self.ledger = RankLedger(
             self.rank, self.world, base=self.base, completed=self.rank_episodes[self.rank], updates=c["updates"],
             state=self.ledgers[self.rank], n_slots=ledger_slots(self.cfg.envs, self.cfg.rollout),
@@ -125,8 +125,6 @@ class Distributed(Strategy):
         loop = self.loop
         settings = loop.settings
         if loop.problem.name == "furnlift":  # this rank's shard of the training scenes
-            from colman.scenes import resolve_scenes
-
             shard = scene_shard(resolve_scenes(settings.task.scenes), self.rank, self.world)
             settings = settings.replace(task=settings.task.replace(scenes=",".join(shard)))
         problem = Problem(loop.problem.name, settings)

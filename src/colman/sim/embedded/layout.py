@@ -19,6 +19,7 @@ from colman.sim.embedded.furniture import Recipe
 from colman.sim.embedded.geometry import (
     Box,
     Rect,
+    components,
     footprint,
     free_cells,
     local_to_world,
@@ -133,8 +134,6 @@ class RoomBuilder:
 
     def connected_after(self, fp: Rect) -> bool:
         """True if adding this footprint leaves all free cells connected and at least half the room free."""
-        from colman.sim.embedded.geometry import components
-
         obs = np.asarray([*self.obstacles, fp], dtype=float)
         cells = free_cells(self.rects_arr, self.segments, obs, GRID)
         if len(cells) < 0.45 * self.n_cells:
@@ -321,7 +320,7 @@ class RoomBuilder:
 
 def build_scene(name: str) -> Scene:
     """Build the living room ``name`` (a canonical name such as FloorPlan201)."""
-    from colman.sim.embedded.furnish import decorate, furnish
+    from colman.sim.embedded.furnish import decorate, furnish  # import cycle: furnish imports layout
 
     b = RoomBuilder(name)
     b.add_floor()
