@@ -49,12 +49,11 @@ def register(app: typer.Typer) -> None:
             raise ConfigError("--resume needs the name of the run to continue (a folder in --runs-dir)")
         settings = TrainSettings.from_configs(configs)
         if settings.train.distributed:  # one rank of torchrun / srun
-            from colman.rl.distributed import (
-                run_distributed,  # start-up time: the command's library (torch) loads when it runs
-            )
+            # start-up time: a command loads its library only when it runs
+            from colman.rl.distributed import run_distributed
 
             run_distributed(settings, resume=resume, progress=not no_progress, explicit=given)
             return
-        from colman.rl.session import run_training  # start-up time: the command's library (torch) loads when it runs
+        from colman.rl.session import run_training  # start-up time: a command loads its library only when it runs
 
         run_training(settings, resume=resume, progress=not no_progress, explicit=given)

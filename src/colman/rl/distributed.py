@@ -253,7 +253,6 @@ def run_distributed(
     after each update (and with update 0 once the ranks hold rank 0's starting weights); ``batch`` is the rank's
     rollout (:class:`colman.rl.batched.Batch`) with ``record``, else None: tests compare the ranks.
     """
-
     use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
     launch = detect_launch()
     backend = choose_backend()
