@@ -69,7 +69,7 @@ class CheckpointAgent:
 
     def reset(self, env: Any, episode: Any) -> None:
         from colman.rl.evaluate import JointDiagnostics
-        from colman.tasks.scenes import scene_number
+        from colman.scenes import scene_number
 
         self.agents = list(env.possible_agents)
         self.state = self.policy.initial_state()
