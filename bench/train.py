@@ -55,7 +55,7 @@ from colman.config import (  # noqa: E402
 from colman.config.settings import TrainSettings
 from colman.policies.registry import build_model  # noqa: E402
 from colman.rl.counters import Counters  # noqa: E402
-from colman.rl.furnlift import FurnLiftPolicy  # noqa: E402
+from colman.rl.furnlift_adapter import FurnLiftPolicy  # noqa: E402
 from colman.rl.loop import Trainer  # noqa: E402
 from colman.rl.shared_optim import SharedAdam, trainable_parameters  # noqa: E402
 from colman.rl.worker import Worker  # noqa: E402

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 
-import numpy as np
 import open_clip
 import pytest
 import torch
@@ -118,14 +117,17 @@ def test_the_cnn_text_goal_reads_the_text_tower_of_the_given_clip(tmp_path) -> N
 
 
 def test_the_trainer_adapter_passes_the_episode_target() -> None:
-    from colman.rl.furnlift import FurnLiftPolicy, GoalFrames
+    from colman.rl.adapters import GoalObservation, frames_of, goal_of
+    from colman.rl.furnlift_adapter import FurnLiftPolicy
 
     torch.manual_seed(0)
     policy = FurnLiftPolicy(build_model(ModelConfig(goal_embedding="learned")))
     frames = _frames(policy.model)[0].numpy()
-    a, _ = policy.forward(GoalFrames.of(frames, "Safe"), policy.initial_state())
-    b, _ = policy.forward(GoalFrames.of(frames.copy(), "Box"), policy.initial_state())
+    a, _ = policy.forward(GoalObservation(frames, "Safe"), policy.initial_state())
+    b, _ = policy.forward(GoalObservation(frames.copy(), "Box"), policy.initial_state())
     with torch.no_grad():
         c = policy.model(torch.from_numpy(frames)[None], policy.initial_state(), goal=["Safe"])
     assert torch.equal(a.values, c.values) and not torch.equal(a.values, b.values)
-    assert np.asarray(GoalFrames.of(frames, "Safe")[0:1]).shape == (1, *frames.shape[1:])
+    obs = GoalObservation(frames, "Safe")
+    assert frames_of(obs) is frames and goal_of(obs) == "Safe"
+    assert frames_of(frames) is frames and goal_of(frames) is None  # plain frames (the toy task): no target

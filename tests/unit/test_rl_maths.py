@@ -7,13 +7,8 @@ import math
 import pytest
 import torch
 
-from colman.rl.losses import (
-    a3c_loss,
-    imitation_loss,
-    sync_joint_log_probs,
-    sync_log_prob,
-    sync_marginal_entropy,
-)
+from colman.policies.distributions import PolicyOutput, entropy, joint_log_probs, log_prob
+from colman.rl.losses import a3c_loss, imitation_loss
 from colman.rl.returns import discounted_returns, gae_advantages
 
 T = torch.tensor
@@ -115,34 +110,36 @@ PI1 = [[0.5, 0.25, 0.25], [0.1, 0.2, 0.7]]  # agent 1: component 0, component 1
 PI2 = [[0.2, 0.3, 0.5], [0.6, 0.2, 0.2]]  # agent 2
 
 
+def _out(log_alpha, log_pi):
+    return PolicyOutput("sync", torch.zeros(log_pi.shape[:2]), (), log_alpha=log_alpha, log_pi=log_pi)
+
+
 def _sync():
     log_alpha = T([ALPHA]).log()  # [1, 2]
     log_pi = T([[PI1, PI2]]).log()  # [1, A=2, m=2, n=3]
-    return log_alpha, log_pi
+    return _out(log_alpha, log_pi)
 
 
 def test_sync_log_prob_is_log_alpha_plus_log_pi():
-    log_alpha, log_pi = _sync()
-    lp = sync_log_prob(log_alpha, log_pi, component=T([1]), actions=T([[2, 0]]))
+    out = _sync()
+    lp = log_prob(out, T([[2, 0]]), component=T([1]))
     assert close(lp, [[math.log(0.75) + math.log(0.7), math.log(0.75) + math.log(0.6)]])
-    lp0 = sync_log_prob(log_alpha, log_pi, component=T([0]), actions=T([[1, 2]]))
+    lp0 = log_prob(out, T([[1, 2]]), component=T([0]))
     assert close(lp0, [[math.log(0.25) + math.log(0.25), math.log(0.25) + math.log(0.5)]])
 
 
 def test_sync_joint_by_hand_and_sums_to_one():
-    log_alpha, log_pi = _sync()
-    joint = sync_joint_log_probs(log_alpha, log_pi).exp()[0]
+    joint = joint_log_probs(_sync()).exp()[0]
     # P(2, 0) = .25 * .25 * .2 + .75 * .7 * .6 = .0125 + .315
     assert close(joint[2, 0], 0.3275)
     assert close(joint.sum(), 1.0)
     # with m = 1 the joint is the outer product of the marginals
-    j1 = sync_joint_log_probs(T([[0.0]]), T([[[PI1[0]], [PI2[0]]]]).log()).exp()[0]
+    j1 = joint_log_probs(_out(T([[0.0]]), T([[[PI1[0]], [PI2[0]]]]).log())).exp()[0]
     assert close(j1, torch.outer(T(PI1[0]), T(PI2[0])))
 
 
 def test_sync_marginal_entropy_by_hand():
-    log_alpha, log_pi = _sync()
-    h = sync_marginal_entropy(log_alpha, log_pi)[0]
+    h = entropy(_sync())[0]
     # agent 1's marginal: .25*[.5, .25, .25] + .75*[.1, .2, .7] = [.2, .2125, .5875]
     m1 = [0.2, 0.2125, 0.5875]
     m2 = [0.25 * 0.2 + 0.75 * 0.6, 0.25 * 0.3 + 0.75 * 0.2, 0.25 * 0.5 + 0.75 * 0.2]  # [.5, .225, .275]
@@ -151,8 +148,7 @@ def test_sync_marginal_entropy_by_hand():
 
 
 def test_imitation_loss_by_hand():
-    log_alpha, log_pi = _sync()
-    joint = sync_joint_log_probs(log_alpha, log_pi).repeat(2, 1, 1)  # two steps with the same policy
+    joint = joint_log_probs(_sync()).repeat(2, 1, 1)  # two steps with the same policy
     experts = T([[2, 0], [0, 0]])
     # P(0, 0) = .25 * .5 * .2 + .75 * .1 * .6 = .025 + .045 = .07
     loss = imitation_loss(joint, experts)
@@ -175,7 +171,7 @@ def test_sync_joint_marginals_match_marginal_entropy(m):
     g = torch.Generator().manual_seed(m)
     log_alpha = torch.log_softmax(torch.randn(3, m, generator=g), -1)
     log_pi = torch.log_softmax(torch.randn(3, 2, m, 5, generator=g), -1)
-    joint = sync_joint_log_probs(log_alpha, log_pi).exp()
+    joint = joint_log_probs(_out(log_alpha, log_pi)).exp()
     marg1 = joint.sum(2)
-    h = sync_marginal_entropy(log_alpha, log_pi)
+    h = entropy(_out(log_alpha, log_pi))
     assert close(h[:, 0], -(marg1 * marg1.log()).sum(-1), tol=1e-5)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
-import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -109,9 +108,3 @@ def evaluate(
                 for r in results[futures[fut]] or []:
                     on_episode(r)
     return [r for rs in results for r in (rs or [])]
-
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0

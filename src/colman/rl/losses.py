@@ -1,4 +1,5 @@
-"""A3C actor-critic loss, SYNC log-probabilities and the imitation cross-entropy: pure functions on tensors.
+"""A3C actor-critic loss and the imitation cross-entropy: pure functions on tensors (the SYNC log-probabilities
+they take come from colman.policies.distributions).
 
 Conventions (as Cordial Sync's ``A3CAgent.a3c_loss`` in ``rl_base/agent.py`` and ``MultiAgent.loss`` in ``rl_multi_agent/agents.py``):
 
@@ -92,33 +93,6 @@ def a3c_loss(
     policy = -terms.policy_gain.sum() / steps
     entropy = -entropy_coef * terms.entropy.sum() / steps
     return A3CLoss(policy=policy, value=value, entropy=entropy)
-
-
-def sync_log_prob(log_alpha: Tensor, log_pi: Tensor, component: Tensor, actions: Tensor) -> Tensor:
-    """Per-agent SYNC log-probability log alpha_j + log pi_j^i(a_i) of the sampled component j.
-
-    log_alpha [B, m] (log mixture weights), log_pi [B, A, m, n] (per-agent, per-component log-policies),
-    component [B] (the shared j), actions [B, A]. Returns [B, A].
-    """
-    b, a = actions.shape
-    rows = torch.arange(b)
-    la = log_alpha[rows, component]  # [B]
-    lp = log_pi[rows, :, component]  # [B, A, n]
-    return la.unsqueeze(1) + lp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-
-
-def sync_joint_log_probs(log_alpha: Tensor, log_pi: Tensor) -> Tensor:
-    """log P_joint(a_1, a_2) = logsumexp_j (log alpha_j + log pi_j^1(a_1) + log pi_j^2(a_2)); [B, n, n] for 2 agents."""
-    if log_pi.shape[1] != 2:
-        raise ValueError("sync_joint_log_probs is written for two agents")
-    terms = log_alpha[:, :, None, None] + log_pi[:, 0, :, :, None] + log_pi[:, 1, :, None, :]  # [B, m, n, n]
-    return torch.logsumexp(terms, dim=1)
-
-
-def sync_marginal_entropy(log_alpha: Tensor, log_pi: Tensor) -> Tensor:
-    """Entropy of each agent's marginal sum_j alpha_j pi_j^i (Cordial Sync's coordination_use_marginal_entropy); [B, A]."""
-    log_marginal = torch.logsumexp(log_alpha[:, None, :, None] + log_pi, dim=2)  # [B, A, n]
-    return -(log_marginal.exp() * log_marginal).sum(-1)
 
 
 def expert_log_probs(joint_log_probs: Tensor, expert_actions: Tensor) -> Tensor:

@@ -78,7 +78,7 @@ class CheckpointAgent:
         self.diag = JointDiagnostics(names.index("Pickup")) if len(self.agents) == 2 and "Pickup" in names else None
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
-        from colman.rl.furnlift import GoalFrames
+        from colman.rl.furnlift_adapter import GoalFrames
 
         frames = GoalFrames.of(np.stack([observations[a]["rgb"] for a in self.agents]), infos[self.agents[0]]["target"])
         with torch.no_grad():

@@ -44,6 +44,7 @@ import torch
 import torch.multiprocessing as mp
 
 from colman.errors import TrainingError
+from colman.rl.adapters import Observation, frames_of, goal_of
 from colman.rl.capacity import usable_cpus
 from colman.rl.pool import die_with_parent
 
@@ -62,10 +63,6 @@ class SamplerDied(Exception):
         self.died, self.envs, self.steps = died, envs, steps or {}
 
 
-def _goal(obs: Any) -> str | None:
-    return getattr(obs, "goal", None)  # the env's frames carry the episode's target (GoalFrames)
-
-
 class LocalEnvs:
     """The N environments in this process, stepped one after the other."""
 
@@ -77,7 +74,8 @@ class LocalEnvs:
         self.frames: np.ndarray | None = None
         self.goals: list[str | None] = [None] * self.n
 
-    def _put(self, i: int, obs: np.ndarray) -> None:
+    def _put(self, i: int, obs: Observation) -> None:
+        obs = frames_of(obs)
         if self.frames is None:
             host = torch.zeros((self.n, *obs.shape), dtype=torch.uint8)
             self._host = host.pin_memory() if self.pinned else host
@@ -86,7 +84,7 @@ class LocalEnvs:
 
     def reset(self, i: int, seed: int, want_expert: bool) -> None:
         obs = self.envs[i].reset(seed)
-        self.goals[i] = _goal(obs)
+        self.goals[i] = goal_of(obs)  # the env's observation carries the episode's target (GoalObservation)
         self._put(i, obs)
 
     def sync(self) -> None:
@@ -129,14 +127,14 @@ def sampler_main(
             if msg[0] == "reset":
                 _, i, seed, want = msg
                 obs = envs[i].reset(seed)
-                view[i] = obs
-                conn.send(("ok", (_goal(obs), envs[i].expert_actions() if want else None)))
+                view[i] = frames_of(obs)
+                conn.send(("ok", (goal_of(obs), envs[i].expert_actions() if want else None)))
             else:  # ("step", [(i, actions, want_expert), ...])
                 out, later = [], []
                 for i, act, want in msg[1]:
                     obs, reward, done, info = envs[i].step(list(act))
                     if not done:
-                        view[i] = obs
+                        view[i] = frames_of(obs)
                         if want:
                             later.append(i)
                     out.append((i, list(reward), bool(done), info))

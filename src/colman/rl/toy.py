@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import random
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
 from colman.policies.distributions import PolicyOutput
-from colman.rl.adapters import detach
-from colman.rl.mixture import MixtureOutput, MixturePolicyMixin
+from colman.rl.adapters import OutputPolicy
 
 AHEAD, BACK, TURN, PASS, PICKUP = range(5)  # toy meanings of the 5 code actions
 
@@ -115,24 +113,13 @@ class ToySyncModel(nn.Module):
         self.actor = nn.Linear(hidden, mixture * n_actions)
         self.critic = nn.Linear(hidden, 1)
 
-    def initial_state(self, batch: int | None = None) -> tuple[Tensor, Tensor]:
-        """[A, hidden] each (one environment), or ``[batch, A, hidden]`` for :meth:`forward_batch`."""
-        shape = (self.n_agents, self.hidden) if batch is None else (batch, self.n_agents, self.hidden)
+    def initial_state(self, batch: int = 1) -> tuple[Tensor, Tensor]:
+        """``[batch, A, hidden]`` each."""
+        shape = (batch, self.n_agents, self.hidden)
         return torch.zeros(shape), torch.zeros(shape)
 
-    def forward(self, frames: Tensor, state: tuple[Tensor, Tensor]) -> Any:
-        """frames [A, 8, 8, 3] -> (MixtureOutput, state); [B, A, 8, 8, 3] -> a PolicyOutput (the batched learner)."""
-        if frames.dim() == 5:
-            return self.forward_batch(frames, state)
-        x = frames.reshape(self.n_agents, -1).float() / 255.0
-        x = torch.cat([self.encoder(x), self.agent_embedding], dim=1)
-        h, c = self.lstm(x, state)
-        log_alpha = torch.log_softmax(self.alpha(h.reshape(1, -1)), dim=-1)[0]
-        log_pi = torch.log_softmax(self.actor(h).view(self.n_agents, self.m, self.n_actions), dim=-1)
-        return MixtureOutput(log_alpha=log_alpha, log_pi=log_pi, values=self.critic(h).squeeze(-1)), (h, c)
-
-    def forward_batch(self, frames: Tensor, state: tuple[Tensor, Tensor]) -> PolicyOutput:
-        """The same network over B environments: frames [B, A, 8, 8, 3], state [B, A, hidden] each."""
+    def forward(self, frames: Tensor, state: tuple[Tensor, Tensor]) -> PolicyOutput:
+        """B environments: frames [B, A, 8, 8, 3], state [B, A, hidden] each (B = 1: the hogwild worker)."""
         b, a = frames.shape[:2]
         x = frames.reshape(b * a, -1).float() / 255.0
         x = torch.cat([self.encoder(x), self.agent_embedding.repeat(b, 1)], dim=1)
@@ -144,17 +131,6 @@ class ToySyncModel(nn.Module):
         return PolicyOutput("sync", values, new, log_alpha=log_alpha, log_pi=log_pi)
 
 
-class ToyPolicy(MixturePolicyMixin):
-    """:class:`~colman.rl.adapters.PolicyAdapter` over :class:`ToySyncModel`."""
-
-    def __init__(self, model: ToySyncModel) -> None:
-        self.model = model
-
-    def initial_state(self) -> Any:
-        return self.model.initial_state()
-
-    def detach_state(self, state: Any) -> Any:
-        return detach(state)
-
-    def forward(self, frames: np.ndarray, state: Any) -> tuple[MixtureOutput, Any]:
-        return self.model(torch.as_tensor(frames), state)
+class ToyPolicy(OutputPolicy):
+    """:class:`~colman.rl.adapters.PolicyAdapter` over :class:`ToySyncModel`: the SYNC sampling, log-probabilities
+    and entropies of :mod:`colman.policies.distributions`, as for FurnLift's models."""

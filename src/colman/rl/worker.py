@@ -12,7 +12,6 @@ One rollout reads top to bottom:
 from __future__ import annotations
 
 import random
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -230,9 +229,3 @@ def rollout_loss(
     if joint is not None and any(has_expert):
         imitation = imitation_loss(joint, torch.as_tensor(experts, dtype=torch.long), torch.as_tensor(has_expert))
     return combine(a3c_total, a3c_parts, imitation, took_expert, dagger)
-
-
-def timed(fn: Any) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    r = fn()
-    return r, time.perf_counter() - t0
