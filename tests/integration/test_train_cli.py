@@ -51,7 +51,7 @@ def test_furnlift_train_resume_eval_smoke(tmp_path, capsys):
     assert json.loads((tmp_path / "runs" / "ev-d" / "results.json").read_text())["scene_type"] == "dynamic"
     figs = tmp_path / "figs"
     assert main(["eval", "--compare", "smoke", "ev", "--plot", str(figs), "--runs-dir", runs]) == 0
-    from colman.rl.compare import compare_runs
+    from colman.evaluation.compare import compare_runs
 
     rows = compare_runs(["smoke", "ev"], runs)
     assert [r["source"] for r in rows] == ["train @ 3 ep", "eval custom (1 ep)"]

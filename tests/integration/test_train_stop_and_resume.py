@@ -72,7 +72,7 @@ def test_sigint_mid_run_logs_every_episode_once_and_resume_continues(tmp_path, m
     assert _train_rows(run) == [done, done + 15]  # the end of the run logs its last, partial window
     steps = [int(x["step"]) for x in read_metrics(run)]
     assert steps == sorted(steps)  # monotone steps: TensorBoard's curves never go back
-    from colman.rl.compare import compare_runs
+    from colman.evaluation.compare import compare_runs
 
     # --compare says when the last train/* row is a partial window (Table I would otherwise look like 1000 episodes)
     assert compare_runs(["s"], runs)[0]["source"] == f"train @ {done + 15} ep (mean of last 15)"

@@ -16,7 +16,7 @@ import pytest
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.settings import TrainSettings
 from colman.rl.adapters import copy_weights
-from colman.rl.evaluate import mean_metrics, run_episodes
+from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.loop import Trainer, train
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import open_run

@@ -7,12 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from colman.policies.distributions import dist_to_low_rank, invalid_prob_mass
 from colman.tasks.metrics import (
     difficulty,
-    dist_to_low_rank,
     episode_metrics,
     initial_manhattan_steps,
-    invalid_prob_mass,
     md_spl,
     mean_ci,
     mean_manhattan_m,

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from colman.config import A3CConfig
-from colman.rl.evaluate import JointDiagnostics, mean_metrics, run_episodes
+from colman.rl.episode_loop import JointDiagnostics, mean_metrics, run_episodes
 from colman.rl.session import resumed_configs
 from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 

@@ -74,7 +74,7 @@ def test_split_tables_repeat_the_key_columns_and_show_every_cell():
 
 
 def test_compare_and_emissions_tables_at_80_columns(tmp_path):
-    from colman.rl.compare import compare_table
+    from colman.evaluation.compare import compare_table
 
     rows = [{"run": "eval-CNN-D-SYNC-ep0100000-val-20261217-180409", "source": "eval val (1000 ep)",
              **{k: (0.123456, 0.0123) for k in ("md_spl", "ep_length", "final_distance", "success", "reward")}}]  # fmt: skip

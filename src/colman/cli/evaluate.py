@@ -2,15 +2,51 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 import typer
 
 from colman.cli.options import Configs, Given, config_command
 from colman.config.settings import EvalSettings
-from colman.rl.eval_cli import EVAL_EXTRA  # --checkpoint, --compare RUN..., --plot DIR
 
 SECTIONS = EvalSettings.classes()
+
+#: The options beside the config sections: RUN ... with --compare, --plot DIR, --export-policy FILE.
+EVAL_EXTRA = [
+    inspect.Parameter(
+        "runs",
+        inspect.Parameter.POSITIONAL_OR_KEYWORD,
+        default=typer.Argument(None, metavar="RUN", help="Runs (names in --runs-dir, or paths) for --compare."),
+        annotation=list[str] | None,
+    ),
+    inspect.Parameter(
+        "compare",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(False, "--compare", help="Put the RUNs side by side (eval results, or train/val means)."),
+        annotation=bool,
+    ),
+    inspect.Parameter(
+        "plot",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(
+            None, "--plot", metavar="DIR", help="With --compare: draw the paper's Figures 5-7 of the RUNs into DIR."
+        ),
+        annotation=Path | None,
+    ),
+    inspect.Parameter(
+        "export_policy",
+        inspect.Parameter.KEYWORD_ONLY,
+        default=typer.Option(
+            None,
+            "--export-policy",
+            metavar="FILE",
+            help="With --checkpoint: write it to FILE without the optimiser and RNG states (an evaluation-only "
+            "checkpoint, a quarter of the size) and exit.",
+        ),
+        annotation=Path | None,
+    ),
+]
 
 
 def register(app: typer.Typer) -> None:
@@ -34,10 +70,8 @@ def register(app: typer.Typer) -> None:
         given: Given | None = None,
     ) -> None:
         # start-up time: a command loads its library only when it runs
+        from colman.evaluation.command import checkpoint_or_compare
         from colman.evaluation.runner import run_evaluation
-
-        # start-up time: a command loads its library only when it runs
-        from colman.rl.eval_cli import checkpoint_or_compare
 
         settings = EvalSettings.from_configs(configs)
         scored = checkpoint_or_compare(settings, runs, compare, plot, given, export_policy)  # --checkpoint, --compare

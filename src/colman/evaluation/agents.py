@@ -75,7 +75,7 @@ class RandomAgent:
 AGENTS: dict[str, str] = {
     "expert": "colman.evaluation.agents:ExpertAgent",
     "random": "colman.evaluation.agents:RandomAgent",
-    "checkpoint": "colman.rl.policy_agent:CheckpointAgent",  # needs --checkpoint PATH
+    "checkpoint": "colman.evaluation.checkpoint_agent:CheckpointAgent",  # needs --checkpoint PATH
 }
 
 

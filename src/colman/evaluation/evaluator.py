@@ -1,8 +1,8 @@
 """Score an agent on a list of episodes, serially or over several processes, each with its own simulator.
 
-:func:`run_episode` is the whole loop of one episode; :func:`evaluate` maps it over episodes (``workers=1`` runs in
-this process, the serial mode; more workers split the list into chunks, one simulator per process, and return the
-records in the list's order); :func:`run_evaluation` is ``colman eval``: fixed episodes, run directory, tables.
+:func:`run_episode` plays one episode through the one episode loop of :mod:`colman.rl.episode_loop` (validation
+uses it too); :func:`evaluate` maps it over episodes (``workers=1`` runs in this process, the serial mode; more
+workers split the list into chunks, one simulator per process, and return the records in the list's order); :func:`run_evaluation` is ``colman eval``: fixed episodes, run directory, tables.
 """
 
 from __future__ import annotations
@@ -14,37 +14,64 @@ from typing import Any
 
 from colman.config import SimConfig, TaskConfig
 from colman.evaluation.agents import AGENTS, Agent, make_agent
+from colman.rl.episode_loop import play_episode
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episodes import EpisodeSpec
 from colman.threads import pin_role
 
 
+class _Scored:
+    """An evaluator agent on a FurnLiftEnv, with its observer, as the environment and the actor of the one episode
+    loop (:func:`colman.rl.episode_loop.play_episode`): the agent sees the ParallelEnv's observations and infos."""
+
+    def __init__(self, env: FurnLiftEnv, agent: Agent, observer: Any) -> None:
+        self.env, self.agent, self.observer = env, agent, observer
+        self.spec: EpisodeSpec | None = None
+        self.infos: dict[str, Any] = {}
+
+    def reset_eval(self, spec: EpisodeSpec) -> Any:
+        obs, self.infos = self.env.reset(options={"episode": spec})
+        self.spec = spec
+        return obs
+
+    def step(self, actions: dict[str, int]) -> tuple[Any, Any, bool, dict[str, Any]]:
+        obs, rewards, term, trunc, self.infos = self.env.step(actions)
+        if self.observer is not None:
+            self.observer.step(self.env, actions, rewards, self.infos)
+        done = any(term.values()) or any(trunc.values())
+        if not done:
+            return obs, rewards, False, {}
+        spec = self.spec
+        assert spec is not None
+        record = self.infos[self.env.possible_agents[0]]["episode"]
+        return obs, rewards, True, {"scene": spec.scene, "scene_type": spec.scene_type, "index": spec.index, **record}
+
+    def begin(self, spec: EpisodeSpec, seed: int) -> None:
+        self.agent.reset(self.env, spec)
+        if self.observer is not None:
+            self.observer.begin(self.env, spec, self.infos)
+
+    def act(self, obs: Any) -> dict[str, int]:
+        return self.agent.act(obs, self.infos)
+
+    def metrics(self) -> dict[str, Any]:
+        extra = getattr(self.agent, "episode_metrics", None)  # agents with a joint policy: its diagnostics
+        return extra() if extra is not None else {}
+
+
 def run_episode(env: FurnLiftEnv, agent: Agent, spec: EpisodeSpec, observer: Any = None) -> dict[str, Any]:
-    """Play one episode to its end; returns its record (scene, index and every metric).
+    """Play one episode to its end (the one episode loop, :func:`colman.rl.episode_loop.play_episode`); returns
+    its record (scene, index and every metric).
 
     An agent with an ``episode_metrics()`` method adds its entries to the record (a checkpoint policy: the
-    joint-policy diagnostics of docs/eval.md). ``observer`` (recordings, :mod:`colman.evaluation.recording`)
-    only reads: ``begin(env, spec, infos)``,
-    ``step(env, actions, rewards, infos)`` after each joint step, ``end(env, record)``.
+    joint-policy diagnostics). ``observer`` (recordings, :mod:`colman.evaluation.recording`) only reads:
+    ``begin(env, spec, infos)``, ``step(env, actions, rewards, infos)`` after each joint step, ``end(env, record)``.
     """
-    obs, infos = env.reset(options={"episode": spec})
-    agent.reset(env, spec)
+    scored = _Scored(env, agent, observer)
+    record = play_episode(scored, scored, spec)
     if observer is not None:
-        observer.begin(env, spec, infos)
-    while True:
-        actions = agent.act(obs, infos)
-        obs, rewards, term, trunc, infos = env.step(actions)
-        if observer is not None:
-            observer.step(env, actions, rewards, infos)
-        if any(term.values()) or any(trunc.values()):
-            record = infos[env.possible_agents[0]]["episode"]
-            record = {"scene": spec.scene, "scene_type": spec.scene_type, "index": spec.index, **record}
-            extra = getattr(agent, "episode_metrics", None)  # agents with a joint policy: its diagnostics
-            if extra is not None:
-                record.update(extra())
-            if observer is not None:
-                observer.end(env, record)
-            return record
+        observer.end(env, record)
+    return record
 
 
 # ---- worker processes -----------------------------------------------------------------------------------------

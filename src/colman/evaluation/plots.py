@@ -45,7 +45,7 @@ def run_label(run_dir: Path) -> str:
         cfg = read_run_config(run_dir)
         if "model" not in cfg.get("configs", {}):  # an eval run: its own name says what it scored
             return run_dir.name
-        from colman.rl.policy_agent import configs_of_checkpoint
+        from colman.evaluation.checkpoint_agent import configs_of_checkpoint
 
         name = default_run_name(configs_of_checkpoint({"configs": cfg.get("configs", {})}))
         return f"{name} ({run_dir.name})" if name and name not in run_dir.name else run_dir.name

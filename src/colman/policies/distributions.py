@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 SEED_MODULUS = 2**62
@@ -126,6 +127,22 @@ def joint_entropy(out: PolicyOutput) -> torch.Tensor:
     """Entropy of the joint policy ``[B]`` (the central model's own entropy)."""
     lj = joint_log_probs(out).flatten(1)
     return -(lj.exp() * lj).sum(-1)
+
+
+# ---- diagnostics of a two-agent joint distribution (numpy, float64) ----
+def invalid_prob_mass(joint: np.ndarray, pickup_index: int) -> float:
+    """Probability of the joint action pairs where exactly one of two agents picks up."""
+    p = np.asarray(joint, dtype=np.float64)
+    one = np.zeros(p.shape, dtype=bool)
+    one[pickup_index, :] = True
+    one[:, pickup_index] = ~one[:, pickup_index]
+    return float(p[one].sum())
+
+
+def dist_to_low_rank(joint: np.ndarray) -> float:
+    """L1 distance between a 2-agent joint distribution and the product of its marginals (TVD is half of it)."""
+    p = np.asarray(joint, dtype=np.float64)
+    return float(np.abs(p - np.outer(p.sum(axis=1), p.sum(axis=0))).sum())
 
 
 # ---- sampling ------------------------------------------------------------------------------------------------------

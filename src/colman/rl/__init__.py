@@ -18,6 +18,6 @@ Where to start reading:
 - the toy test bed: :mod:`colman.rl.problems` (what is trained on, by name), :mod:`colman.rl.toy` (a two-agent
   lifting task that learns in seconds);
 - FurnLift's side: :mod:`colman.rl.furnlift_adapter` (the environment and policy adapters), :mod:`colman.rl.adapters`
-  (the protocols the worker talks to), checkpoints (:mod:`colman.rl.checkpoint`), validation episodes
-  (:mod:`colman.rl.evaluate`).
+  (the protocols the worker talks to), checkpoints (:mod:`colman.rl.checkpoint`), the one episode loop
+  of validation and ``colman eval`` (:mod:`colman.rl.episode_loop`).
 """

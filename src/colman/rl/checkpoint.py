@@ -112,7 +112,7 @@ def link_or_copy(source: Path, target: Path, data: bytes) -> None:
 
 def export_eval_checkpoint(source: str | Path, target: str | Path) -> Path:
     """Write ``source`` (a checkpoint, run directory or last.pt) without its optimiser and RNG states: what
-    ``colman eval`` and :func:`~colman.rl.policy_agent.load_policy` need, a fraction of the size. It cannot be
+    ``colman eval`` and :func:`~colman.evaluation.checkpoint_agent.load_policy` need, a fraction of the size. It cannot be
     resumed from (``eval_only`` is set, and training refuses it)."""
     ck = load_checkpoint(source)
     ck.pop("path", None)

@@ -33,7 +33,7 @@ from colman.errors import TrainingError
 from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights, save_checkpoint, set_rng_states
 from colman.rl.counters import EpisodeFailures
-from colman.rl.evaluate import mean_metrics, run_episodes
+from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
 from colman.rl.strategies import make_strategy

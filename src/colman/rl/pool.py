@@ -22,7 +22,7 @@ import torch
 
 from colman.rl.adapters import copy_weights
 from colman.rl.counters import Counters
-from colman.rl.evaluate import mean_metrics, run_episodes
+from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.worker import Worker
 

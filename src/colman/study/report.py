@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from colman.errors import ColmanError
+from colman.evaluation.compare import run_rows
 from colman.evaluation.plots import plot_figures
-from colman.rl.compare import run_rows
 from colman.study import paper, stats
 from colman.study.report_targets import slot_key, target_split_comparisons, targets_markdown
 from colman.study.runner import baseline_name, eval_name, final_checkpoint, plan, slot_label, target_splits

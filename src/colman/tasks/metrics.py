@@ -10,7 +10,7 @@
   Tables I/II); reward_per_agent: that sum divided by the number of agents;
 - counters: missed / failed pickups (with causes), failed actions;
 - joint-policy diagnostics for policies that expose a joint distribution: invalid probability mass and the L1
-  distance to the rank-one product of the marginals;
+  distance to the rank-one product of the marginals (computed by :mod:`colman.policies.distributions`);
 - means with a 95% confidence half-width 1.96 sd / sqrt(n) (population sd, as numpy's default in Cordial Sync's
   summary script) and difficulty bins by m: easy <= 10, medium 10 < m <= 17, hard > 17. (That script
   filters medium as 11 < m <= 17 and hard as m > 18, so fractional m in (10, 11] and (17, 18] fell in no bin;
@@ -79,21 +79,6 @@ def difficulty(initial_steps: float) -> str:
     if initial_steps <= MEDIUM_MAX:
         return "medium"
     return "hard"
-
-
-def invalid_prob_mass(joint: np.ndarray, pickup_index: int) -> float:
-    """Probability of the joint action pairs where exactly one of two agents picks up."""
-    p = np.asarray(joint, dtype=np.float64)
-    one = np.zeros(p.shape, dtype=bool)
-    one[pickup_index, :] = True
-    one[:, pickup_index] = ~one[:, pickup_index]
-    return float(p[one].sum())
-
-
-def dist_to_low_rank(joint: np.ndarray) -> float:
-    """L1 distance between a 2-agent joint distribution and the product of its marginals (TVD is half of it)."""
-    p = np.asarray(joint, dtype=np.float64)
-    return float(np.abs(p - np.outer(p.sum(axis=1), p.sum(axis=0))).sum())
 
 
 def episode_metrics(

@@ -13,13 +13,15 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import torch
 
 from colman.config.settings import EvalSettings, TrainSettings
+from colman.rl.adapters import GoalObservation
 from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights
+from colman.rl.episode_loop import PolicyActor
 from colman.rl.problems import Problem
+from colman.scenes import scene_number
 
-TARGET = "colman.rl.policy_agent:CheckpointAgent"
+TARGET = "colman.evaluation.checkpoint_agent:CheckpointAgent"
 
 
 def configs_of_checkpoint(ck: Mapping[str, Any]) -> TrainSettings:
@@ -52,7 +54,8 @@ def checkpoint_name(path: str, episodes: int) -> str:
 
 
 class CheckpointAgent:
-    """Evaluator agent over a training checkpoint (``settings.eval.checkpoint``)."""
+    """Evaluator agent over a training checkpoint (``settings.eval.checkpoint``): the policy acts through the
+    episode loop's :class:`~colman.rl.episode_loop.PolicyActor`, as in validation."""
 
     needs_frames = True
 
@@ -60,37 +63,30 @@ class CheckpointAgent:
         settings = EvalSettings.from_configs(configs)  # the evaluator hands every agent factory its mapping
         self.policy, self.train_configs, ck = load_policy(str(settings.eval.checkpoint))
         self.seed = settings.run.seed
-        self.state: Any = None
-        self.gen = torch.Generator()
         self.agents: list[str] = []
         self.episodes = int(ck["counters"].get("episodes", 0))
         self.name = checkpoint_name(ck["path"], self.episodes)
-        self.diag: Any = None
+        self.actor: PolicyActor | None = None
 
     def reset(self, env: Any, episode: Any) -> None:
-        from colman.rl.evaluate import JointDiagnostics
-        from colman.scenes import scene_number
-
         self.agents = list(env.possible_agents)
-        self.state = self.policy.initial_state()
-        self.gen.manual_seed(self.seed * 1_000_003 + scene_number(episode.scene) * 10_007 + max(episode.index, 0))
         names = list(env.action_names)
-        self.diag = JointDiagnostics(names.index("Pickup")) if len(self.agents) == 2 and "Pickup" in names else None
+        pickup = names.index("Pickup") if len(self.agents) == 2 and "Pickup" in names else None
+        if self.actor is None or self.actor.pickup != pickup:
+            self.actor = PolicyActor(self.policy, pickup)
+        self.actor.begin(episode, self.seed * 1_000_003 + scene_number(episode.scene) * 10_007 + max(episode.index, 0))
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Any]) -> dict[str, int]:
-        from colman.rl.furnlift_adapter import GoalFrames
-
-        frames = GoalFrames.of(np.stack([observations[a]["rgb"] for a in self.agents]), infos[self.agents[0]]["target"])
-        with torch.no_grad():
-            out, self.state = self.policy.forward(frames, self.state)
-            if self.diag is not None:
-                self.diag.add(self.policy.joint_log_probs(out))
-            actions, _ = self.policy.sample(out, self.gen)
+        assert self.actor is not None, "reset() starts an episode"
+        frames = GoalObservation(
+            np.stack([observations[a]["rgb"] for a in self.agents]), infos[self.agents[0]]["target"]
+        )
+        actions = self.actor.act(frames)
         return {a: int(x) for a, x in zip(self.agents, actions, strict=True)}
 
     def episode_metrics(self) -> dict[str, float]:
         """The joint-policy diagnostics of the episode that just ended (means over its joint steps)."""
-        return self.diag.metrics() if self.diag is not None else {}
+        return self.actor.metrics() if self.actor is not None else {}
 
 
 def prepare_checkpoint_eval(settings: EvalSettings, given: Mapping[str, set[str]] | None = None) -> EvalSettings:

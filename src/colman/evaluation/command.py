@@ -1,6 +1,5 @@
-"""What ``colman eval`` gets from training: ``--checkpoint``, ``--compare RUN ...`` and ``--plot DIR``.
-
-Kept next to training so that ``colman/cli/evaluate.py`` only wires them in:
+"""What ``colman eval`` does besides scoring an agent: ``--checkpoint``, ``--export-policy``, ``--compare RUN ...``
+and ``--plot DIR`` (``colman/cli/evaluate.py`` declares the options and calls :func:`checkpoint_or_compare`):
 
 - ``colman eval --checkpoint PATH [--split val|test]``: score a training checkpoint with the evaluator;
 - ``colman eval --compare RUN1 RUN2 ...``: the runs side by side (Tables I/II layout);
@@ -9,50 +8,12 @@ Kept next to training so that ``colman/cli/evaluate.py`` only wires them in:
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from pathlib import Path
-
-import typer
 
 from colman.config.core import ConfigBase
 from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
-
-EVAL_EXTRA = [
-    inspect.Parameter(
-        "runs",
-        inspect.Parameter.POSITIONAL_OR_KEYWORD,
-        default=typer.Argument(None, metavar="RUN", help="Runs (names in --runs-dir, or paths) for --compare."),
-        annotation=list[str] | None,
-    ),
-    inspect.Parameter(
-        "compare",
-        inspect.Parameter.KEYWORD_ONLY,
-        default=typer.Option(False, "--compare", help="Put the RUNs side by side (eval results, or train/val means)."),
-        annotation=bool,
-    ),
-    inspect.Parameter(
-        "plot",
-        inspect.Parameter.KEYWORD_ONLY,
-        default=typer.Option(
-            None, "--plot", metavar="DIR", help="With --compare: draw the paper's Figures 5-7 of the RUNs into DIR."
-        ),
-        annotation=Path | None,
-    ),
-    inspect.Parameter(
-        "export_policy",
-        inspect.Parameter.KEYWORD_ONLY,
-        default=typer.Option(
-            None,
-            "--export-policy",
-            metavar="FILE",
-            help="With --checkpoint: write it to FILE without the optimiser and RNG states (an evaluation-only "
-            "checkpoint, a quarter of the size) and exit.",
-        ),
-        annotation=Path | None,
-    ),
-]
 
 
 def _options_set(
@@ -101,7 +62,7 @@ def checkpoint_or_compare(
             raise ConfigError(f"--plot {plot} is a file; give a folder for fig5.png, fig6.png and fig7.png")
         from rich.console import Console
 
-        from colman.rl.compare import compare_runs, compare_table, resolve_run
+        from colman.evaluation.compare import compare_runs, compare_table, resolve_run
 
         runs_dir = settings.run.runs_dir
         console = Console()
@@ -131,6 +92,6 @@ def checkpoint_or_compare(
         out = export_eval_checkpoint(checkpoint, export_policy)
         print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): the policy of {checkpoint} for eval")
         return None
-    from colman.rl.policy_agent import prepare_checkpoint_eval
+    from colman.evaluation.checkpoint_agent import prepare_checkpoint_eval
 
     return prepare_checkpoint_eval(settings, given)
