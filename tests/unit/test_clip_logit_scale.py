@@ -15,9 +15,9 @@ import pytest
 import torch
 
 from colman.classes import prompts
-from colman.encoders.clip import build_clip_encoder, class_logits
+from colman.encoders.clip import build_clip_encoder, class_logits, clip_preprocess
+from colman.encoders.clip_load import preprocess_record
 from colman.finetune.clip import PROMPT_TEMPLATE
-from colman.finetune.models import preprocess_batch, preprocess_cfg
 from colman.finetune.towers import logits as finetune_logits
 
 BIASED = "colman-tiny-bias-test"
@@ -51,7 +51,7 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory):
         model.logit_bias.fill_(-2.5)
     path = d / "ft.pt"
     torch.save({"open_clip_model": BIASED, "state_dict": model.state_dict(), "open_clip_config": CONFIG,
-                "prompt_template": PROMPT_TEMPLATE, "preprocess": preprocess_cfg(model)}, path)  # fmt: skip
+                "prompt_template": PROMPT_TEMPLATE, "preprocess": preprocess_record(model)}, path)  # fmt: skip
     return model.eval(), path
 
 
@@ -61,7 +61,7 @@ def test_one_checkpoint_one_frame_equal_outputs(checkpoint) -> None:
     frame = torch.randint(0, 256, (1, 64, 64, 3), dtype=torch.uint8, generator=g)
     tokens = open_clip.get_tokenizer(BIASED)(prompts(PROMPT_TEMPLATE))
     with torch.no_grad():  # what colman finetune-clip computes (evaluate / the training loss)
-        image = model.encode_image(preprocess_batch(frame, preprocess_cfg(model)))
+        image = model.encode_image(clip_preprocess(frame.permute(0, 3, 1, 2), preprocess_record(model)))
         tuned = torch.softmax(finetune_logits(model, image, model.encode_text(tokens)), dim=-1)
     enc = build_clip_encoder(BIASED, checkpoint=str(path), text=True, cache_size=0)  # what RL's policy reads
     rl = enc(frame.permute(0, 3, 1, 2).contiguous())

@@ -15,7 +15,8 @@ The colman fine-tuned checkpoint (written by ``colman finetune-clip``) is a ``to
     "open_clip_config": dict (optional) the open_clip model config; registered under the model name when that
                                        name is unknown here (so a checkpoint of a custom config is self-contained)
 
-Other keys are ignored.
+Other keys are ignored. ``colman finetune-clip`` writes these files and continues from them through this module
+(:func:`colman_model`, :func:`preprocess_record`, :func:`register_model_config`): one reader for both.
 """
 
 from __future__ import annotations
@@ -115,8 +116,9 @@ def read_colman_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any] | Non
     return None
 
 
-def _preprocess_cfg(oc: Any, model: nn.Module, override: dict[str, Any] | None) -> dict[str, Any]:
-    cfg = dict(oc.get_model_preprocess_cfg(model))
+def preprocess_cfg(model: nn.Module, override: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The model's preprocessing (open_clip's cfg, with a checkpoint's overrides): what ``clip_preprocess`` reads."""
+    cfg = dict(_open_clip().get_model_preprocess_cfg(model))
     if override:
         unknown = set(override) - {"size", "mean", "std", "interpolation", "resize_mode", "mode", "fill_color"}
         if unknown:
@@ -129,6 +131,18 @@ def _preprocess_cfg(oc: Any, model: nn.Module, override: dict[str, Any] | None) 
     cfg.setdefault("interpolation", "bicubic")
     cfg.setdefault("resize_mode", "shortest")
     return cfg
+
+
+def preprocess_record(model: nn.Module) -> dict[str, Any]:
+    """The checkpoint's ``preprocess`` entry for ``model`` (what ``colman finetune-clip`` writes): plain values."""
+    cfg = preprocess_cfg(model)
+    return {
+        "size": cfg["size"],
+        "mean": list(cfg["mean"]),
+        "std": list(cfg["std"]),
+        "interpolation": str(cfg["interpolation"]),
+        "resize_mode": str(cfg["resize_mode"]),
+    }
 
 
 def _strip_module(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -153,7 +167,7 @@ def load_clip(model_name: str, pretrained: str = "none", checkpoint: str | None 
         with _quiet_and_seeded(CLIP_INIT_SEED):
             model = oc.create_model(model_name, pretrained=None)
         origin = {"clip_model": model_name, "clip_pretrained": "none"}
-        return _finish(LoadedClip(model, model_name, "none", _preprocess_cfg(oc, model, None), origin=origin))
+        return _finish(LoadedClip(model, model_name, "none", preprocess_cfg(model), origin=origin))
     if os.path.isfile(p):
         if read_colman_checkpoint(p) is not None:
             return _load_colman(p)
@@ -166,7 +180,7 @@ def load_clip(model_name: str, pretrained: str = "none", checkpoint: str | None 
             first = f"{type(e).__name__}: {text}" if text else type(e).__name__  # a bare KeyError reads "174812789"
             raise DataError(f"could not load CLIP weights for {model_name} from {p}: {first[:200]}") from None
         origin = {"clip_model": model_name, "clip_pretrained": str(Path(p).resolve())}
-        return _finish(LoadedClip(model, model_name, "file", _preprocess_cfg(oc, model, None), origin=origin))
+        return _finish(LoadedClip(model, model_name, "file", preprocess_cfg(model), origin=origin))
     if os.sep in p or p.endswith(_WEIGHT_SUFFIXES):
         raise ConfigError(f"CLIP weights file {p} does not exist; check --clip-pretrained (none, a tag, or a file)")
     _check_model_name(model_name)
@@ -188,10 +202,12 @@ def load_clip(model_name: str, pretrained: str = "none", checkpoint: str | None 
             ) from None
         raise
     origin = {"clip_model": model_name, "clip_pretrained": p}
-    return _finish(LoadedClip(model, model_name, "tag", _preprocess_cfg(oc, model, None), origin=origin))
+    return _finish(LoadedClip(model, model_name, "tag", preprocess_cfg(model), origin=origin))
 
 
-def _load_colman(path: str) -> LoadedClip:
+def colman_model(path: str | os.PathLike[str]) -> tuple[nn.Module, dict[str, Any]]:
+    """The open_clip model a colman fine-tuned checkpoint holds, trainable (:func:`load_clip` freezes it; fine-tuning
+    continues from it) -> (model, the checkpoint dict). Its config is registered first when it stores one."""
     oc = _open_clip()
     if not os.path.isfile(path):
         raise ConfigError(f"CLIP checkpoint {path} does not exist; check --clip-checkpoint")
@@ -212,8 +228,14 @@ def _load_colman(path: str) -> LoadedClip:
     except RuntimeError as e:
         first = str(e).strip().splitlines()[0]
         raise CheckpointError(f"CLIP checkpoint {path} does not fit open_clip model {name}: {first[:200]}") from None
+    return model, ck
+
+
+def _load_colman(path: str) -> LoadedClip:
+    model, ck = colman_model(path)
+    name = str(ck["open_clip_model"])
     template = str(ck.get("prompt_template") or DEFAULT_TEMPLATE)
-    pre = _preprocess_cfg(oc, model, ck.get("preprocess"))
+    pre = preprocess_cfg(model, ck.get("preprocess"))
     origin = {"clip_model": name, "clip_checkpoint": str(Path(path).resolve())}
     return _finish(LoadedClip(model, name, "colman", pre, prompt_template=template, origin=origin))
 

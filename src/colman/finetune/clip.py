@@ -34,9 +34,11 @@ from colman.config.finetune import FinetuneConfig
 from colman.config.settings import FinetuneSettings
 from colman.data.dataset import manifest_digest
 from colman.data.reader import FrameIndex, ImageStore, open_index
+from colman.encoders.clip import clip_preprocess
+from colman.encoders.clip_load import preprocess_record
 from colman.errors import ConfigError, DataError, RunExistsError
 from colman.finetune.metrics import soft_cross_entropy, split_metrics
-from colman.finetune.models import build_model, preprocess_batch, preprocess_cfg
+from colman.finetune.models import build_model
 from colman.finetune.towers import TowerSplit, logits
 from colman.threads import available_cpus, use_threads
 from colman.tracking.atomic import atomic_torch_save, atomic_write_json
@@ -71,7 +73,7 @@ class _Features:
             self.cache_seconds = time.perf_counter() - t0
 
     def _images(self, rows: np.ndarray) -> torch.Tensor:
-        return preprocess_batch(torch.from_numpy(self.store.get(rows)).to(self.device), self.pre)
+        return clip_preprocess(torch.from_numpy(self.store.get(rows)).to(self.device).permute(0, 3, 1, 2), self.pre)
 
     @torch.no_grad()
     def _build_cache(self, index: FrameIndex, cfg: FinetuneConfig, run_dir: Path, log: Callable[[str], None]) -> None:
@@ -185,7 +187,7 @@ def finetune_clip(
         f"data: {counts['train']} train, {counts['val']} val, {counts['test']} test frames ({index.unlabelled} unlabelled left out)"
     )
     model, name, source = built or build_model(cfg.model, cfg.pretrained, seed)
-    pre = preprocess_cfg(model)
+    pre = preprocess_record(model)
     import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
     tokens = open_clip.get_tokenizer(name)(prompts(PROMPT_TEMPLATE))

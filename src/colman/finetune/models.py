@@ -1,4 +1,7 @@
-"""Building the open_clip model to fine-tune: model name or config file, start weights, preprocessing.
+"""Building the open_clip model to fine-tune: model name or config file, start weights.
+
+A colman checkpoint to continue from is read by the encoders' loader (:mod:`colman.encoders.clip_load`), and
+frames are preprocessed by the encoders' ``clip_preprocess``, so fine-tuning and RL see a checkpoint the same way.
 
 ``--pretrained openai`` is the only path that downloads (through open_clip / Hugging Face). Offline it fails at
 once with one line: we check that the hub answers within a few seconds before handing over to open_clip, whose
@@ -12,19 +15,15 @@ import json
 import logging
 import os
 import socket
-import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from colman.errors import CheckpointError, ConfigError, DataError
-
-_REGISTERED_DIR: Path | None = None
-
+from colman.encoders.clip_load import colman_model, read_colman_checkpoint
+from colman.errors import ConfigError, DataError
 
 #: Small open_clip configs shipped with colman (registered on first use): colman-clip-s (~21M parameters, 224 px,
 #: for CPU fine-tuning runs) and colman-clip-tiny (64 px, for smoke tests).
@@ -40,20 +39,6 @@ def _oc() -> Any:
         open_clip.add_model_config(PACKAGED_CONFIGS)
         _packaged = True
     return open_clip
-
-
-def register_config(name: str, cfg: Mapping[str, Any]) -> str:
-    """Make an open_clip model config known under ``name`` (e.g. the one stored in a colman checkpoint)."""
-    global _REGISTERED_DIR
-    oc = _oc()
-    if name in oc.list_models():
-        return name
-    if _REGISTERED_DIR is None:
-        _REGISTERED_DIR = Path(tempfile.mkdtemp(prefix="colman-open-clip-configs-"))
-    path = _REGISTERED_DIR / f"{name}.json"
-    path.write_text(json.dumps(dict(cfg)))
-    oc.add_model_config(path)
-    return name
 
 
 def resolve_model(spec: str) -> str:
@@ -97,14 +82,6 @@ def _hub_reachable(timeout: float = 3.0) -> bool:
         return False
 
 
-def read_colman_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any] | None:
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:
-        return None
-    return obj if isinstance(obj, dict) and "open_clip_model" in obj and "state_dict" in obj else None
-
-
 def build_model(spec: str, pretrained: str, seed: int) -> tuple[nn.Module, str, str]:
     """(model, open_clip model name, description of the start weights). Random init is seeded with ``seed``."""
     oc = _oc()
@@ -115,21 +92,9 @@ def build_model(spec: str, pretrained: str, seed: int) -> tuple[nn.Module, str, 
         with _quiet():
             return oc.create_model(name, pretrained=None), name, "none"
     if os.path.isfile(pre):
-        ck = read_colman_checkpoint(pre)
-        if ck is not None:  # continue from a colman checkpoint: it names its own model
-            name = str(ck["open_clip_model"])
-            if ck.get("open_clip_config"):
-                register_config(name, ck["open_clip_config"])
-            name = resolve_model(name)
-            with _quiet():
-                model = oc.create_model(name, pretrained=None)
-            try:
-                model.load_state_dict(ck["state_dict"])
-            except RuntimeError as e:
-                raise CheckpointError(
-                    f"{pre} does not fit open_clip model {name}: {str(e).splitlines()[0][:200]}"
-                ) from None
-            return model, name, f"colman checkpoint {Path(pre).resolve()}"
+        if read_colman_checkpoint(pre) is not None:  # continue from a colman checkpoint: it names its own model
+            model, ck = colman_model(pre)
+            return model, str(ck["open_clip_model"]), f"colman checkpoint {Path(pre).resolve()}"
         name = resolve_model(spec)
         try:
             with _quiet():
@@ -192,28 +157,3 @@ def _weights_cached(name: str, tag: str) -> bool | None:
         return any(isinstance(try_to_load_from_cache(repo, f), str) for f in files)
     except Exception:
         return None
-
-
-def preprocess_cfg(model: nn.Module) -> dict[str, Any]:
-    """What the checkpoint records so an encoder preprocesses frames the same way (keys of colman's CLIP loader)."""
-    cfg = dict(_oc().get_model_preprocess_cfg(model))
-    size = cfg.get("size", 224)
-    return {
-        "size": int(size if isinstance(size, int) else size[0]),
-        "mean": [float(v) for v in cfg["mean"]],
-        "std": [float(v) for v in cfg["std"]],
-        "interpolation": str(cfg.get("interpolation", "bicubic")),
-        "resize_mode": str(cfg.get("resize_mode", "shortest")),
-    }
-
-
-def preprocess_batch(images: torch.Tensor, cfg: Mapping[str, Any]) -> torch.Tensor:
-    """uint8 (B, H, W, 3) frames -> normalised float (B, 3, S, S), as open_clip's eval transform does for square
-    frames: resize (bicubic, antialiased) to the model's size, then normalise with CLIP's mean and std."""
-    x = images.permute(0, 3, 1, 2).float().div_(255.0)
-    s = int(cfg["size"])
-    if x.shape[-1] != s or x.shape[-2] != s:
-        x = F.interpolate(x, size=(s, s), mode="bicubic", antialias=True, align_corners=False).clamp_(0.0, 1.0)
-    mean = torch.tensor(cfg["mean"], dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-    std = torch.tensor(cfg["std"], dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-    return (x - mean) / std
