@@ -18,13 +18,14 @@ from colman.rl.checkpoint import load_checkpoint, save_checkpoint
 from colman.rl.toy import ToySyncModel
 
 
-def _rewrite(path, **changes) -> None:
+def _rewrite(path, where=None, **changes) -> None:
     raw = torch.load(path, weights_only=True)
+    part = raw if where is None else raw[where]
     for k, v in changes.items():
         if v is None:
-            raw.pop(k, None)
+            part.pop(k, None)
         else:
-            raw[k] = v
+            part[k] = v
     torch.save(raw, path)
 
 
@@ -52,19 +53,19 @@ def _train_checkpoint(tmp_path):
 
 def test_training_checkpoint_records_the_architecture_and_refuses_older_ones(tmp_path) -> None:
     path = _train_checkpoint(tmp_path)
-    assert load_checkpoint(path)["architecture"] == ARCHITECTURE
-    _rewrite(path, architecture=None)
+    assert load_checkpoint(path)["policy"]["architecture"] == ARCHITECTURE
+    _rewrite(path, "policy", architecture=None)
     with pytest.raises(CheckpointError) as err:
         load_checkpoint(path)
     assert "\n" not in str(err.value) and "retrain or use colman 0.1.0" in str(err.value)
-    _rewrite(path, architecture=1)
+    _rewrite(path, "policy", architecture=1)
     with pytest.raises(CheckpointError, match="architecture 1, this colman builds 2"):
         load_checkpoint(path)
 
 
 def test_eval_of_an_old_checkpoint_is_one_line_and_exit_2(tmp_path, capsys) -> None:
     path = _train_checkpoint(tmp_path)
-    _rewrite(path, architecture=None)
+    _rewrite(path, "policy", architecture=None)
     code = main(["eval", "--no-emissions", "--runs-dir", str(tmp_path / "runs"), "--agent", "checkpoint",
                  "--checkpoint", str(path)])  # fmt: skip
     err = capsys.readouterr().err.strip()

@@ -59,7 +59,7 @@ def test_an_evaluation_only_export_drops_the_optimiser(tmp_path, trained):
     out = export_eval_checkpoint(full, tmp_path / "policy.pt")
     ck = load_checkpoint(out)
     assert ck["optimizer"] is None and ck["rng"] is None and ck["eval_only"] is True
-    assert all(torch.equal(ck["model"][k], v) for k, v in model.state_dict().items())
+    assert all(torch.equal(ck["policy"]["state_dict"][k], v) for k, v in model.state_dict().items())
     assert out.stat().st_size < 0.5 * full.stat().st_size  # Adam keeps two moments per weight
     with pytest.raises(CheckpointError, match="evaluation-only export"):
         set_rng_states(ck["rng"])

@@ -70,7 +70,7 @@ def test_a_different_clip_is_refused(tmp_path) -> None:
             p.add_(1.0)
     weights = tmp_path / "other.pt"
     torch.save(other.state_dict(), weights)
-    with pytest.raises(CheckpointError, match="not the one the policy was trained with"):
+    with pytest.raises(CheckpointError, match="other CLIP weights"):
         load_model_checkpoint(path, overrides={"clip_pretrained": str(weights)})
     load_model_checkpoint(path, overrides={"clip_pretrained": str(weights)}, check_encoder=False)
 

@@ -62,7 +62,7 @@ def test_checkpoint_round_trip_and_damage(tmp_path):
     ck = load_checkpoint(p)  # weights_only=True inside
     assert ck["counters"] == {"episodes": 5, "agent_steps": 40, "updates": 9}
     assert ck["configs"]["train"]["episodes"] == 7 and ck["problem"] == "toy"
-    assert all(torch.equal(ck["model"][k], v) for k, v in model.state_dict().items())
+    assert all(torch.equal(ck["policy"]["state_dict"][k], v) for k, v in model.state_dict().items())
     assert (tmp_path / "b.pt").read_bytes() == (tmp_path / "a.pt").read_bytes()
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="damaged"):
@@ -121,6 +121,6 @@ def test_serial_resume_continues_exactly(tmp_path):
     with open_run("train", rest, resume=True) as run:
         r = train(rest, run, problem="toy", progress=False)
     assert r.episodes == 20 and r.updates == load_checkpoint(tmp_path / "whole")["counters"]["updates"]
-    a = load_checkpoint(tmp_path / "whole")["model"]
-    b = load_checkpoint(tmp_path / "split")["model"]
+    a = load_checkpoint(tmp_path / "whole")["policy"]["state_dict"]
+    b = load_checkpoint(tmp_path / "split")["policy"]["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)  # same weights as the uninterrupted run

@@ -16,7 +16,7 @@ import numpy as np
 
 from colman.config.settings import EvalSettings, TrainSettings
 from colman.rl.adapters import GoalObservation
-from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights
+from colman.rl.checkpoint import load_checkpoint, restore_model
 from colman.rl.episode_loop import PolicyActor
 from colman.rl.problems import Problem
 from colman.scenes import scene_number
@@ -38,8 +38,7 @@ def load_policy(path: str) -> tuple[Any, TrainSettings, dict[str, Any]]:
     configs = configs_of_checkpoint(ck)
     problem = Problem(ck.get("problem", "furnlift"), configs)
     model = problem.build_model()
-    load_model_weights(model, ck["model"], ck["path"])
-    check_encoder(model, ck)
+    restore_model(model, ck)
     model.eval()
     return problem.policy(model), configs, ck
 

@@ -1,5 +1,9 @@
 """Policy checkpoints that describe themselves: the weights plus everything needed to rebuild the model.
 
+The model payload below is the one record of a model colman writes: a policy file on its own
+(:func:`save_model_checkpoint`) and the ``policy`` entry of a training checkpoint (:mod:`colman.rl.checkpoint` adds
+the optimiser, counters, ledger and RNG states around it), so :func:`load_model_checkpoint` reads either.
+
 File layout (``torch.save`` of a dict, written atomically, read with ``weights_only=True``)::
 
     format: "colman-policy", version: 1
@@ -8,8 +12,10 @@ File layout (``torch.save`` of a dict, written atomically, read with ``weights_o
     n_agents, n_actions, cnn_channels        resolved sizes (the marginal width is stored, not re-searched)
     encoder: {...}                           encoder.describe(): for CLIP its model name and weight origin
     clip_fingerprint: str | None             blake2b of the frozen CLIP's weights (CLIP itself is not stored)
+    goal: {...}                              goal-conditioned models only: policies/goal.py's description, with
+                                             the digest of the CLIP prompt embeddings (text goals)
     state_dict: {...}                        trainable weights only
-    extra: {...}                             the caller's (optimizer state, counters, RNG states ...)
+    extra: {...}                             a policy file only: the caller's (tensors, numbers, strings ...)
 
 ``architecture`` changes whenever the same config starts to build a different network (other layers, activations or
 initialisation); a checkpoint without it or with another one is refused with one line instead of loading weights
@@ -28,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
 
 from colman.config.model import ModelConfig
 from colman.errors import CheckpointError, ColmanError
@@ -37,6 +44,7 @@ from colman.tracking.atomic import atomic_torch_save
 
 FORMAT = "colman-policy"
 VERSION = 1
+TRAIN_FORMAT = "colman-train-checkpoint"  # colman.rl.checkpoint's files, whose "policy" entry is a model payload
 ARCHITECTURE = 2
 ARCHITECTURE_CHANGE = (
     "its models matched the reference code (belief ReLU, initialisation, central state, marginal width)"
@@ -76,9 +84,32 @@ def check_architecture(payload: dict[str, Any], where: str) -> None:
     )
 
 
-def _clip_fingerprint(model: PolicyModel) -> str | None:
-    fp = getattr(model.encoder, "fingerprint", None)
+def clip_fingerprint(model: nn.Module) -> str | None:
+    """blake2b of a frozen CLIP encoder's weights (which checkpoints do not hold), or None for other encoders."""
+    fp = getattr(getattr(model, "encoder", None), "fingerprint", None)
     return fp() if callable(fp) else None
+
+
+def check_clip(model: nn.Module, payload: dict[str, Any], where: str) -> None:
+    """The model rebuilt from a payload must have the frozen CLIP (and, for a goal from CLIP's text tower, the
+    prompt embeddings) it was trained with: the CLIP weights come from the file or tag its model config names, and
+    if that file was replaced since, the policy would silently read other features. Payloads from before the
+    fingerprints were stored pass."""
+    want = payload.get("clip_fingerprint")
+    if want and clip_fingerprint(model) != want:
+        m = payload.get("model_config") or {}
+        source = m.get("clip_checkpoint") or f"--clip-pretrained {m.get('clip_pretrained')}"
+        raise CheckpointError(
+            f"{where} was trained with other CLIP weights than {source} holds now; pass the original "
+            "--clip-checkpoint/--clip-pretrained, or restore the CLIP file it was trained with"
+        )
+    want_text = (payload.get("goal") or {}).get("text_digest")
+    have_text = ((getattr(model, "build_info", None) or {}).get("goal") or {}).get("text_digest")
+    if want_text and have_text != want_text:
+        raise CheckpointError(
+            f"{where}: the CLIP text tower rebuilt for the goal embedding is not the one the policy was trained "
+            "with (other prompt embeddings); pass the original --clip-checkpoint/--clip-pretrained"
+        )
 
 
 def model_payload(model: PolicyModel, cfg: ModelConfig | None = None) -> dict[str, Any]:
@@ -96,7 +127,7 @@ def model_payload(model: PolicyModel, cfg: ModelConfig | None = None) -> dict[st
         "n_actions": int(info["n_actions"]),
         "cnn_channels": int(info["cnn_channels"]),
         "encoder": dict(info["encoder"]),
-        "clip_fingerprint": _clip_fingerprint(model),
+        "clip_fingerprint": clip_fingerprint(model),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
     if "goal" in info:  # a goal-conditioned model (policies/goal.py): its text table is rebuilt, so record it
@@ -130,6 +161,8 @@ def _read(path: Path) -> dict[str, Any]:
         raise CheckpointError(
             f"checkpoint {path} is corrupt or not a colman checkpoint ({kind}); use another file"
         ) from None
+    if isinstance(payload, dict) and payload.get("format") == TRAIN_FORMAT and isinstance(payload.get("policy"), dict):
+        payload = {**payload["policy"], "extra": {}}  # a training checkpoint: the model payload inside it
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(
             f"{path} is not a colman policy checkpoint (no format {FORMAT!r}); use one from colman train"
@@ -162,20 +195,8 @@ def model_from_payload(
     except (RuntimeError, KeyError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise CheckpointError(f"{where} weights do not fit the model it describes: {first[:200]}") from None
-    want = payload.get("clip_fingerprint")
-    if check_encoder and want:
-        have = _clip_fingerprint(model)
-        if have != want:
-            raise CheckpointError(
-                f"{where}: the CLIP encoder rebuilt from {payload.get('encoder', {})} is not the one the policy was "
-                "trained with (weights differ); pass the original --clip-checkpoint/--clip-pretrained"
-            )
-    want_text = (payload.get("goal") or {}).get("text_digest")
-    if check_encoder and want_text and model.build_info.get("goal", {}).get("text_digest") != want_text:
-        raise CheckpointError(
-            f"{where}: the CLIP text tower rebuilt for the goal embedding is not the one the policy was trained "
-            "with (other prompt embeddings); pass the original --clip-checkpoint/--clip-pretrained"
-        )
+    if check_encoder:
+        check_clip(model, payload, where)
     return model, cfg
 
 

@@ -1,10 +1,21 @@
-"""Training checkpoints: model, optimiser, counters, config and RNG states in one file, written atomically.
+"""Training checkpoints: the model payload, optimiser, counters, configs and RNG states in one file, written atomically.
 
 Layout of ``runs/<name>/checkpoints/``: ``last.pt`` (what ``--resume`` reads; replaced atomically each time) and
 ``ep<episodes>.pt`` (one per ``--checkpoint-every`` episodes and at the end; ``colman eval --checkpoint`` reads
 any of them). Each file is a plain dict of tensors, numbers, strings, lists and dicts, so it loads with
-``torch.load(weights_only=True)``; it carries the configs it needs to rebuild the model and the policy architecture
-version (colman.policies.checkpoint.ARCHITECTURE): a file from a colman whose models differ is refused on load.
+``torch.load(weights_only=True)``::
+
+    format: "colman-train-checkpoint", version: 2
+    policy: {...}        the model payload of colman.policies.checkpoint (architecture, model config, sizes, CLIP
+                         fingerprint, goal, trainable weights); the toy problem's model: architecture and weights
+    problem: str         "furnlift" | "toy"
+    optimizer, counters  the optimiser's state (None in an evaluation-only export), the counters and episode ledger
+    configs: {...}       every section of the run (they rebuild the model and the environments)
+    rng: {...}           the main process's RNG states (None in an export)
+
+Version 1 (before the model payload was shared) kept the weights as ``model`` and the fingerprint beside them; it
+is read as the same thing. A file whose network architecture is not the one this colman builds
+(colman.policies.checkpoint.ARCHITECTURE) is refused on load with one line.
 """
 
 from __future__ import annotations
@@ -24,11 +35,13 @@ from torch import nn
 
 from colman.config.core import ConfigBase
 from colman.errors import CheckpointError
-from colman.policies.checkpoint import ARCHITECTURE, check_architecture
+from colman.policies.checkpoint import ARCHITECTURE, TRAIN_FORMAT, check_architecture, check_clip, model_payload
+from colman.policies.checkpoint import FORMAT as POLICY_FORMAT
+from colman.policies.checkpoint import VERSION as POLICY_VERSION
 from colman.tracking.atomic import atomic_write_bytes
 
-FORMAT = "colman-train-checkpoint"
-VERSION = 1
+FORMAT = TRAIN_FORMAT
+VERSION = 2
 
 
 def rng_states() -> dict[str, Any]:
@@ -61,6 +74,17 @@ def trainable_state_dict(model: nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in model.state_dict().items() if k not in frozen}
 
 
+def policy_payload(model: nn.Module) -> dict[str, Any]:
+    """The ``policy`` entry: colman.policies' model payload (its trainable weights); a model colman.policies did not
+    build (the toy problem's) has no build record: its architecture and weights only, the run's configs rebuild it."""
+    if getattr(model, "build_info", None):
+        out = model_payload(model)  # type: ignore[arg-type]
+        out["state_dict"] = trainable_state_dict(model)
+        return out
+    return {"format": POLICY_FORMAT, "version": POLICY_VERSION, "architecture": ARCHITECTURE, "clip_fingerprint": None,
+            "state_dict": trainable_state_dict(model)}  # fmt: skip
+
+
 def save_checkpoint(
     paths: str | Path | list[Path],
     *,
@@ -75,14 +99,12 @@ def save_checkpoint(
     obj = {
         "format": FORMAT,
         "version": VERSION,
-        "architecture": ARCHITECTURE,
         "problem": problem,
-        "model": trainable_state_dict(model),
+        "policy": policy_payload(model),
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "counters": dict(counters),
         "configs": {section: cfg.to_dict() for section, cfg in configs.items()},
         "rng": rng_states(),
-        "clip_fingerprint": encoder_fingerprint(model),
         **(extra or {}),
     }
     buf = io.BytesIO()
@@ -112,8 +134,8 @@ def link_or_copy(source: Path, target: Path, data: bytes) -> None:
 
 def export_eval_checkpoint(source: str | Path, target: str | Path) -> Path:
     """Write ``source`` (a checkpoint, run directory or last.pt) without its optimiser and RNG states: what
-    ``colman eval`` and :func:`~colman.evaluation.checkpoint_agent.load_policy` need, a fraction of the size. It cannot be
-    resumed from (``eval_only`` is set, and training refuses it)."""
+    ``colman eval --checkpoint`` needs, a fraction of the size (a version-1 source is written as version 2). It
+    cannot be resumed from (``eval_only`` is set, and training refuses it)."""
     ck = load_checkpoint(source)
     ck.pop("path", None)
     ck.update(optimizer=None, rng=None, eval_only=True)
@@ -123,26 +145,27 @@ def export_eval_checkpoint(source: str | Path, target: str | Path) -> Path:
     return Path(target)
 
 
-def encoder_fingerprint(model: nn.Module) -> str | None:
-    """blake2b of a frozen CLIP encoder's weights (which checkpoints do not hold), or None for other encoders."""
-    fp = getattr(getattr(model, "encoder", None), "fingerprint", None)
-    return fp() if callable(fp) else None
-
-
 def check_encoder(model: nn.Module, ck: dict[str, Any]) -> None:
-    """The model rebuilt from a checkpoint's configs must have the frozen CLIP it was trained with.
+    """The model rebuilt from a checkpoint's configs must have the frozen CLIP it was trained with (see
+    colman.policies.checkpoint.check_clip; checkpoints from before the fingerprint was stored pass)."""
+    policy = dict(ck["policy"])
+    policy.setdefault("model_config", (ck.get("configs") or {}).get("model") or {})  # names the CLIP source
+    check_clip(model, policy, f"checkpoint {ck.get('path')}")
 
-    The CLIP weights come from the file or tag the run's ``[model]`` config names; if that file was replaced since,
-    the policy would silently read other features. Checkpoints from before the fingerprint was stored pass.
-    """
-    want = ck.get("clip_fingerprint")
-    if want and encoder_fingerprint(model) != want:
-        m = (ck.get("configs") or {}).get("model") or {}
-        source = m.get("clip_checkpoint") or f"--clip-pretrained {m.get('clip_pretrained')}"
-        raise CheckpointError(
-            f"checkpoint {ck.get('path')} was trained with other CLIP weights than {source} holds now; restore the "
-            "CLIP file the run was trained with"
-        )
+
+def restore_model(model: nn.Module, ck: dict[str, Any]) -> None:
+    """Load a checkpoint's weights into the model rebuilt from its configs and check its CLIP (CheckpointError)."""
+    load_model_weights(model, ck["policy"]["state_dict"], str(ck.get("path")))
+    check_encoder(model, ck)
+
+
+def _from_version_1(obj: dict[str, Any]) -> dict[str, Any]:
+    """A version-1 file as version 2: its weights, architecture and CLIP fingerprint become the ``policy`` entry."""
+    out = {k: v for k, v in obj.items() if k not in ("model", "architecture", "clip_fingerprint")}
+    out["policy"] = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "architecture": obj.get("architecture", 1),
+                     "clip_fingerprint": obj.get("clip_fingerprint"), "state_dict": obj.get("model") or {}}  # fmt: skip
+    out["version"] = VERSION
+    return out
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -160,7 +183,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{p} is not a colman training checkpoint; give a file written by colman train")
     if obj.get("version", 0) > VERSION:
         raise CheckpointError(f"{p} was written by a newer colman (format {obj['version']}); upgrade colman")
-    check_architecture(obj, f"checkpoint {p}")
+    if obj.get("version", 1) < 2:
+        obj = _from_version_1(obj)
+    if not isinstance(obj.get("policy"), dict) or not isinstance(obj["policy"].get("state_dict"), dict):
+        raise CheckpointError(f"checkpoint {p} has no policy weights; it is incomplete or from another tool")
+    check_architecture(obj["policy"], f"checkpoint {p}")
     obj["path"] = str(p)
     return obj
 

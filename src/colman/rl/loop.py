@@ -31,7 +31,7 @@ from torch import nn
 from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
 from colman.rl.adapters import copy_weights
-from colman.rl.checkpoint import check_encoder, load_checkpoint, load_model_weights, save_checkpoint, set_rng_states
+from colman.rl.checkpoint import load_checkpoint, restore_model, save_checkpoint, set_rng_states
 from colman.rl.counters import EpisodeFailures
 from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
@@ -128,8 +128,7 @@ class Trainer:
         if run is None or not run.resumed or not self.last_path.is_file():
             return start, None
         ck = load_checkpoint(self.last_path)
-        load_model_weights(self.model, ck["model"], str(self.last_path))
-        check_encoder(self.model, ck)
+        restore_model(self.model, ck)
         if ck.get("optimizer") is not None:
             self.optimizer.load_state_dict(ck["optimizer"])
         start = {k: int(ck["counters"].get(k, 0)) for k in start}

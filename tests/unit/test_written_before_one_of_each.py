@@ -1,0 +1,144 @@
+"""Checkpoints written before training checkpoints and policy files shared one model payload still load.
+
+tests/fixtures/before_one_of_each/ holds files written by colman at commit e59ab25 (``make.py`` beside them): a
+toy run's ``last.pt`` (version 1: weights under ``model``, the fingerprint beside them) and its ``--export-policy``
+copy. A FurnLift model's files are too large to keep, so the test writes them as the old code did, key for key,
+and checks its reconstruction against the keys and weight digests the old writers produced (``old_payloads.json``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from colman.cli.app import main
+from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.errors import CheckpointError
+from colman.evaluation.checkpoint_agent import load_policy
+from colman.policies import load_model_checkpoint
+from colman.rl.checkpoint import export_eval_checkpoint, load_checkpoint, rng_states, trainable_state_dict
+from colman.rl.furnlift_adapter import build_furnlift_model
+from colman.rl.toy import ToySyncModel
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "before_one_of_each"
+OLD = json.loads((FIXTURES / "old_payloads.json").read_text())
+
+
+def _digest(sd: dict[str, torch.Tensor]) -> str:
+    h = hashlib.sha1()
+    for k in sorted(sd):
+        h.update(k.encode())
+        h.update(sd[k].contiguous().view(torch.uint8).reshape(-1).numpy().tobytes())
+    return h.hexdigest()
+
+
+def _configs() -> dict:
+    task = TaskConfig(scenes="FloorPlan201", scene_type="static", max_agent_steps=40)
+    return {"run": RunConfig(), "sim": SimConfig(), "task": task, "model": ModelConfig(),
+            "train": A3CConfig(val_scenes="FloorPlan201"), "dagger": DaggerConfig(), "emissions": EmissionsConfig()}  # fmt: skip
+
+
+def _furnlift_model(cfgs: dict) -> torch.nn.Module:
+    torch.manual_seed(0)
+    return build_furnlift_model(cfgs)
+
+
+def _old_train_checkpoint(path: Path, model: torch.nn.Module, cfgs: dict) -> None:
+    """What rl/checkpoint.save_checkpoint wrote before (format version 1), for optimizer=None."""
+    torch.save({"format": "colman-train-checkpoint", "version": 1, "architecture": 2, "problem": "furnlift",
+                "model": trainable_state_dict(model), "optimizer": None, "counters": {"episodes": 0},
+                "configs": {s: c.to_dict() for s, c in cfgs.items()}, "rng": rng_states(),
+                "clip_fingerprint": None}, path)  # fmt: skip
+
+
+def _old_policy_file(path: Path, model: torch.nn.Module) -> None:
+    """What policies/checkpoint.save_model_checkpoint wrote before (format colman-policy, version 1)."""
+    info = model.build_info
+    torch.save({"format": "colman-policy", "version": 1, "architecture": 2, "model_config": dict(info["model_config"]),
+                "n_agents": info["n_agents"], "n_actions": info["n_actions"], "cnn_channels": info["cnn_channels"],
+                "encoder": dict(info["encoder"]), "clip_fingerprint": None,
+                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, "extra": {"note": 1}},
+               path)  # fmt: skip
+
+
+def test_the_reconstructions_are_what_the_old_writers_wrote(tmp_path) -> None:
+    cfgs = _configs()
+    model = _furnlift_model(cfgs)
+    _old_train_checkpoint(tmp_path / "t.pt", model, cfgs)
+    _old_policy_file(tmp_path / "p.pt", model)
+    t, p = (torch.load(tmp_path / f, weights_only=True) for f in ("t.pt", "p.pt"))
+    assert sorted(t) == OLD["train"]["keys"] and _digest(t["model"]) == OLD["train"]["model"]
+    assert t["configs"] == OLD["train"]["configs"]
+    assert sorted(p) == OLD["policy"]["keys"] and _digest(p["state_dict"]) == OLD["policy"]["state_dict"]
+    assert all(p[k] == OLD["policy"][k] for k in ("format", "version", "architecture", "model_config", "n_agents",
+                                                  "n_actions", "cnn_channels", "encoder", "clip_fingerprint"))  # fmt: skip
+
+
+def test_an_old_furnlift_training_checkpoint_loads_for_eval_and_as_a_policy(tmp_path) -> None:
+    cfgs = _configs()
+    model = _furnlift_model(cfgs)
+    _old_train_checkpoint(tmp_path / "last.pt", model, cfgs)
+    policy, configs, ck = load_policy(str(tmp_path / "last.pt"))
+    want = model.state_dict()
+    assert all(torch.equal(policy.model.state_dict()[k], v) for k, v in want.items())
+    assert ck["version"] == 2 and ck["policy"]["architecture"] == 2 and configs["task"].max_agent_steps == 40
+    # its --export-policy copy is written in today's layout and loads with colman.policies' loader too
+    out = export_eval_checkpoint(tmp_path / "last.pt", tmp_path / "policy.pt")
+    assert load_checkpoint(out)["eval_only"] and load_checkpoint(out)["optimizer"] is None
+    old_policy = tmp_path / "p.pt"
+    _old_policy_file(old_policy, model)
+    rebuilt, cfg, extra = load_model_checkpoint(old_policy)
+    assert extra == {"note": 1} and cfg.head == "sync"
+    assert all(torch.equal(rebuilt.state_dict()[k], v) for k, v in want.items())
+
+
+def test_todays_training_checkpoint_holds_the_policy_payload_loadable_as_a_policy(tmp_path) -> None:
+    from colman.rl.checkpoint import save_checkpoint
+
+    cfgs = _configs()
+    model = _furnlift_model(cfgs)
+    path = save_checkpoint(tmp_path / "last.pt", model=model, optimizer=None, counters={"episodes": 0},
+                           configs=cfgs, problem="furnlift")  # fmt: skip
+    rebuilt, cfg, _ = load_model_checkpoint(path)  # one model payload: the policy loader reads a training file
+    assert cfg == cfgs["model"] and all(torch.equal(rebuilt.state_dict()[k], v) for k, v in model.state_dict().items())
+
+
+def test_an_old_toy_run_resumes_and_its_old_export_evaluates(tmp_path) -> None:
+    ck = load_checkpoint(FIXTURES / "toy_last.pt")
+    assert ck["version"] == 2 and ck["problem"] == "toy" and ck["counters"]["episodes"] == 5
+    model = ToySyncModel()
+    from colman.rl.checkpoint import restore_model, set_rng_states
+
+    restore_model(model, ck)
+    raw = torch.load(FIXTURES / "toy_last.pt", weights_only=True)  # version 1: the weights under "model"
+    assert raw["version"] == 1 and "policy" not in raw
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in raw["model"].items())
+    assert ck["optimizer"] is not None and len(ck["optimizer"]["state"]) == len(list(model.parameters()))
+    set_rng_states(ck["rng"])  # the RNG states of a version-1 file still restore
+    assert torch.equal(torch.get_rng_state(), raw["rng"]["torch"])
+    export = load_checkpoint(FIXTURES / "toy_export.pt")
+    assert export["eval_only"] and export["rng"] is None
+    assert all(torch.equal(export["policy"]["state_dict"][k], v) for k, v in ck["policy"]["state_dict"].items())
+    with pytest.raises(CheckpointError, match="evaluation-only export"):
+        set_rng_states(export["rng"])
+
+
+def test_an_old_toy_run_continues_with_colman_train_resume(tmp_path) -> None:
+    runs = tmp_path / "runs"
+    cfg = tmp_path / "toy.toml"
+    cfg.write_text('[train]\nproblem = "toy"\n')
+    base = ["train", "--config", str(cfg), "--runs-dir", str(runs), "--name", "t", "--serial", "--val-every", "0",
+            "--no-emissions", "--no-progress"]  # fmt: skip
+    assert main([*base, "--episodes", "2"]) == 0
+    last = runs / "t" / "checkpoints" / "last.pt"
+    old = torch.load(FIXTURES / "toy_last.pt", weights_only=True)
+    old["counters"] = torch.load(last, weights_only=True)["counters"]  # the run's own progress, in the old layout
+    old["configs"] = torch.load(last, weights_only=True)["configs"]
+    last.unlink()
+    torch.save(old, last)
+    assert main([*base, "--resume", "t", "--episodes", "4"]) == 0
+    assert load_checkpoint(last)["counters"]["episodes"] == 4 and load_checkpoint(last)["version"] == 2
