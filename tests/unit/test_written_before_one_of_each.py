@@ -1,9 +1,12 @@
-"""Checkpoints written before training checkpoints and policy files shared one model payload still load.
+"""Written before the "one of each" change (issue 18): checkpoints still load, and the one episode loop scores as
+the two loops did.
 
 tests/fixtures/before_one_of_each/ holds files written by colman at commit e59ab25 (``make.py`` beside them): a
 toy run's ``last.pt`` (version 1: weights under ``model``, the fingerprint beside them) and its ``--export-policy``
 copy. A FurnLift model's files are too large to keep, so the test writes them as the old code did, key for key,
 and checks its reconstruction against the keys and weight digests the old writers produced (``old_payloads.json``).
+``episode_loop.json`` holds what that seeded, untrained model scored before validation and ``colman eval`` shared
+one loop: two validation episodes and, as a training checkpoint, two ``colman eval`` episodes.
 """
 
 from __future__ import annotations
@@ -20,8 +23,15 @@ from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig,
 from colman.errors import CheckpointError
 from colman.evaluation.checkpoint_agent import load_policy
 from colman.policies import load_model_checkpoint
-from colman.rl.checkpoint import export_eval_checkpoint, load_checkpoint, rng_states, trainable_state_dict
-from colman.rl.furnlift_adapter import build_furnlift_model
+from colman.rl.checkpoint import (
+    export_eval_checkpoint,
+    load_checkpoint,
+    rng_states,
+    save_checkpoint,
+    trainable_state_dict,
+)
+from colman.rl.episode_loop import run_episodes
+from colman.rl.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
 from colman.rl.toy import ToySyncModel
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "before_one_of_each"
@@ -97,8 +107,6 @@ def test_an_old_furnlift_training_checkpoint_loads_for_eval_and_as_a_policy(tmp_
 
 
 def test_todays_training_checkpoint_holds_the_policy_payload_loadable_as_a_policy(tmp_path) -> None:
-    from colman.rl.checkpoint import save_checkpoint
-
     cfgs = _configs()
     model = _furnlift_model(cfgs)
     path = save_checkpoint(tmp_path / "last.pt", model=model, optimizer=None, counters={"episodes": 0},
@@ -142,3 +150,26 @@ def test_an_old_toy_run_continues_with_colman_train_resume(tmp_path) -> None:
     torch.save(old, last)
     assert main([*base, "--resume", "t", "--episodes", "4"]) == 0
     assert load_checkpoint(last)["counters"]["episodes"] == 4 and load_checkpoint(last)["version"] == 2
+
+
+def test_validation_and_checkpoint_eval_score_exactly_as_before(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
+    before = json.loads((FIXTURES / "episode_loop.json").read_text())
+    cfgs = _configs()
+    model = _furnlift_model(cfgs)
+    env = FurnLiftTrainEnv(cfgs, "val")
+    try:
+        rows = run_episodes(env, FurnLiftPolicy(model), env.eval_keys("val", 2), seed=7)
+    finally:
+        env.close()
+    assert rows == before["validation"]  # every metric, bit for bit
+    old = tmp_path / "old.pt"
+    _old_train_checkpoint(old, model, cfgs)
+    new = save_checkpoint(tmp_path / "new.pt", model=model, optimizer=None, counters={"episodes": 0}, configs=cfgs,
+                          problem="furnlift")  # fmt: skip
+    for name, ck in (("old", old), ("new", new)):  # the file the old code scored, and today's of the same model
+        runs = tmp_path / "runs"
+        assert main(["eval", "--checkpoint", str(ck), "--scenes", "FloorPlan201", "--episodes", "2", "--runs-dir",
+                     str(runs), "--name", name, "--no-emissions"]) == 0  # fmt: skip
+        records = [json.loads(line) for line in (runs / name / "episodes.jsonl").read_text().splitlines()]
+        assert records == before["eval"], name
