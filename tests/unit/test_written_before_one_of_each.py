@@ -20,6 +20,7 @@ import torch
 
 from colman.cli.app import main
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
+from colman.config.settings import TrainSettings
 from colman.errors import CheckpointError
 from colman.evaluation.checkpoint_agent import load_policy
 from colman.policies import load_model_checkpoint
@@ -54,7 +55,7 @@ def _configs() -> dict:
 
 def _furnlift_model(cfgs: dict) -> torch.nn.Module:
     torch.manual_seed(0)
-    return build_furnlift_model(cfgs)
+    return build_furnlift_model(cfgs["model"], cfgs["sim"], cfgs["task"])
 
 
 def _old_train_checkpoint(path: Path, model: torch.nn.Module, cfgs: dict) -> None:
@@ -157,7 +158,7 @@ def test_validation_and_checkpoint_eval_score_exactly_as_before(tmp_path, monkey
     before = json.loads((FIXTURES / "episode_loop.json").read_text())
     cfgs = _configs()
     model = _furnlift_model(cfgs)
-    env = FurnLiftTrainEnv(cfgs, "val")
+    env = FurnLiftTrainEnv(TrainSettings.from_configs(cfgs), "val")
     try:
         rows = run_episodes(env, FurnLiftPolicy(model), env.eval_keys("val", 2), seed=7)
     finally:
