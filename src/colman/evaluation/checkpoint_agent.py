@@ -10,11 +10,14 @@ also gets the joint-policy diagnostics (invalid probability mass, distance to ra
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from colman.config.settings import EvalSettings, TrainSettings
+from colman.errors import ConfigError
+from colman.evaluation.agents import register_agent
 from colman.rl.adapters import GoalObservation
 from colman.rl.checkpoint import load_checkpoint, restore_model
 from colman.rl.episode_loop import PolicyActor
@@ -45,8 +48,6 @@ def load_policy(path: str) -> tuple[Any, TrainSettings, dict[str, Any]]:
 
 def checkpoint_name(path: str, episodes: int) -> str:
     """'RUN-ep0000100' for runs/RUN/checkpoints/<any>.pt (last.pt too): the training run and its episode count."""
-    from pathlib import Path
-
     p = Path(path)
     run = p.parent.parent.name if p.parent.name == "checkpoints" else p.stem
     return f"{run}-ep{episodes:07d}"
@@ -96,17 +97,12 @@ def prepare_checkpoint_eval(settings: EvalSettings, given: Mapping[str, set[str]
     The scene type (static: the scene's own TV; dynamic: a TV placed at random) is the training run's too, as the
     paper scores its static models on static scenes, unless ``given`` ({section: fields} the user set) names
     ``task.scene_type`` (``--scene-type`` scores a model on the other kind)."""
-    from colman.evaluation.agents import register_agent
-
     ev = settings.eval
     if not ev.checkpoint:
         return settings
     register_agent("checkpoint", TARGET)
     if ev.agent != "checkpoint":
         settings = settings.replace(eval=ev.replace(agent="checkpoint"))
-    from colman.errors import ConfigError
-    from colman.rl.checkpoint import load_checkpoint
-
     problem = load_checkpoint(str(ev.checkpoint)).get("problem", "furnlift")
     if problem != "furnlift":  # its model does not read FurnLift frames: refuse before a run directory exists
         raise ConfigError(

@@ -8,12 +8,17 @@ and ``--plot DIR`` (``colman/cli/evaluate.py`` declares the options and calls :f
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
+
+from rich.console import Console
 
 from colman.config.core import ConfigBase
 from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
+from colman.evaluation.compare import compare_runs, compare_table, resolve_run
+from colman.evaluation.plots import plot_figures
 
 
 def _options_set(
@@ -24,8 +29,6 @@ def _options_set(
 ) -> list[str]:
     """The options (as typed: ``--record``) the user set, other than ``keep`` = {(section, field)} and the
     ``keep_sections`` (``--no-emissions`` is harmless anywhere)."""
-    import dataclasses
-
     out = []
     for section, fields in sorted((given or {}).items()):
         cfg = configs.get(section)
@@ -60,16 +63,10 @@ def checkpoint_or_compare(
             )
         if plot is not None and plot.exists() and not plot.is_dir():
             raise ConfigError(f"--plot {plot} is a file; give a folder for fig5.png, fig6.png and fig7.png")
-        from rich.console import Console
-
-        from colman.evaluation.compare import compare_runs, compare_table, resolve_run
-
         runs_dir = settings.run.runs_dir
         console = Console()
         console.print(compare_table(compare_runs(runs, runs_dir), console.width))
         if plot is not None:
-            from colman.evaluation.plots import plot_figures
-
             paths = plot_figures([resolve_run(r, runs_dir) for r in runs], plot)
             console.print("figures: " + ", ".join(str(p) for p in paths))
         return None
@@ -82,7 +79,7 @@ def checkpoint_or_compare(
     if not Path(str(ev.checkpoint)).exists() and (named / "checkpoints").is_dir():  # a run's name: its last.pt
         settings = settings.replace(eval=ev.replace(checkpoint=str(named / "checkpoints" / "last.pt")))
     if export_policy is not None:
-        from colman.rl.checkpoint import export_eval_checkpoint
+        from colman.rl.checkpoint import export_eval_checkpoint  # start-up time: torch loads only to export
 
         if export_policy.is_dir():
             raise ConfigError(f"--export-policy {export_policy} is a folder; give a file name such as policy.pt")
@@ -92,6 +89,7 @@ def checkpoint_or_compare(
         out = export_eval_checkpoint(checkpoint, export_policy)
         print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): the policy of {checkpoint} for eval")
         return None
+    # start-up time: torch and the models load only for --checkpoint
     from colman.evaluation.checkpoint_agent import prepare_checkpoint_eval
 
     return prepare_checkpoint_eval(settings, given)

@@ -11,7 +11,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rich.console import Group
+
 from colman.errors import ColmanError
+from colman.evaluation.plots import run_label
+from colman.tablefit import fit_tables, fold_ci
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import read_run_config
 
@@ -35,8 +39,6 @@ def resolve_run(name: str, runs_dir: str | Path) -> Path:
 def run_rows(run_dir: Path) -> list[dict[str, Any]]:
     """Rows {"run", "source", metric: (mean, ci or None)} of one run."""
     cfg = read_run_config(run_dir)
-    from colman.evaluation.plots import run_label
-
     label = run_label(run_dir)
     results = run_dir / "results.json"
     if results.is_file():
@@ -86,10 +88,6 @@ def _cell(v: Any) -> str:
 
 def compare_table(rows: Sequence[dict[str, Any]], width: int = 100_000) -> Any:
     """The rows as rich tables within ``width`` columns (CIs fold under the means, then the metrics split)."""
-    from rich.console import Group
-
-    from colman.tablefit import fit_tables, fold_ci
-
     headers = ["Experiment", "Values", *(title for _, title in COLUMNS)]
     cells = [[r["run"], r["source"], *(_cell(r.get(k)) for k, _ in COLUMNS)] for r in rows]
     title = "Runs side by side (Tables I/II layout; eval rows: mean ± 95% CI)"

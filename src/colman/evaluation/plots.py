@@ -18,6 +18,7 @@ from typing import Any
 
 from colman.tracking.atomic import atomic_write_bytes
 from colman.tracking.logger import read_metrics
+from colman.tracking.run import read_run_config
 
 FIG5 = [
     ("train/success", "(a) accuracy"),
@@ -38,14 +39,13 @@ FIG7 = [("val/success", "accuracy (validation)")]
 
 
 def run_label(run_dir: Path) -> str:
-    from colman.rl.session import default_run_name
-    from colman.tracking.run import read_run_config
+    from colman.rl.session import default_run_name  # start-up time: rl.session loads torch
 
     try:
         cfg = read_run_config(run_dir)
         if "model" not in cfg.get("configs", {}):  # an eval run: its own name says what it scored
             return run_dir.name
-        from colman.evaluation.checkpoint_agent import configs_of_checkpoint
+        from colman.evaluation.checkpoint_agent import configs_of_checkpoint  # start-up time: torch
 
         name = default_run_name(configs_of_checkpoint({"configs": cfg.get("configs", {})}))
         return f"{name} ({run_dir.name})" if name and name not in run_dir.name else run_dir.name
@@ -126,8 +126,6 @@ def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str,
 
 
 def _dynamic(run: Path) -> bool:
-    from colman.tracking.run import read_run_config
-
     try:
         return read_run_config(run)["configs"]["task"]["scene_type"] == "dynamic"
     except Exception:

@@ -22,18 +22,18 @@ from colman.config.model import ModelConfig
 from colman.config.settings import TrainSettings
 from colman.config.sim import SimConfig
 from colman.config.task import TaskConfig
+from colman.policies.registry import build_model
 from colman.rl.adapters import GoalObservation, OutputPolicy
+from colman.tasks.env import FurnLiftEnv
+from colman.tasks.episode_sets import fixed_episodes
+from colman.tasks.rules import action_names
 
 
 def n_actions(task: TaskConfig) -> int:
-    from colman.tasks.rules import action_names
-
     return len(action_names(task.action_set))
 
 
 def build_furnlift_model(model: ModelConfig, sim: SimConfig, task: TaskConfig) -> nn.Module:
-    from colman.policies.registry import build_model
-
     return build_model(model, n_agents=sim.agents, n_actions=n_actions(task))
 
 
@@ -50,8 +50,6 @@ class FurnLiftTrainEnv:
     """One FurnLift environment for the trainer (train: random episodes of the task's scenes; val/test: fixed)."""
 
     def __init__(self, settings: TrainSettings, split: str = "train", rank: int = 0, size: int | None = None):
-        from colman.tasks.env import FurnLiftEnv
-
         sim, task = settings.sim, settings.task
         if size is not None and size != sim.size:
             sim = sim.replace(size=size)
@@ -89,8 +87,6 @@ class FurnLiftTrainEnv:
 
     def eval_keys(self, split: str, n: int | None) -> list[Any]:
         """The first ``n`` fixed episodes of the split, taken round-robin over its scenes (all 200 per scene: None)."""
-        from colman.tasks.episode_sets import fixed_episodes
-
         scenes = self.env.scenes
         per_scene = 200 if n is None else max(1, math.ceil(n / len(scenes)))
         episodes, _ = fixed_episodes(self.env.task, scenes, per_scene)
