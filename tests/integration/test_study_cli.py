@@ -237,3 +237,40 @@ def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
     before = (out / "commands.jsonl").read_text()
     assert main(["study", "run", str(d), "--out", str(out), "--in-process"]) == 0
     assert (out / "commands.jsonl").read_text() == before  # the steps are not run again
+
+
+def test_only_a_run_that_names_no_step_starts_without_the_steps(tmp_path):
+    """--only cnn trains the CNN run at once: the collect and finetune-clip steps only the CLIP run needs wait."""
+    from colman.study.runner import steps_needed
+    from colman.study.spec import load_spec
+
+    d = tmp_path / "enc"
+    d.mkdir()
+    (d / "study.toml").write_text(
+        '[study]\nepisodes = 1\ncommon = "common.toml"\n[eval]\nsplits = ["val"]\nepisodes = 1\n'
+        'scenes = { val = "FloorPlan221" }\nbaselines = []\n'
+        '[[step]]\nname = "frames"\ncommand = "collect"\nconfig = "collect.toml"\n'
+        '[[step]]\nname = "finetune"\ncommand = "finetune-clip"\nconfig = "finetune.toml"\nargs = ["--data", "{frames}"]\n'
+        '[[run]]\nname = "cnn"\nconfig = "cnn.toml"\n'
+        '[[run]]\nname = "clip"\nconfig = "clip.toml"\nargs = ["--clip-checkpoint", "{finetune}"]\n'
+    )
+    (d / "common.toml").write_text(COMMON.replace('"dynamic"', '"static"').replace('target_split = "seen"\n', ""))
+    (d / "cnn.toml").write_text('[model]\nencoder = "cnn"\n')
+    (d / "clip.toml").write_text('[model]\nencoder = "clip"\ntext = true\n')
+    (d / "collect.toml").write_text(
+        '[collect]\nscenes = "FloorPlan201,FloorPlan202,FloorPlan203"\npositions_per_scene = 2\nframe_size = 64\n'
+        "serial = true\n[emissions]\nemissions = false\n"
+    )
+    (d / "finetune.toml").write_text(
+        '[finetune]\nmodel = "colman-clip-tiny"\nfreeze = "none"\nepochs = 1\n[emissions]\nemissions = false\n'
+    )
+    spec = load_spec(d)
+    assert steps_needed(spec) == {"frames", "finetune"}
+    assert steps_needed(spec, "clip") == {"frames", "finetune"}  # {finetune}, and finetune's own {frames}
+    assert steps_needed(spec, "cnn") == set()
+    out = tmp_path / "out"
+    assert main(["study", "run", str(d), "--out", str(out), "--only", "cnn", "--in-process"]) == 0
+    assert final_checkpoint(out, "cnn")[0] == 1
+    assert (out / "runs" / "cnn-val-ep1" / "results.json").is_file()
+    assert not (out / "done" / "frames.json").exists() and not (out / "data").exists()
+    assert not (out / "runs" / "finetune").exists()

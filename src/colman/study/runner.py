@@ -257,6 +257,24 @@ def _substitute(args: tuple[str, ...], outputs: dict[str, str]) -> list[str]:
     return out
 
 
+def steps_needed(spec: StudySpec, only: str | None = None) -> set[str]:
+    """The steps to run before the runs: all of them, or with ``only`` those that run's options name as
+    ``{step}``, and the steps those steps name in turn (a finetune step's ``{frames}``). A run that names no step
+    (a CNN run beside CLIP runs) then starts without waiting for the CLIP to be made."""
+    if only is None:
+        return {step.name for step in spec.steps}
+    args = {step.name: step.args for step in spec.steps}
+    named = lambda options: {n for n in args if any("{" + n + "}" in a for a in options)}  # noqa: E731
+    todo = named(next(r.args for r in spec.runs if r.name == only))
+    needed: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name not in needed:
+            needed.add(name)
+            todo |= named(args[name])
+    return needed
+
+
 def step_outputs(spec: StudySpec, out: Path) -> dict[str, str]:
     """{step name: its output}: a collect step's dataset folder, a finetune-clip step's checkpoint."""
     res = {}
@@ -295,8 +313,9 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
     (out / "configs").mkdir(exist_ok=True)
     (out / "done").mkdir(exist_ok=True)
     common = ["--runs-dir", str(runs_dir)]
+    needed = steps_needed(spec, only)
     for step in spec.steps:
-        if (out / "done" / f"{step.name}.json").is_file():
+        if step.name not in needed or (out / "done" / f"{step.name}.json").is_file():
             continue
         args = [step.command, *(["--config", str(step.config)] if step.config else []), "--name", step.name, *common]
         if step.command == "collect":  # collect resumes when run again with the same --out and --name
