@@ -117,7 +117,7 @@ def allreduce_seconds(sizes: list[int]) -> dict[int, float]:
 def gradient_floats() -> int:
     """Length of the update's all-reduce buffer for the default FurnLift model (what one update all-reduces)."""
     from colman.config import ModelConfig, SimConfig, TaskConfig
-    from colman.rl.furnlift_adapter import build_furnlift_model
+    from colman.rl.problems.furnlift_adapter import build_furnlift_model
     from colman.rl.shared_optim import trainable_parameters
 
     params = trainable_parameters(build_furnlift_model(ModelConfig(), SimConfig(), TaskConfig()))

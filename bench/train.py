@@ -55,8 +55,8 @@ from colman.config import (  # noqa: E402
 from colman.config.settings import TrainSettings
 from colman.policies.registry import build_model  # noqa: E402
 from colman.rl.counters import Counters  # noqa: E402
-from colman.rl.furnlift_adapter import FurnLiftPolicy  # noqa: E402
 from colman.rl.loop import Trainer  # noqa: E402
+from colman.rl.problems.furnlift_adapter import FurnLiftPolicy  # noqa: E402
 from colman.rl.shared_optim import SharedAdam, trainable_parameters  # noqa: E402
 from colman.rl.worker import Worker  # noqa: E402
 from colman.tracking.logger import read_metrics  # noqa: E402

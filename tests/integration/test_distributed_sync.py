@@ -24,8 +24,8 @@ from colman.rl.batched import Batch, BatchedLearner, ledger_slots
 from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model
 from colman.rl.checkpoint import load_checkpoint
 from colman.rl.counters import Counters
+from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems import Problem
-from colman.rl.shared_optim import clip_grad_inf_norm_
 
 EPISODES, ENVS = 12, 2
 

@@ -15,7 +15,7 @@ from colman.errors import CheckpointError
 from colman.policies import build_model, load_model_checkpoint, save_model_checkpoint
 from colman.policies.checkpoint import ARCHITECTURE
 from colman.rl.checkpoint import load_checkpoint, save_checkpoint
-from colman.rl.toy import ToySyncModel
+from colman.rl.problems.toy import ToySyncModel
 
 
 def _rewrite(path, where=None, **changes) -> None:

@@ -118,7 +118,7 @@ def test_the_cnn_text_goal_reads_the_text_tower_of_the_given_clip(tmp_path) -> N
 
 def test_the_trainer_adapter_passes_the_episode_target() -> None:
     from colman.rl.adapters import GoalObservation, frames_of, goal_of
-    from colman.rl.furnlift_adapter import FurnLiftPolicy
+    from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
 
     torch.manual_seed(0)
     policy = FurnLiftPolicy(build_model(ModelConfig(goal_embedding="learned")))

@@ -14,7 +14,7 @@ from colman.rl.batched import BatchedLearner, ledger_slots
 from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
 from colman.rl.counters import Counters
 from colman.rl.problems import Problem
-from colman.rl.toy import ToyLiftEnv, ToySyncModel
+from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
 from colman.rl.worker import rollout_loss
 
 CUDA = torch.cuda.is_available()

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from colman.config import DaggerConfig
-from colman.rl.dagger import combine, expert_probability, imitation_active, take_expert
+from colman.rl.maths.dagger import combine, expert_probability, imitation_active, take_expert
 
 
 @pytest.mark.parametrize(

@@ -11,8 +11,8 @@ import torch
 
 from colman.config import A3CConfig
 from colman.rl.episode_loop import JointDiagnostics, mean_metrics, run_episodes
+from colman.rl.problems.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 from colman.rl.session import resumed_configs
-from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 
 
 def test_joint_diagnostics_are_step_means_by_hand():

@@ -10,8 +10,9 @@ import torch
 from colman.config import ModelConfig
 from colman.policies.registry import build_model
 from colman.rl.adapters import rollout_terms
-from colman.rl.furnlift_adapter import FurnLiftPolicy
-from colman.rl.shared_optim import SharedAdam, clip_grad_inf_norm_
+from colman.rl.maths.gradients import clip_grad_inf_norm_
+from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
+from colman.rl.shared_optim import SharedAdam
 
 
 class _PerStep:

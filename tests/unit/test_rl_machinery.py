@@ -12,9 +12,9 @@ from colman.errors import CheckpointError, ConfigError
 from colman.rl.checkpoint import load_checkpoint, save_checkpoint
 from colman.rl.counters import Counters
 from colman.rl.loop import train
+from colman.rl.problems.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 from colman.rl.session import resumed_configs
 from colman.rl.shared_optim import SharedAdam, push_gradients
-from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 from colman.rl.worker import Worker
 from colman.tracking.run import open_run
 

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from colman.policies.distributions import PolicyOutput, entropy, joint_log_probs, log_prob
-from colman.rl.losses import a3c_loss, imitation_loss
-from colman.rl.returns import discounted_returns, gae_advantages
+from colman.rl.maths.losses import a3c_loss, imitation_loss
+from colman.rl.maths.returns import discounted_returns, gae_advantages
 
 T = torch.tensor
 

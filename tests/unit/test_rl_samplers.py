@@ -19,8 +19,8 @@ from colman.rl.batched import BatchedLearner, ledger_slots
 from colman.rl.batched_policy import BatchedPolicy, make_optimizer
 from colman.rl.counters import Counters
 from colman.rl.problems import Problem
+from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
 from colman.rl.samplers import MAX_DEATHS, SamplerPool, frame_shape, resolve_samplers
-from colman.rl.toy import ToyLiftEnv, ToySyncModel
 
 
 def _pool(make, n: int = 4, k: int = 2) -> SamplerPool:  # type: ignore[no-untyped-def]

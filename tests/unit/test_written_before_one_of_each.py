@@ -32,8 +32,8 @@ from colman.rl.checkpoint import (
     trainable_state_dict,
 )
 from colman.rl.episode_loop import run_episodes
-from colman.rl.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
-from colman.rl.toy import ToySyncModel
+from colman.rl.problems.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
+from colman.rl.problems.toy import ToySyncModel
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "before_one_of_each"
 OLD = json.loads((FIXTURES / "old_payloads.json").read_text())

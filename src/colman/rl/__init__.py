@@ -12,12 +12,12 @@ Where to start reading:
   :mod:`colman.rl.batched_policy`: N environments in lockstep, on CPU or CUDA), ``distributed`` (the batched
   learner on every rank; the all-reduce and the ranks' ledgers in :mod:`colman.rl.distributed_sync`);
 - the episode ledger and failure counts: :mod:`colman.rl.counters`;
-- the pure maths: :mod:`colman.rl.returns` (n-step and GAE), :mod:`colman.rl.losses` (A3C, imitation),
-  :mod:`colman.rl.dagger` (the expert schedule and how its loss combines); the SYNC mixture maths, for FurnLift
+- the pure maths: :mod:`colman.rl.maths.returns` (n-step and GAE), :mod:`colman.rl.maths.losses` (A3C, imitation),
+  :mod:`colman.rl.maths.dagger` (the expert schedule and how its loss combines); the SYNC mixture maths, for FurnLift
   and the toy task alike, is :mod:`colman.policies.distributions`;
-- the toy test bed: :mod:`colman.rl.problems` (what is trained on, by name), :mod:`colman.rl.toy` (a two-agent
+- the toy test bed: :mod:`colman.rl.problems` (what is trained on, by name), :mod:`colman.rl.problems.toy` (a two-agent
   lifting task that learns in seconds);
-- FurnLift's side: :mod:`colman.rl.furnlift_adapter` (the environment and policy adapters), :mod:`colman.rl.adapters`
+- FurnLift's side: :mod:`colman.rl.problems.furnlift_adapter` (the environment and policy adapters), :mod:`colman.rl.adapters`
   (the protocols the worker talks to), checkpoints (:mod:`colman.rl.checkpoint`), the one episode loop
   of validation and ``colman eval`` (:mod:`colman.rl.episode_loop`).
 """

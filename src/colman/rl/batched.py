@@ -12,7 +12,7 @@ One :meth:`BatchedLearner.rollout` reads top to bottom:
    hogwild worker's rollout loss (:func:`colman.rl.worker.rollout_loss`: A3C with n-step/GAE returns, entropy and
    value, only on segments without expert steps; the imitation loss on every step that has an expert pair), and
    the batch's loss is their sum, computed at once over ``[T, N]`` with per-step weights (1 / the segment's
-   length, 0 where the A3C term does not apply) from the same pure functions (:mod:`colman.rl.losses`);
+   length, 0 where the A3C term does not apply) from the same pure functions (:mod:`colman.rl.maths.losses`);
 4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step.
 
 Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
@@ -33,10 +33,10 @@ import torch
 
 from colman.config import A3CConfig, DaggerConfig
 from colman.rl.batched_policy import BatchedPolicy, FrameBuffer
-from colman.rl.dagger import expert_probability, imitation_active, take_expert
-from colman.rl.losses import a3c_step_terms, expert_log_probs
+from colman.rl.maths.dagger import expert_probability, imitation_active, take_expert
+from colman.rl.maths.gradients import clip_grad_inf_norm_
+from colman.rl.maths.losses import a3c_step_terms, expert_log_probs
 from colman.rl.samplers import LocalEnvs, SamplerDied
-from colman.rl.shared_optim import clip_grad_inf_norm_
 from colman.rl.worker import EpisodeLog, episode_seed
 
 #: An episode that ended in a rollout, not yet counted: (ledger slot, episode, info, agent-steps, expert steps).

@@ -7,9 +7,8 @@ Defaults follow Cordial Sync's (its ``SharedAdam`` and ``utils/flag_parser.py``)
 
 Speed (bench/train.py): the step uses torch's fused Adam kernel (one pass over each tensor instead of ~8, about
 4x faster on the CNN+SYNC model's 4.35 M weights; it updates the shared tensors in place like the per-tensor path),
-and the gradient's inf-norm clip reads the gradients once and scales them only when the norm is over the limit
-(``torch.nn.utils.clip_grad_norm_`` always rescales, ~10x slower here). With FurnLift's short episodes a rollout
-can be a few joint steps, so these per-update costs matter.
+and the gradient's inf-norm clip (:mod:`colman.rl.maths.gradients`) reads the gradients once. With FurnLift's
+short episodes a rollout can be a few joint steps, so these per-update costs matter.
 """
 
 from __future__ import annotations
@@ -81,24 +80,6 @@ class SharedAdam(torch.optim.Adam):
 def _fused_ok(params: list[nn.Parameter]) -> bool:
     """Whether torch's fused Adam kernel takes these parameters (floating point, on CPU or CUDA)."""
     return all(p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params)
-
-
-def clip_grad_inf_norm_(params: Iterable[nn.Parameter], max_norm: float) -> float:
-    """Clip the gradients' infinity norm to ``max_norm`` in place; returns the norm before clipping.
-
-    The same result as ``torch.nn.utils.clip_grad_norm_(params, max_norm, norm_type=inf)`` (scale
-    ``max_norm / (norm + 1e-6)`` when that is below 1), reading the gradients once and writing them only when
-    they are clipped.
-    """
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return 0.0
-    norm = torch.stack([g.detach().abs().max() for g in grads]).max()
-    coef = max_norm / (float(norm) + 1e-6)
-    if coef < 1.0:
-        for g in grads:
-            g.detach().mul_(coef)
-    return float(norm)
 
 
 def trainable_parameters(model: nn.Module) -> list[nn.Parameter]:

@@ -21,9 +21,10 @@ from torch import nn
 from colman.config import A3CConfig, DaggerConfig
 from colman.rl.adapters import PolicyAdapter, TrainEnv, copy_weights, rollout_terms
 from colman.rl.counters import Counters
-from colman.rl.dagger import combine, expert_probability, imitation_active, take_expert
-from colman.rl.losses import a3c_loss, imitation_loss
-from colman.rl.shared_optim import clip_grad_inf_norm_, push_gradients
+from colman.rl.maths.dagger import combine, expert_probability, imitation_active, take_expert
+from colman.rl.maths.gradients import clip_grad_inf_norm_
+from colman.rl.maths.losses import a3c_loss, imitation_loss
+from colman.rl.shared_optim import push_gradients
 
 
 def episode_seed(run_seed: int, episode: int) -> int:

@@ -37,8 +37,8 @@ from colman.rl.checkpoint import load_model_weights, trainable_state_dict
 from colman.rl.counters import Counters
 from colman.rl.distributed import scene_shard
 from colman.rl.distributed_sync import GradientAllReduce, RankLedger, stop_flag
+from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems import Problem
-from colman.rl.shared_optim import clip_grad_inf_norm_
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched import Batched
 from colman.rl.worker import EpisodeLog

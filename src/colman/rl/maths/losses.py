@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from colman.rl.returns import discounted_returns, gae_advantages
+from colman.rl.maths.returns import discounted_returns, gae_advantages
 
 
 @dataclass

@@ -14,8 +14,8 @@ from torch import nn
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.adapters import PolicyAdapter, TrainEnv
-from colman.rl.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
-from colman.rl.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
+from colman.rl.problems.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
+from colman.rl.problems.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 
 PROBLEMS = ("furnlift", "toy")
 
