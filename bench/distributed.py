@@ -118,7 +118,7 @@ def gradient_floats() -> int:
     """Length of the update's all-reduce buffer for the default FurnLift model (what one update all-reduces)."""
     from colman.config import ModelConfig, SimConfig, TaskConfig
     from colman.rl.problems.furnlift_adapter import build_furnlift_model
-    from colman.rl.shared_optim import trainable_parameters
+    from colman.rl.strategies.hogwild.shared_optim import trainable_parameters
 
     params = trainable_parameters(build_furnlift_model(ModelConfig(), SimConfig(), TaskConfig()))
     return sum(p.numel() for p in params) + len(params) + 3  # gradients, has-gradient flags, 3 control numbers

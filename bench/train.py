@@ -57,8 +57,8 @@ from colman.policies.registry import build_model  # noqa: E402
 from colman.rl.counters import Counters  # noqa: E402
 from colman.rl.loop import Trainer  # noqa: E402
 from colman.rl.problems.furnlift_adapter import FurnLiftPolicy  # noqa: E402
-from colman.rl.shared_optim import SharedAdam, trainable_parameters  # noqa: E402
-from colman.rl.worker import Worker  # noqa: E402
+from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters  # noqa: E402
+from colman.rl.strategies.hogwild.worker import Worker  # noqa: E402
 from colman.tracking.logger import read_metrics  # noqa: E402
 from colman.tracking.run import open_run  # noqa: E402
 
@@ -202,7 +202,7 @@ def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[floa
 
 def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
     """Mean agent-steps/s of the batched model's forward+backward over 50 joint steps of ``n`` environments."""
-    from colman.rl.batched_policy import BatchedPolicy, prepare_model
+    from colman.rl.strategies.batched.policy import BatchedPolicy, prepare_model
 
     cpu = torch.device("cpu")
     policy = BatchedPolicy(prepare_model(build_model(ModelConfig(encoder="cnn", head="sync")), cpu), cpu)

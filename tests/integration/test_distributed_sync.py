@@ -20,12 +20,13 @@ import torch.multiprocessing as mp
 
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.settings import TrainSettings
-from colman.rl.batched import Batch, BatchedLearner, ledger_slots
-from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model
 from colman.rl.checkpoint import load_checkpoint
 from colman.rl.counters import Counters
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems import Problem
+from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
+from colman.rl.strategies.batched.loss import Batch
+from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model
 
 EPISODES, ENVS = 12, 2
 
@@ -65,7 +66,7 @@ def _rank_main(rank: int, port: int, runs: Path, trace: Path) -> None:
     os.environ.update(RANK=str(rank), WORLD_SIZE="2", LOCAL_RANK=str(rank), MASTER_ADDR="127.0.0.1",
                       MASTER_PORT=str(port), COLMAN_DIST_BACKEND="gloo")  # fmt: skip
     torch.set_num_threads(1)
-    from colman.rl.distributed import run_distributed
+    from colman.rl.strategies.distributed.launch import run_distributed
 
     def on_update(update: int, model: torch.nn.Module, batch: Batch | None) -> None:
         grads = [torch.zeros(0) if p.grad is None else p.grad.clone() for p in model.parameters()]

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from colman.errors import ConfigError
-from colman.rl.distributed import choose_backend, detect_launch, first_host, scene_shard, slurm_port
-from colman.rl.distributed_sync import GradientAllReduce, RankLedger
+from colman.rl.strategies.distributed.launch import choose_backend, detect_launch, first_host, scene_shard, slurm_port
+from colman.rl.strategies.distributed.sync import GradientAllReduce, RankLedger
 
 
 @pytest.mark.parametrize(

@@ -10,12 +10,12 @@ from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig,
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
 from colman.rl.adapters import rollout_terms
-from colman.rl.batched import BatchedLearner, ledger_slots
-from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
 from colman.rl.counters import Counters
 from colman.rl.problems import Problem
 from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
-from colman.rl.worker import rollout_loss
+from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
+from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.hogwild.worker import rollout_loss
 
 CUDA = torch.cuda.is_available()
 

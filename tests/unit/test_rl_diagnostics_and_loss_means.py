@@ -64,10 +64,10 @@ def test_resume_honours_an_explicit_option_equal_to_its_default():
 
 
 def test_episode_loss_means_are_over_the_rollouts_each_loss_was_applied_to(monkeypatch):
-    import colman.rl.worker as worker_mod
+    import colman.rl.strategies.hogwild.worker as worker_mod
     from colman.config import DaggerConfig
     from colman.rl.counters import Counters
-    from colman.rl.shared_optim import SharedAdam
+    from colman.rl.strategies.hogwild.shared_optim import SharedAdam
 
     seen = []
     real = worker_mod.combine

@@ -12,7 +12,7 @@ from colman.policies.registry import build_model
 from colman.rl.adapters import rollout_terms
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
-from colman.rl.shared_optim import SharedAdam
+from colman.rl.strategies.hogwild.shared_optim import SharedAdam
 
 
 class _PerStep:

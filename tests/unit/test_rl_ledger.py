@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from colman.errors import ConfigError
-from colman.rl.capacity import check_worker_count, worker_memory
 from colman.rl.counters import Counters, EpisodeFailures
+from colman.rl.strategies.hogwild.capacity import check_worker_count, worker_memory
 
 
 def test_a_lost_episode_is_handed_out_again_and_no_index_twice():
@@ -68,7 +68,7 @@ def test_worker_count_far_above_cpus_or_memory_is_refused():
 
 _PARENT = """
 import multiprocessing as mp, sys, time
-from colman.rl.pool import die_with_parent
+from colman.rl.processes import die_with_parent
 
 def child(ppid):
     die_with_parent(ppid)

@@ -14,8 +14,8 @@ from colman.rl.counters import Counters
 from colman.rl.loop import train
 from colman.rl.problems.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 from colman.rl.session import resumed_configs
-from colman.rl.shared_optim import SharedAdam, push_gradients
-from colman.rl.worker import Worker
+from colman.rl.strategies.hogwild.shared_optim import SharedAdam, push_gradients
+from colman.rl.strategies.hogwild.worker import Worker
 from colman.tracking.run import open_run
 
 

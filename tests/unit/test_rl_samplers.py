@@ -15,12 +15,12 @@ import torch
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
-from colman.rl.batched import BatchedLearner, ledger_slots
-from colman.rl.batched_policy import BatchedPolicy, make_optimizer
 from colman.rl.counters import Counters
 from colman.rl.problems import Problem
 from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
-from colman.rl.samplers import MAX_DEATHS, SamplerPool, frame_shape, resolve_samplers
+from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
+from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer
+from colman.rl.strategies.batched.samplers import MAX_DEATHS, SamplerPool, frame_shape, resolve_samplers
 
 
 def _pool(make, n: int = 4, k: int = 2) -> SamplerPool:  # type: ignore[no-untyped-def]
@@ -186,7 +186,7 @@ def test_furnlift_samplers_give_the_numbers_of_the_learner_process(tmp_path, mon
             learner.close()
         return out
 
-    from colman.rl.samplers import make_bank
+    from colman.rl.strategies.batched.samplers import make_bank
 
     local = losses([problem.make_env("train", i, size=84) for i in range(2)])
     sampled = losses(make_bank(problem, 2, 2, 84))

@@ -9,6 +9,9 @@ A checkpoint records ``completed`` (the episode count everything is logged again
 index and the indices below it that are not complete (in flight, or taken back). A resume hands those out
 first, so an episode that was in flight when the run stopped is run again, once, and no index is skipped or
 repeated. :class:`EpisodeFailures` counts how often each episode lost its worker (a run stops at a limit).
+
+An index also gives its episode a seed (:func:`episode_seed`), and every strategy reports an ended episode to
+the loop as an :class:`EpisodeLog`.
 """
 
 from __future__ import annotations
@@ -16,7 +19,26 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from typing import Any
+
+
+def episode_seed(run_seed: int, episode: int) -> int:
+    """Seed of training episode ``episode``: a function of the run seed and the index only (exact resume)."""
+    return (run_seed * 1_000_003 + episode * 7919 + 12345) % (2**31 - 1)
+
+
+@dataclass
+class EpisodeLog:
+    """What a strategy reports when an episode ends (a hogwild worker sends it to the main process)."""
+
+    episode: int
+    metrics: dict[str, float]
+    agent_steps: int
+    expert_steps: int
+    losses: dict[str, float] = field(default_factory=dict)
+    worker: int = 0
+
 
 #: How many times one episode may lose its worker before the run stops (it fails the same way every time).
 MAX_EPISODE_FAILURES = 3

@@ -32,12 +32,11 @@ from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
 from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import load_checkpoint, restore_model, save_checkpoint, set_rng_states
-from colman.rl.counters import EpisodeFailures
+from colman.rl.counters import EpisodeFailures, EpisodeLog
 from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
 from colman.rl.strategies import make_strategy
-from colman.rl.worker import EpisodeLog
 from colman.tracking.run import Run
 
 

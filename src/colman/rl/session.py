@@ -17,10 +17,10 @@ from rich.console import Console
 from colman.config.core import ConfigBase, field_default
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
-from colman.rl.capacity import check_worker_count
 from colman.rl.checkpoint import check_encoder, load_checkpoint
 from colman.rl.loop import Trainer, TrainResult, build_seeded_model
-from colman.rl.strategies.hogwild import resolve_workers
+from colman.rl.strategies.hogwild.capacity import check_worker_count
+from colman.rl.strategies.hogwild.strategy import resolve_workers
 from colman.threads import pin_role
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import open_run, read_run_config

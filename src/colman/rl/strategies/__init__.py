@@ -5,9 +5,9 @@ which episode (:meth:`Strategy.make_counters`: the ledger), and plays the run (:
 each episode it counts complete to ``loop.on_episode`` and each validation round to ``loop.on_val``. Everything
 else (resume, checkpoints, logs, progress, the result) is the loop's.
 
-- :mod:`~colman.rl.strategies.hogwild` (``--trainer hogwild``, the default: the paper's A3C);
-- :mod:`~colman.rl.strategies.batched` (``--trainer batched``: :class:`colman.rl.batched.BatchedLearner`);
-- :mod:`~colman.rl.strategies.distributed` (``--distributed``: the batched learner on every torch.distributed
+- :mod:`~colman.rl.strategies.hogwild.strategy` (``--trainer hogwild``, the default: the paper's A3C);
+- :mod:`~colman.rl.strategies.batched.strategy` (``--trainer batched``: :class:`colman.rl.strategies.batched.learner.BatchedLearner`);
+- :mod:`~colman.rl.strategies.distributed.strategy` (``--distributed``: the batched learner on every torch.distributed
   rank, gradients summed over the ranks before the one optimiser step).
 """
 
@@ -66,13 +66,15 @@ def make_strategy(loop: Trainer, *, group: Any = None, on_update: Any = None, re
     """The strategy of the run's ``train`` config: distributed when ``--distributed``, else ``--trainer``."""
     cfg = loop.cfg
     if getattr(cfg, "distributed", False):
-        from colman.rl.strategies.distributed import Distributed  # import cycle: each strategy imports this module
+        from colman.rl.strategies.distributed.strategy import (
+            Distributed,  # import cycle: each strategy imports this module
+        )
 
         return Distributed(loop, group=group, on_update=on_update, record=record)
     if getattr(cfg, "trainer", "hogwild") == "batched":
-        from colman.rl.strategies.batched import Batched  # import cycle: as above
+        from colman.rl.strategies.batched.strategy import Batched  # import cycle: as above
 
         return Batched(loop)
-    from colman.rl.strategies.hogwild import Hogwild  # import cycle: as above
+    from colman.rl.strategies.hogwild.strategy import Hogwild  # import cycle: as above
 
     return Hogwild(loop)

@@ -1,7 +1,7 @@
 """The hogwild strategy (``--trainer hogwild``, the default): the paper's A3C, unchanged in its maths.
 
 The main process owns the shared model and the shared Adam (both in shared memory) and the counters. It starts W
-worker processes (:func:`colman.rl.pool.worker_main`, each running a :class:`~colman.rl.worker.Worker`: one
+worker processes (:func:`colman.rl.strategies.hogwild.pool.worker_main`, each running a :class:`~colman.rl.strategies.hogwild.worker.Worker`: one
 environment, batch-1 rollouts, a push of its gradient into the shared Adam after each) and one validation
 process, then reads their reports from a queue and hands them to the loop. A worker that dies is replaced
 (logged): its episode goes back to the ledger (:mod:`colman.rl.counters`) and runs again, and an episode that has
@@ -22,12 +22,12 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from colman.errors import TrainingError
-from colman.rl.capacity import usable_cpus
-from colman.rl.counters import Counters
-from colman.rl.pool import validation_main, worker_main
-from colman.rl.shared_optim import SharedAdam, trainable_parameters
+from colman.rl.counters import Counters, EpisodeLog
+from colman.rl.processes import usable_cpus
 from colman.rl.strategies import Strategy
-from colman.rl.worker import EpisodeLog, Worker
+from colman.rl.strategies.hogwild.pool import validation_main, worker_main
+from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters
+from colman.rl.strategies.hogwild.worker import Worker
 
 #: Seconds the workers get to finish their rollout when a run stops, before they are terminated.
 STOP_GRACE_S = 2.0

@@ -12,7 +12,6 @@ One rollout reads top to bottom:
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -20,28 +19,11 @@ from torch import nn
 
 from colman.config import A3CConfig, DaggerConfig
 from colman.rl.adapters import PolicyAdapter, TrainEnv, copy_weights, rollout_terms
-from colman.rl.counters import Counters
+from colman.rl.counters import Counters, EpisodeLog, episode_seed
 from colman.rl.maths.dagger import combine, expert_probability, imitation_active, take_expert
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.maths.losses import a3c_loss, imitation_loss
-from colman.rl.shared_optim import push_gradients
-
-
-def episode_seed(run_seed: int, episode: int) -> int:
-    """Seed of training episode ``episode``: a function of the run seed and the index only (exact resume)."""
-    return (run_seed * 1_000_003 + episode * 7919 + 12345) % (2**31 - 1)
-
-
-@dataclass
-class EpisodeLog:
-    """What a worker reports when an episode ends (sent to the main process)."""
-
-    episode: int
-    metrics: dict[str, float]
-    agent_steps: int
-    expert_steps: int
-    losses: dict[str, float] = field(default_factory=dict)
-    worker: int = 0
+from colman.rl.strategies.hogwild.shared_optim import push_gradients
 
 
 class Worker:

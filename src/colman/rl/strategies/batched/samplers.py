@@ -1,7 +1,7 @@
 """Where the batched learner's environments step: in the learner process, or in sampler processes.
 
-Both are an *environment bank* of N environments with the same four calls, so :class:`colman.rl.batched.
-BatchedLearner` reads the same either way:
+Both are an *environment bank* of N environments with the same four calls, so
+:class:`~colman.rl.strategies.batched.learner.BatchedLearner` reads the same either way:
 
 - ``reset(i, seed, want_expert)``: start environment i's episode (its frames land in ``frames[i]``);
 - ``sync()``: wait for what the environments still compute for the next step (the samplers' expert);
@@ -45,8 +45,7 @@ import torch.multiprocessing as mp
 
 from colman.errors import TrainingError
 from colman.rl.adapters import Observation, frames_of, goal_of
-from colman.rl.capacity import usable_cpus
-from colman.rl.pool import die_with_parent
+from colman.rl.processes import die_with_parent, usable_cpus
 
 #: Joint action per environment, and what a step returns per environment: (rewards, done, info).
 Step = tuple[list[float], bool, dict[str, float]]

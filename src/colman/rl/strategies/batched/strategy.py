@@ -1,6 +1,6 @@
 """The batched strategy (``--trainer batched``): N environments in lockstep in this process, one update per rollout.
 
-The learner (:class:`colman.rl.batched.BatchedLearner`) turns episodes into updates; this strategy places the
+The learner (:class:`colman.rl.strategies.batched.learner.BatchedLearner`) turns episodes into updates; this strategy places the
 model on ``--device`` and hands each ended episode to the loop once the update that holds its last steps is
 applied (:meth:`BatchedLearner.complete`, with Ctrl-C and SIGTERM held: a checkpoint written on the interrupt
 counts exactly the logged episodes). Validation runs inline, in this process.
@@ -13,11 +13,11 @@ from typing import Any
 import torch.multiprocessing as mp
 from torch import nn
 
-from colman.rl.batched import BatchedLearner, ledger_slots
-from colman.rl.batched_policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
 from colman.rl.counters import Counters
-from colman.rl.samplers import make_bank
 from colman.rl.strategies import Strategy
+from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
+from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.samplers import make_bank
 
 
 class Batched(Strategy):
@@ -43,7 +43,7 @@ class Batched(Strategy):
     def run(self) -> None:
         loop = self.loop
         size = getattr(loop.model, "input_size", None)
-        # in this process, or in --samplers sampler processes (rl/samplers.py)
+        # in this process, or in --samplers sampler processes (rl/strategies/batched/samplers.py)
         envs = make_bank(loop.problem, self.cfg.envs, self.cfg.samplers, size, mp.get_context("spawn"), note=loop.note)
         learner = self.make_learner(envs, loop.counters)
         try:

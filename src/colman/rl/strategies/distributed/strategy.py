@@ -1,13 +1,13 @@
 """The distributed strategy (``--distributed``): the batched learner on every torch.distributed rank.
 
-Every rank runs :class:`~colman.rl.batched.BatchedLearner` on ``--envs`` environments of its own (its own
+Every rank runs :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on ``--envs`` environments of its own (its own
 episodes ``base + rank + world * j``, its own sampling stream and, on FurnLift, its own shard of the training
 scenes). An update, on every rank (read top to bottom in :meth:`Distributed.run`):
 
 1. the rank's rollout and its loss, the sum of its segments' losses, and the backward (a rank without episodes
    left only takes part in the collective, with no gradient);
 2. one all-reduce (SUM) of [gradients | which parameters got one | had a gradient, had a rollout, stop]
-   (:class:`~colman.rl.distributed_sync.GradientAllReduce`): the sum is the gradient of the loss of the
+   (:class:`~colman.rl.strategies.distributed.sync.GradientAllReduce`): the sum is the gradient of the loss of the
    concatenated batch of all ranks' environments, so N ranks with E environments each take the step that one
    process would take on the N x E batch;
 3. the inf-norm clip of that sum and one Adam step, the same on every rank: the ranks start from rank 0's weights
@@ -31,17 +31,16 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from colman.rl.batched import ledger_slots
-from colman.rl.batched_policy import make_optimizer, prepare_model, resolve_device
 from colman.rl.checkpoint import load_model_weights, trainable_state_dict
-from colman.rl.counters import Counters
-from colman.rl.distributed import scene_shard
-from colman.rl.distributed_sync import GradientAllReduce, RankLedger, stop_flag
+from colman.rl.counters import Counters, EpisodeLog
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems import Problem
 from colman.rl.strategies import Strategy
-from colman.rl.strategies.batched import Batched
-from colman.rl.worker import EpisodeLog
+from colman.rl.strategies.batched.learner import ledger_slots
+from colman.rl.strategies.batched.policy import make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.strategy import Batched
+from colman.rl.strategies.distributed.launch import scene_shard
+from colman.rl.strategies.distributed.sync import GradientAllReduce, RankLedger, stop_flag
 from colman.scenes import resolve_scenes
 from colman.tracking.run import Interrupted
 
@@ -64,7 +63,9 @@ class Distributed(Strategy):
     def __init__(self, loop: Any, *, group: Any, on_update: Any = None, record: bool = False) -> None:
         super().__init__(loop)
         if group is None:
-            raise ValueError("the distributed strategy needs the process group (colman.rl.distributed)")
+            raise ValueError(
+                "the distributed strategy needs the process group (colman.rl.strategies.distributed.launch)"
+            )
         self.group, self.on_update, self.record = group, on_update, record
         self.rank, self.world = group.rank, group.world
         self.batched = Batched(loop)  # the learner's construction and the device rules

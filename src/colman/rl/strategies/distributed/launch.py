@@ -4,7 +4,7 @@ The hogwild pool and ``--trainer batched`` run on one machine. This mode spreads
 (ranks), on one node or many, in lockstep: every rank runs the batched learner on its own environments (own
 episodes, own sampling stream, own shard of the training scenes), the gradients are summed over the ranks in one
 all-reduce, and every rank applies the same step to its own copy of the model, so the ranks hold identical
-weights after every update (the strategy: :mod:`colman.rl.strategies.distributed`; the loop around it:
+weights after every update (the strategy: :mod:`colman.rl.strategies.distributed.strategy`; the loop around it:
 :class:`colman.rl.loop.Trainer`). Rank 0 alone opens the run directory, logs, validates and writes checkpoints;
 a resumed run restarts every rank from rank 0's checkpoint.
 
@@ -251,7 +251,7 @@ def run_distributed(
 
     Every rank calls this with the same command line. ``on_update(update, model, batch)`` runs on every rank
     after each update (and with update 0 once the ranks hold rank 0's starting weights); ``batch`` is the rank's
-    rollout (:class:`colman.rl.batched.Batch`) with ``record``, else None: tests compare the ranks.
+    rollout (:class:`colman.rl.strategies.batched.loss.Batch`) with ``record``, else None: tests compare the ranks.
     """
     use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
     launch = detect_launch()

@@ -8,11 +8,8 @@ One :meth:`BatchedLearner.rollout` reads top to bottom:
 2. T joint steps (``--rollout``): one forward for all N environments, one sample per environment, the DAgger coin
    flip per environment with its episode's expert probability, each environment steps; an environment whose
    episode ends starts the next one at once (its state row zeroed) and goes on in the same rollout;
-3. the loss: each environment's rollout is cut at episode ends into *segments*; a segment's loss is exactly the
-   hogwild worker's rollout loss (:func:`colman.rl.worker.rollout_loss`: A3C with n-step/GAE returns, entropy and
-   value, only on segments without expert steps; the imitation loss on every step that has an expert pair), and
-   the batch's loss is their sum, computed at once over ``[T, N]`` with per-step weights (1 / the segment's
-   length, 0 where the A3C term does not apply) from the same pure functions (:mod:`colman.rl.maths.losses`);
+3. the loss (:mod:`colman.rl.strategies.batched.loss`): each environment's rollout cut at episode ends into
+   segments, each segment's loss exactly the hogwild worker's rollout loss, the batch's loss their sum;
 4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step.
 
 Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
@@ -32,12 +29,12 @@ import numpy as np
 import torch
 
 from colman.config import A3CConfig, DaggerConfig
-from colman.rl.batched_policy import BatchedPolicy, FrameBuffer
+from colman.rl.counters import EpisodeLog, episode_seed
 from colman.rl.maths.dagger import expert_probability, imitation_active, take_expert
 from colman.rl.maths.gradients import clip_grad_inf_norm_
-from colman.rl.maths.losses import a3c_step_terms, expert_log_probs
-from colman.rl.samplers import LocalEnvs, SamplerDied
-from colman.rl.worker import EpisodeLog, episode_seed
+from colman.rl.strategies.batched.loss import Batch, batch_loss
+from colman.rl.strategies.batched.policy import BatchedPolicy, FrameBuffer
+from colman.rl.strategies.batched.samplers import LocalEnvs, SamplerDied
 
 #: An episode that ended in a rollout, not yet counted: (ledger slot, episode, info, agent-steps, expert steps).
 Ended = tuple[int, int, dict[str, float], int, int]
@@ -93,25 +90,6 @@ class _Rollout:
         self.seg_episode: list[int] = []
 
 
-@dataclass
-class Batch:
-    """What one rollout recorded, ``[T, N, ...]`` (kept for tests and debugging with ``record=True``)."""
-
-    frames: list[np.ndarray]  # T arrays [N, A, H, W, 3]: the frames each step's forward saw
-    start_state: tuple[torch.Tensor, ...]  # the (detached) state at the rollout's start
-    actions: torch.Tensor  # [T, N, A] taken (expert steps: the expert's)
-    components: torch.Tensor  # [T, N]
-    rewards: torch.Tensor  # [T, N, K]
-    dones: torch.Tensor  # [T, N] bool
-    experts: torch.Tensor  # [T, N, A]
-    has_expert: torch.Tensor  # [T, N] bool (imitation applies on this step)
-    took: torch.Tensor  # [T, N] bool (the expert's action was taken)
-    segment: torch.Tensor  # [T, N] long: segment index, -1 where the environment had no episode
-    episodes: list[int]  # segment -> its episode
-    bootstrap: torch.Tensor  # [N, K] V after the last step
-    loss: float = 0.0
-
-
 class BatchedLearner:
     """N environments and one model; :meth:`rollout` runs T joint steps and one update."""
 
@@ -134,7 +112,7 @@ class BatchedLearner:
         and the clip of every rollout, and says whether any rank had a gradient; ``stream`` (the rank) gives each
         rank its own sampling stream."""
         self.reduce_gradients, self.stream = reduce_gradients, stream
-        # the environments: a list (stepped in this process) or an environment bank (rl/samplers.py)
+        # the environments: a list (stepped in this process) or an environment bank (rl/strategies/batched/samplers.py)
         self.bank = (
             envs
             if hasattr(envs, "step") and hasattr(envs, "expert")
@@ -339,61 +317,7 @@ class BatchedLearner:
     # ---- loss and update -----------------------------------------------------------------------------------------
     def loss(self, outs: list[Any], b: Batch) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:
         """The batch's loss (the sum of its segments' hogwild rollout losses) and each segment's logged parts."""
-        dev = outs[0].values.device
-        valid = b.segment >= 0
-        n_seg = len(b.episodes)
-        if n_seg == 0:
-            return None, {}
-        seg = b.segment.clamp(min=0)
-
-        def per_seg(x: torch.Tensor) -> torch.Tensor:  # sum of [T, N] values over each segment
-            return torch.zeros(n_seg, dtype=x.dtype, device=x.device).index_add_(
-                0, seg[valid].to(x.device), x[valid.to(x.device)]
-            )
-
-        length = per_seg(valid.float())
-        took_seg = per_seg(b.took.float()) > 0
-        a3c_seg = ~took_seg if not self.dagger.a3c_on_expert_rollouts else torch.ones_like(took_seg)
-        w_a3c = torch.where(valid, (a3c_seg.float() / length.clamp(min=1))[seg], 0.0).to(dev)
-        n_imit = per_seg(b.has_expert.float())
-        w_imit = torch.where(b.has_expert, (1.0 / n_imit.clamp(min=1))[seg], 0.0).to(dev)
-        use_joint = bool(b.has_expert.any())
-        lp, ent, val, jl = self.policy.terms(outs, b.actions, b.components, use_joint)
-        # a step after which the episode ended, or after which the environment had no episode, bootstraps nothing
-        ends = (b.dones | ~valid).to(dev)
-        terms = a3c_step_terms(
-            lp, ent, val, b.rewards.to(dev), b.bootstrap.to(dev), gamma=self.cfg.gamma,
-            gae_lambda=self.cfg.gae_lambda, dones=ends,
-        )  # fmt: skip
-        policy = -terms.policy_gain.sum(-1) * w_a3c
-        value = self.cfg.value_coef * terms.half_sq_error.sum(-1) * w_a3c
-        entropy = -self.cfg.entropy_coef * terms.entropy.sum(-1) * w_a3c
-        total = policy.sum() + value.sum() + entropy.sum()
-        parts = {"policy": policy, "value": value, "entropy": entropy}
-        coef = self.dagger.imitation_coef
-        if use_joint and coef > 0.0:
-            assert jl is not None
-            t, n = b.segment.shape
-            picked = expert_log_probs(jl.reshape(t * n, *jl.shape[2:]), b.experts.reshape(t * n, -1).to(dev))
-            imitation = -picked.view(t, n) * w_imit
-            total = total + coef * imitation.sum()
-            parts["imitation"] = imitation
-        sums = {k: per_seg(v.detach().cpu()).tolist() for k, v in parts.items()}
-        out: dict[int, dict[str, float]] = {}
-        for s in range(n_seg):
-            if length[s] == 0:  # all its steps struck (its episode runs again, _rerun): nothing to log
-                continue
-            row: dict[str, float] = {}
-            if bool(a3c_seg[s]):
-                row.update({k: sums[k][s] for k in ("policy", "value", "entropy")})
-            if "imitation" in sums and n_imit[s] > 0:
-                row["imitation"] = sums["imitation"][s]
-            if row:
-                row["total"] = sum(row[k] for k in ("policy", "value", "entropy") if k in row) + coef * row.get(
-                    "imitation", 0.0
-                )
-            out[s] = row
-        return total, out
+        return batch_loss(self.policy, outs, b, self.cfg, self.dagger)
 
     def _update(self, outs: list[Any], b: Batch) -> None:
         total, seg_parts = self.loss(outs, b)

@@ -2,17 +2,14 @@
 
 Both are started with ``torch.multiprocessing`` (spawn), get the shared model (and the shared Adam) by handle,
 use one thread each, ignore SIGINT (the main process coordinates the stop) and die with the main process
-(:func:`die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once, whatever they are
+(:func:`~colman.rl.processes.die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once, whatever they are
 doing, start-up and the middle of a rollout included).
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
-import sys
-import threading
 import time
 import traceback
 from dataclasses import asdict
@@ -24,7 +21,8 @@ from colman.rl.adapters import copy_weights
 from colman.rl.counters import Counters
 from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
-from colman.rl.worker import Worker
+from colman.rl.processes import die_with_parent
+from colman.rl.strategies.hogwild.worker import Worker
 
 #: Test hook: a worker that is running this episode index exits abruptly (exit code 3) at its first env step.
 CRASH_ENV = "COLMAN_TEST_CRASH_EPISODE"
@@ -32,36 +30,6 @@ CRASH_ENV = "COLMAN_TEST_CRASH_EPISODE"
 CRASH_ONCE_ENV = "COLMAN_TEST_CRASH_ONCE"
 #: Test hook: seconds a worker sleeps at start-up, before it builds anything (a slow start, for signal tests).
 SLOW_START_ENV = "COLMAN_TEST_SLOW_START"
-
-_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def die_with_parent(parent_pid: int) -> str:
-    """Make this process die as soon as ``parent_pid`` (its parent) does; returns the mechanism used.
-
-    On Linux the kernel sends SIGKILL when the parent exits (``prctl(PR_SET_PDEATHSIG)``), whatever this process
-    is doing. Elsewhere, or where prctl fails, a daemon thread checks the parent every 0.2 s and exits. A parent
-    that died before this call is caught by the check right after.
-    """
-    how = "watchdog"
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
-                how = "pdeathsig"
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent_pid:
-        os._exit(1)
-    if how == "watchdog":
-
-        def watch() -> None:
-            while os.getppid() == parent_pid:
-                time.sleep(0.2)
-            os._exit(1)
-
-        threading.Thread(target=watch, name="colman-parent-watchdog", daemon=True).start()
-    return how
 
 
 def _child_setup(parent_pid: int) -> None:

@@ -9,12 +9,12 @@ and is recorded with the run, so silently training with another count would hide
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from torch import nn
 
 from colman.errors import ConfigError
+from colman.rl.processes import usable_cpus
 
 #: Memory of one worker process besides its model copy and gradients: Python, torch, open_clip and the embedded
 #: simulator. Measured on this project's machine: a FurnLift CNN worker (17 MiB of parameters) holds 553 MiB of
@@ -23,14 +23,6 @@ WORKER_BASE_BYTES = 520 * 2**20
 #: Workers per usable CPU above which a count is refused: hogwild workers time-share the cores, a few per core
 #: still keeps them busy (while one waits for the simulator), many more only thrash.
 WORKERS_PER_CPU = 4
-
-
-def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity: a SLURM allocation, taskset), not the whole machine's."""
-    try:
-        return len(os.sched_getaffinity(0)) or 1
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def available_memory() -> int | None:

@@ -1,0 +1,54 @@
+"""What every strategy that starts processes needs: the CPUs this process may use, and children that die with it.
+
+The hogwild pool's workers (:mod:`colman.rl.strategies.hogwild.pool`) and the batched learner's sampler
+processes (:mod:`colman.rl.strategies.batched.samplers`) both call :func:`die_with_parent` first thing, so a
+``kill -9`` of the trainer takes them with it at once.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity: a SLURM allocation, taskset), not the whole machine's."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(parent_pid: int) -> str:
+    """Make this process die as soon as ``parent_pid`` (its parent) does; returns the mechanism used.
+
+    On Linux the kernel sends SIGKILL when the parent exits (``prctl(PR_SET_PDEATHSIG)``), whatever this process
+    is doing. Elsewhere, or where prctl fails, a daemon thread checks the parent every 0.2 s and exits. A parent
+    that died before this call is caught by the check right after.
+    """
+    how = "watchdog"
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
+                how = "pdeathsig"
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if how == "watchdog":
+
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(0.2)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="colman-parent-watchdog", daemon=True).start()
+    return how
