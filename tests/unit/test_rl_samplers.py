@@ -197,8 +197,8 @@ def test_furnlift_samplers_give_the_numbers_of_the_learner_process(tmp_path, mon
 
 
 def test_batched_training_with_samplers_counts_every_episode_once(tmp_path):
-    from colman.rl.a3c import train
     from colman.rl.checkpoint import load_checkpoint
+    from colman.rl.loop import train
     from colman.tracking.run import open_run
 
     cfg = TrainSettings.from_configs({
