@@ -1,8 +1,8 @@
 """What the trainer needs from an environment and from a policy model, as two small protocols.
 
-The worker (:mod:`colman.rl.strategies.hogwild.worker`) talks only to these, so the trainer runs unchanged on the FurnLift task
-(:mod:`colman.rl.problems.furnlift_adapter`, over colman's models and ParallelEnv) and on the toy task used to test the
-machinery (:mod:`colman.rl.problems.toy`). :class:`OutputPolicy` is the adapter of every model whose forward returns a
+The hogwild worker (:mod:`~colman.rl.strategies.hogwild.worker`) talks only to these, so the trainer runs
+unchanged on the FurnLift task (:mod:`~colman.rl.problems.furnlift_adapter`, over colman's models and ParallelEnv)
+and on the toy task used to test the machinery (:mod:`~colman.rl.problems.toy`). :class:`OutputPolicy` is the adapter of every model whose forward returns a
 :class:`~colman.policies.distributions.PolicyOutput` (colman's policies and the toy SYNC model): the sampling,
 log-probabilities and entropies are those of :mod:`colman.policies.distributions`, written once.
 """

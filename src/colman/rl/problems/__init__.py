@@ -1,7 +1,9 @@
 """What the trainer trains on, by name: ``furnlift`` (the real task and models) or ``toy`` (machinery tests).
 
 A :class:`Problem` is built from the run's settings in every process (it is cheap and picklable: a name plus the
-frozen :class:`~colman.config.settings.TrainSettings`), and gives the shared model, the policy adapter over a model, and environments per split.
+frozen :class:`~colman.config.settings.TrainSettings`), and gives the shared model, the policy adapter over a
+model, and environments per split. FurnLift's side is :mod:`~colman.rl.problems.furnlift_adapter`, the toy test
+bed :mod:`~colman.rl.problems.toy`; both speak the protocols of :mod:`colman.rl.adapters`.
 """
 
 from __future__ import annotations

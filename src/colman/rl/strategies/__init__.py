@@ -5,9 +5,11 @@ which episode (:meth:`Strategy.make_counters`: the ledger), and plays the run (:
 each episode it counts complete to ``loop.on_episode`` and each validation round to ``loop.on_val``. Everything
 else (resume, checkpoints, logs, progress, the result) is the loop's.
 
-- :mod:`~colman.rl.strategies.hogwild.strategy` (``--trainer hogwild``, the default: the paper's A3C);
-- :mod:`~colman.rl.strategies.batched.strategy` (``--trainer batched``: :class:`colman.rl.strategies.batched.learner.BatchedLearner`);
-- :mod:`~colman.rl.strategies.distributed.strategy` (``--distributed``: the batched learner on every torch.distributed
+Each strategy is a folder whose ``strategy.py`` is the plug-in and whose other files are its parts:
+
+- :mod:`~colman.rl.strategies.hogwild` (``--trainer hogwild``, the default: the paper's A3C);
+- :mod:`~colman.rl.strategies.batched` (``--trainer batched``: N environments in lockstep, one update per rollout);
+- :mod:`~colman.rl.strategies.distributed` (``--distributed``: the batched learner on every torch.distributed
   rank, gradients summed over the ranks before the one optimiser step).
 """
 

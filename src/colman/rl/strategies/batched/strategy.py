@@ -1,7 +1,7 @@
 """The batched strategy (``--trainer batched``): N environments in lockstep in this process, one update per rollout.
 
-The learner (:class:`colman.rl.strategies.batched.learner.BatchedLearner`) turns episodes into updates; this strategy places the
-model on ``--device`` and hands each ended episode to the loop once the update that holds its last steps is
+The learner (:class:`~colman.rl.strategies.batched.learner.BatchedLearner`) turns episodes into updates; this
+strategy places the model on ``--device`` and hands each ended episode to the loop once the update that holds its last steps is
 applied (:meth:`BatchedLearner.complete`, with Ctrl-C and SIGTERM held: a checkpoint written on the interrupt
 counts exactly the logged episodes). Validation runs inline, in this process.
 """

@@ -1,7 +1,7 @@
 """The distributed strategy (``--distributed``): the batched learner on every torch.distributed rank.
 
-Every rank runs :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on ``--envs`` environments of its own (its own
-episodes ``base + rank + world * j``, its own sampling stream and, on FurnLift, its own shard of the training
+Every rank runs :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on ``--envs`` environments of its
+own (its own episodes ``base + rank + world * j``, its own sampling stream and, on FurnLift, its own shard of the training
 scenes). An update, on every rank (read top to bottom in :meth:`Distributed.run`):
 
 1. the rank's rollout and its loss, the sum of its segments' losses, and the backward (a rank without episodes

@@ -90,7 +90,8 @@ class UpdateTotals:
 
 
 class GradientAllReduce:
-    """``reduce_gradients`` of :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on a rank: the ranks' gradient sum.
+    """``reduce_gradients`` of :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on a rank: the ranks'
+    gradient sum.
 
     The batched loss is the sum of its segments' losses, so the sum over the ranks of their gradients is the
     gradient of the loss of the concatenated batch (all ranks' environments). A parameter that got no gradient

@@ -2,8 +2,8 @@
 
 Both are started with ``torch.multiprocessing`` (spawn), get the shared model (and the shared Adam) by handle,
 use one thread each, ignore SIGINT (the main process coordinates the stop) and die with the main process
-(:func:`~colman.rl.processes.die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once, whatever they are
-doing, start-up and the middle of a rollout included).
+(:func:`~colman.rl.processes.die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once,
+whatever they are doing, start-up and the middle of a rollout included).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The hogwild strategy (``--trainer hogwild``, the default): the paper's A3C, unchanged in its maths.
 
 The main process owns the shared model and the shared Adam (both in shared memory) and the counters. It starts W
-worker processes (:func:`colman.rl.strategies.hogwild.pool.worker_main`, each running a :class:`~colman.rl.strategies.hogwild.worker.Worker`: one
-environment, batch-1 rollouts, a push of its gradient into the shared Adam after each) and one validation
+worker processes (:func:`~colman.rl.strategies.hogwild.pool.worker_main`, each running a
+:class:`~colman.rl.strategies.hogwild.worker.Worker`: one environment, batch-1 rollouts, a push of its gradient into the shared Adam after each) and one validation
 process, then reads their reports from a queue and hands them to the loop. A worker that dies is replaced
 (logged): its episode goes back to the ledger (:mod:`colman.rl.counters`) and runs again, and an episode that has
 lost its worker 3 times stops the run (:class:`~colman.errors.TrainingError`). A stop (the end, Ctrl-C, SIGTERM,
