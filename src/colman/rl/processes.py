@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
 
 def usable_cpus() -> int:
     """The CPUs this process may run on (its affinity: a SLURM allocation, taskset), not the whole machine's."""
@@ -21,9 +23,6 @@ def usable_cpus() -> int:
         return len(os.sched_getaffinity(0)) or 1
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
-
-
-_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 def die_with_parent(parent_pid: int) -> str:
