@@ -25,7 +25,8 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
 - the same with the environments in sampler processes (``--samplers K``, frames in shared memory, the expert
   planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
 ``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode;
-``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at.
+``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at;
+``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes.
 """
 
 from __future__ import annotations
@@ -71,6 +72,10 @@ QUICK = os.environ.get("COLMAN_BENCH_TRAIN_QUICK", "") == "1"
 #: Learner threads batched mode is timed at (comma-separated; default: 1 and every core). On an oversubscribed
 #: machine 2 threads run 5-10x slower than 1 (the threads wait for each other): "1" then keeps the run short.
 THREADS = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_THREADS", "").split(",") if x.strip()]
+#: Batch sizes (environments) of a ceiling sweep, e.g. "1,4,8,16,32": the batched model's forward+backward at each,
+#: against its own batch-1 figure at the same threads. It bounds what any batched learner can gain over batch-1
+#: workers on this CPU, whatever its overlap of simulator and model (empty: no sweep).
+SWEEP = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_CEILINGS", "").split(",") if x.strip()]
 
 
 def _ceiling_rollout() -> Any:
@@ -278,6 +283,11 @@ def main() -> None:
         for threads in THREADS or sorted({1, os.cpu_count() or 1}):
             torch.set_num_threads(threads)
             tag = f"{threads}thread" + ("s" if threads > 1 else "")
+            if SWEEP:
+                one = batched_ceiling(1)
+                for n in SWEEP:
+                    b.compare(f"ceiling_batched{n}_fwd_bwd_{tag}_vs_batch1", batched_ceiling(n) if n != 1 else one, one,
+                              "agent-steps/s (the model alone)")  # fmt: skip
             ceil_b = batched_ceiling(ENVS)
             b.report(f"ceiling_batched{ENVS}_fwd_bwd_{tag}", ceil_b, "agent-steps/s")
             (Path(tmp) / tag).mkdir()
