@@ -91,3 +91,69 @@ def test_expert_caches_its_action_per_joint_state_and_forgets_it_when_a_pair_fai
     assert p.drop_pair([g.node((0, 0), 1), g.node((9, 0), 0)]) and not p._memo
     # now only the swapped pairs are left: the cached action is not reused, agent 0 heads for x=9 at once
     assert p.actions_for(s, False) == ("MoveAhead", "MoveAhead") != first
+
+
+def _within_by_matrix_product(to_goal, valid, a0, a1, t):
+    """The bound test as first written: a product over goal pairs per call (kept here as the reference)."""
+    near0 = to_goal[:, a0] <= t
+    near1 = (to_goal[:, a1] <= t).astype(np.float32)
+    return (near0 & ((valid.astype(np.float32) @ near1) > 0)).any(axis=0)
+
+
+def test_partner_distance_gives_the_bound_test_of_the_matrix_product():
+    from colman.tasks.joint_plan import _within, partner_distance
+    from colman.tasks.posegraph import UNREACHABLE
+
+    # hand-worked: goal 0's only valid partner is goal 1, goal 1 has none
+    to_goal = np.array([[0, 3, UNREACHABLE], [2, 1, 5]], dtype=np.int32)
+    valid = np.array([[False, True], [False, False]])
+    partner = partner_distance(to_goal, valid)
+    assert partner.tolist() == [[2, 1, 5], [UNREACHABLE] * 3]
+    # state (node 0, node 1): goal 0 is 0 steps from agent 0, its partner 1 step from agent 1 -> h = 1
+    assert _within(to_goal, partner, np.array([0]), np.array([1]), 1).tolist() == [True]
+    assert _within(to_goal, partner, np.array([0]), np.array([1]), 0).tolist() == [False]
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        goals, nodes = int(rng.integers(1, 12)), int(rng.integers(1, 30))
+        to_goal = rng.integers(0, 9, (goals, nodes)).astype(np.int32)
+        to_goal[rng.random((goals, nodes)) < 0.2] = UNREACHABLE
+        valid = rng.random((goals, goals)) < 0.3
+        a0, a1 = rng.integers(0, nodes, 40), rng.integers(0, nodes, 40)
+        partner = partner_distance(to_goal, valid)
+        for t in range(10):
+            assert np.array_equal(
+                _within(to_goal, partner, a0, a1, t), _within_by_matrix_product(to_goal, valid, a0, a1, t)
+            )
+
+
+def test_a_dropped_pair_is_no_goal_of_the_next_joint_search():
+    """drop_pair changes valid; the expert's cached partner distances must follow it."""
+    g, goals = _cluttered(2)
+    ex = ExpertPlanner(g, goals, 6, CODE)
+    start = None
+    for a in range(g.n):
+        for b in range(g.n):
+            if a // 4 != b // 4 and ex.best_pair([a, b]) is not None:
+                plan = ex._joint_search([a, b])
+                if plan:
+                    start = [a, b]
+                    break
+        if start:
+            break
+    assert start is not None
+    target = _final(g, start, ex._joint_search(start))  # the valid pair the plan ends on
+    assert ex.drop_pair(list(target))
+    again = ex._joint_search(start)
+    assert again is None or _final(g, start, again) != target
+
+
+def _final(graph, start, plan):
+    state = tuple(start)
+    while state in plan:
+        nodes = list(state)
+        for i, a in enumerate(plan[state]):
+            nxt = nodes[i] if a == PASS else graph.successor(nodes[i], a)
+            if nxt is not None and nxt // 4 != nodes[1 - i] // 4:
+                nodes[i] = nxt
+        state = tuple(nodes)
+    return state

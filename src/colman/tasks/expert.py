@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from colman.tasks.joint_plan import joint_plan_bounded
+from colman.tasks.joint_plan import joint_plan_bounded, partner_distance
 from colman.tasks.posegraph import UNREACHABLE, Cell, PoseGraph, step_cell
 from colman.tasks.rules import PASS, PICKUP
 
@@ -53,6 +53,7 @@ class ExpertPlanner:
         self._safe: dict[tuple[int, int], tuple[int, int]] = {}  # joint state -> pair it reaches unobstructed
         self._memo: dict[tuple[int, int], tuple[str, str]] = {}  # joint state -> the action given there
         self._each: np.ndarray | None = None  # (goals, nodes) steps from every node to each goal, on first use
+        self._partner: np.ndarray | None = None  # (goals, nodes) steps to goal i's nearest valid partner, on first use
 
     def to_each_goal(self) -> np.ndarray:
         """(goals, nodes) steps from every node to each goal pose: one batched search per episode (or per scene)."""
@@ -116,6 +117,7 @@ class ExpertPlanner:
         if i is None or j is None or not self.valid[i, j]:
             return False
         self.valid[i, j] = False
+        self._partner = None  # goal i's nearest valid partner may be farther now
         self._pairs.clear()
         self._safe.clear()
         self._memo.clear()
@@ -186,7 +188,9 @@ class ExpertPlanner:
 
     def _joint_search(self, nodes: Sequence[int]) -> dict[tuple[int, int], tuple[str, str]] | None:
         """The joint-pose search, bounded (see :func:`colman.tasks.joint_plan.joint_plan_bounded`)."""
-        return joint_plan_bounded(self.graph, self.goals, self.valid, nodes, self.to_each_goal())
+        if self._partner is None:
+            self._partner = partner_distance(self.to_each_goal(), self.valid)
+        return joint_plan_bounded(self.graph, self.goals, self.valid, nodes, self.to_each_goal(), partner=self._partner)
 
     def actions_for(self, nodes: Sequence[int], conditions_hold: bool) -> tuple[str, str]:
         """The expert's joint action in the state where the agents stand on ``nodes``."""

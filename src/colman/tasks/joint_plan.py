@@ -91,16 +91,25 @@ def joint_plan(
 BUDGET = 200_000
 
 
-def _within(to_goal: np.ndarray, valid: np.ndarray, a0: np.ndarray, a1: np.ndarray, t: int) -> np.ndarray:
+def partner_distance(to_goal: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(goals, nodes): for goal i of agent 0, the steps from each node to the nearest goal j of agent 1 that makes
+    (i, j) a valid pair (UNREACHABLE where goal i has no valid partner). One pass over ``valid`` per episode; it
+    turns :func:`_within`'s matrix product over goal pairs into an elementwise test."""
+    far = np.full(to_goal.shape, UNREACHABLE, dtype=to_goal.dtype)
+    for i in np.flatnonzero(valid.any(axis=1)):
+        far[i] = to_goal[valid[i]].min(axis=0)
+    return far
+
+
+def _within(to_goal: np.ndarray, partner: np.ndarray, a0: np.ndarray, a1: np.ndarray, t: int) -> np.ndarray:
     """Per joint state (a0[i], a1[i]): some valid goal pair is at most ``t`` steps away for *both* agents.
 
     That is the lower bound h(s) = min over valid pairs of max(d0, d1) (each agent alone on the pose graph, which
-    ignores blocking, so it never overestimates) compared with ``t``, as a matrix product over goal sets.
+    ignores blocking, so it never overestimates) compared with ``t``: with ``partner`` =
+    :func:`partner_distance`, goal i of agent 0 has a valid partner within t of agent 1 exactly when
+    partner[i, a1] <= t, so h(s) <= t when some i has both to_goal[i, a0] and partner[i, a1] <= t.
     """
-    near0 = to_goal[:, a0] <= t  # (goals, states)
-    near1 = (to_goal[:, a1] <= t).astype(np.float32)
-    partner = (valid.astype(np.float32) @ near1) > 0  # goal i of agent 0 has a valid partner near agent 1
-    return (near0 & partner).any(axis=0)
+    return (np.maximum(to_goal[:, a0], partner[:, a1]) <= t).any(axis=0)
 
 
 def lower_bound(to_goal: np.ndarray, valid: np.ndarray, start: Sequence[int]) -> int | None:
@@ -119,10 +128,12 @@ def joint_plan_bounded(
     start: Sequence[int],
     to_goal: np.ndarray,
     budget: int = BUDGET,
+    partner: np.ndarray | None = None,
 ) -> dict[tuple[int, int], tuple[str, str]] | None:
     """The same shortest joint path as :func:`joint_plan`, searching only joint states that can still make it.
 
-    to_goal: ``graph.distances_to_each(goals)``. Iterative deepening on the joint-step bound B, from the per-agent
+    to_goal: ``graph.distances_to_each(goals)``; partner: ``partner_distance(to_goal, valid)`` (made here when not
+    given; the expert keeps one per episode). Iterative deepening on the joint-step bound B, from the per-agent
     lower bound h(start) up: a pass is the breadth-first search of :func:`joint_plan` that drops every state s
     reached after g steps with g + h(s) > B. h never overestimates, so no state of a path of length <= B is
     dropped and the first pass that reaches a valid pair finds a shortest joint path (the same length as the full
@@ -135,6 +146,8 @@ def joint_plan_bounded(
     h0 = lower_bound(to_goal, valid, start) if goals.size else None
     if h0 is None:
         return None
+    if partner is None:
+        partner = partner_distance(to_goal, valid)
     names, succ, cell = _single_agent_moves(graph)
     k = len(names)
     s = int(start[0]) * n + int(start[1])
@@ -147,7 +160,7 @@ def joint_plan_bounded(
         target, pruned, g = None, False, 0
         while frontier.size:
             f0, f1 = frontier // n, frontier % n
-            hit = _within(to_goal, valid, f0, f1, 0)
+            hit = _within(to_goal, partner, f0, f1, 0)
             if hit.any():
                 target = int(frontier[int(np.argmax(hit))])
                 break
@@ -167,7 +180,7 @@ def joint_plan_bounded(
             par, hw = par[first], hw[first]
             new = np.fromiter((int(x) not in parent for x in key), dtype=bool, count=key.size)
             key, par, hw = key[new], par[new], hw[new]
-            ok = _within(to_goal, valid, key // n, key % n, bound - g - 1)
+            ok = _within(to_goal, partner, key // n, key % n, bound - g - 1)
             pruned = pruned or not ok.all()
             for x, p, a in zip(key.tolist(), par.tolist(), hw.tolist(), strict=True):
                 parent[x] = (p, a)
