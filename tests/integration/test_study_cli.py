@@ -196,17 +196,19 @@ def test_bad_study_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, edit,
     assert not out.exists()
 
 
-def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
-    """collect + finetune-clip as study steps; the CLIP run gets the step's checkpoint; the report says what it is."""
+STEPS = (
+    '[[step]]\nname = "frames"\ncommand = "collect"\nconfig = "collect.toml"\n'
+    '[[step]]\nname = "finetune"\ncommand = "finetune-clip"\nconfig = "finetune.toml"\nargs = ["--data", "{frames}"]\n'
+)
+
+
+def _clip_study(tmp_path: Path, eval_extra: str, runs: str) -> Path:
+    """A tiny study whose CLIP is made by its collect + finetune-clip steps, on the paper's static-TV task."""
     d = tmp_path / "enc"
     d.mkdir()
     (d / "study.toml").write_text(
         '[study]\nepisodes = 1\ncommon = "common.toml"\n[eval]\nsplits = ["val"]\nepisodes = 1\n'
-        'scenes = { val = "FloorPlan221" }\n'
-        '[[step]]\nname = "frames"\ncommand = "collect"\nconfig = "collect.toml"\n'
-        '[[step]]\nname = "finetune"\ncommand = "finetune-clip"\nconfig = "finetune.toml"\nargs = ["--data", "{frames}"]\n'
-        '[[run]]\nname = "clip-text"\nconfig = "clip.toml"\npaper = "CLIP-D-WT"\n'
-        'args = ["--clip-checkpoint", "{finetune}"]\n'
+        f'scenes = {{ val = "FloorPlan221" }}\n{eval_extra}{STEPS}{runs}'
     )
     # the paper's task (static TV, no target classes, one evaluation per split): the study without [eval] targets
     (d / "common.toml").write_text(COMMON.replace('"dynamic"', '"static"').replace('target_split = "seen"\n', ""))
@@ -217,6 +219,17 @@ def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
     )
     (d / "finetune.toml").write_text(
         '[finetune]\nmodel = "colman-clip-tiny"\nfreeze = "none"\nepochs = 1\n[emissions]\nemissions = false\n'
+    )
+    return d
+
+
+def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
+    """collect + finetune-clip as study steps; the CLIP run gets the step's checkpoint; the report says what it is."""
+    d = _clip_study(
+        tmp_path,
+        "",
+        '[[run]]\nname = "clip-text"\nconfig = "clip.toml"\npaper = "CLIP-D-WT"\n'
+        'args = ["--clip-checkpoint", "{finetune}"]\n',
     )
     out = tmp_path / "out"
     assert main(["study", "run", str(d), "--out", str(out), "--in-process"]) == 0
@@ -241,29 +254,14 @@ def test_study_steps_make_the_clip_its_runs_train_with(tmp_path):
 
 def test_only_a_run_that_names_no_step_starts_without_the_steps(tmp_path):
     """--only cnn trains the CNN run at once: the collect and finetune-clip steps only the CLIP run needs wait."""
-    from colman.study.runner import steps_needed
-    from colman.study.spec import load_spec
+    from colman.study.spec import load_spec, steps_needed
 
-    d = tmp_path / "enc"
-    d.mkdir()
-    (d / "study.toml").write_text(
-        '[study]\nepisodes = 1\ncommon = "common.toml"\n[eval]\nsplits = ["val"]\nepisodes = 1\n'
-        'scenes = { val = "FloorPlan221" }\nbaselines = []\n'
-        '[[step]]\nname = "frames"\ncommand = "collect"\nconfig = "collect.toml"\n'
-        '[[step]]\nname = "finetune"\ncommand = "finetune-clip"\nconfig = "finetune.toml"\nargs = ["--data", "{frames}"]\n'
+    runs = (
         '[[run]]\nname = "cnn"\nconfig = "cnn.toml"\n'
         '[[run]]\nname = "clip"\nconfig = "clip.toml"\nargs = ["--clip-checkpoint", "{finetune}"]\n'
     )
-    (d / "common.toml").write_text(COMMON.replace('"dynamic"', '"static"').replace('target_split = "seen"\n', ""))
+    d = _clip_study(tmp_path, "baselines = []\n", runs)
     (d / "cnn.toml").write_text('[model]\nencoder = "cnn"\n')
-    (d / "clip.toml").write_text('[model]\nencoder = "clip"\ntext = true\n')
-    (d / "collect.toml").write_text(
-        '[collect]\nscenes = "FloorPlan201,FloorPlan202,FloorPlan203"\npositions_per_scene = 2\nframe_size = 64\n'
-        "serial = true\n[emissions]\nemissions = false\n"
-    )
-    (d / "finetune.toml").write_text(
-        '[finetune]\nmodel = "colman-clip-tiny"\nfreeze = "none"\nepochs = 1\n[emissions]\nemissions = false\n'
-    )
     spec = load_spec(d)
     assert steps_needed(spec) == {"frames", "finetune"}
     assert steps_needed(spec, "clip") == {"frames", "finetune"}  # {finetune}, and finetune's own {frames}

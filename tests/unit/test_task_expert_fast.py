@@ -21,8 +21,8 @@ def _cluttered(seed: int, actions=CODE) -> tuple[PoseGraph, list[int]]:
     return g, goals
 
 
-def _walk(graph: PoseGraph, start, plan) -> int:
-    """Joint steps along a plan under the blocking rule (agent 0 first), checking it stays on the plan."""
+def _run(graph: PoseGraph, start, plan) -> tuple[int, tuple[int, int]]:
+    """(joint steps along a plan under the blocking rule (agent 0 first), the state it ends on)."""
     state, steps = tuple(start), 0
     while state in plan:
         nodes = list(state)
@@ -31,7 +31,11 @@ def _walk(graph: PoseGraph, start, plan) -> int:
             if nxt is not None and nxt // 4 != nodes[1 - i] // 4:
                 nodes[i] = nxt
         state, steps = tuple(nodes), steps + 1
-    return steps
+    return steps, state
+
+
+def _walk(graph: PoseGraph, start, plan) -> int:
+    return _run(graph, start, plan)[0]
 
 
 def test_batched_goal_distances_equal_one_search_per_goal():
@@ -141,19 +145,7 @@ def test_a_dropped_pair_is_no_goal_of_the_next_joint_search():
         if start:
             break
     assert start is not None
-    target = _final(g, start, ex._joint_search(start))  # the valid pair the plan ends on
+    target = _run(g, start, ex._joint_search(start))[1]  # the valid pair the plan ends on
     assert ex.drop_pair(list(target))
     again = ex._joint_search(start)
-    assert again is None or _final(g, start, again) != target
-
-
-def _final(graph, start, plan):
-    state = tuple(start)
-    while state in plan:
-        nodes = list(state)
-        for i, a in enumerate(plan[state]):
-            nxt = nodes[i] if a == PASS else graph.successor(nodes[i], a)
-            if nxt is not None and nxt // 4 != nodes[1 - i] // 4:
-                nodes[i] = nxt
-        state = tuple(nodes)
-    return state
+    assert again is None or _run(g, start, again)[1] != target

@@ -38,7 +38,7 @@ from typing import Any
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.core import build_configs, load_config_file
 from colman.errors import ColmanError, ConfigError
-from colman.study.spec import StudySpec
+from colman.study.spec import StudySpec, steps_needed
 from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
 
 #: Sections of a run's config that `colman eval --checkpoint` needs to score it on the same fixed episodes.
@@ -255,24 +255,6 @@ def _substitute(args: tuple[str, ...], outputs: dict[str, str]) -> list[str]:
             a = a.replace("{" + name + "}", value)
         out.append(a)
     return out
-
-
-def steps_needed(spec: StudySpec, only: str | None = None) -> set[str]:
-    """The steps to run before the runs: all of them, or with ``only`` those that run's options name as
-    ``{step}``, and the steps those steps name in turn (a finetune step's ``{frames}``). A run that names no step
-    (a CNN run beside CLIP runs) then starts without waiting for the CLIP to be made."""
-    if only is None:
-        return {step.name for step in spec.steps}
-    args = {step.name: step.args for step in spec.steps}
-    named = lambda options: {n for n in args if any("{" + n + "}" in a for a in options)}  # noqa: E731
-    todo = named(next(r.args for r in spec.runs if r.name == only))
-    needed: set[str] = set()
-    while todo:
-        name = todo.pop()
-        if name not in needed:
-            needed.add(name)
-            todo |= named(args[name])
-    return needed
 
 
 def step_outputs(spec: StudySpec, out: Path) -> dict[str, str]:

@@ -218,3 +218,21 @@ def load_spec(folder: str | Path) -> StudySpec:
         steps=tuple(steps),
         runs=tuple(runs),
     )
+
+
+def steps_needed(spec: StudySpec, only: str | None = None) -> set[str]:
+    """The steps to run before the runs: all of them, or with ``only`` those that run's options name as
+    ``{step}``, and the steps those steps name in turn (a finetune step's ``{frames}``). A run that names no step
+    (a CNN run beside CLIP runs) then starts without waiting for the CLIP to be made."""
+    if only is None:
+        return {step.name for step in spec.steps}
+    args = {step.name: step.args for step in spec.steps}
+    named = lambda options: {n for n in args if any("{" + n + "}" in a for a in options)}  # noqa: E731
+    todo = named(next(r.args for r in spec.runs if r.name == only))
+    needed: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name not in needed:
+            needed.add(name)
+            todo |= named(args[name])
+    return needed
