@@ -8,6 +8,10 @@ than wall time would; wall-time rates are saved alongside. FurnLift: each joint 
 (remove, place, teleport both agents) every 250 joint steps, all inside the timing. Collection: the timed
 positions differ from the warm-up ones (no frame is served from a cache).
 
+Pooled: 16 controllers in one process (what ``--trainer batched --envs 16`` holds), each walking random episodes of
+the 20 training rooms, with the process's one view cache (each controller adds its 256 MB) against the same
+controllers each with a private 256 MB cache (colman before the pool), in the same run, after the same warm-up.
+
     OMP_NUM_THREADS=1 python bench/sim.py            # about a minute
 """
 
@@ -27,10 +31,13 @@ import numpy as np  # noqa: E402
 from _common import Bench  # noqa: E402
 from colman.sim.embedded import EmbeddedController  # noqa: E402
 from colman.sim.embedded.render import Parts, render_naive  # noqa: E402
-from colman.sim.embedded.world import agent_parts  # noqa: E402
+from colman.sim.embedded.world import ViewCache, agent_parts  # noqa: E402
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "Pass")  # the FurnLift action set (Pickup moves nothing)
 SCENE = "FloorPlan201"
+TRAIN_ROOMS = [f"FloorPlan{n}" for n in range(201, 221)]
+POOL = 16  # controllers in one process
+POOL_WARM, POOL_TIMED = 400, 150  # joint steps per controller, episodes of 100
 
 
 class Clock:
@@ -96,6 +103,35 @@ def furnlift_naive(c: EmbeddedController, joint_steps: int, seed: int) -> int:
     return 2 * joint_steps
 
 
+def pooled(private: bool) -> tuple[float, float, float]:
+    """(agent-steps/s per core, wall agent-steps/s, MB of views held) of POOL controllers in turns, after warm-up."""
+    cs = [EmbeddedController(scene=TRAIN_ROOMS[k % 20], seed=k, width=84, height=84) for k in range(POOL)]
+    if private:  # each its own cache, as every controller had before the process's one
+        for c in cs:
+            c.cache = ViewCache(256 * 2**20)
+    rngs = [random.Random(k) for k in range(POOL)]
+
+    def walk(joint_steps: int) -> int:
+        for start in range(0, joint_steps, 100):
+            for k, c in enumerate(cs):
+                c.reset(rngs[k].choice(TRAIN_ROOMS), seed=rngs[k].randrange(10**6))
+                furnlift_episode_start(c, rngs[k].randrange(10**6))
+                for _ in range(min(100, joint_steps - start)):
+                    c.step(action=rngs[k].choice(ACTIONS), agentId=0).metadata["lastActionSuccess"]
+                    read_all(c.step(action=rngs[k].choice(ACTIONS), agentId=1))
+        return 2 * joint_steps * len(cs)
+
+    walk(POOL_WARM)
+    clock = Clock()
+    n = walk(POOL_TIMED)
+    cpu, wall = clock.rates(n)
+    caches = {id(c.cache): c.cache for c in cs}
+    held = sum(cache.bytes for cache in caches.values())
+    for c in cs:
+        c.stop()
+    return cpu, wall, held / 2**20
+
+
 def labelled(e) -> None:  # noqa: ANN001
     """A collection frame: the RGB frame, every visible object's mask and pixel count, 2D boxes."""
     _ = e.frame
@@ -154,6 +190,11 @@ def main() -> int:
     for _ in range(5):
         c.step(action="GetPositionsObjectVisibleFrom", objectId=tv)
     bench.report("furnlift84.visible_from_ms", (time.process_time() - t0) / 5 * 1e3, "ms")
+    # ---- 16 controllers in one process over the 20 training rooms: the process's view cache -------------------
+    shared_cpu, shared_wall, shared_mb = pooled(private=False)
+    private_cpu, private_wall, private_mb = pooled(private=True)
+    bench.compare("furnlift84_pool16.agent_steps_per_s", shared_cpu, private_cpu, "agent-steps/s/core",
+                  wall=shared_wall, baseline_wall=private_wall, views_mb=shared_mb, baseline_views_mb=private_mb)  # fmt: skip
     # ---- collection at 224x224, 30 degree turns --------------------------------------------------------------
     c = EmbeddedController(scene=SCENE, seed=0, width=224, height=224, rotateStepDegrees=30.0, cacheMB=0,
                            visibilityDistance=1.5)  # fmt: skip

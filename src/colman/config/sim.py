@@ -42,8 +42,9 @@ class SimConfig(ConfigBase):
     )
     cache_mb: int = option(
         256,
-        "Embedded backend: megabytes of rendered static views kept per process (0 = none); training over the 20 "
-        "training rooms re-renders less with 1024-2048 per worker.",
+        "Embedded backend: megabytes of rendered static views each environment adds to its process's one view cache "
+        "(0 = none). The environments of a process share it (the batched learner's N environments render a view once "
+        "for all); the 20 training rooms' views (about 1 GB at 84x84) fit once a process's sum is 1024-2048.",
         min=0,
         max=65536,
     )

@@ -35,6 +35,7 @@ from colman.sim.embedded.world import (
     Snapshot,
     ViewCache,
     make_palette,
+    process_views,
 )
 
 #: Constructor / reset settings (AI2-THOR names) and their defaults.
@@ -69,7 +70,7 @@ class EmbeddedController:
     def __init__(self, scene: str | Scene | None = None, seed: int | None = None, **settings: Any) -> None:
         self.settings = dict(SETTINGS)
         self._configure(settings)
-        self.cache = ViewCache(int(self.settings["cacheMB"]) * 2**20)
+        self._take_cache()
         self._last: MultiAgentEvent | None = None
         self._snap: Snapshot | None = None
         self._areas: dict[tuple, tuple] = {}
@@ -119,7 +120,8 @@ class EmbeddedController:
         if settings:
             self._configure(settings)
             if "cacheMB" in settings:
-                self.cache = ViewCache(int(self.settings["cacheMB"]) * 2**20)
+                self._give_cache()
+                self._take_cache()
         if scene is None:
             if self.scene is None:
                 raise ConfigError("EmbeddedController.reset needs a scene name such as FloorPlan201")
@@ -144,6 +146,7 @@ class EmbeddedController:
         if old is not None:
             table.share_static(old)
         self.table = table
+        table.layer_budget = self._cache_bytes // 4
         if (
             old is None
             or old.obstacles.shape != table.obstacles.shape
@@ -212,7 +215,20 @@ class EmbeddedController:
         return self._last  # type: ignore[return-value]
 
     def stop(self) -> None:
-        self.cache.clear()
+        """Give the view cache's share back (the process's cache keeps what other controllers still use)."""
+        self._give_cache()
+
+    def _take_cache(self) -> None:
+        """This controller's share of the process's view cache (world.process_views): ``cacheMB`` megabytes."""
+        self._cache_bytes = int(self.settings["cacheMB"]) * 2**20
+        self.cache, self._release = process_views(self._cache_bytes, self)
+
+    def _give_cache(self) -> None:
+        self._release()
+        # a stopped controller still works, rendering every view (it keeps nothing alive)
+        self.cache, self._release, self._cache_bytes = ViewCache(0), lambda: None, 0
+        if getattr(self, "table", None) is not None:
+            self.table.layer_budget = 0
 
     def _info(self, action: str, ok: bool, error: str, ret: Any) -> dict[str, Any]:
         return {"lastAction": action, "lastActionSuccess": ok, "errorMessage": error, "actionReturn": ret}

@@ -4,13 +4,16 @@ Id buffer layout: 0 walls, 1 ceiling, 2 door, then agent bodies, heads and visor
 objects in the order they entered the room (``OBJ_BASE + k``). Objects of the *moving* types (the TV, and
 any object that was created or teleported) are drawn over cached views of everything else, so placing a TV
 for an episode never invalidates the cache; the static views are cached per discrete pose
-(x, z, yaw, horizon) in a byte-bounded LRU shared by all scenes a controller visits.
+(x, z, yaw, horizon) in a byte-bounded LRU, one per process (:func:`process_views`), shared by all the scenes
+and all the controllers of the process.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -143,7 +146,12 @@ class ObjectTable:
         self.objects = [registry[k] for k in present]
         self.ids = np.array([OBJ_BASE + k for k in present], dtype=np.int64)
         static = [k for k in present if k not in moving]
-        self.static_key = f"{scene.name}:{hash(tuple((k, registry[k].parts) for k in static))}"
+        # what a static view's pixels depend on besides the camera and the pose: the room's shell and style, and each
+        # static object's place, class and tint (colours); views are shared by every controller of the process
+        # (process_views), so two rooms of one name but different contents must not meet under one key
+        room = (scene.floor_rects, scene.wall_height, scene.structure, repr(sorted(scene.style.items())))
+        content = tuple((k, registry[k].object_type, registry[k].tint, registry[k].parts) for k in static)
+        self.static_key = f"{scene.name}:{hash((room, content))}"
         structure = Parts(np.asarray([b[:3] for b in scene.structure], np.float32).reshape(-1, 3),
                           np.asarray([b[3:] for b in scene.structure], np.float32).reshape(-1, 3),
                           np.full(len(scene.structure), ID_DOOR, np.int16))  # fmt: skip
@@ -162,6 +170,7 @@ class ObjectTable:
         self.dist_cache: dict[tuple[float, float], np.ndarray] = {}
         self.layer_cache: dict[tuple, View] = {}  # static + moving objects, per pose (this table only)
         self.layer_bytes = 0  # of the layers that are not the static view itself
+        self.layer_budget = 0  # bytes of layers kept (set by the controller: a quarter of its cacheMB)
         self.objects_memo: dict[tuple, list] = {}  # metadata["objects"] lists of cached views (events.py)
         self.entries: dict[tuple, Entries] = {}  # per position: objects' metadata entries (metadata.py)
         self.static_rows = [i for i, k in enumerate(present) if k not in moving]
@@ -201,6 +210,7 @@ class ViewCache:
 
     ``agent_sprites`` holds other agents' bodies by the pair of poses (see :meth:`Snapshot.agent_sprite`); a
     body does not depend on the room, so they outlive episodes and scenes (``SPRITE_BYTES``; cleared when full).
+    A controller takes its cache from :func:`process_views`.
     """
 
     def __init__(self, max_bytes: int) -> None:
@@ -229,9 +239,19 @@ class ViewCache:
         self.data[key] = view
         self.sizes[key] = n
         self.bytes += n
+        self._trim()
+
+    def _trim(self) -> None:
         while self.bytes > self.max_bytes and self.data:
             old, _ = self.data.popitem(last=False)
             self.bytes -= self.sizes.pop(old)
+
+    def resize(self, delta: int) -> None:
+        """Grow (or shrink) the byte budget by ``delta``; shrunk to nothing, the cache lets go of everything."""
+        self.max_bytes = max(self.max_bytes + delta, 0)
+        self._trim()
+        if self.max_bytes == 0:
+            self.clear()
 
     def put_sprite(self, key: tuple, sprite: Sprite | None) -> None:
         n = 100 if sprite is None else sprite.nbytes
@@ -247,6 +267,31 @@ class ViewCache:
         self.bytes = 0
         self.agent_sprites.clear()
         self.sprite_bytes = 0
+
+
+_PROCESS_VIEWS: ViewCache | None = None
+
+
+def process_views(nbytes: int, owner: object) -> tuple[ViewCache, Callable[[], object]]:
+    """The process's view cache, its budget grown by ``nbytes`` while ``owner`` (a controller) holds its share.
+
+    Every controller of a process reads and writes the same views: the batched learner's N environments, or a
+    worker's train and validation environments, render a pose of a room once for all of them, and the budget is the
+    sum of their ``cacheMB`` (N environments on the 20 training rooms keep all of their views where N private caches
+    would each re-render them). Views are keyed by what their pixels depend on (:class:`ObjectTable`'s
+    ``static_key``), so sharing changes no pixel. ``nbytes`` 0 gives a private cache that keeps nothing.
+
+    Returns the cache and the call that gives the share back (run at most once; also when ``owner`` is collected).
+    A process made by fork starts with a copy of its parent's views, its own from then on.
+    """
+    global _PROCESS_VIEWS
+    if nbytes <= 0:
+        return ViewCache(0), lambda: None
+    if _PROCESS_VIEWS is None:
+        _PROCESS_VIEWS = ViewCache(0)
+    cache = _PROCESS_VIEWS
+    cache.resize(nbytes)
+    return cache, weakref.finalize(owner, cache.resize, -nbytes)
 
 
 #: Where agent sprites are shaded from: only the eye height matters to an untextured body's colours (the
@@ -305,10 +350,10 @@ class Snapshot:
                 sp = self.renderer.sprite_pixels(eye, pose.rotation, pose.horizon, table.moving_parts, q=q)
                 if sp is not None:
                     view, _ = self.renderer.paste(static, [sp], rgb=True)
-            # per-episode layers get a quarter of the view cache's budget (none with cacheMB=0: a static view kept
+            # per-episode layers get a quarter of the controller's cacheMB (none with cacheMB=0: a static view kept
             # here would be kept alive too)
             n = 0 if view is static else view.nbytes
-            if self.cache.max_bytes > 0 and table.layer_bytes + n <= self.cache.max_bytes // 4:
+            if table.layer_budget > 0 and table.layer_bytes + n <= table.layer_budget:
                 layers[key] = view
                 table.layer_bytes += n
         return view
