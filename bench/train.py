@@ -232,8 +232,9 @@ def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
     return 2 * ROLLOUT * n * rollouts / (time.perf_counter() - t0)
 
 
-def trained_rate_batched(n: int, root: Path, samplers: int = 0) -> float:
-    """agent-steps/s of ``--trainer batched`` with ``n`` environments, after its first batch of episodes."""
+def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0) -> float:
+    """agent-steps/s of ``--trainer batched`` with ``n`` environments (``--threads``), after its first batch of
+    episodes."""
     name = f"batched{n}-k{samplers}"
     cfg = TrainSettings.from_configs(
         {
@@ -246,6 +247,7 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0) -> float:
                 trainer="batched",
                 envs=n,
                 samplers=samplers,
+                threads=threads,
                 device="cpu",
                 log_every=1,
                 val_every=0,
@@ -278,8 +280,8 @@ def main() -> None:
             b.report("ceiling_cnn_sync_fwd_bwd_2procs_concurrent", conc2, "agent-steps/s")
         r2, _ = trained_rate(2, Path(tmp))
         b.compare("furnlift_cnn_sync_2workers", r2, 2 * ceil1, "agent-steps/s")
-        # 1 thread is what `colman train --trainer batched` runs with (the console script pins its thread pools);
-        # every core of the process is what a library caller who sets torch's threads gets
+        # every CPU of the process is what `colman train --trainer batched` runs with (--threads 0, auto); 1 thread
+        # leaves the second core to the simulator and the expert (with samplers)
         for threads in THREADS or sorted({1, os.cpu_count() or 1}):
             torch.set_num_threads(threads)
             tag = f"{threads}thread" + ("s" if threads > 1 else "")
@@ -291,7 +293,7 @@ def main() -> None:
             ceil_b = batched_ceiling(ENVS)
             b.report(f"ceiling_batched{ENVS}_fwd_bwd_{tag}", ceil_b, "agent-steps/s")
             (Path(tmp) / tag).mkdir()
-            rb = trained_rate_batched(ENVS, Path(tmp) / tag)
+            rb = trained_rate_batched(ENVS, Path(tmp) / tag, threads=threads)
             b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_2workers", rb, r2, "agent-steps/s (goal ratio >= 2)")
             b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_ceiling", rb, ceil_b, "agent-steps/s (goal >= 0.8)")
             for steps in (500, 200):
@@ -301,7 +303,7 @@ def main() -> None:
             # the environments in sampler processes; the same episodes and numbers (tests/unit/test_rl_samplers.py)
             for k in (1, 2) if threads == 1 else (2,):
                 (Path(tmp) / f"{tag}-k{k}").mkdir()
-                rk = trained_rate_batched(ENVS, Path(tmp) / f"{tag}-k{k}", samplers=k)
+                rk = trained_rate_batched(ENVS, Path(tmp) / f"{tag}-k{k}", samplers=k, threads=threads)
                 name = f"furnlift_cnn_sync_batched{ENVS}_{tag}_samplers{k}"
                 b.compare(f"{name}_vs_2workers", rk, r2, "agent-steps/s (goal ratio >= 2)")
                 b.compare(f"{name}_vs_ceiling", rk, ceil_b, "agent-steps/s (goal >= 0.8)")

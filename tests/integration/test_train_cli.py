@@ -94,6 +94,17 @@ def _toy_cmd(runs: Path, *extra: str) -> list[str]:
 BATCHED = ["--trainer", "batched", "--envs", "3", "--rollout", "6", "--device", "cpu"]
 
 
+@pytest.mark.parametrize("threads", ["0", "1"])
+def test_the_console_script_gives_the_batched_learner_its_threads(tmp_path, threads):
+    """The console script pins its processes to one thread; the batched learner takes every CPU (--threads 0)."""
+    runs = tmp_path / "runs"
+    cmd = _toy_cmd(runs, "--episodes", "6", *BATCHED, "--samplers", "0", "--threads", threads)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr
+    want = len(os.sched_getaffinity(0)) if threads == "0" else 1
+    assert f"0 sampler processes, torch threads {want}" in r.stderr
+
+
 @pytest.mark.parametrize("mode", ["hogwild", "batched"])
 def test_kill_9_then_resume_continues_from_the_last_checkpoint(tmp_path, mode):
     runs = tmp_path / "runs"

@@ -15,6 +15,7 @@ from colman.rl.problems import Problem
 from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.strategy import learner_threads
 from colman.rl.strategies.hogwild.worker import rollout_loss
 
 CUDA = torch.cuda.is_available()
@@ -170,6 +171,13 @@ def test_device_auto_falls_back_to_the_cpu_with_a_note(monkeypatch):
         resolve_device("cuda")
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert resolve_device("auto", note=notes.append) == torch.device("cuda") and len(notes) == 1
+
+
+def test_the_learner_takes_the_cpus_the_samplers_leave():
+    assert learner_threads(0, 0, 2) == 2  # this machine: every CPU, the environments in the learner process
+    assert learner_threads(0, 14, 16) == 2  # a 16-CPU GPU machine with the automatic 14 samplers
+    assert learner_threads(0, 4, 2) == 1  # never none
+    assert learner_threads(3, 0, 16) == 3  # --threads as given
 
 
 def test_batched_trainer_config_rules():

@@ -62,6 +62,14 @@ class A3CConfig(ConfigBase):
         min=-1,
         max=4096,
     )
+    threads: int = option(
+        0,
+        "torch CPU threads of the --trainer batched learner: 0 (auto) is every CPU the process may use less one per "
+        "sampler process, at least 1 (the batched model gains from a second thread; the hogwild workers keep one "
+        "each, as in Cordial Sync's code).",
+        min=0,
+        max=1024,
+    )
     device: str = option(
         "auto",
         "Where --trainer batched and --distributed run the model and optimiser: cuda, cpu, or auto (cuda when "

@@ -28,7 +28,7 @@ from colman.tracking.run import open_run, read_run_config
 #: Fields a resumed run may change.
 RESUME_MAY_CHANGE = {
     "train": {"episodes", "workers", "serial", "checkpoint_every", "log_every", "val_every", "val_episodes"}
-    | {"device", "amp", "samplers"},  # where the model and the environments run: the same numbers
+    | {"device", "amp", "samplers", "threads"},  # where the model and the environments run: the same numbers
     "emissions": {"emissions", "country_iso_code", "pue", "measure_secs"},
     "run": {"name", "runs_dir"},
 }
