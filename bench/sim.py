@@ -10,7 +10,9 @@ positions differ from the warm-up ones (no frame is served from a cache).
 
 Pooled: 16 controllers in one process (what ``--trainer batched --envs 16`` holds), each walking random episodes of
 the 20 training rooms, with the process's one view cache (each controller adds its 256 MB) against the same
-controllers each with a private 256 MB cache (colman before the pool), in the same run, after the same warm-up.
+controllers each with a private 256 MB cache (colman before the pool), in the same run, after the same warm-up;
+and the same at 16 MB per controller, where the private caches overflow within the warm-up (as 256 MB ones do over
+a long run on the 20 rooms, about 1 GB of views).
 
     OMP_NUM_THREADS=1 python bench/sim.py            # about a minute
 """
@@ -103,12 +105,13 @@ def furnlift_naive(c: EmbeddedController, joint_steps: int, seed: int) -> int:
     return 2 * joint_steps
 
 
-def pooled(private: bool) -> tuple[float, float, float]:
-    """(agent-steps/s per core, wall agent-steps/s, MB of views held) of POOL controllers in turns, after warm-up."""
-    cs = [EmbeddedController(scene=TRAIN_ROOMS[k % 20], seed=k, width=84, height=84) for k in range(POOL)]
+def pooled(private: bool, mb: int = 256) -> tuple[float, float, float]:
+    """(agent-steps/s per core, wall agent-steps/s, MB of views held) of POOL controllers in turns, after warm-up,
+    each with ``mb`` MB of cache."""
+    cs = [EmbeddedController(scene=TRAIN_ROOMS[k % 20], seed=k, width=84, height=84, cacheMB=mb) for k in range(POOL)]
     if private:  # each its own cache, as every controller had before the process's one
         for c in cs:
-            c.cache = ViewCache(256 * 2**20)
+            c.cache = ViewCache(mb * 2**20)
     rngs = [random.Random(k) for k in range(POOL)]
 
     def walk(joint_steps: int) -> int:
@@ -191,9 +194,16 @@ def main() -> int:
         c.step(action="GetPositionsObjectVisibleFrom", objectId=tv)
     bench.report("furnlift84.visible_from_ms", (time.process_time() - t0) / 5 * 1e3, "ms")
     # ---- 16 controllers in one process over the 20 training rooms: the process's view cache -------------------
+    c.stop()  # the pool starts from an empty cache: FloorPlan201's views above would otherwise count for it
+    base.stop()
     shared_cpu, shared_wall, shared_mb = pooled(private=False)
     private_cpu, private_wall, private_mb = pooled(private=True)
     bench.compare("furnlift84_pool16.agent_steps_per_s", shared_cpu, private_cpu, "agent-steps/s/core",
+                  wall=shared_wall, baseline_wall=private_wall, views_mb=shared_mb, baseline_views_mb=private_mb)  # fmt: skip
+    # 16 MB each: the private caches overflow within the warm-up, as 256 MB ones do over a long run on 20 rooms
+    shared_cpu, shared_wall, shared_mb = pooled(private=False, mb=16)
+    private_cpu, private_wall, private_mb = pooled(private=True, mb=16)
+    bench.compare("furnlift84_pool16_16mb.agent_steps_per_s", shared_cpu, private_cpu, "agent-steps/s/core",
                   wall=shared_wall, baseline_wall=private_wall, views_mb=shared_mb, baseline_views_mb=private_mb)  # fmt: skip
     # ---- collection at 224x224, 30 degree turns --------------------------------------------------------------
     c = EmbeddedController(scene=SCENE, seed=0, width=224, height=224, rotateStepDegrees=30.0, cacheMB=0,

@@ -26,7 +26,9 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
   planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
 ``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode;
 ``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at;
-``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes.
+``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes;
+``COLMAN_BENCH_TRAIN_PRIVATE_VIEWS=1`` times batched mode again with a private view cache per environment (colman
+before the process's one cache), against the pooled cache in the same run.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import os
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +79,7 @@ THREADS = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_THREADS", "").spli
 #: against its own batch-1 figure at the same threads. It bounds what any batched learner can gain over batch-1
 #: workers on this CPU, whatever its overlap of simulator and model (empty: no sweep).
 SWEEP = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_CEILINGS", "").split(",") if x.strip()]
+PRIVATE = os.environ.get("COLMAN_BENCH_TRAIN_PRIVATE_VIEWS", "") == "1"
 
 
 def _ceiling_rollout() -> Any:
@@ -265,6 +269,19 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0
     return sum(r["train/ep_length"] for r in rows[first:]) / max(t[-1] - t[first - 1], 1e-9)
 
 
+def private_views(run: Any) -> Any:
+    """``run()`` with every new simulator controller on a cache of its own (no pooling), as before the process's one."""
+    from colman.sim.embedded import controller
+    from colman.sim.embedded.world import ViewCache
+
+    pooled = controller.process_views
+    controller.process_views = lambda nbytes, owner: (ViewCache(nbytes), lambda: None)
+    try:
+        return run()
+    finally:
+        controller.process_views = pooled
+
+
 def main() -> None:
     b = Bench("train")
     b.report("loadavg_1min_start", loadavg(), "runnable processes (2 cores)")
@@ -294,6 +311,10 @@ def main() -> None:
             b.report(f"ceiling_batched{ENVS}_fwd_bwd_{tag}", ceil_b, "agent-steps/s")
             (Path(tmp) / tag).mkdir()
             rb = trained_rate_batched(ENVS, Path(tmp) / tag, threads=threads)
+            if PRIVATE:
+                (Path(tmp) / f"{tag}-private").mkdir()
+                rp = private_views(partial(trained_rate_batched, ENVS, Path(tmp) / f"{tag}-private", threads=threads))
+                b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_pooled_vs_private_views", rb, rp, "agent-steps/s")
             b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_2workers", rb, r2, "agent-steps/s (goal ratio >= 2)")
             b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_ceiling", rb, ceil_b, "agent-steps/s (goal >= 0.8)")
             for steps in (500, 200):
