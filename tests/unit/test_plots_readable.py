@@ -74,6 +74,15 @@ def test_a_run_with_one_point_shows_a_marker_and_an_empty_panel_says_so(tmp_path
     assert [t.get_text() for t in fig7.axes[0].texts] == ["not logged by these runs"]
 
 
+def test_a_one_panel_figure_names_its_axis_instead_of_repeating_its_title(tmp_path):
+    fig = _figure([_train_run(tmp_path, "v", 5, val=True)], FIG7, "Figure 7: accuracy (validation)", 10)
+    ax = fig.axes[0]
+    assert ax.get_title() == "" and ax.get_ylabel() == FIG7[0][1]
+    assert fig.get_suptitle() == "Figure 7: accuracy (validation)"
+    many = _figure([_train_run(tmp_path, "w", 5)], FIG6, "Figure 6", 10)
+    assert [a.get_title() for a in many.axes[: len(FIG6)]] == [label for _, label in FIG6]
+
+
 def test_many_runs_get_distinct_styles_and_one_legend_below_the_panels(tmp_path):
     runs = [_train_run(tmp_path, f"r{i:02d}", 40, val=True) for i in range(14)]
     fig = _figure(runs, FIG6, "Figure 6", 10)

@@ -114,7 +114,10 @@ def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str,
                     color="0.45")  # fmt: skip
             ax.set_xticks([])
             ax.set_yticks([])
-        ax.set_title(label)
+        if len(panels) > 1:
+            ax.set_title(label)
+        else:  # the figure's title already says it (Figure 7): the label goes on the axis, not above it again
+            ax.set_ylabel(label)
         ax.set_xlabel("episodes")
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(panels) :]:
