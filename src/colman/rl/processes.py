@@ -17,14 +17,6 @@ import time
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity: a SLURM allocation, taskset), not the whole machine's."""
-    try:
-        return len(os.sched_getaffinity(0)) or 1
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
 def die_with_parent(parent_pid: int) -> str:
     """Make this process die as soon as ``parent_pid`` (its parent) does; returns the mechanism used.
 

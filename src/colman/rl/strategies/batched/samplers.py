@@ -45,7 +45,8 @@ import torch.multiprocessing as mp
 
 from colman.errors import TrainingError
 from colman.rl.adapters import Observation, frames_of, goal_of
-from colman.rl.processes import die_with_parent, usable_cpus
+from colman.rl.processes import die_with_parent
+from colman.threads import available_cpus
 
 #: Joint action per environment, and what a step returns per environment: (rewards, done, info).
 Step = tuple[list[float], bool, dict[str, float]]
@@ -333,7 +334,7 @@ def make_bank(
     problem: Any, n: int, samplers: int, size: int | None, ctx: Any = None, note: Callable[[str], None] | None = None
 ) -> LocalEnvs | SamplerPool | list[Any]:
     """The batched learner's N environments: a list (``--samplers`` resolving to 0) or a :class:`SamplerPool`."""
-    k = resolve_samplers(samplers, n, usable_cpus())
+    k = resolve_samplers(samplers, n, available_cpus())
     if k == 0:
         return [problem.make_env("train", i, size=size) for i in range(n)]
     make = partial(_make_train_env, problem, size)

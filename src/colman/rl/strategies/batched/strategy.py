@@ -14,12 +14,11 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from colman.rl.counters import Counters
-from colman.rl.processes import usable_cpus
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
 from colman.rl.strategies.batched.samplers import make_bank, resolve_samplers
-from colman.threads import use_threads
+from colman.threads import available_cpus, use_threads
 
 
 def learner_threads(threads: int, samplers: int, cpus: int) -> int:
@@ -33,7 +32,7 @@ class Batched(Strategy):
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
         self.device = resolve_device(self.cfg.device, note=self.loop.note)
         # the console script pins every process to one thread (colman.threads); the batched model gains from more
-        cpus = usable_cpus()
+        cpus = available_cpus()
         samplers = resolve_samplers(self.cfg.samplers, self.cfg.envs, cpus)
         threads = use_threads(learner_threads(self.cfg.threads, samplers, cpus))
         self.loop.note(f"batched learner on {self.device.type}: {self.cfg.envs} environments, {samplers} sampler "

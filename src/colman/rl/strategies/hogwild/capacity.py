@@ -14,7 +14,7 @@ from pathlib import Path
 from torch import nn
 
 from colman.errors import ConfigError
-from colman.rl.processes import usable_cpus
+from colman.threads import available_cpus
 
 #: Memory of one worker process besides its model copy and gradients: Python, torch, open_clip and the embedded
 #: simulator. Measured on this project's machine: a FurnLift CNN worker (17 MiB of parameters) holds 553 MiB of
@@ -63,7 +63,7 @@ def check_worker_count(
     """Refuse ``workers`` (plus ``extra`` processes of the same size, e.g. validation) when it is more than
     :data:`WORKERS_PER_CPU` per usable CPU or needs more memory than is available; the message says what it would
     need and the largest count that fits."""
-    cpus = usable_cpus() if cpus is None else cpus
+    cpus = available_cpus() if cpus is None else cpus
     available = available_memory() if available is None else available
     per = worker_memory(model)
     fits = WORKERS_PER_CPU * cpus

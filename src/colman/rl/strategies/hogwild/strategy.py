@@ -23,11 +23,11 @@ from torch import nn
 
 from colman.errors import TrainingError
 from colman.rl.counters import Counters, EpisodeLog
-from colman.rl.processes import usable_cpus
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.hogwild.pool import validation_main, worker_main
 from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters
 from colman.rl.strategies.hogwild.worker import Worker
+from colman.threads import available_cpus
 
 #: Seconds the workers get to finish their rollout when a run stops, before they are terminated.
 STOP_GRACE_S = 2.0
@@ -35,7 +35,7 @@ STOP_GRACE_S = 2.0
 
 def resolve_workers(workers: int) -> int:
     """The worker count of a hogwild run: ``workers``, or (0) the CPUs this process may use."""
-    return int(workers) if workers else usable_cpus()
+    return int(workers) if workers else available_cpus()
 
 
 def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S, drain: Any = None) -> None:
