@@ -42,9 +42,8 @@ class SimConfig(ConfigBase):
     )
     cache_mb: int = option(
         256,
-        "Embedded backend: megabytes of rendered static views each environment adds to its process's one view cache "
-        "(0 = none). The environments of a process share it (the batched learner's N environments render a view once "
-        "for all); the 20 training rooms' views (about 1 GB at 84x84) fit once a process's sum is 1024-2048.",
+        "Embedded backend: MB of rendered views each environment adds to its process's shared view cache (0 = "
+        "none); the 20 training rooms need about 1 GB at 84x84.",
         min=0,
         max=65536,
     )

@@ -64,9 +64,7 @@ class A3CConfig(ConfigBase):
     )
     threads: int = option(
         0,
-        "torch CPU threads of the --trainer batched learner: 0 (auto) is every CPU the process may use less one per "
-        "sampler process, at least 1 (the batched model gains from a second thread; the hogwild workers keep one "
-        "each, as in Cordial Sync's code).",
+        "torch threads of the --trainer batched learner (0: the CPUs the process may use, less one per sampler).",
         min=0,
         max=1024,
     )
