@@ -218,3 +218,19 @@ def test_job_refuses_options_it_sets_itself(
     assert proc.returncode == 2, proc.stderr
     assert "colman-job: error:" in proc.stderr and needle in proc.stderr
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_an_interrupt_just_after_the_staging_folder_is_made_leaves_nothing(tmp_path, monkeypatch):
+    """A SIGTERM (KeyboardInterrupt) that lands the moment the staging folder exists, before any cleanup could be
+    armed: the folder must still go (the pack used to leave `.bundle.*.partial` behind)."""
+    real_mkdir = os.mkdir
+
+    def mkdir_then_interrupt(path, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003
+        real_mkdir(path, *args, **kwargs)
+        if str(path).endswith(".partial"):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "mkdir", mkdir_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        write_bundle(HpcConfig(out=str(tmp_path / "bundle")))
+    assert list(tmp_path.iterdir()) == []

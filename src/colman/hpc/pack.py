@@ -10,13 +10,13 @@ import contextlib
 import datetime as _dt
 import json
 import os
+import secrets
 import shlex
 import shutil
 import signal
 import subprocess
 import sys
 import tarfile
-import tempfile
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -175,8 +175,11 @@ def _write_bundle(cfg: HpcConfig, *, python: str) -> Bundle:
         raise ConfigError(
             f"cannot create {out.parent} ({e.strerror or e}); choose another --out; nothing was written"
         ) from None
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    # named before it is made, and made inside the try: a SIGTERM that lands just after the folder appears (inside
+    # tempfile.mkdtemp, before a try could start) must not leave it behind
+    staging = out.parent / f".{out.name}.{secrets.token_hex(4)}.partial"
     try:
+        staging.mkdir(mode=0o700)
         if given is not None:
             whl = staging / "wheels" / given.name
             whl.parent.mkdir()
