@@ -12,7 +12,7 @@ import numpy as np
 
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.scenes import load_scene
-from colman.sim.embedded.world import process_views
+from colman.sim.embedded.views import process_views
 
 
 class _Owner:

@@ -26,6 +26,7 @@ from colman.sim.embedded.metadata import MOVING_TYPES
 from colman.sim.embedded.render import Renderer
 from colman.sim.embedded.rng import StableRandom
 from colman.sim.embedded.scenes import Scene, load_scene
+from colman.sim.embedded.views import ViewCache, process_views
 from colman.sim.embedded.world import (
     AGENT_Y,
     MAX_AGENTS,
@@ -33,9 +34,7 @@ from colman.sim.embedded.world import (
     ObjectTable,
     Pose,
     Snapshot,
-    ViewCache,
     make_palette,
-    process_views,
 )
 
 #: Constructor / reset settings (AI2-THOR names) and their defaults.
@@ -219,7 +218,7 @@ class EmbeddedController:
         self._give_cache()
 
     def _take_cache(self) -> None:
-        """This controller's share of the process's view cache (world.process_views): ``cacheMB`` megabytes."""
+        """This controller's share of the process's view cache (views.process_views): ``cacheMB`` megabytes."""
         self._cache_bytes = int(self.settings["cacheMB"]) * 2**20
         self.cache, self._release = process_views(self._cache_bytes, self)
 

@@ -4,16 +4,13 @@ Id buffer layout: 0 walls, 1 ceiling, 2 door, then agent bodies, heads and visor
 objects in the order they entered the room (``OBJ_BASE + k``). Objects of the *moving* types (the TV, and
 any object that was created or teleported) are drawn over cached views of everything else, so placing a TV
 for an episode never invalidates the cache; the static views are cached per discrete pose
-(x, z, yaw, horizon) in a byte-bounded LRU, one per process (:func:`process_views`), shared by all the scenes
-and all the controllers of the process.
+(x, z, yaw, horizon) in a byte-bounded LRU, one per process (:mod:`colman.sim.embedded.views`), shared by all
+the scenes and all the controllers of the process.
 """
 
 from __future__ import annotations
 
 import math
-import weakref
-from collections import OrderedDict
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +32,7 @@ from colman.sim.embedded.shading import (
     WALL,
 )
 from colman.sim.embedded.sprites import Sprite
+from colman.sim.embedded.views import ViewCache
 
 MAX_AGENTS = 4
 BODY_BASE, HEAD_BASE, VISOR_BASE = 3, 3 + MAX_AGENTS, 3 + 2 * MAX_AGENTS
@@ -205,104 +203,12 @@ class ObjectTable:
         return t
 
 
-class ViewCache:
-    """LRU of static views keyed by (static layout, resolution, pose), bounded in bytes; and agent sprites.
-
-    ``agent_sprites`` holds other agents' bodies by the pair of poses (see :meth:`Snapshot.agent_sprite`); a
-    body does not depend on the room, so they outlive episodes and scenes (``SPRITE_BYTES``; cleared when full).
-    A controller takes its cache from :func:`process_views`.
-    """
-
-    def __init__(self, max_bytes: int) -> None:
-        self.max_bytes = max_bytes
-        self.bytes = 0
-        self.data: OrderedDict[tuple, View] = OrderedDict()
-        self.sizes: dict[tuple, int] = {}
-        self.hits = self.misses = 0
-        self.agent_sprites: dict[tuple, Sprite | None] = {}
-        self.sprite_bytes = 0
-
-    def get(self, key: tuple) -> View | None:
-        v = self.data.get(key)
-        if v is not None:
-            self.data.move_to_end(key)
-            self.hits += 1
-        else:
-            self.misses += 1
-        return v
-
-    def put(self, key: tuple, view: View, nbytes: int | None = None) -> None:
-        """Store a view; ``nbytes`` = 0 for a view that is another entry's object (costs no memory)."""
-        if self.max_bytes <= 0:
-            return
-        n = view.nbytes if nbytes is None else nbytes
-        self.data[key] = view
-        self.sizes[key] = n
-        self.bytes += n
-        self._trim()
-
-    def _trim(self) -> None:
-        while self.bytes > self.max_bytes and self.data:
-            old, _ = self.data.popitem(last=False)
-            self.bytes -= self.sizes.pop(old)
-
-    def resize(self, delta: int) -> None:
-        """Grow (or shrink) the byte budget by ``delta``; shrunk to nothing, the cache lets go of everything."""
-        self.max_bytes = max(self.max_bytes + delta, 0)
-        self._trim()
-        if self.max_bytes == 0:
-            self.clear()
-
-    def put_sprite(self, key: tuple, sprite: Sprite | None) -> None:
-        n = 100 if sprite is None else sprite.nbytes
-        if self.sprite_bytes + n > SPRITE_BYTES:
-            self.agent_sprites.clear()
-            self.sprite_bytes = 0
-        self.agent_sprites[key] = sprite
-        self.sprite_bytes += n
-
-    def clear(self) -> None:
-        self.data.clear()
-        self.sizes.clear()
-        self.bytes = 0
-        self.agent_sprites.clear()
-        self.sprite_bytes = 0
-
-
-_PROCESS_VIEWS: ViewCache | None = None
-
-
-def process_views(nbytes: int, owner: object) -> tuple[ViewCache, Callable[[], object]]:
-    """The process's view cache, its budget grown by ``nbytes`` while ``owner`` (a controller) holds its share.
-
-    Every controller of a process reads and writes the same views: the batched learner's N environments, or a
-    worker's train and validation environments, render a pose of a room once for all of them, and the budget is the
-    sum of their ``cacheMB`` (N environments on the 20 training rooms keep all of their views where N private caches
-    would each re-render them). Views are keyed by what their pixels depend on (:class:`ObjectTable`'s
-    ``static_key``), so sharing changes no pixel. ``nbytes`` 0 gives a private cache that keeps nothing.
-
-    Returns the cache and the call that gives the share back (run at most once; also when ``owner`` is collected).
-    A process made by fork starts with a copy of its parent's views, its own from then on.
-    """
-    global _PROCESS_VIEWS
-    if nbytes <= 0:
-        return ViewCache(0), lambda: None
-    if _PROCESS_VIEWS is None:
-        _PROCESS_VIEWS = ViewCache(0)
-    cache = _PROCESS_VIEWS
-    cache.resize(nbytes)
-    return cache, weakref.finalize(owner, cache.resize, -nbytes)
-
-
 #: Where agent sprites are shaded from: only the eye height matters to an untextured body's colours (the
 #: texture lookup of PLAIN is 1 everywhere), so any x/z gives the same pixels as the camera's own.
 _SHADE_EYE = np.array([0.0, CAMERA_HEIGHT, 0.0])
 assert (
     float(np.min(TEXTURES[: TEX_RES * TEX_RES])) == float(np.max(TEXTURES[: TEX_RES * TEX_RES])) == 1.0 and PLAIN == 0
 )
-
-#: Bytes of other-agent sprites a controller keeps (84x84: ~190 pixels, ~3 kB a sprite; 20,000 sprites ~60 MB).
-SPRITE_BYTES = 64 * 2**20
 
 
 class Snapshot:
