@@ -101,3 +101,33 @@ def test_entries_cached_under_inference_mode_work_in_training() -> None:
     layer = torch.nn.Linear(4, 1)
     layer(cache.lookup(_frames([5]), enc)).sum().backward()  # a cache hit feeding a graph
     assert layer.weight.grad is not None and cache.hits == 1
+
+
+def _out_of_place(enc: CNNEncoder, frames: torch.Tensor) -> torch.Tensor:
+    """The encoder as the formula reads: (x / 255 - mean) / std, then relu(pool(conv(x))) per layer, no in-place op."""
+    x = frames.float() / 255.0
+    x = (x - enc.mean) / enc.std
+    for conv in (enc.conv1, enc.conv2, enc.conv3, enc.conv4):
+        x = torch.relu(enc.pool(conv(x)))
+    return x.flatten(1)
+
+
+def test_cnn_in_place_steps_give_the_formula_bit_for_bit_in_both_layouts() -> None:
+    torch.manual_seed(0)
+    frames = torch.randint(0, 256, (6, 3, 84, 84), dtype=torch.uint8)
+    kept = frames.clone()
+    for channels_last in (False, True):
+        enc = CNNEncoder()
+        if channels_last:
+            enc = enc.to(memory_format=torch.channels_last)
+        seen: list[torch.Tensor] = []
+        enc.conv1.register_forward_hook(lambda m, i, o, seen=seen: seen.append(i[0]))
+        out = enc(frames)
+        grads = torch.autograd.grad(out.square().sum(), list(enc.parameters()))
+        ref = _out_of_place(enc, frames)
+        ref_grads = torch.autograd.grad(ref.square().sum(), list(enc.parameters()))
+        assert torch.equal(out, ref)
+        assert all(torch.equal(g, r) for g, r in zip(grads, ref_grads, strict=True))
+        # channels-last weights get channels-last frames: the convolution has no layout to convert
+        assert seen[0].is_contiguous(memory_format=torch.channels_last) is channels_last
+    assert torch.equal(frames, kept)  # the caller's frames are not written

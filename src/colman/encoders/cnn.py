@@ -44,15 +44,25 @@ class CNNEncoder(Encoder):
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
     def preprocess(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 RGB -> float, 84x84, ImageNet mean/std."""
-        x = frames.to(self.mean.device, non_blocking=True).float().div_(255.0)
-        x = resize_square(x, self.input_size)
-        return (x - self.mean) / self.std
+        """uint8 RGB -> float, 84x84, ImageNet mean/std.
+
+        The operations are those of ``(x / 255 - mean) / std``, in place on one new tensor, so the numbers are
+        the same bit for bit. When the convolution weights are channels-last (the batched learner's
+        ``prepare_model``) the frames are laid out channels-last first: the first convolution would otherwise
+        convert its float input itself, at 4x the bytes.
+        """
+        x = frames.to(self.mean.device, non_blocking=True)
+        if self.conv1.weight.is_contiguous(memory_format=torch.channels_last):
+            x = x.contiguous(memory_format=torch.channels_last)
+        x = resize_square(x.float().div_(255.0), self.input_size)
+        return x.sub_(self.mean).div_(self.std)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         x = self.preprocess(frames)
         for conv in (self.conv1, self.conv2, self.conv3, self.conv4):
-            x = torch.relu(self.pool(conv(x)))
+            # in place: max-pooling's backward needs its input and indices, not its output, so the ReLU may
+            # overwrite it (one tensor and one pass over it less per layer; the same numbers and gradients)
+            x = torch.relu_(self.pool(conv(x)))
         return x.flatten(1)
 
     def describe(self) -> dict[str, int | bool]:
