@@ -28,7 +28,11 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
 ``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at;
 ``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes;
 ``COLMAN_BENCH_TRAIN_PRIVATE_VIEWS=1`` times batched mode again with a private view cache per environment (colman
-before the process's one cache), against the pooled cache in the same run.
+before the process's one cache), against the pooled cache in the same run;
+``COLMAN_BENCH_TRAIN_WARMUP`` (episodes, default 0) leaves the first episode reports of every trained run out of
+its rate, hogwild and batched alike (batched: rounded up to a whole batch of N): the first minutes of a run fill
+the simulator's view cache and the allocator's pools, which a 100k-episode run pays once. Each trained run then
+also reports its rate over the whole run (``..._whole_run``), as the default measures it.
 """
 
 from __future__ import annotations
@@ -80,6 +84,16 @@ THREADS = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_THREADS", "").spli
 #: workers on this CPU, whatever its overlap of simulator and model (empty: no sweep).
 SWEEP = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_CEILINGS", "").split(",") if x.strip()]
 PRIVATE = os.environ.get("COLMAN_BENCH_TRAIN_PRIVATE_VIEWS", "") == "1"
+WARMUP = int(os.environ.get("COLMAN_BENCH_TRAIN_WARMUP", "0"))
+#: Each trained run's rate over the whole run (the default rule), where WARMUP leaves episodes out: name -> rate.
+WHOLE: dict[str, float] = {}
+
+
+def window_rate(rows: list[dict[str, Any]], skip: int) -> float:
+    """agent-steps/s of the episode reports after the first ``skip`` (>= 1), timed from the ``skip``-th report."""
+    rows = sorted(rows, key=lambda r: r["time"])
+    skip = max(1, min(skip, len(rows) - 1))
+    return sum(r["train/ep_length"] for r in rows[skip:]) / max(rows[-1]["time"] - rows[skip - 1]["time"], 1e-9)
 
 
 def _ceiling_rollout() -> Any:
@@ -205,8 +219,9 @@ def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[floa
         Trainer(cfg, run, progress=False).train()
     rows = [r for r in read_metrics(root / name) if "train/ep_length" in r]
     steps = [r["train/ep_length"] for r in rows]
-    t = [r["time"] for r in rows]
-    return sum(steps[1:]) / max(t[-1] - t[0], 1e-9), sum(steps) / len(steps)
+    if WARMUP:
+        WHOLE[name] = window_rate(rows, 1)
+    return window_rate(rows, max(1, WARMUP)), sum(steps) / len(steps)
 
 
 def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
@@ -264,9 +279,10 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0
     with open_run("train", cfg, tensorboard=False) as run:
         Trainer(cfg, run, progress=False).train()
     rows = [r for r in read_metrics(root / name) if "train/ep_length" in r]
-    first = min(n, len(rows) - 1)  # the first batch ends together; what follows is steady state
-    t = [r["time"] for r in rows]
-    return sum(r["train/ep_length"] for r in rows[first:]) / max(t[-1] - t[first - 1], 1e-9)
+    # the first batch ends together and holds the start-up; WARMUP episodes more, in whole batches
+    if WARMUP:
+        WHOLE[f"{root.name}/{name}"] = window_rate(rows, n)
+    return window_rate(rows, max(n, -(-WARMUP // n) * n))
 
 
 def private_views(run: Any) -> Any:
@@ -280,6 +296,14 @@ def private_views(run: Any) -> Any:
         return run()
     finally:
         controller.process_views = pooled
+
+
+def report_whole(b: Any) -> None:
+    """Where WARMUP left episodes out: each trained run's rate over the whole run too."""
+    if WARMUP:
+        b.report("warmup_episodes_left_out", WARMUP, "episodes (batched: rounded up to a whole batch)")
+    for name, rate in WHOLE.items():
+        b.report(f"whole_run_{name.replace('/', '_').replace('-', '_')}", rate, "agent-steps/s (from the first report)")
 
 
 def main() -> None:
@@ -333,6 +357,7 @@ def main() -> None:
                          100_000 * 200 / rk / 3600, "h")  # fmt: skip
         if QUICK:
             b.report("loadavg_1min_end", loadavg(), "runnable processes (2 cores)")
+            report_whole(b)
             b.save()
             return
         b.compare("furnlift_cnn_sync_2workers_vs_concurrent", r2, conc2, "agent-steps/s")
@@ -346,6 +371,7 @@ def main() -> None:
     b.report("hours_100k_episodes_at_500_agent_steps", 100_000 * 500 / r2 / 3600, "h (2 workers, episodes at the cap)")
     b.report("hours_100k_episodes_at_200_agent_steps", 100_000 * 200 / r2 / 3600, "h (2 workers)")
     b.report("hours_100k_episodes_at_500_agent_steps_no_expert", 100_000 * 500 / r2x / 3600, "h (2 workers, no expert)")
+    report_whole(b)
     b.save()
 
 
