@@ -21,12 +21,21 @@ MAX_STATES = 16_000_000
 
 
 def _single_agent_moves(graph: PoseGraph) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
-    """(action names with Pass first, successor table [k, n] where a blocked move stays put, cell of each pose)."""
+    """(action names with Pass first, successor table [k, n] where a blocked move stays put, cell of each pose).
+
+    Made once per graph and kept on it (read-only): a static scene's graph outlives its episodes and searches."""
+    cached = graph.__dict__.get("_joint_moves")
+    if cached is not None:
+        return cached
     n = graph.n
     names = (PASS, *graph.actions)
     ident = np.arange(n, dtype=np.int64)
     moves = [np.where(graph.succ[i, :n] == n, ident, graph.succ[i, :n]) for i in range(len(names) - 1)]
-    return names, np.vstack([ident, *moves]), ident // 4
+    succ, cell = np.vstack([ident, *moves]), ident // 4
+    succ.setflags(write=False)
+    cell.setflags(write=False)
+    graph.__dict__["_joint_moves"] = (names, succ, cell)
+    return names, succ, cell
 
 
 def joint_plan(
@@ -112,6 +121,29 @@ def _within(to_goal: np.ndarray, partner: np.ndarray, a0: np.ndarray, a1: np.nda
     return (np.maximum(to_goal[:, a0], partner[:, a1]) <= t).any(axis=0)
 
 
+class _Bound:
+    """:func:`_within` with both tables transposed to (nodes, goals) and capped to bytes, made once per search: a
+    state's test reads two short contiguous rows instead of a strided column of each table. Capping at 255 leaves
+    every test with ``t < 255`` unchanged (a capped distance is still above t); larger ``t`` use the tables as given.
+    """
+
+    CAP = 255
+
+    def __init__(self, to_goal: np.ndarray, partner: np.ndarray) -> None:
+        self.to_goal, self.partner = to_goal, partner
+        self.d0 = np.ascontiguousarray(np.minimum(to_goal, self.CAP).T, dtype=np.uint8)
+        self.d1 = np.ascontiguousarray(np.minimum(partner, self.CAP).T, dtype=np.uint8)
+
+    def within(self, a0: np.ndarray, a1: np.ndarray, t: int) -> np.ndarray:
+        if t >= self.CAP:
+            return _within(self.to_goal, self.partner, a0, a1, t)
+        return (np.maximum(self.d0[a0], self.d1[a1]) <= t).any(axis=1)
+
+    def at_goal(self, a0: np.ndarray, a1: np.ndarray) -> np.ndarray:
+        """Both agents stand on a valid goal pair (h = 0)."""
+        return self.within(a0, a1, 0)
+
+
 def lower_bound(to_goal: np.ndarray, valid: np.ndarray, start: Sequence[int]) -> int | None:
     """min over valid pairs of max(d0, d1) from ``start`` (None: no valid pair reachable by both)."""
     d0 = to_goal[:, int(start[0])].astype(np.int64)
@@ -151,16 +183,26 @@ def joint_plan_bounded(
     names, succ, cell = _single_agent_moves(graph)
     k = len(names)
     s = int(start[0]) * n + int(start[1])
-    combos = np.arange(k * k, dtype=np.uint8)
+    near = _Bound(to_goal, partner)
+    # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost);
+    # np.zeros maps zeroed pages lazily, so only the pages a search touches cost anything.
+    seen = np.zeros(n * n, dtype=np.uint16)
+    stamp = 0
     spent = 0
     bound = h0
     while spent <= budget:
-        parent: dict[int, tuple[int, int]] = {s: (s, 0)}
+        stamp += 1
+        if stamp > np.iinfo(np.uint16).max:
+            seen[:] = 0
+            stamp = 1
+        seen[s] = stamp
+        # per level: (its new states sorted, each one's parent, each one's joint action index)
+        levels: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         frontier = np.array([s], dtype=np.int64)
         target, pruned, g = None, False, 0
         while frontier.size:
             f0, f1 = frontier // n, frontier % n
-            hit = _within(to_goal, partner, f0, f1, 0)
+            hit = near.at_goal(f0, f1)
             if hit.any():
                 target = int(frontier[int(np.argmax(hit))])
                 break
@@ -172,25 +214,26 @@ def joint_plan_bounded(
             m1 = succ[:, f1]
             blocked = cell[m1][None, :, :] == cell[m0][:, None, :]  # (k0, k1, F): agent 0 where it moved to
             m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
-            key = (m0[:, None, :] * n + m1).reshape(-1)
-            par = np.broadcast_to(frontier, (k * k, frontier.size)).reshape(-1)
-            hw = np.broadcast_to(combos[:, None], (k * k, frontier.size)).reshape(-1)
+            key = (m0[:, None, :] * n + m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
             spent += key.size
-            key, first = np.unique(key, return_index=True)  # first occurrence: deterministic parent
-            par, hw = par[first], hw[first]
-            new = np.fromiter((int(x) not in parent for x in key), dtype=bool, count=key.size)
-            key, par, hw = key[new], par[new], hw[new]
-            ok = _within(to_goal, partner, key // n, key % n, bound - g - 1)
+            # Dropping the visited states before np.unique keeps, for each new state, the same first occurrence
+            # (the smallest joint action, then the earliest frontier state) as the unique-then-drop order did:
+            # a state is visited or not as a whole, so every copy of it stays or goes together.
+            fresh = np.flatnonzero(seen[key] != stamp)
+            key, first = np.unique(key[fresh], return_index=True)  # first occurrence: deterministic parent
+            first = fresh[first]
+            seen[key] = stamp
+            levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
+            ok = near.within(key // n, key % n, bound - g - 1)
             pruned = pruned or not ok.all()
-            for x, p, a in zip(key.tolist(), par.tolist(), hw.tolist(), strict=True):
-                parent[x] = (p, a)
             frontier = key[ok]
             g += 1
         if target is not None:
             plan: dict[tuple[int, int], tuple[str, str]] = {}
             node = target
-            while node != s:
-                p, a = parent[node]
+            for keys, parents, hows in reversed(levels[:g]):  # the target is among level g - 1's new states
+                j = int(np.searchsorted(keys, node))
+                p, a = int(parents[j]), int(hows[j])
                 plan[(p // n, p % n)] = (names[a // k], names[a % k])
                 node = p
             return plan
