@@ -43,7 +43,7 @@ def _plan_rows(plan: dict[tuple[int, int], tuple[str, str]] | None, names: tuple
     return sorted([s[0], s[1], names.index(a[0]), names.index(a[1])] for s, a in plan.items())
 
 
-def _near_starts(expert: Any, rng: np.random.Generator, count: int) -> list[list[int]]:
+def _near_starts(expert: Any, rng: np.random.Generator, count: int, far: int = 6) -> list[list[int]]:
     """Start states by the goals: agent 0 a few steps from a goal pose, agent 1 in a neighbouring cell."""
     g = expert.graph
     each = expert.to_each_goal()
@@ -52,7 +52,7 @@ def _near_starts(expert: Any, rng: np.random.Generator, count: int) -> list[list
         if len(out) == count:
             break
         i = int(rng.integers(expert.goals.size))
-        near = np.flatnonzero((each[i] >= 1) & (each[i] <= 6))
+        near = np.flatnonzero((each[i] >= 1) & (each[i] <= far))
         if near.size == 0:
             continue
         a = int(rng.choice(near))

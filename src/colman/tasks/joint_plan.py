@@ -23,13 +23,15 @@ MAX_STATES = 16_000_000
 def _single_agent_moves(graph: PoseGraph) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
     """(action names with Pass first, successor table [k, n] where a blocked move stays put, cell of each pose).
 
-    Made once per graph and kept on it (read-only): a static scene's graph outlives its episodes and searches."""
+    Integers of 32 bits where every joint state index ``node0 * n + node1`` fits them (halving the memory the
+    searches stream through). Made once per graph and kept on it (read-only): a static scene's graph outlives its
+    episodes and searches."""
     cached = graph.__dict__.get("_joint_moves")
     if cached is not None:
         return cached
     n = graph.n
     names = (PASS, *graph.actions)
-    ident = np.arange(n, dtype=np.int64)
+    ident = np.arange(n, dtype=np.int32 if n * n < 2**31 else np.int64)  # a joint state index fits its type
     moves = [np.where(graph.succ[i, :n] == n, ident, graph.succ[i, :n]) for i in range(len(names) - 1)]
     succ, cell = np.vstack([ident, *moves]), ident // 4
     succ.setflags(write=False)
@@ -153,6 +155,25 @@ def lower_bound(to_goal: np.ndarray, valid: np.ndarray, start: Sequence[int]) ->
     return int(cost[ok].min()) if ok.any() else None
 
 
+def _first_of_each(key: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the distinct values of key[fresh], sorted; the position in ``key`` of each one's first occurrence).
+
+    The same as ``np.unique(key, return_index=True)`` restricted to the unvisited positions ``fresh`` (ascending):
+    a state is visited or not as a whole, so every copy of it stays or goes together and the first occurrence of a
+    new state is the one the unrestricted call would keep (the smallest joint action, then the earliest frontier
+    state). One plain sort of ``key * size + position`` (distinct values, so no stable sort is needed) instead of
+    np.unique's stable argsort.
+    """
+    size = key.size
+    c = key[fresh].astype(np.int64) * size + fresh
+    c.sort()
+    values = c // size
+    keep = np.empty(c.size, dtype=bool)
+    keep[:1] = True
+    np.not_equal(values[1:], values[:-1], out=keep[1:])
+    return values[keep].astype(key.dtype), c[keep] % size
+
+
 def joint_plan_bounded(
     graph: PoseGraph,
     goals: np.ndarray,
@@ -186,19 +207,19 @@ def joint_plan_bounded(
     near = _Bound(to_goal, partner)
     # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost);
     # np.zeros maps zeroed pages lazily, so only the pages a search touches cost anything.
-    seen = np.zeros(n * n, dtype=np.uint16)
+    seen = np.zeros(n * n, dtype=np.uint8)
     stamp = 0
     spent = 0
     bound = h0
     while spent <= budget:
         stamp += 1
-        if stamp > np.iinfo(np.uint16).max:
+        if stamp > np.iinfo(np.uint8).max:
             seen[:] = 0
             stamp = 1
         seen[s] = stamp
         # per level: (its new states sorted, each one's parent, each one's joint action index)
         levels: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        frontier = np.array([s], dtype=np.int64)
+        frontier = np.array([s], dtype=succ.dtype)
         target, pruned, g = None, False, 0
         while frontier.size:
             f0, f1 = frontier // n, frontier % n
@@ -216,12 +237,7 @@ def joint_plan_bounded(
             m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
             key = (m0[:, None, :] * n + m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
             spent += key.size
-            # Dropping the visited states before np.unique keeps, for each new state, the same first occurrence
-            # (the smallest joint action, then the earliest frontier state) as the unique-then-drop order did:
-            # a state is visited or not as a whole, so every copy of it stays or goes together.
-            fresh = np.flatnonzero(seen[key] != stamp)
-            key, first = np.unique(key[fresh], return_index=True)  # first occurrence: deterministic parent
-            first = fresh[first]
+            key, first = _first_of_each(key, np.flatnonzero(seen[key] != stamp))  # deterministic parent
             seen[key] = stamp
             levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
             ok = near.within(key // n, key % n, bound - g - 1)
