@@ -149,3 +149,62 @@ def test_a_dropped_pair_is_no_goal_of_the_next_joint_search():
     assert ex.drop_pair(list(target))
     again = ex._joint_search(start)
     assert again is None or _run(g, start, again)[1] != target
+
+
+def _first_min_of_pair_costs(d0, d1, valid):
+    """The pair the expert heads for, by its definition: the first minimum of the whole cost table."""
+    from colman.tasks.expert import _BIG
+    from colman.tasks.posegraph import UNREACHABLE
+
+    ok = valid & (d0[:, None] < UNREACHABLE) & (d1[None, :] < UNREACHABLE)
+    cost = np.where(ok, np.maximum(d0[:, None], d1[None, :]) * _BIG + d0[:, None] + d1[None, :], np.iinfo(np.int64).max)
+    flat = int(np.argmin(cost))
+    return None if cost.flat[flat] == np.iinfo(np.int64).max else divmod(flat, cost.shape[1])
+
+
+def test_best_goal_pair_is_the_first_minimum_of_the_cost_table():
+    from colman.tasks.expert import best_goal_pair, nearest_partner
+    from colman.tasks.posegraph import UNREACHABLE
+
+    # hand-worked: pairs (0,1) and (2,1) both take 3 joint steps; (2,1) sums to 4 < 6, so it wins; (1,0) is shorter
+    # (2 steps) but invalid
+    d0 = np.array([3, 1, 1], dtype=np.int64)
+    d1 = np.array([2, 3, 5], dtype=np.int64)
+    valid = np.array([[False, True, False], [False, False, True], [False, True, False]])
+    assert nearest_partner(d1, valid).tolist() == [3, 5, 3]
+    assert best_goal_pair(d0, d1, valid) == (2, 1) == _first_min_of_pair_costs(d0, d1, valid)
+    d0[2] = 3  # now (0,1) and (2,1) tie on both: the first row wins
+    assert best_goal_pair(d0, d1, valid) == (0, 1)
+    assert best_goal_pair(d0, np.full(3, UNREACHABLE, dtype=np.int64), valid) is None
+    rng = np.random.default_rng(1)
+    for _ in range(400):  # small distances: ties on both keys are the rule, not the exception
+        g = int(rng.integers(1, 9))
+        d0, d1 = rng.integers(0, 4, g), rng.integers(0, 4, g)
+        d0[rng.random(g) < 0.2] = UNREACHABLE
+        d1[rng.random(g) < 0.2] = UNREACHABLE
+        valid = rng.random((g, g)) < 0.5
+        assert best_goal_pair(d0, d1, valid) == _first_min_of_pair_costs(d0, d1, valid)
+
+
+def test_tv_visible_finds_the_tv_wherever_it_moves_in_the_objects_list():
+    from colman.config import SimConfig, TaskConfig
+    from colman.tasks.env import FurnLiftEnv
+
+    env = FurnLiftEnv(SimConfig(), TaskConfig(), frames=False)
+    try:
+        env.reset(seed=3)
+        task = env.task
+        rng = np.random.default_rng(0)
+        for _ in range(12):
+            for i in range(2):
+                objects = task._event(i).metadata["objects"]
+                scan = next(bool(o["visible"]) for o in objects if o["objectId"] == task.tv_id)
+                task._tv_at = int(rng.integers(len(objects) + 2))  # a stale index (or past the end) is not trusted
+                assert task.tv_visible(i) == scan
+                assert objects[task._tv_at]["objectId"] == task.tv_id
+                assert task.tv_visible(i) == scan  # and now from the remembered index
+            env.step({a: int(rng.integers(len(env.action_names))) for a in env.agents})
+        task.tv_id = "no such object"
+        assert not task.tv_visible(0)
+    finally:
+        env.close()

@@ -33,6 +33,40 @@ from colman.tasks.posegraph import UNREACHABLE, Cell, PoseGraph, step_cell
 from colman.tasks.rules import PASS, PICKUP
 
 _BIG = np.int64(1 << 20)
+_HUGE = np.iinfo(np.int64).max
+
+
+def nearest_partner(d1: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Per goal i of agent 0: agent 1's steps to the nearest goal j that makes (i, j) a valid pair (UNREACHABLE
+    where none is reachable). d1: agent 1's steps to each goal."""
+    if valid.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.where(valid, d1[None, :], np.int64(UNREACHABLE)).min(axis=1)
+
+
+def best_goal_pair(
+    d0: np.ndarray, d1: np.ndarray, valid: np.ndarray, near1: np.ndarray | None = None
+) -> tuple[int, int] | None:
+    """The goal index pair (i, j) minimising (max(d0[i], d1[j]), d0[i] + d1[j], i, j) over the valid pairs both
+    agents reach: the first minimum of :meth:`ExpertPlanner.pair_costs` (None: no such pair).
+
+    Found without the whole cost table: the fewest joint steps is m = min over i of max(d0[i], near1[i]) (near1:
+    :func:`nearest_partner`); every valid pair of a row with max(d0[i], near1[i]) = m and a column with d1[j] <= m
+    costs exactly m joint steps, and no other pair does, so the ties are broken on that small block alone, in the
+    same row-major order as the whole table's argmin.
+    """
+    if d0.size == 0:
+        return None
+    if near1 is None:
+        near1 = nearest_partner(d1, valid)
+    steps = np.maximum(d0, near1)
+    best = steps.min()
+    if best >= UNREACHABLE:
+        return None
+    rows, cols = np.flatnonzero(steps == best), np.flatnonzero(d1 <= best)
+    sums = np.where(valid[np.ix_(rows, cols)], d0[rows][:, None] + d1[cols][None, :], _HUGE)
+    i, j = divmod(int(np.argmin(sums)), cols.size)
+    return int(rows[i]), int(cols[j])
 
 
 class ExpertPlanner:
@@ -52,6 +86,8 @@ class ExpertPlanner:
         self._plan: dict[tuple[int, int], tuple[str, str]] | None = None  # joint plan while agents obstruct
         self._safe: dict[tuple[int, int], tuple[int, int]] = {}  # joint state -> pair it reaches unobstructed
         self._memo: dict[tuple[int, int], tuple[str, str]] = {}  # joint state -> the action given there
+        self._near: dict[int, np.ndarray] = {}  # agent 1's node -> nearest_partner of its goal distances
+        self._moves: dict[tuple[int, int, Cell | None], tuple[str, bool]] = {}  # _first_move_clear's answers
         self._each: np.ndarray | None = None  # (goals, nodes) steps from every node to each goal, on first use
         self._partner: np.ndarray | None = None  # (goals, nodes) steps to goal i's nearest valid partner, on first use
 
@@ -79,7 +115,10 @@ class ExpertPlanner:
         return self._to[key]
 
     def pair_costs(self, nodes: Sequence[int]) -> np.ndarray:
-        """Joint-step cost of each ordered goal pair from ``nodes``: max(d0, d1) * BIG + d0 + d1 (invalid: huge)."""
+        """Joint-step cost of each ordered goal pair from ``nodes``: max(d0, d1) * BIG + d0 + d1 (invalid: huge).
+
+        The definition of the pair the expert heads for (its first minimum, row-major); :meth:`best_pair` finds
+        that minimum with :func:`best_goal_pair` without making the table."""
         d0, d1 = self.to_goals(nodes[0]), self.to_goals(nodes[1])
         ok = self.valid & (d0[:, None] < UNREACHABLE) & (d1[None, :] < UNREACHABLE)
         cost = np.maximum(d0[:, None], d1[None, :]) * _BIG + d0[:, None] + d1[None, :]
@@ -95,12 +134,14 @@ class ExpertPlanner:
     def _best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
         if self.goals.size == 0:
             return None
-        cost = self.pair_costs(nodes)
-        flat = int(np.argmin(cost))  # first minimum: ties broken by pose order
-        if cost.flat[flat] == np.iinfo(np.int64).max:
+        n1 = int(nodes[1])
+        d1 = self.to_goals(n1)
+        if n1 not in self._near:
+            self._near[n1] = nearest_partner(d1, self.valid)
+        found = best_goal_pair(self.to_goals(int(nodes[0])), d1, self.valid, self._near[n1])
+        if found is None:
             return None
-        i, j = divmod(flat, cost.shape[1])
-        return int(self.goals[i]), int(self.goals[j])
+        return int(self.goals[found[0]]), int(self.goals[found[1]])
 
     def optimal_joint_steps(self, nodes: Sequence[int]) -> int | None:
         """Fewest joint steps until both agents stand on a valid goal pair (None: unreachable)."""
@@ -118,6 +159,7 @@ class ExpertPlanner:
             return False
         self.valid[i, j] = False
         self._partner = None  # goal i's nearest valid partner may be farther now
+        self._near.clear()
         self._pairs.clear()
         self._safe.clear()
         self._memo.clear()
@@ -130,6 +172,12 @@ class ExpertPlanner:
 
     def _first_move_clear(self, node: int, target: int, occupied: Cell | None) -> tuple[str, bool]:
         """(action, True when it is a shortest-path move; False: a detour around ``occupied`` or a wait)."""
+        key = (node, target, occupied)
+        if key not in self._moves:  # the distance maps it reads never change within the episode
+            self._moves[key] = self._first_move_search(node, target, occupied)
+        return self._moves[key]
+
+    def _first_move_search(self, node: int, target: int, occupied: Cell | None) -> tuple[str, bool]:
         here = self.graph.cell_of(node)
         rot = node % 4
         for blocked in (None, occupied) if occupied is not None else (None,):

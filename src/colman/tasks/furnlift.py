@@ -50,6 +50,7 @@ class FurnLiftTask:
         self.last_outcome: StepOutcome | None = None
         self.target = task.targets[0]  # the current episode's target class
         self.tv_id = ""  # the target object of the current episode
+        self._tv_at = 0  # index of the TV in the objects list when last found (object ids are unique)
         # static scene -> (key, pose graph, goal poses computed by the backend or None): see episode_setup.build
         self._memo: dict[str, tuple[Any, PoseGraph, list[list[float]] | None]] = {}
 
@@ -79,8 +80,13 @@ class FurnLiftTask:
         )
 
     def tv_visible(self, i: int) -> bool:
-        for o in self._event(i).metadata["objects"]:
+        objects = self._event(i).metadata["objects"]
+        j = self._tv_at  # where the TV was last time: a backend keeps its objects' order from step to step
+        if j < len(objects) and objects[j]["objectId"] == self.tv_id:
+            return bool(objects[j]["visible"])
+        for j, o in enumerate(objects):
             if o["objectId"] == self.tv_id:
+                self._tv_at = j
                 return bool(o["visible"])
         return False
 
