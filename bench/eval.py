@@ -10,7 +10,15 @@ Figures (each baseline is measured in the same run, on the same episodes):
   trajectories (each step a random joint action with probability 0.9, else the expert's; 150 joint steps), so
   most states are off the expert's path, against the old planner (a forward search per new pose, the full
   joint-pose search re-run whenever the agents obstruct each other, no per-state cache) on the same states.
-Short by default (2 scenes x 10 episodes); ``COLMAN_BENCH_EPISODES`` changes the count per scene.
+- eval.expert_training_call_us: the planner (``actions_for``) on DAgger-like trajectories in the 20 training
+  scenes (each joint step random with probability 0.4, the last joint action repeated with probability 0.4, so
+  the agents bump into each other and the joint search runs, else the expert's), against the planner before
+  issue 19 (bench/_expert_before19.py) on the same states; eval.expert_training_joint_search_ms and
+  eval.expert_training_best_pair_us split out its joint searches and goal pair choices, and
+  eval.joint_search_near_ms times the bounded joint search alone from start states next to each other by the
+  goals (the golden test's). eval.expert_training_mismatches counts calls where the two planners disagree (0).
+Short by default (2 scenes x 10 episodes); ``COLMAN_BENCH_EPISODES`` changes the count per scene
+(``COLMAN_BENCH_TRAINING_EPISODES``: the DAgger-like trajectories per action set, default 20).
 """
 
 from __future__ import annotations
@@ -26,11 +34,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import Bench  # noqa: E402
+from _expert_before19 import PlannerBefore19  # noqa: E402
+from _expert_before19 import joint_plan_bounded as joint_plan_bounded_before19  # noqa: E402
 from colman.config import SimConfig, TaskConfig  # noqa: E402
 from colman.tasks.env import FurnLiftEnv  # noqa: E402
 from colman.tasks.episode_sets import fixed_episodes  # noqa: E402
 from colman.tasks.expert import ExpertPlanner  # noqa: E402
-from colman.tasks.joint_plan import joint_plan  # noqa: E402
+from colman.tasks.joint_plan import joint_plan, joint_plan_bounded, partner_distance  # noqa: E402
 
 
 class _OldPlanner(ExpertPlanner):
@@ -81,6 +91,90 @@ def offpath(env: FurnLiftEnv, episodes: int, steps: int = 150, seed: int = 0) ->
     return sum(new) / len(new), sum(old) / len(old), len(new)
 
 
+class _Timed:
+    """Adds up the seconds a planner spends in its joint searches and goal pair choices."""
+
+    def _joint_search(self, nodes):
+        t0 = time.perf_counter()
+        try:
+            return super()._joint_search(nodes)
+        finally:
+            self.spent["joint"] += time.perf_counter() - t0
+            self.spent["joint_calls"] += 1
+
+    def _best_pair(self, nodes):
+        t0 = time.perf_counter()
+        try:
+            return super()._best_pair(nodes)
+        finally:
+            self.spent["pair"] += time.perf_counter() - t0
+            self.spent["pair_calls"] += 1
+
+
+class _TimedNew(_Timed, ExpertPlanner):
+    pass
+
+
+class _TimedBefore19(_Timed, PlannerBefore19):
+    pass
+
+
+def training_like(episodes: int, steps: int = 150, seed: int = 0) -> dict[str, dict[str, float]]:
+    """Seconds (per planner: calls, joint searches, pair choices, near-goal searches) on DAgger-like trajectories."""
+    out = {w: {"call": 0.0, "calls": 0, "joint": 0.0, "joint_calls": 0, "pair": 0.0, "pair_calls": 0, "near": 0.0}
+           for w in ("new", "old")}  # fmt: skip
+    out["new"]["mismatches"] = 0
+    near_calls = 0
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "unit"))
+    from test_task_expert_golden import _near_starts
+
+    for action_set in ("code", "paper"):
+        env = FurnLiftEnv(SimConfig(), TaskConfig(action_set=action_set), frames=False)
+        rng = np.random.default_rng(seed)
+        for ep in range(episodes):
+            env.reset(seed=seed + ep)
+            task = env.task
+            base = task.expert
+            planners = {}
+            for w, cls in (("new", _TimedNew), ("old", _TimedBefore19)):
+                planners[w] = cls(base.graph, base.goals.tolist(), task.task.min_pickup_distance, base.actions)
+                planners[w].spent = out[w]
+            each = base.to_each_goal()
+            partner = partner_distance(each, base.valid)
+            for start in _near_starts(base, np.random.default_rng(ep), 4):
+                for w, fn in (("new", joint_plan_bounded), ("old", joint_plan_bounded_before19)):
+                    t0 = time.perf_counter()
+                    fn(base.graph, base.goals, base.valid, start, each, partner=partner)
+                    out[w]["near"] += time.perf_counter() - t0
+                near_calls += 1
+            last = None
+            for _ in range(steps):
+                if not env.agents:
+                    break
+                nodes = [task.agent_node(i) for i in range(2)]
+                hold = task.conditions().hold
+                acts = {}
+                for w in ("new", "old"):
+                    t0 = time.perf_counter()
+                    acts[w] = planners[w].actions_for(nodes, hold)
+                    out[w]["call"] += time.perf_counter() - t0
+                    out[w]["calls"] += 1
+                out["new"]["mismatches"] += acts["new"] != acts["old"]
+                u, rand = rng.random(), [int(x) for x in rng.integers(len(env.action_names), size=2)]
+                if last is not None and u < 0.4:
+                    act = last
+                elif u < 0.8:
+                    act = rand
+                else:
+                    act = [env.action_names.index(a) for a in acts["new"]]
+                last = act
+                env.step({"agent_0": act[0], "agent_1": act[1]})
+        env.close()
+    for w in ("new", "old"):
+        out[w]["near_calls"] = near_calls
+    return out
+
+
 def main() -> None:
     b = Bench("eval")
     n = int(os.environ.get("COLMAN_BENCH_EPISODES", "10"))
@@ -127,6 +221,20 @@ def main() -> None:
     b.compare("expert_offpath_call_us", 1e6 * t_new, 1e6 * t_old, "us")
     b.report("expert_offpath_calls", n_calls, "calls")
     env.close()
+    t = training_like(int(os.environ.get("COLMAN_BENCH_TRAINING_EPISODES", "20")))
+    new, old = t["new"], t["old"]
+    b.compare("expert_training_call_us", 1e6 * new["call"] / new["calls"], 1e6 * old["call"] / old["calls"], "us")
+    b.report("expert_training_calls", new["calls"], "calls")
+    if new["joint_calls"]:
+        b.compare("expert_training_joint_search_ms", 1e3 * new["joint"] / new["joint_calls"],
+                  1e3 * old["joint"] / old["joint_calls"], "ms")  # fmt: skip
+    b.report("expert_training_joint_searches", new["joint_calls"], "calls")
+    b.compare("expert_training_best_pair_us", 1e6 * new["pair"] / new["pair_calls"],
+              1e6 * old["pair"] / old["pair_calls"], "us")  # fmt: skip
+    b.compare(
+        "joint_search_near_ms", 1e3 * new["near"] / new["near_calls"], 1e3 * old["near"] / old["near_calls"], "ms"
+    )
+    b.report("expert_training_mismatches", new["mismatches"], "calls")
     b.save()
 
 

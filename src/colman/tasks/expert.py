@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from colman.tasks.joint_plan import joint_plan_bounded, partner_distance
+from colman.tasks.joint_plan import BoundTables, joint_plan_bounded, partner_distance
 from colman.tasks.posegraph import UNREACHABLE, Cell, PoseGraph, step_cell
 from colman.tasks.rules import PASS, PICKUP
 
@@ -51,9 +51,9 @@ def best_goal_pair(
     agents reach: the first minimum of :meth:`ExpertPlanner.pair_costs` (None: no such pair).
 
     Found without the whole cost table: the fewest joint steps is m = min over i of max(d0[i], near1[i]) (near1:
-    :func:`nearest_partner`); every valid pair of a row with max(d0[i], near1[i]) = m and a column with d1[j] <= m
-    costs exactly m joint steps, and no other pair does, so the ties are broken on that small block alone, in the
-    same row-major order as the whole table's argmin.
+    :func:`nearest_partner`, which an expert keeps per agent-1 node); the valid pairs of a row with
+    max(d0[i], near1[i]) = m and a column with d1[j] <= m take exactly m joint steps, and no other pair does, so
+    the ties are broken on those few rows alone, in the same row-major order as the whole table's argmin.
     """
     if d0.size == 0:
         return None
@@ -63,10 +63,10 @@ def best_goal_pair(
     best = steps.min()
     if best >= UNREACHABLE:
         return None
-    rows, cols = np.flatnonzero(steps == best), np.flatnonzero(d1 <= best)
-    sums = np.where(valid[np.ix_(rows, cols)], d0[rows][:, None] + d1[cols][None, :], _HUGE)
-    i, j = divmod(int(np.argmin(sums)), cols.size)
-    return int(rows[i]), int(cols[j])
+    rows = np.flatnonzero(steps == best)
+    sums = np.where(valid[rows] & (d1 <= best), d0[rows][:, None] + d1, _HUGE)
+    i, j = divmod(int(np.argmin(sums)), d1.size)
+    return int(rows[i]), j
 
 
 class ExpertPlanner:
@@ -90,6 +90,7 @@ class ExpertPlanner:
         self._moves: dict[tuple[int, int, Cell | None], tuple[str, bool]] = {}  # _first_move_clear's answers
         self._each: np.ndarray | None = None  # (goals, nodes) steps from every node to each goal, on first use
         self._partner: np.ndarray | None = None  # (goals, nodes) steps to goal i's nearest valid partner, on first use
+        self._tables: BoundTables | None = None  # the joint search's bound tests, made with _partner
 
     def to_each_goal(self) -> np.ndarray:
         """(goals, nodes) steps from every node to each goal pose: one batched search per episode (or per scene)."""
@@ -238,7 +239,10 @@ class ExpertPlanner:
         """The joint-pose search, bounded (see :func:`colman.tasks.joint_plan.joint_plan_bounded`)."""
         if self._partner is None:
             self._partner = partner_distance(self.to_each_goal(), self.valid)
-        return joint_plan_bounded(self.graph, self.goals, self.valid, nodes, self.to_each_goal(), partner=self._partner)
+            self._tables = BoundTables(self.to_each_goal(), self._partner)
+        return joint_plan_bounded(
+            self.graph, self.goals, self.valid, nodes, self.to_each_goal(), partner=self._partner, tables=self._tables
+        )
 
     def actions_for(self, nodes: Sequence[int], conditions_hold: bool) -> tuple[str, str]:
         """The expert's joint action in the state where the agents stand on ``nodes``."""

@@ -123,9 +123,10 @@ def _within(to_goal: np.ndarray, partner: np.ndarray, a0: np.ndarray, a1: np.nda
     return (np.maximum(to_goal[:, a0], partner[:, a1]) <= t).any(axis=0)
 
 
-class _Bound:
-    """:func:`_within` with both tables transposed to (nodes, goals) and capped to bytes, made once per search: a
-    state's test reads two short contiguous rows instead of a strided column of each table. Capping at 255 leaves
+class BoundTables:
+    """:func:`_within` with both tables transposed to (nodes, goals) and capped to bytes (the expert keeps one per
+    pair table, a search makes one when given none): a state's test reads two short contiguous rows instead of a
+    strided column of each table. Capping at 255 leaves
     every test with ``t < 255`` unchanged (a capped distance is still above t); larger ``t`` use the tables as given.
     """
 
@@ -182,11 +183,12 @@ def joint_plan_bounded(
     to_goal: np.ndarray,
     budget: int = BUDGET,
     partner: np.ndarray | None = None,
+    tables: BoundTables | None = None,
 ) -> dict[tuple[int, int], tuple[str, str]] | None:
     """The same shortest joint path as :func:`joint_plan`, searching only joint states that can still make it.
 
-    to_goal: ``graph.distances_to_each(goals)``; partner: ``partner_distance(to_goal, valid)`` (made here when not
-    given; the expert keeps one per episode). Iterative deepening on the joint-step bound B, from the per-agent
+    to_goal: ``graph.distances_to_each(goals)``; partner: ``partner_distance(to_goal, valid)``; tables:
+    ``BoundTables(to_goal, partner)`` (each made here when not given; the expert keeps them per episode). Iterative deepening on the joint-step bound B, from the per-agent
     lower bound h(start) up: a pass is the breadth-first search of :func:`joint_plan` that drops every state s
     reached after g steps with g + h(s) > B. h never overestimates, so no state of a path of length <= B is
     dropped and the first pass that reaches a valid pair finds a shortest joint path (the same length as the full
@@ -199,12 +201,11 @@ def joint_plan_bounded(
     h0 = lower_bound(to_goal, valid, start) if goals.size else None
     if h0 is None:
         return None
-    if partner is None:
-        partner = partner_distance(to_goal, valid)
+    if tables is None:
+        tables = BoundTables(to_goal, partner_distance(to_goal, valid) if partner is None else partner)
     names, succ, cell = _single_agent_moves(graph)
     k = len(names)
     s = int(start[0]) * n + int(start[1])
-    near = _Bound(to_goal, partner)
     # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost);
     # np.zeros maps zeroed pages lazily, so only the pages a search touches cost anything.
     seen = np.zeros(n * n, dtype=np.uint8)
@@ -223,7 +224,7 @@ def joint_plan_bounded(
         target, pruned, g = None, False, 0
         while frontier.size:
             f0, f1 = frontier // n, frontier % n
-            hit = near.at_goal(f0, f1)
+            hit = tables.at_goal(f0, f1)
             if hit.any():
                 target = int(frontier[int(np.argmax(hit))])
                 break
@@ -240,7 +241,7 @@ def joint_plan_bounded(
             key, first = _first_of_each(key, np.flatnonzero(seen[key] != stamp))  # deterministic parent
             seen[key] = stamp
             levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
-            ok = near.within(key // n, key % n, bound - g - 1)
+            ok = tables.within(key // n, key % n, bound - g - 1)
             pruned = pruned or not ok.all()
             frontier = key[ok]
             g += 1
