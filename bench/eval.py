@@ -40,7 +40,7 @@ from colman.config import SimConfig, TaskConfig  # noqa: E402
 from colman.tasks.env import FurnLiftEnv  # noqa: E402
 from colman.tasks.episode_sets import fixed_episodes  # noqa: E402
 from colman.tasks.expert import ExpertPlanner  # noqa: E402
-from colman.tasks.joint_plan import joint_plan, joint_plan_bounded, partner_distance  # noqa: E402
+from colman.tasks.joint_plan import BoundTables, joint_plan, joint_plan_bounded, partner_distance  # noqa: E402
 
 
 class _OldPlanner(ExpertPlanner):
@@ -141,11 +141,15 @@ def training_like(episodes: int, steps: int = 150, seed: int = 0) -> dict[str, d
                 planners[w].spent = out[w]
             each = base.to_each_goal()
             partner = partner_distance(each, base.valid)
+            tables = BoundTables(each, partner)  # kept per episode, as the expert keeps them
             for start in _near_starts(base, np.random.default_rng(ep), 4):
-                for w, fn in (("new", joint_plan_bounded), ("old", joint_plan_bounded_before19)):
-                    t0 = time.perf_counter()
-                    fn(base.graph, base.goals, base.valid, start, each, partner=partner)
-                    out[w]["near"] += time.perf_counter() - t0
+                args = (base.graph, base.goals, base.valid, start, each)
+                t0 = time.perf_counter()
+                joint_plan_bounded(*args, partner=partner, tables=tables)
+                t1 = time.perf_counter()
+                joint_plan_bounded_before19(*args, partner=partner)
+                out["new"]["near"] += t1 - t0
+                out["old"]["near"] += time.perf_counter() - t1
                 near_calls += 1
             last = None
             for _ in range(steps):

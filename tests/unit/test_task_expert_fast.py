@@ -208,3 +208,28 @@ def test_tv_visible_finds_the_tv_wherever_it_moves_in_the_objects_list():
         assert not task.tv_visible(0)
     finally:
         env.close()
+
+
+def test_bound_tables_answer_as_the_bound_test():
+    """BoundTables (transposed, capped, padded, the goal lookup at distance 0) against _within itself."""
+    from colman.tasks.joint_plan import BoundTables, _within, partner_distance
+    from colman.tasks.posegraph import UNREACHABLE
+
+    rng = np.random.default_rng(2)
+    lookups = 0
+    for case in range(60):
+        goals, nodes = int(rng.integers(1, 80)), int(rng.integers(1, 40))
+        to_goal = rng.integers(0, 400 if case % 3 == 0 else 9, (goals, nodes)).astype(np.int32)
+        to_goal[rng.random((goals, nodes)) < 0.2] = UNREACHABLE
+        if case % 2 and goals <= nodes:  # distinct goal poses: each node is distance 0 from at most one goal
+            to_goal[to_goal == 0] = 1
+            to_goal[np.arange(goals), rng.choice(nodes, goals, replace=False)] = 0
+        valid = rng.random((goals, goals)) < 0.3
+        partner = partner_distance(to_goal, valid)
+        tables = BoundTables(to_goal, partner)
+        lookups += tables.single
+        a0, a1 = rng.integers(0, nodes, 50), rng.integers(0, nodes, 50)
+        assert np.array_equal(tables.at_goal(a0, a1), _within(to_goal, partner, a0, a1, 0))
+        for t in (0, 1, 3, 8, 254, 255, 300, 500):
+            assert np.array_equal(tables.within(a0, a1, t), _within(to_goal, partner, a0, a1, t)), (case, t)
+    assert 10 < lookups < 50  # both ways of answering at distance 0 were tested

@@ -124,27 +124,51 @@ def _within(to_goal: np.ndarray, partner: np.ndarray, a0: np.ndarray, a1: np.nda
 
 
 class BoundTables:
-    """:func:`_within` with both tables transposed to (nodes, goals) and capped to bytes (the expert keeps one per
-    pair table, a search makes one when given none): a state's test reads two short contiguous rows instead of a
-    strided column of each table. Capping at 255 leaves
-    every test with ``t < 255`` unchanged (a capped distance is still above t); larger ``t`` use the tables as given.
+    """:func:`_within` on tables made once per pair table (the expert keeps them; a search makes them when given
+    none), with the same answers.
+
+    Both tables are transposed to (nodes, goals) and capped to bytes, so a state's test reads two short contiguous
+    rows instead of a strided column of each table; capping at 255 leaves every test with ``t < 255`` unchanged (a
+    capped distance is still above t; larger t use the tables as given). The goals are padded to whole 64-bit
+    words with capped columns (never within t), so "any goal within t" is an OR of a few words per state instead
+    of a reduction along each short row. At distance 0 a pose is at most one goal (the goal poses are distinct),
+    so :meth:`at_goal` looks that goal up instead of testing them all.
     """
 
     CAP = 255
 
     def __init__(self, to_goal: np.ndarray, partner: np.ndarray) -> None:
         self.to_goal, self.partner = to_goal, partner
-        self.d0 = np.ascontiguousarray(np.minimum(to_goal, self.CAP).T, dtype=np.uint8)
-        self.d1 = np.ascontiguousarray(np.minimum(partner, self.CAP).T, dtype=np.uint8)
+        goals, n = to_goal.shape
+        width = max(8, -(-goals // 8) * 8)
+        self.d0 = np.full((n, width), self.CAP, dtype=np.uint8)
+        self.d0[:, :goals] = np.minimum(to_goal, self.CAP).T
+        self.d1 = np.full((n, width), self.CAP, dtype=np.uint8)
+        self.d1[:, :goals] = np.minimum(partner, self.CAP).T
+        rows, nodes = np.nonzero(to_goal == 0)
+        self.goal_of = np.full(n, -1, dtype=np.int64)  # the goal a pose is (distance 0 to it), -1: none
+        self.goal_of[nodes] = rows
+        self.single = np.bincount(nodes, minlength=n).max(initial=0) <= 1  # else at_goal tests every goal
 
     def within(self, a0: np.ndarray, a1: np.ndarray, t: int) -> np.ndarray:
         if t >= self.CAP:
             return _within(self.to_goal, self.partner, a0, a1, t)
-        return (np.maximum(self.d0[a0], self.d1[a1]) <= t).any(axis=1)
+        near = (np.maximum(np.take(self.d0, a0, axis=0), np.take(self.d1, a1, axis=0)) <= t).view(
+            np.uint64
+        )  # (states, words): 8 goals a word
+        out = near[:, 0].copy()
+        for w in range(1, near.shape[1]):
+            out |= near[:, w]
+        return out != 0
 
     def at_goal(self, a0: np.ndarray, a1: np.ndarray) -> np.ndarray:
         """Both agents stand on a valid goal pair (h = 0)."""
-        return self.within(a0, a1, 0)
+        if not self.single:
+            return self.within(a0, a1, 0)
+        i = self.goal_of[a0]
+        hit = i >= 0
+        hit[hit] = self.partner[i[hit], a1[hit]] <= 0
+        return hit
 
 
 def lower_bound(to_goal: np.ndarray, valid: np.ndarray, start: Sequence[int]) -> int | None:
@@ -203,7 +227,7 @@ def joint_plan_bounded(
         return None
     if tables is None:
         tables = BoundTables(to_goal, partner_distance(to_goal, valid) if partner is None else partner)
-    names, succ, cell = _single_agent_moves(graph)
+    names, succ, _ = _single_agent_moves(graph)
     k = len(names)
     s = int(start[0]) * n + int(start[1])
     # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost);
@@ -231,14 +255,15 @@ def joint_plan_bounded(
             if g == bound:
                 pruned = True
                 break
-            m0 = succ[:, f0]  # (k, F)
-            m0 = np.where(cell[m0] == cell[f1][None, :], f0[None, :], m0)  # blocked by agent 1 where it stands
-            m1 = succ[:, f1]
-            blocked = cell[m1][None, :, :] == cell[m0][:, None, :]  # (k0, k1, F): agent 0 where it moved to
+            # a pose's cell is pose >> 2 (four rotations per cell): a shift, cheaper than a lookup in ``cell``
+            m0 = np.take(succ, f0, axis=1)  # (k, F)
+            m0 = np.where((m0 >> 2) == (f1 >> 2)[None, :], f0[None, :], m0)  # blocked by agent 1 where it stands
+            m1 = np.take(succ, f1, axis=1)
+            blocked = (m1 >> 2)[None, :, :] == (m0 >> 2)[:, None, :]  # (k0, k1, F): agent 0 where it moved to
             m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
             key = (m0[:, None, :] * n + m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
             spent += key.size
-            key, first = _first_of_each(key, np.flatnonzero(seen[key] != stamp))  # deterministic parent
+            key, first = _first_of_each(key, np.flatnonzero(np.take(seen, key) != stamp))  # deterministic parent
             seen[key] = stamp
             levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
             ok = tables.within(key // n, key % n, bound - g - 1)
