@@ -55,6 +55,7 @@ class PoseGraph:
         self.actions: tuple[str, ...] = tuple(
             a for a in actions if a in ("MoveAhead", "MoveLeft", "MoveRight", "MoveBack", "RotateLeft", "RotateRight")
         )
+        self._action_row = {a: i for i, a in enumerate(self.actions)}  # action -> its row of succ / pred
         self.n = 4 * len(self.cells)
         sink = self.n  # unreachable successors point at a sink node with a self loop
         succ = np.full((len(self.actions), self.n + 1), sink, dtype=np.int32)
@@ -86,9 +87,10 @@ class PoseGraph:
 
     def successor(self, node: int, action: str) -> int | None:
         """The node ``action`` leads to from ``node`` (None when the action is not a graph edge or is blocked)."""
-        if action not in self.actions:
+        ai = self._action_row.get(action)
+        if ai is None:
             return None
-        s = int(self.succ[self.actions.index(action), node])
+        s = int(self.succ[ai, node])
         return None if s == self.n else s
 
     # ---- searches ---------------------------------------------------------------------------------
