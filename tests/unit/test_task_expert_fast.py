@@ -105,6 +105,7 @@ def _within_by_matrix_product(to_goal, valid, a0, a1, t):
 
 
 def test_partner_distance_gives_the_bound_test_of_the_matrix_product():
+    from colman.tasks.expert import nearest_partner
     from colman.tasks.joint_plan import _within, partner_distance
     from colman.tasks.posegraph import UNREACHABLE
 
@@ -124,6 +125,8 @@ def test_partner_distance_gives_the_bound_test_of_the_matrix_product():
         valid = rng.random((goals, goals)) < 0.3
         a0, a1 = rng.integers(0, nodes, 40), rng.integers(0, nodes, 40)
         partner = partner_distance(to_goal, valid)
+        for node in range(nodes):  # the expert takes nearest_partner from this table's columns once it has one
+            assert np.array_equal(nearest_partner(to_goal[:, node].astype(np.int64), valid), partner[:, node])
         for t in range(10):
             assert np.array_equal(
                 _within(to_goal, partner, a0, a1, t), _within_by_matrix_product(to_goal, valid, a0, a1, t)

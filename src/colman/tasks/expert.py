@@ -137,8 +137,8 @@ class ExpertPlanner:
             return None
         n1 = int(nodes[1])
         d1 = self.to_goals(n1)
-        if n1 not in self._near:
-            self._near[n1] = nearest_partner(d1, self.valid)
+        if n1 not in self._near:  # a column of the joint search's partner table, when there is one, is the same
+            self._near[n1] = nearest_partner(d1, self.valid) if self._partner is None else self._partner[:, n1]
         found = best_goal_pair(self.to_goals(int(nodes[0])), d1, self.valid, self._near[n1])
         if found is None:
             return None
