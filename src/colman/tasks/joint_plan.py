@@ -186,17 +186,20 @@ def _first_of_each(key: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.n
     The same as ``np.unique(key, return_index=True)`` restricted to the unvisited positions ``fresh`` (ascending):
     a state is visited or not as a whole, so every copy of it stays or goes together and the first occurrence of a
     new state is the one the unrestricted call would keep (the smallest joint action, then the earliest frontier
-    state). One plain sort of ``key * size + position`` (distinct values, so no stable sort is needed) instead of
-    np.unique's stable argsort.
+    state). One plain sort of ``key * 2**bits + position`` (distinct values, so no stable sort is needed) instead
+    of np.unique's stable argsort.
     """
-    size = key.size
-    c = key[fresh].astype(np.int64) * size + fresh
+    bits = max(int(key.size - 1).bit_length(), 1)  # (key << bits) | position: shifts, not divisions
+    c = np.take(key, fresh).astype(np.int64)
+    c <<= bits
+    c |= fresh
     c.sort()
-    values = c // size
+    values = c >> bits
     keep = np.empty(c.size, dtype=bool)
     keep[:1] = True
     np.not_equal(values[1:], values[:-1], out=keep[1:])
-    return values[keep].astype(key.dtype), c[keep] % size
+    keep = np.flatnonzero(keep)  # then np.take: several times faster than a boolean mask on these arrays
+    return np.take(values, keep).astype(key.dtype), np.take(c, keep) & ((1 << bits) - 1)
 
 
 def joint_plan_bounded(
@@ -268,7 +271,7 @@ def joint_plan_bounded(
             levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
             ok = tables.within(key // n, key % n, bound - g - 1)
             pruned = pruned or not ok.all()
-            frontier = key[ok]
+            frontier = np.take(key, np.flatnonzero(ok))
             g += 1
         if target is not None:
             plan: dict[tuple[int, int], tuple[str, str]] = {}
