@@ -232,10 +232,16 @@ def joint_plan_bounded(
         tables = BoundTables(to_goal, partner_distance(to_goal, valid) if partner is None else partner)
     names, succ, _ = _single_agent_moves(graph)
     k = len(names)
-    s = int(start[0]) * n + int(start[1])
+    # A joint state is (node0 << shift) | node1: ordered as node0 * n + node1 is (node0 first, then node1), so
+    # every sorted frontier and first occurrence is the same, and it splits with a shift and a mask, not a division.
+    shift = max(int(n - 1).bit_length(), 1)
+    low = (1 << shift) - 1
+    if n << shift >= 2**31:
+        succ = succ.astype(np.int64)
+    s = (int(start[0]) << shift) | int(start[1])
     # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost);
     # np.zeros maps zeroed pages lazily, so only the pages a search touches cost anything.
-    seen = np.zeros(n * n, dtype=np.uint8)
+    seen = np.zeros(n << shift, dtype=np.uint8)
     stamp = 0
     spent = 0
     bound = h0
@@ -250,7 +256,7 @@ def joint_plan_bounded(
         frontier = np.array([s], dtype=succ.dtype)
         target, pruned, g = None, False, 0
         while frontier.size:
-            f0, f1 = frontier // n, frontier % n
+            f0, f1 = frontier >> shift, frontier & low
             hit = tables.at_goal(f0, f1)
             if hit.any():
                 target = int(frontier[int(np.argmax(hit))])
@@ -264,12 +270,12 @@ def joint_plan_bounded(
             m1 = np.take(succ, f1, axis=1)
             blocked = (m1 >> 2)[None, :, :] == (m0 >> 2)[:, None, :]  # (k0, k1, F): agent 0 where it moved to
             m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
-            key = (m0[:, None, :] * n + m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
+            key = ((m0 << shift)[:, None, :] | m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
             spent += key.size
             key, first = _first_of_each(key, np.flatnonzero(np.take(seen, key) != stamp))  # deterministic parent
             seen[key] = stamp
             levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
-            ok = tables.within(key // n, key % n, bound - g - 1)
+            ok = tables.within(key >> shift, key & low, bound - g - 1)
             pruned = pruned or not ok.all()
             frontier = np.take(key, np.flatnonzero(ok))
             g += 1
@@ -279,7 +285,7 @@ def joint_plan_bounded(
             for keys, parents, hows in reversed(levels[:g]):  # the target is among level g - 1's new states
                 j = int(np.searchsorted(keys, node))
                 p, a = int(parents[j]), int(hows[j])
-                plan[(p // n, p % n)] = (names[a // k], names[a % k])
+                plan[(p >> shift, p & low)] = (names[a // k], names[a % k])
                 node = p
             return plan
         if not pruned:  # the whole reachable joint space was searched: no valid pair can be reached
