@@ -45,6 +45,8 @@ def test_batched_goal_distances_equal_one_search_per_goal():
         assert each.shape == (len(goals), g.n)
         assert np.array_equal(each, np.stack([g.distances_to([t]) for t in goals]))
         assert g.distances_to_each(goals) is each  # cached with the graph
+        many = sorted(int(x) for x in np.random.default_rng(4).choice(g.n, 70, replace=False))  # two 64-bit words
+        assert np.array_equal(g.distances_to_each(many), np.stack([g.distances_to([t]) for t in many]))
     g = PoseGraph([(x, 0) for x in range(3)], CODE)
     # hand-worked: from (0, 0) facing +z to (2, 0) facing +x: RotateRight, MoveAhead, MoveAhead
     assert g.distances_to_each([g.node((2, 0), 1)])[0, g.node((0, 0), 0)] == 3

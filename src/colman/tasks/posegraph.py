@@ -46,6 +46,15 @@ def step_rotation(rot: int, action: str) -> int:
     return rot
 
 
+def _any_bit(words: np.ndarray) -> np.ndarray:
+    """Per row of 64-bit words: their OR (nonzero where any bit is set); a loop over the few columns, as a
+    reduction along short rows is slow in numpy."""
+    out = words[:, 0].copy()
+    for w in range(1, words.shape[1]):
+        out |= words[:, w]
+    return out
+
+
 class PoseGraph:
     """Directed graph over (cell, rotation) for the given navigation actions."""
 
@@ -126,9 +135,9 @@ class PoseGraph:
     def distances_to_each(self, targets: Sequence[int]) -> np.ndarray:
         """(len(targets), n) steps from every node to each target: one breadth-first search for all targets at once.
 
-        The searches run together on bit sets (one bit per target, packed in bytes): a level ORs the successors'
-        bits, so the cost is that of one search on rows of ``len(targets) / 8`` bytes instead of ``len(targets)``
-        searches (the expert needs every goal pose's distance map for its joint-pose search). Cached per target
+        The searches run together on bit sets (one bit per target, packed in 64-bit words): a level ORs the
+        successors' bits, so the cost is that of one search on rows of ``len(targets) / 64`` words instead of
+        ``len(targets)`` searches (the expert needs every goal pose's distance map for its joint-pose search). Cached per target
         set: a static scene's graph outlives its episodes.
         """
         key = tuple(int(t) for t in targets)
@@ -138,26 +147,29 @@ class PoseGraph:
         g = len(key)
         dist = np.full((g, self.n), UNREACHABLE, dtype=np.int32)
         if g:
-            width = (g + 7) // 8
-            seen = np.zeros((self.n + 1, width), dtype=np.uint8)  # row n: the sink, never set
-            bits = np.packbits(np.eye(g, dtype=bool), axis=1)  # target k's own bit
-            frontier = np.zeros_like(seen)
-            np.bitwise_or.at(frontier, np.asarray(key), bits)
-            seen |= frontier
-            rows = np.nonzero(frontier[: self.n].any(axis=1))[0]
+            words = (g + 63) // 64  # bit rows padded to whole 64-bit words: "any bit" is an OR of a few words
+            bits = np.zeros((g, 8 * words), dtype=np.uint8)
+            bits[:, : (g + 7) // 8] = np.packbits(np.eye(g, dtype=bool), axis=1)  # target k's own bit
+            frontier = np.zeros((self.n + 1, words), dtype=np.uint64)  # row n: the sink, never set
+            np.bitwise_or.at(frontier, np.asarray(key), bits.view(np.uint64))
+            seen = frontier[: self.n].copy()
+            nxt, more = np.empty_like(seen), np.empty_like(seen)
+            flat = dist.reshape(-1)  # (target k, node v) at k * n + v
+            rows = np.flatnonzero(_any_bit(frontier[: self.n]))
             d = 0
             while rows.size:
-                hit = np.unpackbits(frontier[rows], axis=1, count=g).astype(bool)  # (rows, g)
+                hit = np.unpackbits(np.take(frontier, rows, axis=0).view(np.uint8), axis=1, count=g)  # (rows, g)
                 r, k = np.nonzero(hit)
-                dist[k, rows[r]] = d
+                np.put(flat, k * self.n + np.take(rows, r), d)
                 d += 1
-                nxt = np.zeros_like(seen)
-                for ai in range(len(self.actions)):  # a node is one step from the targets its successors reach
-                    nxt[: self.n] |= frontier[self.succ[ai, : self.n]]
+                # a node is one step from the targets its successors reach (np.take: the row gathers, fast)
+                np.take(frontier, self.succ[0, : self.n], axis=0, out=nxt)
+                for ai in range(1, len(self.actions)):
+                    nxt |= np.take(frontier, self.succ[ai, : self.n], axis=0, out=more)
                 nxt &= ~seen
                 seen |= nxt
-                frontier = nxt
-                rows = np.nonzero(frontier[: self.n].any(axis=1))[0]
+                frontier[: self.n] = nxt
+                rows = np.flatnonzero(_any_bit(nxt))
         dist.setflags(write=False)
         cache[key] = dist
         return dist
