@@ -14,7 +14,8 @@ Figures (each baseline is measured in the same run, on the same episodes):
   scenes (each joint step random with probability 0.4, the last joint action repeated with probability 0.4, so
   the agents bump into each other and the joint search runs, else the expert's), against the planner before
   issue 19 (bench/_expert_before19.py) on the same states; eval.expert_training_joint_search_ms and
-  eval.expert_training_best_pair_us split out its joint searches and goal pair choices, and
+  eval.expert_training_best_pair_us split out its joint searches (with the tables an episode's first search
+  makes) and goal pair choices, and
   eval.joint_search_near_ms times the bounded joint search alone from start states next to each other by the
   goals (the golden test's). eval.expert_training_mismatches counts calls where the two planners disagree (0).
 Short by default (2 scenes x 10 episodes); ``COLMAN_BENCH_EPISODES`` changes the count per scene
