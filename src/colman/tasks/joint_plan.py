@@ -153,9 +153,8 @@ class BoundTables:
     def within(self, a0: np.ndarray, a1: np.ndarray, t: int) -> np.ndarray:
         if t >= self.CAP:
             return _within(self.to_goal, self.partner, a0, a1, t)
-        near = (np.maximum(np.take(self.d0, a0, axis=0), np.take(self.d1, a1, axis=0)) <= t).view(
-            np.uint64
-        )  # (states, words): 8 goals a word
+        rows0, rows1 = np.take(self.d0, a0, axis=0), np.take(self.d1, a1, axis=0)
+        near = (np.maximum(rows0, rows1) <= t).view(np.uint64)  # (states, words): 8 goals a word
         out = near[:, 0].copy()
         for w in range(1, near.shape[1]):
             out |= near[:, w]
@@ -215,14 +214,19 @@ def joint_plan_bounded(
     """The same shortest joint path as :func:`joint_plan`, searching only joint states that can still make it.
 
     to_goal: ``graph.distances_to_each(goals)``; partner: ``partner_distance(to_goal, valid)``; tables:
-    ``BoundTables(to_goal, partner)`` (each made here when not given; the expert keeps them per episode). Iterative deepening on the joint-step bound B, from the per-agent
-    lower bound h(start) up: a pass is the breadth-first search of :func:`joint_plan` that drops every state s
-    reached after g steps with g + h(s) > B. h never overestimates, so no state of a path of length <= B is
-    dropped and the first pass that reaches a valid pair finds a shortest joint path (the same length as the full
-    search; among equally short paths it may pick another). Obstructions cost the agents a step or two over h, so
-    a pass or two over a few hundred states replaces a search of ~10^6; where the agents would need a long detour
-    the passes grow, and past ``budget`` generated states the search gives up (None) and the expert keeps its
-    local rule, so no call costs more than a bounded amount.
+    ``BoundTables(to_goal, partner)`` (each made here when not given; the expert keeps them per episode).
+    Iterative deepening on the joint-step bound B, from the per-agent lower bound h(start) up: a pass is the
+    breadth-first search of :func:`joint_plan` that drops every state s reached after g steps with g + h(s) > B.
+    h never overestimates, so no state of a path of length <= B is dropped and the first pass that reaches a valid
+    pair finds a shortest joint path (the same length as the full search; among equally short paths it may pick
+    another). Obstructions cost the agents a step or two over h, so a pass or two over a few hundred states
+    replaces a search of ~10^6; where the agents would need a long detour the passes grow, and past ``budget``
+    generated states the search gives up (None) and the expert keeps its local rule, so no call costs more than a
+    bounded amount.
+
+    Which of several equally short paths it returns is part of its contract (the golden test holds it): at each
+    level a new state's parent is its first occurrence in (joint action, frontier position) order, the frontier
+    sorted by state, and the target the first frontier state on a valid pair.
     """
     n = graph.n
     h0 = lower_bound(to_goal, valid, start) if goals.size else None
