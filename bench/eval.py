@@ -95,21 +95,19 @@ def offpath(env: FurnLiftEnv, episodes: int, steps: int = 150, seed: int = 0) ->
 class _Timed:
     """Adds up the seconds a planner spends in its joint searches and goal pair choices."""
 
-    def _joint_search(self, nodes):
+    def _timed(self, key, call, nodes):
         t0 = time.perf_counter()
         try:
-            return super()._joint_search(nodes)
+            return call(nodes)
         finally:
-            self.spent["joint"] += time.perf_counter() - t0
-            self.spent["joint_calls"] += 1
+            self.spent[key] += time.perf_counter() - t0
+            self.spent[f"{key}_calls"] += 1
+
+    def _joint_search(self, nodes):
+        return self._timed("joint", super()._joint_search, nodes)
 
     def _best_pair(self, nodes):
-        t0 = time.perf_counter()
-        try:
-            return super()._best_pair(nodes)
-        finally:
-            self.spent["pair"] += time.perf_counter() - t0
-            self.spent["pair_calls"] += 1
+        return self._timed("pair", super()._best_pair, nodes)
 
 
 class _TimedNew(_Timed, ExpertPlanner):
