@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from colman.evaluation.tables import cell
 from colman.policies.distributions import dist_to_low_rank, invalid_prob_mass
 from colman.tasks.metrics import (
     difficulty,
@@ -17,6 +18,11 @@ from colman.tasks.metrics import (
     mean_manhattan_m,
     summarize,
 )
+
+
+def _record(success: bool) -> dict:
+    return episode_metrics(success=success, starts=[(0.0, 0.0), (1.0, 0.0)], ends=[(0.0, 0.0), (1.0, 0.0)],
+                           tv=(0.0, 2.0), agent_steps=40, returns=[1.0, 1.0], grid_size=0.25)  # fmt: skip
 
 
 def test_md_spl_by_hand():
@@ -47,8 +53,17 @@ def test_difficulty_bins_have_no_gaps():
 def test_mean_and_95_ci_by_hand():
     mean, ci = mean_ci([1, 0, 1, 0])  # population sd 0.5 -> 1.96 * 0.5 / 2
     assert mean == 0.5 and ci == pytest.approx(0.49)
-    assert mean_ci([3.0]) == (3.0, 0.0)
     assert all(math.isnan(x) for x in mean_ci([]))
+
+
+def test_one_value_has_no_interval_and_tables_show_its_mean_alone():
+    """One episode says nothing of the spread: no half-width (it was 0.0, printed as a certain ±0.000)."""
+    mean, ci = mean_ci([3.0])
+    assert mean == 3.0 and math.isnan(ci)
+    summary = summarize([_record(success=True)])
+    assert cell(summary["all"], "success") == "1.000"
+    two = summarize([_record(success=True), _record(success=False)])
+    assert cell(two["all"], "success") == "0.500±0.693"  # population sd 0.5: 1.96 * 0.5 / sqrt(2)
 
 
 def test_joint_policy_diagnostics_by_hand():
@@ -94,6 +109,6 @@ def test_episode_record_and_summary_by_hand():
     assert s["all"]["n"] == 2 and s["easy"]["n"] == 1 and s["medium"]["n"] == 0 and s["hard"]["n"] == 1
     assert s["all"]["success"]["mean"] == 0.5 and s["all"]["success"]["ci"] == pytest.approx(1.96 * 0.5 / math.sqrt(2))
     assert s["all"]["ep_length"]["mean"] == 260.0
-    assert s["easy"]["md_spl"]["mean"] == pytest.approx(1.0) and s["easy"]["md_spl"]["ci"] == 0.0
+    assert s["easy"]["md_spl"]["mean"] == pytest.approx(1.0) and math.isnan(s["easy"]["md_spl"]["ci"])  # one episode
     assert math.isnan(s["medium"]["success"]["mean"])
     assert "invalid_prob_mass" not in s["all"]  # only when every record has it

@@ -38,8 +38,8 @@ def test_the_eval_table_fits_and_keeps_every_number(width):
     for b in ("all", "easy", "medium", "hard"):
         for k in keys:
             if summary[b]["n"]:
-                mean, ci = cell(summary[b], k).split("±")
-                assert mean in text and f"±{ci}" in text, (b, k)
+                mean, _, ci = cell(summary[b], k).partition("±")  # a bin of one episode has no interval
+                assert mean in text and (not ci or f"±{ci}" in text), (b, k)
 
 
 def test_a_table_that_fits_is_left_alone():

@@ -83,7 +83,7 @@ def _cell(v: Any) -> str:
     if mean is None:
         return "-"
     text = f"{mean:.4g}"
-    return text if ci is None else f"{text} ± {ci:.2g}"
+    return text if ci is None or ci != ci else f"{text} ± {ci:.2g}"
 
 
 def compare_table(rows: Sequence[dict[str, Any]], width: int = 100_000) -> Any:

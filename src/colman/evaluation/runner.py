@@ -31,7 +31,7 @@ from colman.errors import ConfigError
 from colman.evaluation.agents import make_agent
 from colman.evaluation.evaluator import evaluate
 from colman.evaluation.recording import make_recorder
-from colman.evaluation.tables import csv_text, rich_table
+from colman.evaluation.tables import cell, csv_text, rich_table
 from colman.scenes import resolve_scenes, split_scenes
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episode_sets import episode_key, fixed_episodes, load_episodes
@@ -170,8 +170,6 @@ def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: floa
     )
     console.print(rich_table(summary, title, console.width))
     for t, entry in result.get("by_target", {}).items():
-        ok = entry.get("success", {})
-        console.print(f"  {t}: success {ok.get('mean', float('nan')):.3f} ± {ok.get('ci', float('nan')):.3f} "
-                      f"({entry['n']} episodes)")  # fmt: skip
+        console.print(f"  {t}: success {cell(entry, 'success')} ({entry['n']} episodes)")
     console.print(f"{_count(records, scenes)} in {seconds:.1f} s; results in {run.dir}")
     return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}

@@ -42,7 +42,10 @@ def cell(entry: Mapping[str, Any], key: str) -> str:
         return "-"
     if entry.get("n", 0) == 0:
         return "-"
-    return f"{_fmt(m['mean'], key)}±{_fmt(m['ci'], key)}"
+    ci = m.get("ci")
+    if ci is None or ci != ci:  # one episode: no interval
+        return _fmt(m["mean"], key)
+    return f"{_fmt(m['mean'], key)}±{_fmt(ci, key)}"
 
 
 def rich_table(summary: Mapping[str, Mapping[str, Any]], title: str, width: int = 100_000) -> Any:

@@ -110,10 +110,13 @@ def episode_metrics(
 
 
 def mean_ci(values: Iterable[float]) -> tuple[float, float]:
-    """(mean, 95% half-width 1.96 sd / sqrt(n)) with the population sd; (nan, nan) for no values."""
+    """(mean, 95% half-width 1.96 sd / sqrt(n)) with the population sd; (nan, nan) for no values, and a nan
+    half-width for one value (one episode says nothing of the spread: tables show its mean alone)."""
     v = np.asarray(list(values), dtype=np.float64)
     if v.size == 0:
         return math.nan, math.nan
+    if v.size == 1:
+        return float(v[0]), math.nan
     return float(v.mean()), float(1.96 * v.std() / math.sqrt(v.size))
 
 
