@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,7 @@ class Bench:
         out = RESULTS / f"{self.name}.json"
         meta = {
             "name": self.name,
-            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
+            "machine": machine(),
             "seconds": time.time() - self.started,
             "figures": self.figures,
         }
@@ -48,6 +49,22 @@ class Bench:
         tmp.write_text(json.dumps(meta, indent=2) + "\n")
         os.replace(tmp, out)
         return out
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on: ratios between machines differ (a 2-core AVX2 host and a 2-core AVX-512
+    host give the batched learner different gains over batch 1), so every result names its CPU."""
+    out: dict[str, Any] = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()}
+    try:
+        with open("/proc/cpuinfo") as fh:
+            out["cpu"] = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
+    except OSError:
+        out["cpu"] = platform.processor() or None
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        out["torch"] = torch.__version__
+        out["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+    return out
 
 
 def timeit(fn, *, repeat: int = 5, number: int = 1, warmup: int = 1) -> float:
