@@ -170,6 +170,7 @@ def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: floa
     )
     console.print(rich_table(summary, title, console.width))
     for t, entry in result.get("by_target", {}).items():
-        console.print(f"  {t}: success {cell(entry, 'success')} ({entry['n']} episodes)")
+        n = entry["n"]
+        console.print(f"  {t}: success {cell(entry, 'success')} ({n} episode{'' if n == 1 else 's'})")
     console.print(f"{_count(records, scenes)} in {seconds:.1f} s; results in {run.dir}")
     return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}
