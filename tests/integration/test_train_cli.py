@@ -44,9 +44,10 @@ def test_furnlift_train_resume_eval_smoke(tmp_path, capsys):
     assert names == ["ep0000001.pt", "ep0000002.pt", "ep0000003.pt", "last.pt"]
     ev_args = ["eval", "--checkpoint", str(tmp_path / "runs" / "smoke" / "checkpoints" / "ep0000003.pt"),
                "--split", "val", "--scenes", "FloorPlan221", "--episodes", "1", "--runs-dir", runs, "--no-emissions"]  # fmt: skip
-    assert main([*ev_args, "--name", "ev"]) == 0  # scored on the scene type it was trained on (static) by default
+    # scored on the scene type it was trained on (static) by default; 2 episodes, so that there is an interval
+    assert main([*ev_args, "--episodes", "2", "--name", "ev"]) == 0
     res = json.loads((tmp_path / "runs" / "ev" / "results.json").read_text())
-    assert res["episodes"] == 1 and "checkpoint" in res["agent"] and res["scene_type"] == "static"
+    assert res["episodes"] == 2 and "checkpoint" in res["agent"] and res["scene_type"] == "static"
     assert main([*ev_args, "--name", "ev-d", "--scene-type", "dynamic"]) == 0  # or on the other kind, if asked
     assert json.loads((tmp_path / "runs" / "ev-d" / "results.json").read_text())["scene_type"] == "dynamic"
     figs = tmp_path / "figs"
@@ -54,8 +55,10 @@ def test_furnlift_train_resume_eval_smoke(tmp_path, capsys):
     from colman.evaluation.compare import compare_runs
 
     rows = compare_runs(["smoke", "ev"], runs)
-    assert [r["source"] for r in rows] == ["train @ 3 ep", "eval custom (1 ep)"]
+    assert [r["source"] for r in rows] == ["train @ 3 ep", "eval custom (2 ep)"]
     assert rows[1]["success"][1] is not None  # eval rows carry their 95% CI
+    one = json.loads((tmp_path / "runs" / "ev-d" / "results.json").read_text())["summary"]["all"]["success"]
+    assert one["ci"] is None  # one episode: no interval (it was 0.0)
     assert all((figs / f"fig{i}.png").read_bytes()[:4] == b"\x89PNG" for i in (5, 6, 7))
 
 
