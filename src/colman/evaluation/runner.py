@@ -123,6 +123,11 @@ def _eval_name(run: RunConfig, base: str) -> str:
     return name
 
 
+def _episodes(n: int) -> str:
+    """'1 episode', '2 episodes'."""
+    return f"{n} episode{'s' * (n != 1)}"
+
+
 def _count(episodes: Sequence[Any], scenes: Sequence[str]) -> str:
     """'10 episodes (2 per scene x 5 scenes)': what --episodes counted, said with the total."""
     per = {}
@@ -132,7 +137,7 @@ def _count(episodes: Sequence[Any], scenes: Sequence[str]) -> str:
     counts = set(per.values())
     n = len(episodes)
     if len(per) <= 1:
-        return f"{n} episode{'s' * (n != 1)}" + (f" ({next(iter(per))})" if per else "")
+        return _episodes(n) + (f" ({next(iter(per))})" if per else "")
     if len(counts) == 1:
         return f"{n} episodes ({counts.pop()} per scene x {len(per)} scenes)"
     return f"{n} episodes ({min(counts)}-{max(counts)} per scene x {len(per)} scenes)"
@@ -166,11 +171,10 @@ def _report(run: Any, console: Any, records: list[dict[str, Any]], seconds: floa
     run.log(0, {f"eval/{k}": v["mean"] for k, v in summary["all"].items() if k != "n"})
     title = (
         f"{label} on {result['split']} ({', '.join(scenes) if len(scenes) <= 3 else f'{len(scenes)} scenes'}, "
-        f"{task.scene_type}, {len(records)} episodes, {sim.backend}) - mean ± 95% CI"
+        f"{task.scene_type}, {_episodes(len(records))}, {sim.backend}) - mean ± 95% CI"
     )
     console.print(rich_table(summary, title, console.width))
     for t, entry in result.get("by_target", {}).items():
-        n = entry["n"]
-        console.print(f"  {t}: success {cell(entry, 'success')} ({n} episode{'' if n == 1 else 's'})")
+        console.print(f"  {t}: success {cell(entry, 'success')} ({_episodes(entry['n'])})")
     console.print(f"{_count(records, scenes)} in {seconds:.1f} s; results in {run.dir}")
     return {"run_dir": run.dir, "summary": summary, "records": records, "seconds": seconds}
