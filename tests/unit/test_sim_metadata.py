@@ -145,3 +145,54 @@ def test_events_go_when_dropped_without_the_garbage_collector(ctrl):
         gc.enable()
     ctrl.step(action="RotateLeft")
     assert objects == ctrl.step(action="Pass").events[0].metadata["objects"]
+
+
+@pytest.mark.parametrize(("scene", "vd"), [(SCENE, 1.25), ("FloorPlan201", 1.25), ("FloorPlan202", 2.0)])
+def test_object_visible_says_what_the_objects_list_says(scene, vd):
+    """``Event.object_visible`` (no objects list) against the list's ``visible``, for every object, on many poses."""
+    import numpy as np
+
+    c = EmbeddedController(scene=scene, seed=1, width=48, height=48, visibilityDistance=vd)
+    _new_episode(c, 3)
+    rng = np.random.default_rng(0)
+    moves = ["MoveAhead", "MoveAhead", "MoveBack", "MoveLeft", "MoveRight", "RotateLeft", "RotateRight", "LookDown",
+             "LookUp", "Pass"]  # fmt: skip
+    cells = c.reachable_positions()
+    checked = seen = beyond = 0
+    for step in range(160):
+        if step % 20 == 0:  # jump somewhere else now and then: more of the room in view
+            p = cells[int(rng.integers(len(cells)))]
+            c.step(action="TeleportFull", position=p, rotation=float(rng.integers(4)) * 90.0, horizon=0.0,
+                   agentId=int(rng.integers(2)))  # fmt: skip
+        ev = c.step(action=moves[int(rng.integers(len(moves)))], agentId=int(rng.integers(2)))
+        for e in ev.events:
+            ids = [o.object_id for o in e._snap.table.objects]
+            fast = [e.object_visible(oid) for oid in ids]  # asked first: the list is not made yet
+            assert not dict.__contains__(e.metadata, "objects")
+            listed = {o["objectId"]: o for o in e.metadata["objects"]}
+            assert fast == [listed[oid]["visible"] for oid in ids]
+            assert [e.object_visible(oid) for oid in ids] == fast  # and read from the list, once made
+            checked += len(ids)
+            seen += sum(fast)
+            beyond += sum(1 for oid in ids if oid in e.instance_counts and listed[oid]["distance"] > vd)
+        assert not ev.events[0].object_visible("Nothing|1|2|3")
+    assert checked > 5000 and seen > 200 and beyond > 200  # both halves of the rule decided many answers
+
+
+def test_object_visible_follows_a_replaced_objects_list(ctrl):
+    ev = ctrl.step(action="RotateLeft").events[0]
+    ids = [o.object_id for o in ev._snap.table.objects]
+    shown = next(oid for oid in ids if ev.object_visible(oid))
+    hidden = next(oid for oid in ids if not ev.object_visible(oid))
+    ev.metadata["objects"] = [{"objectId": hidden, "visible": True}]
+    assert ev.object_visible(hidden) and not ev.object_visible(shown)
+
+
+def test_object_visible_at_exactly_the_visibility_distance():
+    """``distance == visibilityDistance`` is visible, in the list and in ``object_visible`` alike."""
+    e = EmbeddedController(scene=SCENE, seed=0, width=48, height=48).step(action="Pass").events[0]
+    d, oid = max((o["distance"], o["objectId"]) for o in e.metadata["objects"] if o["objectId"] in e.instance_counts)
+    assert d > 0
+    at = EmbeddedController(scene=SCENE, seed=0, width=48, height=48, visibilityDistance=d)  # the same poses
+    e = at.step(action="Pass").events[0]
+    assert e.object_visible(oid) is True and e.metadata["objects"][e._snap.table.index(oid)]["visible"] is True

@@ -191,6 +191,13 @@ def test_best_goal_pair_is_the_first_minimum_of_the_cost_table():
         assert best_goal_pair(d0, d1, valid) == _first_min_of_pair_costs(d0, d1, valid)
 
 
+class _ListedEvent:
+    """An event that has only metadata (as AI2-THOR's): tv_visible must read the objects list."""
+
+    def __init__(self, ev) -> None:
+        self.metadata = ev.metadata
+
+
 def test_tv_visible_finds_the_tv_wherever_it_moves_in_the_objects_list():
     from colman.config import SimConfig, TaskConfig
     from colman.tasks.env import FurnLiftEnv
@@ -199,17 +206,26 @@ def test_tv_visible_finds_the_tv_wherever_it_moves_in_the_objects_list():
     try:
         env.reset(seed=3)
         task = env.task
+        embedded = task._event
         rng = np.random.default_rng(0)
-        for _ in range(12):
+        seen = 0
+        for _ in range(40):
+            fast = [task.tv_visible(i) for i in range(2)]  # the embedded event's object_visible
+            task._event = lambda i: _ListedEvent(embedded(i))
             for i in range(2):
                 objects = task._event(i).metadata["objects"]
                 scan = next(bool(o["visible"]) for o in objects if o["objectId"] == task.tv_id)
                 task._tv_at = int(rng.integers(len(objects) + 2))  # a stale index (or past the end) is not trusted
-                assert task.tv_visible(i) == scan
+                assert task.tv_visible(i) == scan == fast[i]
                 assert objects[task._tv_at]["objectId"] == task.tv_id
                 assert task.tv_visible(i) == scan  # and now from the remembered index
+                seen += scan
+            del task._event
             env.step({a: int(rng.integers(len(env.action_names))) for a in env.agents})
+        assert seen > 0
         task.tv_id = "no such object"
+        assert not task.tv_visible(0)
+        task._event = lambda i: _ListedEvent(embedded(i))
         assert not task.tv_visible(0)
     finally:
         env.close()

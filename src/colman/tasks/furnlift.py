@@ -80,7 +80,11 @@ class FurnLiftTask:
         )
 
     def tv_visible(self, i: int) -> bool:
-        objects = self._event(i).metadata["objects"]
+        ev = self._event(i)
+        fast = getattr(ev, "object_visible", None)  # the embedded simulator answers without its objects list
+        if fast is not None:
+            return bool(fast(self.tv_id))
+        objects = ev.metadata["objects"]
         j = self._tv_at  # where the TV was last time: a backend keeps its objects' order from step to step
         if j < len(objects) and objects[j]["objectId"] == self.tv_id:
             return bool(objects[j]["visible"])

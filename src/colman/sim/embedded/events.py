@@ -19,7 +19,7 @@ import numpy as np
 
 from colman.sim.embedded.metadata import entries_at
 from colman.sim.embedded.render import View
-from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, ObjectTable, Snapshot
+from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, OBJ_BASE, ObjectTable, Snapshot
 
 
 def _object_counts(view: View, table: ObjectTable) -> np.ndarray:
@@ -251,6 +251,27 @@ class Event:
             self._boxes = boxes
         return self._boxes
 
+    def object_visible(self, object_id: str) -> bool:
+        """What ``metadata["objects"]`` says of ``object_id``'s ``visible`` (False if it lists no such object),
+        without making the objects list: the same rule (a pixel in this view and ``distance <=
+        visibilityDistance``) read from the view's pixel counts and the distance row. colman extension.
+
+        Once the list is made (or replaced), the answer is read from it, so the two never disagree.
+        """
+        md = self._metadata
+        if md is not None and dict.__contains__(md, "objects"):
+            return _listed_visible(md["objects"], object_id, self._snap.table.index(object_id))
+        s = self._snap
+        t = s.table
+        i = t.by_id.get(object_id)
+        if i is None:
+            return False
+        counts = self._get_view().counts
+        b = OBJ_BASE + t.present[i]  # its buffer id (= t.ids[i])
+        if b >= len(counts) or counts[b] == 0:
+            return False
+        return bool(s.distances(s.poses[self._agent])[i] <= s.visibility_distance)
+
     # ---- metadata -------------------------------------------------------------------------------------------
     @property
     def metadata(self) -> dict[str, Any]:
@@ -287,6 +308,13 @@ class Event:
     def get_object(self, object_id: str) -> dict[str, Any] | None:
         i = self._snap.table.index(object_id)
         return None if i is None else self.metadata["objects"][i]
+
+
+def _listed_visible(objects: list[dict[str, Any]], object_id: str, i: int | None) -> bool:
+    """``visible`` of ``object_id``'s entry in an objects list (row ``i`` of the table first), False if absent."""
+    if i is not None and i < len(objects) and objects[i]["objectId"] == object_id:
+        return bool(objects[i]["visible"])
+    return next((bool(o["visible"]) for o in objects if o["objectId"] == object_id), False)
 
 
 def _objects(s: Snapshot, agent: int) -> list[dict[str, Any]]:
