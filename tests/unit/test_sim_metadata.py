@@ -168,9 +168,10 @@ def test_object_visible_says_what_the_objects_list_says(scene, vd):
         for e in ev.events:
             ids = [o.object_id for o in e._snap.table.objects]
             fast = [e.object_visible(oid) for oid in ids]  # asked first: the list is not made yet
+            assert [e.object_visible(oid) for oid in ids for _ in "ab"] == [v for v in fast for _ in "ab"]  # memo
             assert not dict.__contains__(e.metadata, "objects")
             listed = {o["objectId"]: o for o in e.metadata["objects"]}
-            assert fast == [listed[oid]["visible"] for oid in ids]
+            assert fast == [listed[oid]["visible"] for oid in ids] and {type(v) for v in fast} == {bool}
             assert [e.object_visible(oid) for oid in ids] == fast  # and read from the list, once made
             checked += len(ids)
             seen += sum(fast)

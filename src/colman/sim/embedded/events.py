@@ -160,17 +160,23 @@ for _name in ("__iter__", "__reversed__", "__len__", "keys", "values", "items", 
 class Event:
     """What one agent sees and knows after a step (see :mod:`colman.sim.protocol`)."""
 
+    # two per controller step: slots make them quicker to make (and weakref-able, as before)
+    __slots__ = ("_snap", "_agent", "_info", "_view", "_base", "_hits", "_metadata", "_frame", "_counts", "_masks",
+                 "_boxes", "_seen", "__weakref__")  # fmt: skip
+
     def __init__(self, snap: Snapshot, agent: int, info: dict[str, Any]) -> None:
         self._snap = snap
         self._agent = agent
         self._info = info
         self._view: View | None = None
+        self._base: View | None = None
         self._hits: tuple | None = None
         self._metadata: dict[str, Any] | None = None
         self._frame: np.ndarray | None = None
         self._counts: dict[str, int] | None = None
         self._masks: InstanceMasks | None = None
         self._boxes: dict[str, tuple[int, int, int, int]] | None = None
+        self._seen: tuple[str, bool] | None = None  # the last object_visible question and its answer
 
     @property
     def events(self) -> list[Event]:
@@ -261,6 +267,9 @@ class Event:
         md = self._metadata
         if md is not None and dict.__contains__(md, "objects"):
             return _listed_visible(md["objects"], object_id, self._snap.table.index(object_id))
+        seen = self._seen
+        if seen is not None and seen[0] == object_id:  # a task asks of its target a few times per event
+            return seen[1]
         s = self._snap
         t = s.table
         i = t.by_id.get(object_id)
@@ -268,9 +277,9 @@ class Event:
             return False
         counts = self._get_view().counts
         b = OBJ_BASE + t.present[i]  # its buffer id (= t.ids[i])
-        if b >= len(counts) or counts[b] == 0:
-            return False
-        return bool(s.distances(s.poses[self._agent])[i] <= s.visibility_distance)
+        v = bool(b < len(counts) and counts[b] and s.distances(s.poses[self._agent])[i] <= s.visibility_distance)
+        self._seen = (object_id, v)
+        return v
 
     # ---- metadata -------------------------------------------------------------------------------------------
     @property
