@@ -12,7 +12,9 @@ False). Object actions (remove, place, visible-from, teleport) are in :mod:`colm
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -236,25 +238,23 @@ class EmbeddedController:
         # A step that moved nobody (Pass, a failed move, a query) leaves the world as it was: the events share the
         # last step's snapshot, and so its views (the poses are the same objects, the table and settings too).
         snap = self._snap
-        same = (
-            snap is not None
-            and snap.table is self.table
-            and snap.renderer is self.renderer
-            and snap.camera is self.camera
-            and snap.cache is self.cache
-            and snap.visible_agents is self.settings["makeAgentsVisible"]
-            and snap.visibility_distance == self.settings["visibilityDistance"]
-            and len(snap.poses) == len(self.poses)
-        )
-        if same:
-            for a, b in zip(snap.poses, self.poses, strict=True):
-                if a is not b:
-                    same = False
-                    break
-        if not same:
-            snap = self._snap = Snapshot(self.renderer, self.camera, self.cache, self.table, tuple(self.poses),
-                                         self.settings["makeAgentsVisible"], self.settings["visibilityDistance"])  # fmt: skip
-        self._last = MultiAgentEvent(agent, [Event(snap, k, self.infos[k]) for k in range(len(self.poses))])
+        poses = self.poses
+        s = self.settings
+        if (
+            snap is None
+            or snap.table is not self.table
+            or snap.renderer is not self.renderer
+            or snap.camera is not self.camera
+            or snap.cache is not self.cache
+            or snap.visible_agents is not s["makeAgentsVisible"]
+            or snap.visibility_distance != s["visibilityDistance"]
+            or len(snap.poses) != len(poses)
+            or not all(map(operator.is_, snap.poses, poses))
+        ):
+            snap = self._snap = Snapshot(self.renderer, self.camera, self.cache, self.table, tuple(poses),
+                                         s["makeAgentsVisible"], s["visibilityDistance"])  # fmt: skip
+        infos = self.infos
+        self._last = MultiAgentEvent(agent, [Event(snap, k, infos[k]) for k in range(len(poses))])
         return self._last
 
     def step(self, action: str | Mapping[str, Any] | None = None, **kwargs: Any) -> MultiAgentEvent:
@@ -268,19 +268,20 @@ class EmbeddedController:
             args = dict(action) if isinstance(action, Mapping) else {"action": action}
             args.update(kwargs)
             name = args.pop("action", None)
+        name = str(name)
         agent = args.pop("agentId", 0)
         if args and not IGNORED.isdisjoint(args):
             for k in IGNORED.intersection(args):
                 del args[k]
         if not isinstance(agent, int) or not 0 <= agent < len(self.poses):
-            self.infos[0] = self._info(str(name), False, f"agentId {agent!r} is not an agent of this scene "
+            self.infos[0] = self._info(name, False, f"agentId {agent!r} is not an agent of this scene "
                                        f"(0-{len(self.poses) - 1})", None)  # fmt: skip
             return self._emit(0)
         try:
-            ret = self._dispatch(str(name), agent, args)
-            self.infos[agent] = self._info(str(name), True, "", ret)
+            ret = self._dispatch(name, agent, args)
+            self.infos[agent] = {"lastAction": name, "lastActionSuccess": True, "errorMessage": "", "actionReturn": ret}
         except actions.ActionFailed as exc:
-            self.infos[agent] = self._info(str(name), False, str(exc), None)
+            self.infos[agent] = self._info(name, False, str(exc), None)
         return self._emit(agent)
 
     def _dispatch(self, name: str, agent: int, args: dict[str, Any]) -> Any:
@@ -344,21 +345,19 @@ class EmbeddedController:
         self.poses[agent] = Pose(float(nx), float(nz), float(yaw), float(h))
 
 
+_MOVE_ARGS = ("moveMagnitude", "forceAction")
+_TELEPORT_ARGS = ("position", "rotation", "horizon", "standing", "forceAction", "x", "y", "z")
+# partials, not lambdas: each agent step calls one, and a lambda's extra frame and keyword dict are its cost
 HANDLERS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "Pass": (lambda c, a: None, ()),
     "Done": (lambda c, a: None, ()),
-    "MoveAhead": (lambda c, a, **k: c._move(a, MOVES["MoveAhead"], **k), ("moveMagnitude", "forceAction")),
-    "MoveBack": (lambda c, a, **k: c._move(a, MOVES["MoveBack"], **k), ("moveMagnitude", "forceAction")),
-    "MoveLeft": (lambda c, a, **k: c._move(a, MOVES["MoveLeft"], **k), ("moveMagnitude", "forceAction")),
-    "MoveRight": (lambda c, a, **k: c._move(a, MOVES["MoveRight"], **k), ("moveMagnitude", "forceAction")),
-    "RotateRight": (lambda c, a, **k: c._rotate(a, 1.0, **k), ("degrees",)),
-    "RotateLeft": (lambda c, a, **k: c._rotate(a, -1.0, **k), ("degrees",)),
-    "LookDown": (lambda c, a, **k: c._look(a, 1.0, **k), ("degrees",)),
-    "LookUp": (lambda c, a, **k: c._look(a, -1.0, **k), ("degrees",)),
-    "TeleportFull": (lambda c, a, **k: c._teleport(a, **k),
-                     ("position", "rotation", "horizon", "standing", "forceAction", "x", "y", "z")),
-    "Teleport": (lambda c, a, **k: c._teleport(a, **k),
-                 ("position", "rotation", "horizon", "standing", "forceAction", "x", "y", "z")),
+    **{name: (partial(EmbeddedController._move, direction=d), _MOVE_ARGS) for name, d in MOVES.items()},
+    "RotateRight": (partial(EmbeddedController._rotate, sign=1.0), ("degrees",)),
+    "RotateLeft": (partial(EmbeddedController._rotate, sign=-1.0), ("degrees",)),
+    "LookDown": (partial(EmbeddedController._look, sign=1.0), ("degrees",)),
+    "LookUp": (partial(EmbeddedController._look, sign=-1.0), ("degrees",)),
+    "TeleportFull": (EmbeddedController._teleport, _TELEPORT_ARGS),
+    "Teleport": (EmbeddedController._teleport, _TELEPORT_ARGS),
     "GetReachablePositions": (lambda c, a: c.reachable_positions(), ()),
     **actions.OBJECT_ACTIONS,
-}  # fmt: skip
+}
