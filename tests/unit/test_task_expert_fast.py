@@ -254,3 +254,26 @@ def test_bound_tables_answer_as_the_bound_test():
         for t in (0, 1, 3, 8, 254, 255, 300, 500):
             assert np.array_equal(tables.within(a0, a1, t), _within(to_goal, partner, a0, a1, t)), (case, t)
     assert 10 < lookups < 50  # both ways of answering at distance 0 were tested
+
+
+def test_a_furnlift_step_makes_no_objects_list():
+    """The task's TV-visible questions (step, expert, info) go to the embedded event's object_visible."""
+    from colman.config import SimConfig, TaskConfig
+    from colman.tasks.env import FurnLiftEnv
+
+    env = FurnLiftEnv(SimConfig(), TaskConfig(), frames=True)
+    try:
+        env.reset(seed=5)
+        rng = np.random.default_rng(1)
+        seen = 0
+        for _ in range(60):
+            env.task.expert_actions()
+            _, _, term, trunc, info = env.step({a: int(rng.integers(4)) for a in env.agents})  # no Pickup
+            events = env.task.backend.last_event.events
+            assert not any(dict.__contains__(e.metadata, "objects") for e in events)
+            seen += info["agent_0"]["tv_visible"] + info["agent_1"]["tv_visible"]
+            if any(term.values()) or any(trunc.values()):
+                env.reset(seed=6)
+        assert seen > 0
+    finally:
+        env.close()
