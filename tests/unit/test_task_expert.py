@@ -66,6 +66,8 @@ def test_goal_pair_minimises_joint_steps_then_their_sum():
     # (D, C): max(5, 5) = 5 joint steps, sum 10 -- the shortest episode, colman's choice
     assert p.best_pair([a0, a1]) == (D, C)
     assert p.optimal_joint_steps([a0, a1]) == 5
+    # a new graph: the experts of one graph share their goal pair answers, and these distances are hand-set
+    g = PoseGraph(_room(12, 6), CODE)
     p = ExpertPlanner(g, [A, B, C, D], 8, CODE)
     p._from[a0] = np.array([0, 20, 20, 5])
     p._from[a1] = np.array([20, 5, 5, 20])  # now (A, B) takes max(0, 5) = 5 steps with sum 5: the tie-break picks it

@@ -209,7 +209,7 @@ class FurnLiftEnv(ParallelEnv):
         return {
             "scene": t.spec.scene if t.spec else None,
             "target": t.target,  # the class to lift (a goal-conditioned policy reads it)
-            "tv_visible": t.tv_visible(i),
+            "tv_visible": t.visible(i),
             "action_success": None if out is None else bool(out.action_success[i]),
             "agent_steps": t.counters.agent_steps,
         }

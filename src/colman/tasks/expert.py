@@ -69,28 +69,77 @@ def best_goal_pair(
     return int(rows[i]), j
 
 
+#: Entries a scene's shared table keeps before it starts afresh: they are answers of pure functions, so clearing
+#: changes nothing the expert does, and the cap bounds the memory of a long training run in a few static scenes.
+SHARED_CAP = 200_000
+_SHARES_PER_GRAPH = 4  # goal sets whose shared tables a graph keeps (a static scene has one)
+
+
+class _SceneShare:
+    """What the experts of one pose graph and goal set share from episode to episode (a static scene keeps its
+    graph, and so its goal poses, across episodes): answers that depend on the graph and the goals alone, and
+    those that also depend on the pair table, which an expert uses only while its table is the goals' own (until
+    it drops a pair). Nothing history-dependent is shared (the per-state action memo, walked paths, joint plans
+    stay per episode), so an episode gets the actions it would get in a fresh process."""
+
+    def __init__(self, graph: PoseGraph, goals: np.ndarray, min_distance: int) -> None:
+        cells = np.asarray([graph.cell_of(int(g)) for g in goals], dtype=np.int64).reshape(-1, 2)
+        manhattan = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2)
+        self.valid = manhattan >= min_distance  # the goals' own pair table (experts take copies)
+        self.valid.setflags(write=False)
+        self.rows: np.ndarray | None = None  # (nodes, goals) int64: steps from each node to each goal
+        self.to: dict[tuple[int, Cell | None], np.ndarray] = {}  # (target, blocked cell) -> steps to target
+        self.short: dict[tuple[int, int], tuple[tuple[str, Cell | None], ...]] = {}  # shortest first moves
+        self.moves: dict[tuple[int, int, Cell | None], tuple[str, bool]] = {}  # _first_move_clear's answers
+        # with the goals' own pair table:
+        self.pairs: dict[tuple[int, int], tuple[int, int] | None] = {}  # (node0, node1) -> best pair
+        self.near: dict[int, np.ndarray] = {}  # agent 1's node -> nearest_partner of its goal distances
+        self.partner: np.ndarray | None = None
+        self.tables: BoundTables | None = None
+        self.episodes = 0  # experts made on it so far
+
+    @staticmethod
+    def of(graph: PoseGraph, goals: np.ndarray, min_distance: int, actions: tuple[str, ...]) -> _SceneShare:
+        shares: dict[tuple, _SceneShare] = graph.__dict__.setdefault("_expert_shares", {})
+        key = (tuple(goals.tolist()), int(min_distance), actions)
+        share = shares.get(key)
+        if share is None:
+            while len(shares) >= _SHARES_PER_GRAPH:
+                del shares[next(iter(shares))]
+            share = shares[key] = _SceneShare(graph, goals, min_distance)
+        return share
+
+
+def _put(table: dict, key: object, value: object) -> None:
+    if len(table) >= SHARED_CAP:
+        table.clear()
+    table[key] = value
+
+
 class ExpertPlanner:
-    """Expert actions for one episode of two agents (graph, goal poses and caches live as long as the episode)."""
+    """Expert actions for one episode of two agents (graph, goal poses and caches live as long as the episode;
+    the caches of pure answers are shared with the other episodes on the same graph and goals)."""
 
     def __init__(self, graph: PoseGraph, goal_nodes: Sequence[int], min_distance: int, actions: Sequence[str]) -> None:
         self.graph = graph
         self.actions = tuple(actions)
         self.goals = np.asarray(sorted(set(int(g) for g in goal_nodes)), dtype=np.int64)
-        cells = np.asarray([graph.cell_of(int(g)) for g in self.goals], dtype=np.int64).reshape(-1, 2)
-        manhattan = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2)
-        self.valid = manhattan >= min_distance  # valid[i, j]: (goal i for agent 0, goal j for agent 1)
+        share = self._share = _SceneShare.of(graph, self.goals, min_distance, self.actions)
+        share.episodes += 1
+        self.valid = share.valid.copy()  # valid[i, j]: (goal i for agent 0, goal j for agent 1)
+        self._pristine = True  # valid is still the goals' own table (no pair dropped): share pair answers
         self._goal_pos = {int(g): i for i, g in enumerate(self.goals)}
         self._from: dict[int, np.ndarray] = {}  # node -> steps to each goal
-        self._to: dict[tuple[int, Cell | None], np.ndarray] = {}  # (target, blocked cell) -> steps to target
-        self._pairs: dict[tuple[int, int], tuple[int, int] | None] = {}  # (node0, node1) -> best pair
+        self._to = share.to  # (target, blocked cell) -> steps to target
+        self._pairs = share.pairs  # (node0, node1) -> best pair
         self._plan: dict[tuple[int, int], tuple[str, str]] | None = None  # joint plan while agents obstruct
         self._safe: dict[tuple[int, int], tuple[int, int]] = {}  # joint state -> pair it reaches unobstructed
         self._memo: dict[tuple[int, int], tuple[str, str]] = {}  # joint state -> the action given there
-        self._near: dict[int, np.ndarray] = {}  # agent 1's node -> nearest_partner of its goal distances
-        self._moves: dict[tuple[int, int, Cell | None], tuple[str, bool]] = {}  # _first_move_clear's answers
+        self._near = share.near  # agent 1's node -> nearest_partner of its goal distances
+        self._moves = share.moves  # _first_move_clear's answers
         self._each: np.ndarray | None = None  # (goals, nodes) steps from every node to each goal, on first use
-        self._partner: np.ndarray | None = None  # (goals, nodes) steps to goal i's nearest valid partner, on first use
-        self._tables: BoundTables | None = None  # the joint search's bound tests, made with _partner
+        self._partner = share.partner  # (goals, nodes) steps to goal i's nearest valid partner, on first use
+        self._tables = share.tables  # the joint search's bound tests, made with _partner
 
     def to_each_goal(self) -> np.ndarray:
         """(goals, nodes) steps from every node to each goal pose: one batched search per episode (or per scene)."""
@@ -101,19 +150,26 @@ class ExpertPlanner:
     # ---- distances --------------------------------------------------------------------------------
     def to_goals(self, node: int) -> np.ndarray:
         """Steps from ``node`` to each goal pose (UNREACHABLE where none)."""
-        if node not in self._from:  # a column of the goal distance maps: no search per pose
-            self._from[node] = self.to_each_goal()[:, node].astype(np.int64)
-        return self._from[node]
+        got = self._from.get(node)
+        if got is None:  # a column of the goal distance maps (a row of their transpose): no search per pose
+            share = self._share
+            if share.rows is None:
+                share.rows = self.to_each_goal().T.astype(np.int64)
+                share.rows.setflags(write=False)
+            got = self._from[node] = share.rows[node]
+        return got
 
     def _to_target(self, target: int, blocked: Cell | None = None) -> np.ndarray:
         key = (target, blocked)
-        if key not in self._to:
+        got = self._to.get(key)
+        if got is None:
             i = self._goal_pos.get(target) if blocked is None else None
             if i is not None:  # a goal pose's map is a row of the batched search
-                self._to[key] = self.to_each_goal()[i]
+                got = self.to_each_goal()[i]
             else:
-                self._to[key] = self.graph.distances_to([target], [blocked] if blocked is not None else [])
-        return self._to[key]
+                got = self.graph.distances_to([target], [blocked] if blocked is not None else [])
+            _put(self._to, key, got)
+        return got
 
     def pair_costs(self, nodes: Sequence[int]) -> np.ndarray:
         """Joint-step cost of each ordered goal pair from ``nodes``: max(d0, d1) * BIG + d0 + d1 (invalid: huge).
@@ -128,9 +184,11 @@ class ExpertPlanner:
     def best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
         """The goal pose pair (agent 0's, agent 1's) the expert heads for; None when no valid pair is reachable."""
         key = (int(nodes[0]), int(nodes[1]))
-        if key not in self._pairs:
-            self._pairs[key] = self._best_pair(nodes)
-        return self._pairs[key]
+        if key in self._pairs:
+            return self._pairs[key]
+        found = self._best_pair(nodes)
+        _put(self._pairs, key, found)
+        return found
 
     def _best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
         if self.goals.size == 0:
@@ -138,6 +196,8 @@ class ExpertPlanner:
         n1 = int(nodes[1])
         d1 = self.to_goals(n1)
         if n1 not in self._near:  # a column of the joint search's partner table, when there is one, is the same
+            if self._partner is None and self._pristine and self._share.episodes > 1:
+                self._partner_table()  # a graph that outlives its episodes (a static scene): all columns at once
             self._near[n1] = nearest_partner(d1, self.valid) if self._partner is None else self._partner[:, n1]
         found = best_goal_pair(self.to_goals(int(nodes[0])), d1, self.valid, self._near[n1])
         if found is None:
@@ -159,9 +219,10 @@ class ExpertPlanner:
         if i is None or j is None or not self.valid[i, j]:
             return False
         self.valid[i, j] = False
-        self._partner = None  # goal i's nearest valid partner may be farther now
-        self._near.clear()
-        self._pairs.clear()
+        self._pristine = False  # from here on the pair answers are this episode's own
+        self._partner = self._tables = None  # goal i's nearest valid partner may be farther now
+        self._near = {}
+        self._pairs = {}
         self._safe.clear()
         self._memo.clear()
         return True
@@ -174,50 +235,69 @@ class ExpertPlanner:
     def _first_move_clear(self, node: int, target: int, occupied: Cell | None) -> tuple[str, bool]:
         """(action, True when it is a shortest-path move; False: a detour around ``occupied`` or a wait)."""
         key = (node, target, occupied)
-        if key not in self._moves:  # the distance maps it reads never change within the episode
-            self._moves[key] = self._first_move_search(node, target, occupied)
-        return self._moves[key]
+        got = self._moves.get(key)
+        if got is None:  # the distance maps it reads never change on the graph
+            got = self._first_move_search(node, target, occupied)
+            _put(self._moves, key, got)
+        return got
+
+    def _shortest_moves(self, node: int, target: int) -> tuple[tuple[str, Cell | None], ...]:
+        """The actions (in action order) that start a shortest path from node to target, each with the cell it
+        moves to (None: a turn); none when the target is out of reach."""
+        key = (node, target)
+        got = self._share.short.get(key)
+        if got is None:
+            dist = self._to_target(target)
+            d = dist[node]
+            got = ()
+            if d < UNREACHABLE:
+                here, rot, succ = self.graph.cell_of(node), node % 4, self.graph.successor
+                got = tuple(
+                    (a, step_cell(here, rot, a))
+                    for a in self.actions
+                    if (nxt := succ(node, a)) is not None and dist[nxt] == d - 1
+                )
+            _put(self._share.short, key, got)
+        return got
 
     def _first_move_search(self, node: int, target: int, occupied: Cell | None) -> tuple[str, bool]:
-        here = self.graph.cell_of(node)
-        rot = node % 4
-        for blocked in (None, occupied) if occupied is not None else (None,):
-            dist = self._to_target(target, blocked)
-            if dist[node] >= UNREACHABLE:
-                continue
+        for a, cell in self._shortest_moves(node, target):
+            if occupied is None or cell != occupied:
+                return a, True
+        if occupied is None:
+            return PASS, False
+        # every shortest move walks into the other agent: a shortest path with its cell as a wall
+        dist = self._to_target(target, occupied)
+        if dist[node] < UNREACHABLE:
+            here, rot = self.graph.cell_of(node), node % 4
             for a in self.actions:
                 nxt = self.graph.successor(node, a)
                 if nxt is None or dist[nxt] != dist[node] - 1:
                     continue
-                if occupied is not None and step_cell(here, rot, a) == occupied:
+                if step_cell(here, rot, a) == occupied:
                     continue
-                return a, blocked is None
+                return a, False
         return PASS, False
 
     def _local(self, nodes: Sequence[int], pair: tuple[int, int]) -> tuple[tuple[str, str], bool]:
         """Each agent's next move towards its goal pose; False when one of them is in the other's way."""
-        cells = [self.graph.cell_of(n) for n in nodes]
-        out: list[str] = []
-        clear = True
-        for i in (0, 1):
-            if nodes[i] == pair[i]:
-                out.append(PASS)
-                continue
-            if i == 0:
-                occupied = cells[1]
-            else:  # agent 0 has moved already when agent 1's action runs
-                moved = step_cell(cells[0], nodes[0] % 4, out[0])
-                occupied = moved if moved is not None and self.graph.has_cell(moved) and moved != cells[1] else cells[0]
-            a, ok = self._first_move_clear(nodes[i], pair[i], occupied)
-            out.append(a)
-            clear = clear and ok
-        return (out[0], out[1]), clear
+        n0, n1 = nodes[0], nodes[1]
+        cells = self.graph.cells
+        c0, c1 = cells[n0 // 4], cells[n1 // 4]
+        a0, ok0 = (PASS, True) if n0 == pair[0] else self._first_move_clear(n0, pair[0], c1)
+        if n1 == pair[1]:
+            return (a0, PASS), ok0
+        moved = step_cell(c0, n0 % 4, a0)  # agent 0 has moved already when agent 1's action runs
+        occupied = moved if moved is not None and moved in self.graph.index and moved != c1 else c0
+        a1, ok1 = self._first_move_clear(n1, pair[1], occupied)
+        return (a0, a1), ok0 and ok1
 
     def _next(self, state: tuple[int, int], acts: tuple[str, str]) -> tuple[int, int]:
         """The joint state after ``acts`` under the simulator's blocking rule (agent 0 moves first)."""
-        n0 = self.graph.successor(state[0], acts[0]) if acts[0] != PASS else state[0]
+        succ = self.graph.successor
+        n0 = succ(state[0], acts[0]) if acts[0] != PASS else state[0]
         n0 = state[0] if n0 is None or n0 // 4 == state[1] // 4 else n0
-        n1 = self.graph.successor(state[1], acts[1]) if acts[1] != PASS else state[1]
+        n1 = succ(state[1], acts[1]) if acts[1] != PASS else state[1]
         n1 = state[1] if n1 is None or n1 // 4 == n0 // 4 else n1
         return n0, n1
 
@@ -235,11 +315,21 @@ class ExpertPlanner:
         self._safe.update((s, pair) for s in path)
         return False
 
-    def _joint_search(self, nodes: Sequence[int]) -> dict[tuple[int, int], tuple[str, str]] | None:
-        """The joint-pose search, bounded (see :func:`colman.tasks.joint_plan.joint_plan_bounded`)."""
+    def _partner_table(self) -> np.ndarray:
+        """:func:`~colman.tasks.joint_plan.partner_distance` of this episode's pair table, made on first use."""
         if self._partner is None:
             self._partner = partner_distance(self.to_each_goal(), self.valid)
-            self._tables = BoundTables(self.to_each_goal(), self._partner)
+            if self._pristine:  # the goals' own pair table: the next episodes on this graph reuse it
+                self._share.partner = self._partner
+        return self._partner
+
+    def _joint_search(self, nodes: Sequence[int]) -> dict[tuple[int, int], tuple[str, str]] | None:
+        """The joint-pose search, bounded (see :func:`colman.tasks.joint_plan.joint_plan_bounded`)."""
+        partner = self._partner_table()
+        if self._tables is None:
+            self._tables = BoundTables(self.to_each_goal(), partner)
+            if self._pristine:
+                self._share.tables = self._tables
         return joint_plan_bounded(
             self.graph, self.goals, self.valid, nodes, self.to_each_goal(), partner=self._partner, tables=self._tables
         )

@@ -53,12 +53,16 @@ class FurnLiftTask:
         self._tv_at = 0  # index of the TV in the objects list when last found (object ids are unique)
         # static scene -> (key, pose graph, goal poses computed by the backend or None): see episode_setup.build
         self._memo: dict[str, tuple[Any, PoseGraph, list[list[float]] | None]] = {}
+        # (event, graph, TV, nodes, visibility, conditions) of the state last read: a step, the expert and the
+        # infos all ask about the same state (see _read)
+        self._seen: tuple[Any, ...] | None = None
 
     # ---- reading the backend ----------------------------------------------------------------------
     def _event(self, i: int) -> Any:
         return self.backend.last_event.events[i]
 
     def call(self, action: str, **kwargs: Any) -> Any:
+        self._seen = None
         ev = self.backend.step(action=action, **kwargs)
         return ev
 
@@ -94,9 +98,30 @@ class FurnLiftTask:
                 return bool(o["visible"])
         return False
 
+    def _read(self) -> tuple[Any, ...]:
+        """(event, graph, TV, agents' nodes, TV visible to each, pickup conditions) of the backend's current event.
+
+        Read once per event: a joint step judges the state before it, the expert acts on that same state, and the
+        env's infos read the visibility after it, so each state used to be read three times. Keyed by the event
+        object (a backend makes a new one per action; the task forgets the state whenever it acts itself) and by
+        the graph and the TV, which a new episode's set-up changes."""
+        ev, graph = self.backend.last_event, getattr(self, "graph", None)
+        seen = self._seen
+        if seen is not None and seen[0] is ev and seen[1] is graph and seen[2] == self.tv_id:
+            return seen
+        nodes = (self.agent_node(0), self.agent_node(1))
+        visible = (self.tv_visible(0), self.tv_visible(1))
+        cells = [graph.cell_of(n) for n in nodes]
+        cond = _conditions(visible, cells, self.task.min_pickup_distance)
+        self._seen = (ev, graph, self.tv_id, nodes, visible, cond)
+        return self._seen
+
     def conditions(self) -> Any:
-        cells = [self.graph.cell_of(self.agent_node(i)) for i in range(2)]
-        return _conditions([self.tv_visible(i) for i in range(2)], cells, self.task.min_pickup_distance)
+        return self._read()[5]
+
+    def visible(self, i: int) -> bool:
+        """tv_visible(i) of the current state, read once per event (see _read)."""
+        return self._read()[4][i]
 
     def frames(self) -> list[np.ndarray]:
         return [self._event(i).frame for i in range(2)]
@@ -164,8 +189,8 @@ class FurnLiftTask:
 
     def expert_actions(self) -> tuple[str, str] | None:
         """The expert's joint action now (None when no valid goal pair is reachable any more)."""
-        nodes = [self.agent_node(i) for i in range(2)]
-        hold = self.conditions().hold
+        seen = self._read()
+        nodes, hold = list(seen[3]), seen[5].hold
         acts = self.expert.actions_for(nodes, hold)
         if not hold and self.expert.best_pair(nodes) is None:
             return None

@@ -9,6 +9,7 @@ a second; the expert only calls it when the agents are about to obstruct each ot
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 
 import numpy as np
@@ -179,6 +180,22 @@ def lower_bound(to_goal: np.ndarray, valid: np.ndarray, start: Sequence[int]) ->
     return int(cost[ok].min()) if ok.any() else None
 
 
+_VISITED = threading.local()  # per thread: (stamps buffer, the last stamp used in it), see _visited
+
+
+def _visited(size: int) -> tuple[np.ndarray, int]:
+    """A buffer of at least ``size`` visited stamps (bytes) and the last stamp used in it.
+
+    One buffer per thread, reused by every search (each pass takes the next stamp): allocating the ~10 MB of a
+    living room's joint states anew (most of them never touched) and faulting the touched pages in cost a short
+    search more than the search itself. When the stamps run out the search takes a fresh zeroed buffer, so a stale
+    stamp never reads as seen, and the pages the old one had touched go back."""
+    buf, stamp = getattr(_VISITED, "state", (None, 0))
+    if buf is None or buf.size < size:
+        buf, stamp = np.zeros(size, dtype=np.uint8), 0
+    return buf, stamp
+
+
 def _first_of_each(key: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(the distinct values of key[fresh], sorted; the position in ``key`` of each one's first occurrence).
 
@@ -243,56 +260,58 @@ def joint_plan_bounded(
     if n << shift >= 2**31:
         succ = succ.astype(np.int64)
     s = (int(start[0]) << shift) | int(start[1])
-    # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost);
-    # np.zeros maps zeroed pages lazily, so only the pages a search touches cost anything.
-    seen = np.zeros(n << shift, dtype=np.uint8)
-    stamp = 0
-    spent = 0
-    bound = h0
-    while spent <= budget:
-        stamp += 1
-        if stamp > np.iinfo(np.uint8).max:
-            seen[:] = 0
-            stamp = 1
-        seen[s] = stamp
-        # per level: (its new states sorted, each one's parent, each one's joint action index)
-        levels: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        frontier = np.array([s], dtype=succ.dtype)
-        target, pruned, g = None, False, 0
-        while frontier.size:
-            f0, f1 = frontier >> shift, frontier & low
-            hit = tables.at_goal(f0, f1)
-            if hit.any():
-                target = int(frontier[int(np.argmax(hit))])
-                break
-            if g == bound:
-                pruned = True
-                break
-            # a pose's cell is pose >> 2 (four rotations per cell): a shift, cheaper than a lookup in ``cell``
-            m0 = np.take(succ, f0, axis=1)  # (k, F)
-            m0 = np.where((m0 >> 2) == (f1 >> 2)[None, :], f0[None, :], m0)  # blocked by agent 1 where it stands
-            m1 = np.take(succ, f1, axis=1)
-            blocked = (m1 >> 2)[None, :, :] == (m0 >> 2)[:, None, :]  # (k0, k1, F): agent 0 where it moved to
-            m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
-            key = ((m0 << shift)[:, None, :] | m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
-            spent += key.size
-            key, first = _first_of_each(key, np.flatnonzero(np.take(seen, key) != stamp))  # deterministic parent
-            seen[key] = stamp
-            levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
-            ok = tables.within(key >> shift, key & low, bound - g - 1)
-            pruned = pruned or not ok.all()
-            frontier = np.take(key, np.flatnonzero(ok))
-            g += 1
-        if target is not None:
-            plan: dict[tuple[int, int], tuple[str, str]] = {}
-            node = target
-            for keys, parents, hows in reversed(levels[:g]):  # the target is among level g - 1's new states
-                j = int(np.searchsorted(keys, node))
-                p, a = int(parents[j]), int(hows[j])
-                plan[(p >> shift, p & low)] = (names[a // k], names[a % k])
-                node = p
-            return plan
-        if not pruned:  # the whole reachable joint space was searched: no valid pair can be reached
-            return None
-        bound += 1
-    return None
+    # Visited joint states: seen[x] == stamp (one stamp per pass, so a pass starts with an empty set at no cost)
+    buf, stamp = _visited(n << shift)
+    seen = buf[: n << shift]
+    try:
+        spent = 0
+        bound = h0
+        while spent <= budget:
+            if stamp == np.iinfo(np.uint8).max:
+                buf, stamp = np.zeros(buf.size, dtype=np.uint8), 0
+                seen = buf[: n << shift]
+            stamp += 1
+            seen[s] = stamp
+            # per level: (its new states sorted, each one's parent, each one's joint action index)
+            levels: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+            frontier = np.array([s], dtype=succ.dtype)
+            target, pruned, g = None, False, 0
+            while frontier.size:
+                f0, f1 = frontier >> shift, frontier & low
+                hit = tables.at_goal(f0, f1)
+                if hit.any():
+                    target = int(frontier[int(np.argmax(hit))])
+                    break
+                if g == bound:
+                    pruned = True
+                    break
+                # a pose's cell is pose >> 2 (four rotations per cell): a shift, cheaper than a lookup in ``cell``
+                m0 = np.take(succ, f0, axis=1)  # (k, F)
+                m0 = np.where((m0 >> 2) == (f1 >> 2)[None, :], f0[None, :], m0)  # blocked by agent 1 where it stands
+                m1 = np.take(succ, f1, axis=1)
+                blocked = (m1 >> 2)[None, :, :] == (m0 >> 2)[:, None, :]  # (k0, k1, F): agent 0 where it moved to
+                m1 = np.where(blocked, f1[None, None, :], m1[None, :, :])
+                key = ((m0 << shift)[:, None, :] | m1).reshape(-1)  # flat index (a0 * k + a1) * F + frontier position
+                spent += key.size
+                key, first = _first_of_each(key, np.flatnonzero(np.take(seen, key) != stamp))  # deterministic parent
+                seen[key] = stamp
+                levels.append((key, frontier[first % frontier.size], (first // frontier.size).astype(np.uint8)))
+                ok = tables.within(key >> shift, key & low, bound - g - 1)
+                pruned = pruned or not ok.all()
+                frontier = np.take(key, np.flatnonzero(ok))
+                g += 1
+            if target is not None:
+                plan: dict[tuple[int, int], tuple[str, str]] = {}
+                node = target
+                for keys, parents, hows in reversed(levels[:g]):  # the target is among level g - 1's new states
+                    j = int(np.searchsorted(keys, node))
+                    p, a = int(parents[j]), int(hows[j])
+                    plan[(p >> shift, p & low)] = (names[a // k], names[a % k])
+                    node = p
+                return plan
+            if not pruned:  # the whole reachable joint space was searched: no valid pair can be reached
+                return None
+            bound += 1
+        return None
+    finally:
+        _VISITED.state = (buf, stamp)

@@ -29,9 +29,13 @@ def rotation_index(degrees: float) -> int:
     return int(round(float(degrees) / 90.0)) % 4
 
 
+#: Quarter turns from the facing direction to each move's direction.
+_MOVE_OFFSET = {"MoveAhead": 0, "MoveRight": 1, "MoveBack": 2, "MoveLeft": 3}
+
+
 def step_cell(cell: Cell, rot: int, action: str) -> Cell | None:
     """The cell an agent at ``cell`` facing rotation index ``rot`` moves to with ``action`` (None: not a move)."""
-    offset = {"MoveAhead": 0, "MoveRight": 1, "MoveBack": 2, "MoveLeft": 3}.get(action)
+    offset = _MOVE_OFFSET.get(action)
     if offset is None:
         return None
     dx, dz = _DIRS[(rot + offset) % 4]
@@ -83,6 +87,11 @@ class PoseGraph:
             src = np.nonzero(succ[ai, : self.n] != sink)[0]
             pred[ai, succ[ai, src]] = src  # each edge kind has at most one predecessor per node
         self.pred = pred
+        # successor() reads Python lists: indexing a numpy array and converting its scalar costs more than the
+        # lookup itself, and the expert asks hundreds of thousands of times per training minute
+        self._succ_of: dict[str, list[int | None]] = {
+            a: [None if s == sink else s for s in succ[ai].tolist()] for a, ai in self._action_row.items()
+        }
 
     # ---- nodes ------------------------------------------------------------------------------------
     def node(self, cell: Cell, rot: int) -> int:
@@ -96,11 +105,8 @@ class PoseGraph:
 
     def successor(self, node: int, action: str) -> int | None:
         """The node ``action`` leads to from ``node`` (None when the action is not a graph edge or is blocked)."""
-        ai = self._action_row.get(action)
-        if ai is None:
-            return None
-        s = int(self.succ[ai, node])
-        return None if s == self.n else s
+        row = self._succ_of.get(action)
+        return None if row is None else row[node]
 
     # ---- searches ---------------------------------------------------------------------------------
     def _bfs(self, adj: np.ndarray, sources: Sequence[int], blocked_cells: Sequence[Cell] = ()) -> np.ndarray:
