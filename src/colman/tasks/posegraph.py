@@ -50,15 +50,6 @@ def step_rotation(rot: int, action: str) -> int:
     return rot
 
 
-def _any_bit(words: np.ndarray) -> np.ndarray:
-    """Per row of 64-bit words: their OR (nonzero where any bit is set); a loop over the few columns, as a
-    reduction along short rows is slow in numpy."""
-    out = words[:, 0].copy()
-    for w in range(1, words.shape[1]):
-        out |= words[:, w]
-    return out
-
-
 class PoseGraph:
     """Directed graph over (cell, rotation) for the given navigation actions."""
 
@@ -72,15 +63,23 @@ class PoseGraph:
         self.n = 4 * len(self.cells)
         sink = self.n  # unreachable successors point at a sink node with a self loop
         succ = np.full((len(self.actions), self.n + 1), sink, dtype=np.int32)
-        for c, ci in self.index.items():
-            for r in range(4):
-                node = ci * 4 + r
-                for ai, a in enumerate(self.actions):
-                    dest = step_cell(c, r, a)
-                    if dest is None:
-                        succ[ai, node] = ci * 4 + step_rotation(r, a)
-                    elif dest in self.index:
-                        succ[ai, node] = self.index[dest] * 4 + r
+        count = len(self.cells)
+        if count:  # whole columns at once: cell indices on a padded grid, -1 off the reachable cells
+            xz = np.asarray(self.cells, dtype=np.int64)
+            x, z = (xz - xz.min(axis=0) + 1).T
+            grid = np.full((int(x.max()) + 2, int(z.max()) + 2), -1, dtype=np.int64)
+            grid[x, z] = np.arange(count)
+            base = np.arange(count, dtype=np.int64) * 4
+            for ai, a in enumerate(self.actions):
+                for r in range(4):
+                    offset = _MOVE_OFFSET.get(a)
+                    if offset is None:  # a turn: same cell, next rotation
+                        succ[ai, base + r] = base + step_rotation(r, a)
+                        continue
+                    dx, dz = _DIRS[(r + offset) % 4]
+                    dest = grid[x + dx, z + dz]
+                    ok = dest >= 0
+                    succ[ai, base[ok] + r] = dest[ok] * 4 + r
         self.succ = succ
         pred = np.full_like(succ, sink)
         for ai in range(len(self.actions)):
@@ -143,8 +142,11 @@ class PoseGraph:
 
         The searches run together on bit sets (one bit per target, packed in 64-bit words): a level ORs the
         successors' bits, so the cost is that of one search on rows of ``len(targets) / 64`` words instead of
-        ``len(targets)`` searches (the expert needs every goal pose's distance map for its joint-pose search). Cached per target
-        set: a static scene's graph outlives its episodes.
+        ``len(targets)`` searches (the expert needs every goal pose's distance map for its joint-pose search).
+        The bits new at level d are ORed into the bit planes of d (bit p of d set: plane p), so a level costs a
+        few row operations whatever the number of targets, and the planes are unpacked into distances once at
+        the end (unpacking each level's new bits cost ~20 times more on a living room with 150 goal poses).
+        Cached per target set: a static scene's graph outlives its episodes.
         """
         key = tuple(int(t) for t in targets)
         cache: dict[tuple[int, ...], np.ndarray] = self.__dict__.setdefault("_to_each", {})
@@ -153,29 +155,36 @@ class PoseGraph:
         g = len(key)
         dist = np.full((g, self.n), UNREACHABLE, dtype=np.int32)
         if g:
-            words = (g + 63) // 64  # bit rows padded to whole 64-bit words: "any bit" is an OR of a few words
+            words = (g + 63) // 64  # bit rows padded to whole 64-bit words
             bits = np.zeros((g, 8 * words), dtype=np.uint8)
             bits[:, : (g + 7) // 8] = np.packbits(np.eye(g, dtype=bool), axis=1)  # target k's own bit
             frontier = np.zeros((self.n + 1, words), dtype=np.uint64)  # row n: the sink, never set
             np.bitwise_or.at(frontier, np.asarray(key), bits.view(np.uint64))
             seen = frontier[: self.n].copy()
             nxt, more = np.empty_like(seen), np.empty_like(seen)
-            flat = dist.reshape(-1)  # (target k, node v) at k * n + v
-            rows = np.flatnonzero(_any_bit(frontier[: self.n]))
+            planes: list[np.ndarray] = []  # planes[p]: the bits whose level has bit p set (level 0: in none)
             d = 0
-            while rows.size:
-                hit = np.unpackbits(np.take(frontier, rows, axis=0).view(np.uint8), axis=1, count=g)  # (rows, g)
-                r, k = np.nonzero(hit)
-                np.put(flat, k * self.n + np.take(rows, r), d)
+            while True:
                 d += 1
                 # a node is one step from the targets its successors reach (np.take: the row gathers, fast)
                 np.take(frontier, self.succ[0, : self.n], axis=0, out=nxt)
                 for ai in range(1, len(self.actions)):
                     nxt |= np.take(frontier, self.succ[ai, : self.n], axis=0, out=more)
                 nxt &= ~seen
+                if not nxt.any():
+                    break
                 seen |= nxt
                 frontier[: self.n] = nxt
-                rows = np.flatnonzero(_any_bit(nxt))
+                for p in range(d.bit_length()):
+                    if d >> p & 1:
+                        if p == len(planes):  # d = 2**p: the first level with this bit
+                            planes.append(np.zeros_like(seen))
+                        planes[p] |= nxt
+            level = np.zeros((self.n, g), dtype=np.int32)  # (node v, target k)
+            for p, plane in enumerate(planes):
+                level |= np.unpackbits(plane.view(np.uint8), axis=1, count=g).astype(np.int32) << p
+            reached = np.unpackbits(seen.view(np.uint8), axis=1, count=g).astype(bool)
+            dist = np.ascontiguousarray(np.where(reached, level, dist.dtype.type(UNREACHABLE)).T)
         dist.setflags(write=False)
         cache[key] = dist
         return dist

@@ -1,0 +1,42 @@
+"""The pose graph's tables, built with whole-column numpy operations (issue 19), against the edge-by-edge rule."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from colman.tasks.posegraph import PoseGraph, step_cell, step_rotation
+from colman.tasks.rules import ACTION_SETS, PASS, PICKUP
+
+
+def _successors_edge_by_edge(g: PoseGraph) -> np.ndarray:
+    """The successor table by its definition: per node and action, the move's cell if reachable, the turn's pose."""
+    succ = np.full((len(g.actions), g.n + 1), g.n, dtype=np.int32)
+    for c, ci in g.index.items():
+        for r in range(4):
+            for ai, a in enumerate(g.actions):
+                dest = step_cell(c, r, a)
+                if dest is None:
+                    succ[ai, ci * 4 + r] = ci * 4 + step_rotation(r, a)
+                elif dest in g.index:
+                    succ[ai, ci * 4 + r] = g.index[dest] * 4 + r
+    return succ
+
+
+def test_successor_tables_follow_the_edge_rule_on_random_floors():
+    rng = np.random.default_rng(0)
+    action_sets = (ACTION_SETS["code"], ACTION_SETS["paper"], ("MoveBack", "RotateLeft", "MoveAhead"))
+    for k in range(60):
+        w, h = (int(v) for v in rng.integers(1, 14, 2))
+        cells = [(x - 4, z - 9) for x in range(w) for z in range(h) if rng.random() > 0.3]  # negative cells too
+        g = PoseGraph(cells, action_sets[k % 3])
+        assert np.array_equal(g.succ, _successors_edge_by_edge(g)), k
+        for node in range(g.n):
+            for a in (*g.actions, PASS, PICKUP):
+                s = g.succ[g.actions.index(a), node] if a in g.actions else g.n
+                assert g.successor(node, a) == (None if s == g.n else int(s))
+    # hand-worked: cells (0, 0) and (1, 0); facing +x (rotation 1) MoveAhead goes to (1, 0), facing +z it is a wall
+    g = PoseGraph([(1, 0), (0, 0)], ACTION_SETS["code"])
+    assert g.successor(g.node((0, 0), 1), "MoveAhead") == g.node((1, 0), 1)
+    assert g.successor(g.node((0, 0), 0), "MoveAhead") is None
+    assert g.successor(g.node((0, 0), 0), "RotateLeft") == g.node((0, 0), 3)
+    assert PoseGraph([], ACTION_SETS["code"]).n == 0
