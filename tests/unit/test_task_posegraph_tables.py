@@ -40,3 +40,19 @@ def test_successor_tables_follow_the_edge_rule_on_random_floors():
     assert g.successor(g.node((0, 0), 0), "MoveAhead") is None
     assert g.successor(g.node((0, 0), 0), "RotateLeft") == g.node((0, 0), 3)
     assert PoseGraph([], ACTION_SETS["code"]).n == 0
+
+
+def test_grid_cells_round_each_point_as_the_task_does():
+    from types import SimpleNamespace
+
+    from colman.tasks.episode_setup import grid_cells
+    from colman.tasks.furnlift import FurnLiftTask
+
+    rng = np.random.default_rng(3)
+    task = SimpleNamespace(_origin=(0.125, -0.05), grid=0.25)
+    xs = [*rng.uniform(-6, 6, 300).tolist(), 0.125 + 0.125, 0.125 - 0.375, 0.125 + 0.625, 2.0, -3]
+    zs = [*rng.uniform(-6, 6, 300).tolist(), -0.05 + 0.125, -0.05 - 0.125, 1.2, 2, -3.0]
+    want = [FurnLiftTask.cell(task, x, z) for x, z in zip(xs, zs, strict=True)]
+    assert grid_cells(task, xs, zs) == want
+    assert want[300:303] == [(0, 0), (-2, 0), (2, 5)]  # halves round to even, as Python's round does
+    assert grid_cells(task, [], []) == []

@@ -96,6 +96,14 @@ def teleport(task: FurnLiftTask, poses: Sequence[dict[str, float]]) -> bool:
     return False
 
 
+def grid_cells(task: FurnLiftTask, xs: Sequence[float], zs: Sequence[float]) -> list[tuple[int, int]]:
+    """``task.cell(x, z)`` of each point, on whole arrays (an episode's set-up reads several hundred points):
+    the same float64 arithmetic, and np.rint rounds halves to even as Python's round does."""
+    ix = np.rint((np.asarray(xs, dtype=np.float64) - task._origin[0]) / task.grid).astype(np.int64)
+    iz = np.rint((np.asarray(zs, dtype=np.float64) - task._origin[1]) / task.grid).astype(np.int64)
+    return list(zip(ix.tolist(), iz.tolist(), strict=True))
+
+
 def build(
     task: FurnLiftTask,
     points: list[dict[str, float]],
@@ -114,7 +122,7 @@ def build(
         p0["x"] - round(p0["x"] / task.grid) * task.grid,
         p0["z"] - round(p0["z"] / task.grid) * task.grid,
     )
-    cells = {task.cell(p["x"], p["z"]) for p in points}
+    cells = set(grid_cells(task, [p["x"] for p in points], [p["z"] for p in points]))
     key = (memo_scene, task.tv_id, frozenset(cells)) if memo_scene is not None else None
     memo = task._memo.get(memo_scene) if memo_scene is not None else None
     if memo is not None and memo[0] == key:
@@ -138,10 +146,12 @@ def build(
         # only goal poses the backend computed are reused (a stored episode's may come from another version)
         task._memo[memo_scene] = (key, task.graph, [list(g) for g in task.goal_poses] if asked else None)
     goals = []
-    for x, z, rot in task.goal_poses:
-        c = task.cell(x, z)
-        if task.graph.has_cell(c):
-            goals.append(task.graph.node(c, rotation_index(rot)))
+    index = task.graph.index
+    poses = task.goal_poses
+    for c, (_, _, rot) in zip(grid_cells(task, [g[0] for g in poses], [g[1] for g in poses]), poses, strict=True):
+        ci = index.get(c)
+        if ci is not None:
+            goals.append(ci * 4 + rotation_index(rot))
     task.expert = ExpertPlanner(task.graph, goals, task.task.min_pickup_distance, task.actions)
     tv = task.tv_object()["position"]
     # Cordial Sync's FurnLiftNApartStateEpisode rounds the TV centre to 2 decimals before MD-SPL's m and the final distance are measured from it
