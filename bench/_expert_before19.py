@@ -99,6 +99,8 @@ def joint_plan_bounded(
 class PlannerBefore19(ExpertPlanner):
     """The planner before issue 19: the whole cost table per goal pair, no first-move cache, the old search."""
 
+    shares = False  # nor did it share answers with the other planners on its graph
+
     def _best_pair(self, nodes: Sequence[int]) -> tuple[int, int] | None:
         if self.goals.size == 0:
             return None

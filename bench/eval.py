@@ -47,6 +47,8 @@ from colman.tasks.joint_plan import BoundTables, joint_plan, joint_plan_bounded,
 class _OldPlanner(ExpertPlanner):
     """The planner before the cheap paths: the baseline of eval.expert_offpath_call_us."""
 
+    shares = False  # it runs on the env's graph: keep its answers (and work) its own
+
     def to_goals(self, node: int) -> np.ndarray:
         if node not in self._from:
             self._from[node] = self.graph.distances_from(node)[self.goals].astype(np.int64)

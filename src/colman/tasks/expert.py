@@ -87,7 +87,7 @@ class _SceneShare:
         manhattan = np.abs(cells[:, None, :] - cells[None, :, :]).sum(axis=2)
         self.valid = manhattan >= min_distance  # the goals' own pair table (experts take copies)
         self.valid.setflags(write=False)
-        self.rows: np.ndarray | None = None  # (nodes, goals) int64: steps from each node to each goal
+        self.columns: dict[int, np.ndarray] = {}  # node -> steps from it to each goal (at most one per node)
         self.to: dict[tuple[int, Cell | None], np.ndarray] = {}  # (target, blocked cell) -> steps to target
         self.short: dict[tuple[int, int], tuple[tuple[str, Cell | None], ...]] = {}  # shortest first moves
         self.moves: dict[tuple[int, int, Cell | None], tuple[str, bool]] = {}  # _first_move_clear's answers
@@ -96,7 +96,6 @@ class _SceneShare:
         self.near: dict[int, np.ndarray] = {}  # agent 1's node -> nearest_partner of its goal distances
         self.partner: np.ndarray | None = None
         self.tables: BoundTables | None = None
-        self.episodes = 0  # experts made on it so far
 
     @staticmethod
     def of(graph: PoseGraph, goals: np.ndarray, min_distance: int, actions: tuple[str, ...]) -> _SceneShare:
@@ -120,12 +119,19 @@ class ExpertPlanner:
     """Expert actions for one episode of two agents (graph, goal poses and caches live as long as the episode;
     the caches of pure answers are shared with the other episodes on the same graph and goals)."""
 
+    #: Whether it shares those answers (a baseline timed against it on the same graph sets False, so that neither
+    #: reuses the other's work).
+    shares = True
+
     def __init__(self, graph: PoseGraph, goal_nodes: Sequence[int], min_distance: int, actions: Sequence[str]) -> None:
         self.graph = graph
         self.actions = tuple(actions)
         self.goals = np.asarray(sorted(set(int(g) for g in goal_nodes)), dtype=np.int64)
-        share = self._share = _SceneShare.of(graph, self.goals, min_distance, self.actions)
-        share.episodes += 1
+        share = self._share = (
+            _SceneShare.of(graph, self.goals, min_distance, self.actions)
+            if self.shares
+            else _SceneShare(graph, self.goals, min_distance)
+        )
         self.valid = share.valid.copy()  # valid[i, j]: (goal i for agent 0, goal j for agent 1)
         self._pristine = True  # valid is still the goals' own table (no pair dropped): share pair answers
         self._goal_pos = {int(g): i for i, g in enumerate(self.goals)}
@@ -151,12 +157,13 @@ class ExpertPlanner:
     def to_goals(self, node: int) -> np.ndarray:
         """Steps from ``node`` to each goal pose (UNREACHABLE where none)."""
         got = self._from.get(node)
-        if got is None:  # a column of the goal distance maps (a row of their transpose): no search per pose
-            share = self._share
-            if share.rows is None:
-                share.rows = self.to_each_goal().T.astype(np.int64)
-                share.rows.setflags(write=False)
-            got = self._from[node] = share.rows[node]
+        if got is None:  # a column of the goal distance maps: no search per pose
+            got = self._share.columns.get(node)
+            if got is None:
+                got = self.to_each_goal()[:, node].astype(np.int64)
+                got.setflags(write=False)  # shared with the later episodes on the graph
+                self._share.columns[node] = got
+            self._from[node] = got
         return got
 
     def _to_target(self, target: int, blocked: Cell | None = None) -> np.ndarray:
@@ -196,8 +203,6 @@ class ExpertPlanner:
         n1 = int(nodes[1])
         d1 = self.to_goals(n1)
         if n1 not in self._near:  # a column of the joint search's partner table, when there is one, is the same
-            if self._partner is None and self._pristine and self._share.episodes > 1:
-                self._partner_table()  # a graph that outlives its episodes (a static scene): all columns at once
             self._near[n1] = nearest_partner(d1, self.valid) if self._partner is None else self._partner[:, n1]
         found = best_goal_pair(self.to_goals(int(nodes[0])), d1, self.valid, self._near[n1])
         if found is None:
