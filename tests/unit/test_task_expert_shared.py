@@ -88,3 +88,23 @@ def test_the_task_reads_each_state_once_and_again_after_any_backend_step():
         assert held > 0  # the walk saw the conditions hold, not just fail
     finally:
         env.close()
+
+
+def test_shared_tables_that_start_afresh_change_no_answer(monkeypatch):
+    import colman.tasks.expert as expert
+
+    cells = _cells(8)
+    rng = np.random.default_rng(4)
+    g0 = PoseGraph(cells, CODE)
+    goals = sorted(int(x) for x in rng.choice(g0.n, 10, replace=False))
+    states = [(int(a), int(b)) for a, b in rng.integers(g0.n, size=(40, 2)) if a // 4 != b // 4]
+    want = [_answers(ExpertPlanner(g0, goals, 3, CODE), states) for _ in range(2)]
+    monkeypatch.setattr(expert, "SHARED_CAP", 3)
+    monkeypatch.setattr(expert, "SHARED_ROWS_CAP", 2)
+    g = PoseGraph(cells, CODE)
+    got = []
+    for _ in range(2):  # two episodes on one graph, the shared tables cleared again and again
+        p = ExpertPlanner(g, goals, 3, CODE)
+        got.append(_answers(p, states))
+        assert len(p._share.moves) <= 3 and len(p._share.to) <= 2
+    assert got == want

@@ -70,8 +70,10 @@ def best_goal_pair(
 
 
 #: Entries a scene's shared table keeps before it starts afresh: they are answers of pure functions, so clearing
-#: changes nothing the expert does, and the cap bounds the memory of a long training run in a few static scenes.
-SHARED_CAP = 200_000
+#: changes nothing the expert does, and the cap bounds the memory of a long training run (a few MB per table;
+#: the distance maps, whole-graph rows, keep fewer).
+SHARED_CAP = 20_000
+SHARED_ROWS_CAP = 256
 _SHARES_PER_GRAPH = 4  # goal sets whose shared tables a graph keeps (a static scene has one)
 
 
@@ -109,8 +111,8 @@ class _SceneShare:
         return share
 
 
-def _put(table: dict, key: object, value: object) -> None:
-    if len(table) >= SHARED_CAP:
+def _put(table: dict, key: object, value: object, rows: bool = False) -> None:
+    if len(table) >= (SHARED_ROWS_CAP if rows else SHARED_CAP):
         table.clear()
     table[key] = value
 
@@ -175,7 +177,7 @@ class ExpertPlanner:
                 got = self.to_each_goal()[i]
             else:
                 got = self.graph.distances_to([target], [blocked] if blocked is not None else [])
-            _put(self._to, key, got)
+            _put(self._to, key, got, rows=True)
         return got
 
     def pair_costs(self, nodes: Sequence[int]) -> np.ndarray:
