@@ -86,6 +86,10 @@ def test_the_task_reads_each_state_once_and_again_after_any_backend_step():
             if not env.agents:
                 env.reset()
         assert held > 0  # the walk saw the conditions hold, not just fail
+        # the infos' visibility does not need the poses: it reads on a graph that lacks the agents' cells too
+        task.backend.step(action="RotateRight", agentId=0)
+        task.graph = PoseGraph([(99, 99)], CODE)
+        assert [task.visible(i) for i in range(2)] == [task.tv_visible(i) for i in range(2)]
     finally:
         env.close()
 

@@ -56,13 +56,14 @@ class FurnLiftTask:
         # (event, graph, TV, nodes, visibility, conditions) of the state last read: a step, the expert and the
         # infos all ask about the same state (see _read)
         self._seen: tuple[Any, ...] | None = None
+        self._vis: tuple[Any, str, tuple[bool, bool]] | None = None  # (event, TV, visible to each): visible()
 
     # ---- reading the backend ----------------------------------------------------------------------
     def _event(self, i: int) -> Any:
         return self.backend.last_event.events[i]
 
     def call(self, action: str, **kwargs: Any) -> Any:
-        self._seen = None
+        self._seen = self._vis = None
         ev = self.backend.step(action=action, **kwargs)
         return ev
 
@@ -110,7 +111,7 @@ class FurnLiftTask:
         if seen is not None and seen[0] is ev and seen[1] is graph and seen[2] == self.tv_id:
             return seen
         nodes = (self.agent_node(0), self.agent_node(1))
-        visible = (self.tv_visible(0), self.tv_visible(1))
+        visible = self._visibility()
         cells = [graph.cell_of(n) for n in nodes]
         cond = _conditions(visible, cells, self.task.min_pickup_distance)
         self._seen = (ev, graph, self.tv_id, nodes, visible, cond)
@@ -120,8 +121,17 @@ class FurnLiftTask:
         return self._read()[5]
 
     def visible(self, i: int) -> bool:
-        """tv_visible(i) of the current state, read once per event (see _read)."""
-        return self._read()[4][i]
+        """tv_visible(i) of the current state, read once per event (see _read; the poses are not needed)."""
+        return self._visibility()[i]
+
+    def _visibility(self) -> tuple[bool, bool]:
+        ev = self.backend.last_event
+        seen = self._vis
+        if seen is not None and seen[0] is ev and seen[1] == self.tv_id:
+            return seen[2]
+        visible = (self.tv_visible(0), self.tv_visible(1))
+        self._vis = (ev, self.tv_id, visible)
+        return visible
 
     def frames(self) -> list[np.ndarray]:
         return [self._event(i).frame for i in range(2)]
