@@ -74,6 +74,38 @@ def test_furnlift_stepping_equals_a_full_naive_render_exactly():
     assert len(c.cache.agent_sprites) > 0
 
 
+def test_a_static_scenes_tv_sprites_are_kept_across_episodes_and_stay_exact():
+    """The scene's own TV comes back every episode: its sprites are reused, frames equal the naive render."""
+    c = EmbeddedController(scene="FloorPlan207", seed=0, width=40, height=40)
+    ev = c.step(action="GetPositionsObjectVisibleFrom", objectId=c.scene.television.object_id)
+    seen_from = ev.metadata["actionReturn"][::7][:12]
+    moves = [random.Random(11).choice(MOVES) for _ in range(len(seen_from))]
+
+    def episode() -> tuple[int, int]:
+        c.reset("FloorPlan207", seed=5)  # the same poses every episode
+        before, tv_pixels = len(c.cache.tv_sprites), 0
+        for p, m in zip(seen_from, moves, strict=True):
+            c.step(action="TeleportFull", position=p, rotation=p["rotation"], horizon=0)
+            ev = c.step(action=m, agentId=1)
+            _check_exact(c, ev)
+            tv_pixels += sum(int(np.isin(e.instance_segmentation_frame, c.table.moving_parts.ids).sum())
+                             for e in ev.events)  # fmt: skip
+        return len(c.cache.tv_sprites) - before, tv_pixels
+
+    episode()  # the content is now known to the process (if an earlier test had not made it known already)
+    _, tv_pixels = episode()
+    assert len(c.cache.tv_sprites) > 0
+    again, tv_pixels_again = episode()
+    assert tv_pixels > 0 and tv_pixels_again == tv_pixels  # the TV was in view
+    assert again == 0  # every TV sprite of the replayed episode came from the store (a miss would have added one)
+    c.step(action="DisableAllObjectsOfType", objectType="Television")
+    assert c.step(action="CreateObjectOnFloor", objectType="Television", seed=9).metadata["lastActionSuccess"]
+    before = len(c.cache.tv_sprites)
+    for p in seen_from:
+        _check_exact(c, c.step(action="TeleportFull", position=p, rotation=p["rotation"], horizon=0))
+    assert len(c.cache.tv_sprites) == before  # a new TV placement is met once: its sprites are not kept
+
+
 def test_agents_close_together_and_pitched_cameras_equal_the_naive_render():
     """Bodies filling the view, bodies reaching behind the camera, three agents, a pitched camera, 30-degree turns."""
     c = EmbeddedController(scene="FloorPlan214", seed=1, width=40, height=40, rotateStepDegrees=30.0)

@@ -7,6 +7,7 @@ pixel, is :class:`~colman.sim.embedded.world.ObjectTable`'s ``static_key``.
 
 from __future__ import annotations
 
+import itertools
 import weakref
 from collections import OrderedDict
 from collections.abc import Callable
@@ -16,6 +17,10 @@ from colman.sim.embedded.sprites import Sprite
 
 #: Bytes of other-agent sprites a cache keeps (84x84: ~190 pixels, ~3 kB a sprite; 20,000 sprites ~60 MB).
 SPRITE_BYTES = 64 * 2**20
+#: Bytes of TV sprites a cache keeps (84x84: ~180 pixels, ~3 kB; two static rooms' poses ~2,000 sprites ~6 MB).
+TV_SPRITE_BYTES = 32 * 2**20
+#: Distinct moving-object contents a cache remembers the ids of (one per episode with a new TV placement).
+CONTENTS = 4096
 
 
 class ViewCache:
@@ -23,7 +28,10 @@ class ViewCache:
 
     ``agent_sprites`` holds other agents' bodies by the pair of poses (see
     :meth:`~colman.sim.embedded.world.Snapshot.agent_sprite`); a body does not depend on the room, so they outlive
-    episodes and scenes (``SPRITE_BYTES``; cleared when full).
+    episodes and scenes (``SPRITE_BYTES``; cleared when full). ``tv_sprites`` holds the moving objects' (the TV's)
+    sprites by their content and the exact pose, for contents that come back (a static scene's own TV, episode after
+    episode; see :meth:`content_id`), so a new episode's layers paste them instead of drawing them again
+    (``TV_SPRITE_BYTES``; cleared when full).
     A controller takes its cache from :func:`process_views`.
     """
 
@@ -35,6 +43,9 @@ class ViewCache:
         self.hits = self.misses = 0
         self.agent_sprites: dict[tuple, Sprite | None] = {}
         self.sprite_bytes = 0
+        self.tv_sprites: dict[tuple, Sprite | None] = {}
+        self.tv_bytes = 0
+        self.contents: dict[tuple, int] = {}  # moving-object content -> its id (content_id)
 
     def get(self, key: tuple) -> View | None:
         v = self.data.get(key)
@@ -75,14 +86,44 @@ class ViewCache:
         self.agent_sprites[key] = sprite
         self.sprite_bytes += n
 
+    def content_id(self, content: tuple) -> tuple[int, bool]:
+        """A small id for a moving-object content (what a TV sprite's pixels depend on besides camera and pose).
+
+        Also says whether the content was met before: only then are its sprites kept (a dynamic episode's new
+        TV placement is never seen again, and keeping its sprites would only churn the store). Ids are never
+        reused (one count for the process, not per cache), so forgetting contents (``CONTENTS``, ``clear``) or
+        an id kept from another cache can cost hits but never give a wrong sprite.
+        """
+        cid = self.contents.get(content)
+        if cid is not None:
+            return cid, True
+        if len(self.contents) >= CONTENTS:
+            self.contents.clear()
+        cid = self.contents[content] = next(_CONTENT_IDS)
+        return cid, False
+
+    def put_tv_sprite(self, key: tuple, sprite: Sprite | None) -> None:
+        if self.max_bytes <= 0:
+            return
+        n = 100 if sprite is None else sprite.nbytes
+        if self.tv_bytes + n > TV_SPRITE_BYTES:
+            self.tv_sprites.clear()
+            self.tv_bytes = 0
+        self.tv_sprites[key] = sprite
+        self.tv_bytes += n
+
     def clear(self) -> None:
         self.data.clear()
         self.sizes.clear()
         self.bytes = 0
         self.agent_sprites.clear()
         self.sprite_bytes = 0
+        self.tv_sprites.clear()
+        self.tv_bytes = 0
+        self.contents.clear()
 
 
+_CONTENT_IDS = itertools.count()
 _PROCESS_VIEWS: ViewCache | None = None
 
 

@@ -169,6 +169,7 @@ class ObjectTable:
         self.layer_cache: dict[tuple, View] = {}  # static + moving objects, per pose (this table only)
         self.layer_bytes = 0  # of the layers that are not the static view itself
         self.layer_budget = 0  # bytes of layers kept (set by the controller: a quarter of its cacheMB)
+        self.tv_memo: tuple | None = None  # (palette, content id, keep) of the moving objects (Snapshot.tv_sprite)
         self.objects_memo: dict[tuple, list] = {}  # metadata["objects"] lists of cached views (events.py)
         self.entries: dict[tuple, Entries] = {}  # per position: objects' metadata entries (metadata.py)
         self.static_rows = [i for i, k in enumerate(present) if k not in moving]
@@ -251,9 +252,7 @@ class Snapshot:
         if view is None:
             view = static = self.static_view(pose)
             if table.moving_circle is not None and _may_see(pose, *table.moving_circle, self.camera.tan_h):
-                eye = pose.eye()
-                q = (table.moving_lohi64 - eye).astype(np.float32)  # = offsets(moving parts, eye)
-                sp = self.renderer.sprite_pixels(eye, pose.rotation, pose.horizon, table.moving_parts, q=q)
+                sp = self.tv_sprite(pose)
                 if sp is not None:
                     view, _ = self.renderer.paste(static, [sp], rgb=True)
             # per-episode layers get a quarter of the controller's cacheMB (none with cacheMB=0: a static view kept
@@ -263,6 +262,32 @@ class Snapshot:
                 layers[key] = view
                 table.layer_bytes += n
         return view
+
+    def tv_sprite(self, pose: Pose) -> Sprite | None:
+        """The moving objects (the TV) seen from ``pose``: drawn now, or the sprite an earlier episode drew.
+
+        A TV sprite depends on the camera, the exact pose (the texture follows the world position) and the
+        moving parts' boxes, ids and palette rows, nothing else; a static scene brings the same TV back every
+        episode, so its sprites are kept across episodes under that content (:meth:`ViewCache.content_id
+        <colman.sim.embedded.views.ViewCache.content_id>`: only contents met before, which a dynamic
+        episode's new TV placement is not). A kept sprite is the very one drawing it now would give.
+        """
+        table, renderer = self.table, self.renderer
+        memo = table.tv_memo
+        if memo is None or memo[0] is not renderer.palette:
+            memo = table.tv_memo = (renderer.palette, *self.cache.content_id(tv_content(table, renderer.palette)))
+        keep, key = memo[2], None
+        if keep:
+            key = (memo[1], self.camera.key, pose.x, pose.z, pose.rotation, pose.horizon)
+            sp = self.cache.tv_sprites.get(key, False)
+            if sp is not False:
+                return sp  # type: ignore[return-value]
+        eye = pose.eye()
+        q = (table.moving_lohi64 - eye).astype(np.float32)  # = offsets(moving parts, eye)
+        sp = renderer.sprite_pixels(eye, pose.rotation, pose.horizon, table.moving_parts, q=q)
+        if keep:
+            self.cache.put_tv_sprite(key, sp)  # type: ignore[arg-type]
+        return sp
 
     def agent_sprite(self, j: int, cam: Pose, other: Pose) -> Sprite | None:
         """Agent j's body seen from ``cam``: exactly what a full render draws, cached by what determines it.
@@ -322,6 +347,13 @@ class Snapshot:
             if len(self.table.dist_cache) < 20000:
                 self.table.dist_cache[key] = d
         return d
+
+
+def tv_content(table: ObjectTable, palette: Palette) -> tuple[bytes, ...]:
+    """What a moving-object sprite depends on besides the camera and the pose: boxes, ids, colours, patterns."""
+    mp = table.moving_parts
+    return (mp.lo.tobytes(), mp.hi.tobytes(), mp.ids.tobytes(), palette.base[mp.ids].tobytes(),
+            palette.pattern[mp.ids].tobytes())  # fmt: skip
 
 
 #: Radius (m) around an agent's centre that holds its whole body (torso, head, visor), for :func:`_may_see`.
