@@ -190,18 +190,20 @@ class Renderer(SpriteDrawing):
         The same maths as :meth:`shade_frame`, pixel by pixel; ``plain`` as in :func:`shade` (the caller
         knows every id has the PLAIN pattern).
         """
+        # gathers by the arrays' take method: np.take's Python wrapper costs as much as a sprite's gather
         fdx, fdy, fdz = rays.flat(self.cam.height, self.cam.width)
-        dy = np.take(fdy, flat)
-        py = float(o[1]) + t * dy
+        py = float(o[1]) + t * fdy.take(flat)
         # the sign of the ray's component along the face's axis: (d_axis > 0) of shade_frame
-        positive = (np.take(rays.signs(self.cam.height, self.cam.width), flat) >> face) & 1
-        normal = face * 2 + positive
+        positive = rays.signs(self.cam.height, self.cam.width).take(flat)
+        positive >>= face
+        positive &= 1
+        normal = face * 2
+        normal += positive
         pal = self.palette
         if plain:
             return shade(pal.columns, ids, None, normal, None, py, None, t, plain=True)
-        dx, dz = np.take(fdx, flat), np.take(fdz, flat)
-        px, pz = float(o[0]) + t * dx, float(o[2]) + t * dz
-        return shade(pal.columns, ids, np.take(pal.pattern, ids), normal, px, py, pz, t)
+        px, pz = float(o[0]) + t * fdx.take(flat), float(o[2]) + t * fdz.take(flat)
+        return shade(pal.columns, ids, pal.pattern.take(ids), normal, px, py, pz, t)
 
     def finish(self, rays: Rays, o: np.ndarray, t: np.ndarray, code: np.ndarray, face: np.ndarray, parts: Parts,
                rgb: bool = True) -> View:  # fmt: skip

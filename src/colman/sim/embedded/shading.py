@@ -185,7 +185,7 @@ def shade(
     ids = ids.astype(np.intp, copy=False)  # np.take would convert the indices on every call
     if work is None:  # a few pixels (a sprite): plain expressions, fewer calls than filling scratch arrays
         if plain:
-            light = np.take(FACE_LIGHT, normal)
+            light = FACE_LIGHT.take(normal)  # the method: np.take's Python wrapper costs as much as the gather
         else:
             face = normal >> 1
             ui = (np.where(face == 0, pz, px) * _K).astype(np.int32)  # type: ignore[operator]
@@ -195,17 +195,16 @@ def shade(
             vi += pattern_code * TEX_RES  # type: ignore[operator]
             vi *= TEX_RES
             vi += ui
-            light = np.take(TEXTURES, vi)
-            light *= np.take(FACE_LIGHT, normal)
+            light = TEXTURES.take(vi)
+            light *= FACE_LIGHT.take(normal)
         light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
         light *= 255.0
-        out = np.empty((*light.shape, 3), dtype=np.uint8)
-        for k in range(3):
-            channel = np.take(columns[k], ids)
-            channel *= light
-            np.minimum(channel, 255.0, out=channel)
-            out[..., k] = channel
-        return out
+        # all three channels in one product (..., 3) * (..., 1): the same float32 products as the loop below,
+        # whose one-channel-at-a-time form only pays off on a whole frame
+        rgb = columns.T[ids]
+        rgb *= light[..., None]
+        np.minimum(rgb, 255.0, out=rgb)
+        return rgb.astype(np.uint8)  # truncates as the frame path's assignment does
     w = work
     if plain:
         light = np.take(FACE_LIGHT, normal, out=w.f32("light"), mode="clip")

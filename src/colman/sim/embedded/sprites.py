@@ -34,8 +34,11 @@ class SpriteDrawing:
         TV's per pose for one episode, other agents' by their offsets.
         """
         q = offsets(parts, o) if q is None else q
-        region = self.cam.project_boxes(q[0].min(axis=0, keepdims=True), q[1].max(axis=0, keepdims=True), _ORIGIN,
-                                        yaw, horizon)[0].tolist()  # fmt: skip
+        lo, hi = q.tolist()
+        # the rectangle of the parts' bounding box, as project_boxes gives it for one box (plain Python for a few)
+        box_lo, box_hi = [[min(c) for c in zip(*lo, strict=True)]], [[max(c) for c in zip(*hi, strict=True)]]
+        project = self.cam._project_level if horizon == 0.0 else self.cam._project_few
+        region = project(box_lo, box_hi, _ORIGIN, yaw, horizon)[0]
         if region[1] <= region[0]:
             return None
         rays = self.cam.rays(yaw, horizon)
@@ -56,42 +59,40 @@ class SpriteDrawing:
         over ``region`` (r0, r1, c0, c1), a conservative rectangle of them all (as :meth:`draw` relies on
         each part's own rectangle being conservative, a part has no hits outside it), with those same
         products, in one set of (P, h, w) array operations instead of P sets (a sprite's cost is numpy's
-        per-call overhead, not arithmetic); then parts replace what is there only where strictly nearer, in
-        order, which is the sequential z-buffer's rule, so the result is bit-identical. Returns (flat pixel
-        indices, depth, face axis, part index) of the covered pixels, or None.
+        per-call overhead, not arithmetic); then each pixel takes its nearest part, ties to the earlier one,
+        which is the sequential z-buffer's rule (replace only where strictly nearer), so the result is
+        bit-identical. Returns (flat pixel indices, depth, face axis, part index) of the covered pixels, or None.
         """
         R0, R1, C0, C1 = region
         w = C1 - C0
-        q = q[:, :, :, None, None]
-        ix = rays.sub(rays.ix, R0, R1, C0, C1)
-        iz = rays.sub(rays.iz, R0, R1, C0, C1)
-        iy = rays.iy[R0:R1]
-        ax, bx, az, bz = q[0, :, 0] * ix, q[1, :, 0] * ix, q[0, :, 2] * iz, q[1, :, 2] * iz
-        ay, by = q[0, :, 1] * iy, q[1, :, 1] * iy
-        txn, tyn = np.minimum(ax, bx), np.minimum(ay, by)
-        xzn = np.maximum(txn, np.minimum(az, bz))
-        xzf = np.minimum(np.maximum(ax, bx), np.maximum(az, bz))
+        q = q[:, :, :, None, None]  # (2, P, 3, 1, 1): the lo and hi products of an axis come from one call
+        sx = q[:, :, 0] * rays.sub(rays.ix, R0, R1, C0, C1)
+        sz = q[:, :, 2] * rays.sub(rays.iz, R0, R1, C0, C1)
+        sy = q[:, :, 1] * rays.iy[R0:R1]
+        txn, tyn = np.minimum(sx[0], sx[1]), np.minimum(sy[0], sy[1])
+        xzn = np.maximum(txn, np.minimum(sz[0], sz[1]))
+        xzf = np.minimum(np.maximum(sx[0], sx[1]), np.maximum(sz[0], sz[1]))
         tn = np.maximum(xzn, tyn)
-        ok = tn <= np.minimum(xzf, np.maximum(ay, by))
+        ok = tn <= np.minimum(xzf, np.maximum(sy[0], sy[1]))
         ok &= tn > NEAR
         tm = np.where(ok, tn, np.float32(np.inf))  # (P, h, w): depth of each part's valid hits
-        best, k = tm[0], None
-        for p in range(1, len(tm)):  # strictly nearer replaces: ties stay with the earlier part
-            nearer = tm[p] < best
-            best = np.where(nearer, tm[p], best)
-            k = np.where(nearer, p, 0 if k is None else k)
+        # the nearest part wins, ties going to the earlier one (argmin's first minimum): the sequential rule
+        k = tm.argmin(axis=0)
+        best = tm.min(axis=0)  # the winners' depths (the values at k)
         idx = np.flatnonzero(best < np.inf)
         if not len(idx):
             return None
         rr, cc = np.divmod(idx, w)
-        kk = np.zeros(len(idx), dtype=np.intp) if k is None else k.ravel()[idx]
+        kk = k.ravel()[idx]
         t = best.ravel()[idx]
         # the face the ray entered by: y if the y slab was last to open (tn == tyn, i.e. tyn >= xzn), else x if
         # the x slab was (xzn == txn, i.e. txn >= tzn), else z; the same test as draw(), on the winners only
         ty = tyn[kk, rr if tyn.shape[1] > 1 else 0, cc if tyn.shape[2] > 1 else 0]
         tx = txn[kk, rr if txn.shape[1] > 1 else 0, cc if txn.shape[2] > 1 else 0]
         axis = np.where(t == ty, 1, np.where(t == tx, 0, 2)).astype(np.int8)
-        flat = (rr + R0) * self.cam.width + (cc + C0)
+        flat = rr * (self.cam.width - w)
+        flat += idx
+        flat += R0 * self.cam.width + C0
         return flat, t, axis, kk
 
     def paste(self, base: View, sprites: list[Sprite], rgb: bool = False) -> tuple[View, list[tuple]]:
