@@ -41,6 +41,13 @@ def basis(yaw: float, horizon: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return fwd, right, up
 
 
+@functools.lru_cache(maxsize=1024)
+def basis_floats(yaw: float, horizon: float) -> tuple[tuple[float, float, float], ...]:
+    """:func:`basis` as Python floats (the same numbers), made once per orientation: the few-box projections'
+    cost was mostly building those three small arrays."""
+    return tuple(tuple(v.tolist()) for v in basis(yaw, horizon))  # type: ignore[return-value]
+
+
 def _safe_inv(a: np.ndarray) -> np.ndarray:
     a = np.where(np.abs(a) < 1e-12, 1e-12, a)
     return (1.0 / a).astype(np.float32)
@@ -163,7 +170,7 @@ class Camera:
         return rect
 
     def _project_few(self, lo: list, hi: list, origin: np.ndarray, yaw: float, horizon: float) -> list:
-        fwd, right, up = (v.tolist() for v in basis(yaw, horizon))
+        fwd, right, up = basis_floats(yaw, horizon)
         W, H = self.width, self.height
         sx, sy = W / (2 * self.tan_h), H / (2 * self.tan_v)
         ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])
@@ -191,8 +198,8 @@ class Camera:
         Level, ``up`` is (0, 1, 0) and ``fwd``/``right`` have no y, so a corner's depth and u depend on its
         x/z only and v is y / depth: 4 depths and 4 u per box instead of 8 of each, the same rectangles.
         """
-        fwd, right, _ = basis(yaw, horizon)
-        f0, f2, r0_, r2 = float(fwd[0]), float(fwd[2]), float(right[0]), float(right[2])
+        fwd, right, _ = basis_floats(yaw, horizon)
+        f0, f2, r0_, r2 = fwd[0], fwd[2], right[0], right[2]
         W, H = self.width, self.height
         sx, sy = W / (2 * self.tan_h), H / (2 * self.tan_v)
         ox, oy, oz = float(origin[0]), float(origin[1]), float(origin[2])

@@ -199,12 +199,13 @@ def shade(
             light *= FACE_LIGHT.take(normal)
         light *= (0.82 + 0.18 * np.minimum(py, 1.0)) / (1.0 + 0.035 * depth)
         light *= 255.0
-        # all three channels in one product (..., 3) * (..., 1): the same float32 products as the loop below,
-        # whose one-channel-at-a-time form only pays off on a whole frame
-        rgb = columns.T[ids]
-        rgb *= light[..., None]
+        # the three channels in one (3, ...) product: the same float32 products as the frame path's loop
+        rgb = columns.take(ids, axis=1)
+        rgb *= light
         np.minimum(rgb, 255.0, out=rgb)
-        return rgb.astype(np.uint8)  # truncates as the frame path's assignment does
+        out = np.empty((*light.shape, 3), dtype=np.uint8)
+        np.copyto(np.moveaxis(out, -1, 0) if out.ndim > 2 else out.T, rgb, casting="unsafe")  # truncates, as astype
+        return out
     w = work
     if plain:
         light = np.take(FACE_LIGHT, normal, out=w.f32("light"), mode="clip")
