@@ -98,10 +98,10 @@ class SpriteDrawing:
     def paste(self, base: View, sprites: list[Sprite], rgb: bool = False) -> tuple[View, list[tuple]]:
         """``base`` with sprites drawn where they are nearer (in list order); also returns what to paste into RGB.
 
-        Pixel counts are updated by the pixels that changed rather than recounted over the whole frame.
+        Pixel counts are updated by the pixels that changed rather than recounted over the whole frame; the
+        buffers are copied only once a sprite shows (one hidden behind a wall costs its depth test only).
         """
-        depth, ids = base.depth.copy(), base.ids.copy()
-        flat_d, flat_i = depth.reshape(-1), ids.reshape(-1)
+        flat_d, flat_i = base.depth.reshape(-1), base.ids.reshape(-1)
         n = max(len(self.palette.base), len(base.counts))  # a cached view may predate objects created since
         counts = None
         drawn = []
@@ -114,6 +114,8 @@ class SpriteDrawing:
             else:
                 ff, tt, ss, col = sp.flat[m], sp.depth[m], sp.ids[m], sp.rgb[m]
             if counts is None:
+                depth, ids = base.depth.copy(), base.ids.copy()
+                flat_d, flat_i = depth.reshape(-1), ids.reshape(-1)
                 if n == len(base.counts):
                     counts = base.counts.copy()
                 else:
