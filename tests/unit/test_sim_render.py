@@ -8,6 +8,7 @@ import pytest
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.camera import Camera
 from colman.sim.embedded.render import ID_WALL, Parts, render_naive
+from colman.sim.embedded.shading import Work, shade
 from colman.sim.embedded.world import BODY_BASE, CAMERA_HEIGHT, agent_parts
 
 
@@ -105,3 +106,25 @@ def test_region_render_matches_the_full_render():
     region = (10, 50, 20, 70)
     ids = c.renderer.region_ids(o, 90.0, 0.0, c.table.static_parts, region)
     assert np.array_equal(ids, full.ids[10:50, 20:70])
+
+
+@pytest.mark.parametrize("plain", [False, True])
+def test_pixel_shading_equals_frame_shading_on_any_shape(plain):
+    """shade() without scratch arrays (sprites: flat pixels, one (3, n) colour product) = the frame path's loop."""
+    c = _controller("FloorPlan201")
+    pal = c.renderer.palette
+    rng = np.random.default_rng(2)
+    shape = (9, 13)
+    ids = rng.integers(0, len(pal.base), shape).astype(np.intp)
+    if plain:
+        ids[:] = BODY_BASE  # an agent's body: PLAIN
+    normal = rng.integers(0, 6, shape).astype(np.int8)
+    px, py, pz = (rng.uniform(-3, 6, shape).astype(np.float32) for _ in range(3))
+    depth = rng.uniform(0.2, 8, shape).astype(np.float32)
+    pattern = pal.pattern[ids]
+    frame = shade(pal.columns, ids, pattern, normal, px, py, pz, depth, plain=plain, work=Work(shape))
+    assert np.array_equal(shade(pal.columns, ids, pattern, normal, px, py, pz, depth, plain=plain), frame)
+    flat = shade(pal.columns, ids.ravel(), pattern.ravel(), normal.ravel(), px.ravel(), py.ravel(), pz.ravel(),
+                 depth.ravel(), plain=plain)  # fmt: skip
+    assert flat.flags.c_contiguous and np.array_equal(flat, frame.reshape(-1, 3))
+    assert len(np.unique(flat.reshape(-1, 3), axis=0)) > 20  # real colours, not one clipped value
