@@ -59,9 +59,9 @@ class SpriteDrawing:
         over ``region`` (r0, r1, c0, c1), a conservative rectangle of them all (as :meth:`draw` relies on
         each part's own rectangle being conservative, a part has no hits outside it), with those same
         products, in one set of (P, h, w) array operations instead of P sets (a sprite's cost is numpy's
-        per-call overhead, not arithmetic); then each pixel takes its nearest part, ties to the earlier one,
-        which is the sequential z-buffer's rule (replace only where strictly nearer), so the result is
-        bit-identical. Returns (flat pixel indices, depth, face axis, part index) of the covered pixels, or None.
+        per-call overhead, not arithmetic); then parts replace what is there only where strictly nearer, in
+        order, which is the sequential z-buffer's rule, so the result is bit-identical. Returns (flat pixel
+        indices, depth, face axis, part index) of the covered pixels, or None.
         """
         R0, R1, C0, C1 = region
         w = C1 - C0
@@ -76,14 +76,16 @@ class SpriteDrawing:
         ok = tn <= np.minimum(xzf, np.maximum(sy[0], sy[1]))
         ok &= tn > NEAR
         tm = np.where(ok, tn, np.float32(np.inf))  # (P, h, w): depth of each part's valid hits
-        # the nearest part wins, ties going to the earlier one (argmin's first minimum): the sequential rule
-        k = tm.argmin(axis=0)
-        best = tm.min(axis=0)  # the winners' depths (the values at k)
+        best, k = tm[0], None
+        for p in range(1, len(tm)):  # strictly nearer replaces: ties stay with the earlier part (beats an argmin)
+            nearer = tm[p] < best
+            best = np.where(nearer, tm[p], best)
+            k = np.where(nearer, p, 0 if k is None else k)
         idx = np.flatnonzero(best < np.inf)
         if not len(idx):
             return None
         rr, cc = np.divmod(idx, w)
-        kk = k.ravel()[idx]
+        kk = np.zeros(len(idx), dtype=np.intp) if k is None else k.ravel()[idx]
         t = best.ravel()[idx]
         # the face the ray entered by: y if the y slab was last to open (tn == tyn, i.e. tyn >= xzn), else x if
         # the x slab was (xzn == txn, i.e. txn >= tzn), else z; the same test as draw(), on the winners only
