@@ -64,6 +64,10 @@ def machine() -> dict[str, Any]:
     if torch is not None:
         out["torch"] = torch.__version__
         out["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+        try:  # AMX / AVX512-BF16: what --amp gains on the CPU
+            out["cpu_bf16"] = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        except (AttributeError, RuntimeError):
+            out["cpu_bf16"] = False
     return out
 
 

@@ -24,6 +24,9 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
 - ratios: trained batched / 2 hogwild workers (goal >= 2) and / its ceiling (goal >= 0.8); hours for 100k episodes.
 - the same with the environments in sampler processes (``--samplers K``, frames in shared memory, the expert
   planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
+- with ``--amp`` (the policy forward under bfloat16 autocast), where the CPU runs bfloat16 in hardware (AMX or
+  AVX512-BF16; ``COLMAN_BENCH_TRAIN_AMP=0`` leaves it out, ``1`` times it anyway): its own ceiling at bfloat16, the
+  trained rate against the 2 hogwild workers, its ceiling and the float32 batched run of the same run.
 ``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode;
 ``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at;
 ``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes;
@@ -85,6 +88,8 @@ THREADS = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_THREADS", "").spli
 SWEEP = [int(x) for x in os.environ.get("COLMAN_BENCH_TRAIN_CEILINGS", "").split(",") if x.strip()]
 PRIVATE = os.environ.get("COLMAN_BENCH_TRAIN_PRIVATE_VIEWS", "") == "1"
 WARMUP = int(os.environ.get("COLMAN_BENCH_TRAIN_WARMUP", "0"))
+#: Time batched mode with --amp too: "auto" (default) where the CPU has bfloat16 instructions, "1" always, "0" never.
+AMP = os.environ.get("COLMAN_BENCH_TRAIN_AMP", "auto")
 #: Each trained run's rate over the whole run (the default rule), where WARMUP leaves episodes out: name -> rate.
 WHOLE: dict[str, float] = {}
 
@@ -224,12 +229,13 @@ def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[floa
     return window_rate(rows, max(1, WARMUP)), sum(steps) / len(steps)
 
 
-def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
-    """Mean agent-steps/s of the batched model's forward+backward over 50 joint steps of ``n`` environments."""
+def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS, amp: bool = False) -> float:
+    """Mean agent-steps/s of the batched model's forward+backward over 50 joint steps of ``n`` environments
+    (``amp``: the forward under bfloat16 autocast, as ``--amp``)."""
     from colman.rl.strategies.batched.policy import BatchedPolicy, prepare_model
 
     cpu = torch.device("cpu")
-    policy = BatchedPolicy(prepare_model(build_model(ModelConfig(encoder="cnn", head="sync")), cpu), cpu)
+    policy = BatchedPolicy(prepare_model(build_model(ModelConfig(encoder="cnn", head="sync")), cpu), cpu, amp=amp)
     frames = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (n, 2, 84, 84, 3), dtype=np.uint8))
     gen = torch.Generator().manual_seed(0)
 
@@ -251,9 +257,9 @@ def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
     return 2 * ROLLOUT * n * rollouts / (time.perf_counter() - t0)
 
 
-def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0) -> float:
-    """agent-steps/s of ``--trainer batched`` with ``n`` environments (``--threads``), after its first batch of
-    episodes."""
+def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0, amp: bool = False) -> float:
+    """agent-steps/s of ``--trainer batched`` with ``n`` environments (``--threads``, ``--amp``), after its first
+    batch of episodes."""
     name = f"batched{n}-k{samplers}"
     cfg = TrainSettings.from_configs(
         {
@@ -268,6 +274,7 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0
                 samplers=samplers,
                 threads=threads,
                 device="cpu",
+                amp=amp,
                 log_every=1,
                 val_every=0,
                 checkpoint_every=10_000,
@@ -304,6 +311,29 @@ def report_whole(b: Any) -> None:
         b.report("warmup_episodes_left_out", WARMUP, "episodes (batched: rounded up to a whole batch)")
     for name, rate in WHOLE.items():
         b.report(f"whole_run_{name.replace('/', '_').replace('-', '_')}", rate, "agent-steps/s (from the first report)")
+
+
+def use_amp() -> bool:
+    from colman.rl.strategies.batched.policy import cpu_has_bf16
+
+    return AMP == "1" or (AMP == "auto" and cpu_has_bf16())
+
+
+def amp_batched(b: Any, root: Path, tag: str, rb: float, r2: float) -> None:
+    """Batched mode with --amp: its bfloat16 ceiling, and the trained rate against the 2 hogwild workers, that
+    ceiling and the float32 batched rate ``rb`` of the same run."""
+    ceil_a = batched_ceiling(ENVS, amp=True)
+    b.report(f"ceiling_batched{ENVS}_fwd_bwd_{tag}_amp", ceil_a, "agent-steps/s (bfloat16 forward)")
+    root.mkdir()
+    ra = trained_rate_batched(ENVS, root, threads=torch.get_num_threads(), amp=True)
+    name = f"furnlift_cnn_sync_batched{ENVS}_{tag}_amp"
+    b.compare(f"{name}_vs_2workers", ra, r2, "agent-steps/s (goal ratio >= 2)")
+    b.compare(f"{name}_vs_ceiling", ra, ceil_a, "agent-steps/s (its bfloat16 ceiling)")
+    b.compare(f"{name}_vs_float32", ra, rb, "agent-steps/s")
+    for steps in (500, 200):
+        b.report(
+            f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}_{tag}_amp", 100_000 * steps / ra / 3600, "h"
+        )
 
 
 def main() -> None:
@@ -345,6 +375,8 @@ def main() -> None:
                 b.report(
                     f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}_{tag}", 100_000 * steps / rb / 3600, "h"
                 )
+            if use_amp():
+                amp_batched(b, Path(tmp) / f"{tag}-amp", tag, rb, r2)
             # the environments in sampler processes; the same episodes and numbers (tests/unit/test_rl_samplers.py)
             for k in (1, 2) if threads == 1 else (2,):
                 (Path(tmp) / f"{tag}-k{k}").mkdir()

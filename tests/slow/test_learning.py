@@ -4,7 +4,8 @@
   success rate and the imitation loss falls;
 - FurnLift, easy configuration of the real task (one static scene, starts within 3 joint steps of a valid goal pair,
   ``--max-start-steps 3``, 20 joint steps per episode), CNN+SYNC, hogwild pool of 2 workers and the batched learner
-  (``--trainer batched``) with the same assertions, ~3 minutes each: the policy
+  (``--trainer batched``, also with ``--amp`` where the CPU has bfloat16 instructions) with the same assertions,
+  ~3 minutes each: the policy
   evaluated alone (no expert) on 40 fixed episodes of the same configuration goes from ~0 untrained to a clear
   success rate, and the imitation loss falls. Margins from measured runs in docs/train.md.
 """
@@ -18,6 +19,7 @@ from colman.config.settings import TrainSettings
 from colman.rl.adapters import copy_weights
 from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.loop import Trainer, train
+from colman.rl.strategies.batched.policy import cpu_has_bf16
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import open_run
 
@@ -63,11 +65,16 @@ def _success(trainer: Trainer, env, keys) -> dict[str, float]:  # type: ignore[n
 #: learner with 4 environments and 5-joint-step rollouts (episodes here are 5-20 joint steps: short rollouts keep
 #: the number of updates near the hogwild pool's ~1 per episode)
 TRAINERS = {"hogwild": {"workers": 2}, "batched": {"trainer": "batched", "envs": 4, "rollout": 5, "device": "cpu"}}
+#: and the batched learner with ``--amp`` (bfloat16 forward), where this CPU runs bfloat16 in hardware
+TRAINERS["batched-amp"] = {**TRAINERS["batched"], "amp": True}
 
 
 @pytest.mark.timeout(1800)  # minutes each; more on a machine shared with other jobs
 @pytest.mark.parametrize("trainer", list(TRAINERS))
 def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch, trainer):
+    label = trainer  # the parametrisation (``trainer`` is the Trainer below)
+    if TRAINERS[label].get("amp") and not cpu_has_bf16():
+        pytest.skip("no bfloat16 instructions (AMX or AVX512-BF16) on this CPU: --amp would run in software, for hours")
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))  # the fixed episodes are generated here
     scene = "FloorPlan201"
     cfg = TrainSettings.from_configs(
@@ -102,6 +109,7 @@ def test_furnlift_easy_config_learns_to_lift(tmp_path, monkeypatch, trainer):
     assert result.episodes == 800
     _, imit = _curves(tmp_path / "fl")
     report = f"success {before['success']:.3f} -> {after['success']:.3f}; imitation {[round(x, 2) for x in imit]}"
+    print(f"[{label}] {report}")  # shown with pytest -s: the figures docs/train.md quotes
     assert before["success"] <= 0.15, report  # untrained: ~0 (measured 0.05-0.075)
     assert after["success"] >= 0.45 and after["success"] >= before["success"] + 0.35, report  # measured 0.675-0.825
     assert len(imit) == 16 and sum(imit[-4:]) / 4 < 0.8 * sum(imit[:2]) / 2, report  # measured 2.9-3.0 -> 1.4-1.9

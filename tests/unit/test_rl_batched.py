@@ -14,7 +14,14 @@ from colman.rl.counters import Counters
 from colman.rl.problems import Problem
 from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
-from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.policy import (
+    BatchedPolicy,
+    amp_note,
+    cpu_has_bf16,
+    make_optimizer,
+    prepare_model,
+    resolve_device,
+)
 from colman.rl.strategies.batched.strategy import learner_threads
 from colman.rl.strategies.hogwild.worker import rollout_loss
 
@@ -286,6 +293,49 @@ def test_amp_autocast_runs_in_bfloat16_and_keeps_the_losses_in_float32():
     learner.rollout()
     assert learner.last is not None and learner.last.loss != 0.0
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+def test_amp_says_whether_this_cpu_runs_bfloat16_in_hardware():
+    """On a CPU without AMX or AVX512-BF16, bfloat16 runs in software, slower than float32: the run says so."""
+    cpu, cuda = torch.device("cpu"), torch.device("cuda")
+    assert amp_note(cpu, False) is None and amp_note(cuda, False) is None
+    fast, slow = amp_note(cpu, True, bf16=lambda: True), amp_note(cpu, True, bf16=lambda: False)
+    assert fast is not None and "bfloat16 instructions" in fast and "slower" not in fast
+    assert slow is not None and "no bfloat16 instructions" in slow and "leave --amp off" in slow
+    assert (
+        amp_note(cuda, True, bf16=lambda: False)
+        == "--amp: the policy forward under bfloat16 autocast (the losses in float32)"
+    )
+    assert cpu_has_bf16() == bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())  # oneDNN's own answer
+
+
+def test_a_batched_run_with_amp_says_what_it_runs_on(tmp_path, capsys):
+    from colman.rl.loop import train
+    from colman.tracking.run import open_run
+
+    cfg = TrainSettings.from_configs(
+        {
+            "run": RunConfig(name="amp", runs_dir=str(tmp_path), seed=4),
+            "model": ModelConfig(),
+            "train": A3CConfig(
+                episodes=6,
+                trainer="batched",
+                envs=3,
+                rollout=6,
+                device="cpu",
+                amp=True,
+                checkpoint_every=10,
+                log_every=3,
+                val_every=0,
+            ),  # fmt: skip
+            "dagger": DaggerConfig(warm_episodes=3),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
+    with open_run("train", cfg) as run:
+        assert train(cfg, run, problem="toy", progress=False).episodes == 6
+    err = capsys.readouterr().err
+    assert amp_note(torch.device("cpu"), True) in err.splitlines()
 
 
 def test_a_goal_conditioned_policy_gets_each_environments_target(tmp_path, monkeypatch):

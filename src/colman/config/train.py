@@ -74,7 +74,11 @@ class A3CConfig(ConfigBase):
         "available, else cpu).",
         choices=("auto", "cpu", "cuda"),
     )
-    amp: bool = option(False, "bfloat16 autocast of the policy forward in --trainer batched (the losses stay float32).")
+    amp: bool = option(
+        False,
+        "bfloat16 autocast of the policy forward in --trainer batched (the losses stay float32); on a CPU it pays "
+        "only where the CPU has bfloat16 instructions (AMX, AVX512-BF16), as the run's start says.",
+    )
     distributed: bool = option(
         False,
         "Data-parallel training over torch.distributed ranks (torchrun or srun): the batched learner on --envs "

@@ -1,6 +1,7 @@
 """The policy side of the batched learner: where the model runs, and the loss terms of N environments at once.
 
 - :func:`resolve_device`: ``--device auto|cpu|cuda`` -> a ``torch.device`` (auto without CUDA: the CPU, with a note);
+- :func:`amp_note`: what ``--amp`` does on the device (a CPU without bfloat16 instructions runs it in software);
 - :func:`prepare_model`: the model on that device with channels-last convolution weights (the convolutions then
   run in the NHWC layout the frames arrive in: faster on CPU and CUDA, the same numbers up to rounding);
 - :class:`BatchedPolicy`: a model of the ``PolicyOutput`` contract (colman's policies, the toy model) stepped for
@@ -45,6 +46,27 @@ def resolve_device(want: str, note: Callable[[str], None] | None = None) -> torc
     if want not in ("cpu", "cuda"):
         raise ConfigError(f"unknown device {want!r}; use auto, cpu or cuda")
     return torch.device(want)
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU runs bfloat16 convolutions and matrix products in hardware (AMX or AVX512-BF16, as oneDNN
+    sees it: Intel Xeon from Sapphire Rapids, AMD from Zen 4); elsewhere bfloat16 runs in software."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def amp_note(device: torch.device, amp: bool, bf16: Callable[[], bool] = cpu_has_bf16) -> str | None:
+    """What ``--amp`` means on ``device``: None without it; on a CPU, whether bfloat16 runs in hardware."""
+    if not amp:
+        return None
+    if device.type != "cpu":
+        return "--amp: the policy forward under bfloat16 autocast (the losses in float32)"
+    if bf16():
+        return "--amp: the policy forward under bfloat16 autocast on this CPU's bfloat16 instructions (the losses in float32)"
+    return ("--amp: this CPU has no bfloat16 instructions (AMX or AVX512-BF16): the bfloat16 forward runs in "
+            "software, slower than float32; leave --amp off here")  # fmt: skip
 
 
 def prepare_model(model: nn.Module, device: torch.device) -> nn.Module:

@@ -16,7 +16,13 @@ from torch import nn
 from colman.rl.counters import Counters
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
-from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.policy import (
+    BatchedPolicy,
+    amp_note,
+    make_optimizer,
+    prepare_model,
+    resolve_device,
+)
 from colman.rl.strategies.batched.samplers import make_bank, resolve_samplers
 from colman.threads import available_cpus, use_threads
 
@@ -37,6 +43,8 @@ class Batched(Strategy):
         threads = use_threads(learner_threads(self.cfg.threads, samplers, cpus))
         self.loop.note(f"batched learner on {self.device.type}: {self.cfg.envs} environments, {samplers} sampler "
                        f"processes, torch threads {threads}")  # fmt: skip
+        if (amp := amp_note(self.device, self.cfg.amp)) is not None:
+            self.loop.note(amp)
         model = prepare_model(model, self.device)
         self.workers = self.cfg.envs  # one counter slot per environment
         return model, make_optimizer(model, self.cfg.lr)

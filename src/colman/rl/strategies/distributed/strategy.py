@@ -37,7 +37,7 @@ from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems import Problem
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched.learner import ledger_slots
-from colman.rl.strategies.batched.policy import make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.policy import amp_note, make_optimizer, prepare_model, resolve_device
 from colman.rl.strategies.batched.strategy import Batched
 from colman.rl.strategies.distributed.launch import scene_shard
 from colman.rl.strategies.distributed.sync import GradientAllReduce, RankLedger, stop_flag
@@ -76,6 +76,8 @@ class Distributed(Strategy):
         if device.type == "cuda":  # one GPU per rank on a node
             device = torch.device("cuda", self.group.launch.local_rank % max(torch.cuda.device_count(), 1))
         self.device = self.batched.device = device
+        if self.rank == 0 and (amp := amp_note(device, self.cfg.amp)) is not None:
+            self.loop.note(amp)
         model = prepare_model(model, device)
         self.params = [p for p in model.parameters() if p.requires_grad]
         # the collective's buffer lives where the backend reduces: the GPU under NCCL, the CPU under gloo
