@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from colman.study import stats
@@ -55,6 +57,29 @@ def test_interval_overlap():
     assert not stats.intervals_overlap(0.5, 0.1, 0.75, 0.1)  # [0.4, 0.6] and [0.65, 0.85]
     assert stats.intervals_overlap(0.5, 0.1, 0.65, 0.05)  # they touch at 0.6
     assert stats.intervals_overlap(0.75, 0.1, 0.5, 0.2)  # order does not matter
+    # a mean of one episode has no CI (NaN): not "do not overlap", which the comparison used to read it as
+    assert stats.intervals_overlap(0.5, math.nan, 0.5, 0.1) is None
+    assert stats.intervals_overlap(0.0, 0.1, 1.0, math.nan) is None
+
+
+def test_a_single_episode_comparison_says_its_cis_are_not_known():
+    from colman.study.report import compare
+    from colman.study.report_targets import target_split_comparisons, targets_markdown
+
+    one = {("FloorPlan221", 0): {"success": 1.0, "md_spl": 0.5}}
+    other = {("FloorPlan221", 0): {"success": 0.0, "md_spl": 0.0}}
+    statement = compare("a", one, "b", other, "val")["statement"]
+    assert "95% CIs not known (a single episode)" in statement and "do not overlap" not in statement
+    # seen vs unseen within a run: a slot of one episode (its CI null in report.json) shows no "± 0"
+    slot = {"episodes": 1, "success": {"mean": 1.0, "ci": None}, "md_spl": {"mean": 0.5, "ci": None}}
+    many = {"episodes": 40, "success": {"mean": 0.25, "ci": 0.14}, "md_spl": {"mean": 0.1, "ci": 0.05}}
+    data = {"slots": [{"targets": "seen"}, {"targets": "unseen"}], "splits": ["val"], "baselines": [],
+            "runs": [{"name": "r", "eval": {"val-seen": slot, "val-unseen": many}}]}  # fmt: skip
+    (c,) = target_split_comparisons(data)
+    assert c["ci_overlap"] is None and "95% CIs not known (a single episode)" in c["statement"]
+    assert "1.000 (1 of 1)" in c["statement"] and "0.250 ± 0.14 (10 of 40)" in c["statement"]
+    table = "\n".join(targets_markdown({**data, "target_splits": [c]}))
+    assert "| r | 1.000 | 0.250 ± 0.14 | 0.500 | 0.100 ± 0.05 |" in table
 
 
 def test_fisher_exact_matches_hand_computed_hypergeometric_sums():

@@ -108,7 +108,7 @@ def _verdict(p: float, a: float, b: float, name_a: str, name_b: str) -> str:
 
 
 def _statement(name_a: str, name_b: str, split: str, n: int, s: dict[str, Any], m: dict[str, Any]) -> str:
-    ov = {True: "95% CIs overlap", False: "95% CIs do not overlap"}
+    ov = {True: "95% CIs overlap", False: "95% CIs do not overlap", None: "95% CIs not known (a single episode)"}
     lo, hi = m["bootstrap_ci"]
     return (
         f"{name_a} vs {name_b}, {split} ({n} paired episodes): success {s['a']:.3f} vs {s['b']:.3f}, McNemar's exact "

@@ -9,6 +9,7 @@ overlap of their 95% CIs.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from colman.classes import SEEN_TARGETS, UNSEEN_TARGETS
@@ -21,10 +22,18 @@ def slot_key(split: str, targets: str) -> str:
 
 
 def _metric(summary: dict[str, Any] | None, key: str) -> tuple[float, float] | None:
+    """(mean, 95% CI half-width) of ``key``; the CI is NaN where the summary has none (a single episode): it is
+    not known, not zero."""
     v = (summary or {}).get(key)
     if not isinstance(v, dict) or v.get("mean") is None:
         return None
-    return float(v["mean"]), float(v.get("ci") or 0.0)
+    ci = v.get("ci")
+    return float(v["mean"]), math.nan if ci is None else float(ci)
+
+
+def _pm(ci: float) -> str:
+    """`` ± 0.05``, or nothing where the CI is not known."""
+    return "" if math.isnan(ci) else f" ± {ci:.2g}"
 
 
 def target_split_comparisons(data: dict[str, Any]) -> list[dict[str, Any]]:
@@ -45,22 +54,23 @@ def target_split_comparisons(data: dict[str, Any]) -> list[dict[str, Any]]:
                     ka, kb = round(ma[0] * na), round(mb[0] * nb)  # success is 0/1 per episode: exact counts
                     p = stats.fisher_exact(ka, na, kb, nb)
                     overlap = stats.intervals_overlap(ma[0], ma[1], mb[0], mb[1])
+                    cis = {True: "overlap", False: "do not overlap", None: "not known (a single episode)"}[overlap]
                     verdict = (f"**significant** (p = {p:.3g} < {stats.ALPHA})" if p < stats.ALPHA
                                else f"not significant (p = {p:.3g})")  # fmt: skip
                     out.append({
                         "name": entry["name"], "split": split, "a": ta, "b": tb, "a_success": [ka, na],
                         "b_success": [kb, nb], "fisher_p": p, "ci_overlap": overlap,
                         "statement": (
-                            f"{entry['name']}, {split}: success on {ta} classes {ma[0]:.3f} ± {ma[1]:.2g} ({ka} of "
-                            f"{na}) vs {tb} classes {mb[0]:.3f} ± {mb[1]:.2g} ({kb} of {nb}), Fisher's exact test "
-                            f"{verdict}; 95% CIs {'overlap' if overlap else 'do not overlap'}."
+                            f"{entry['name']}, {split}: success on {ta} classes {ma[0]:.3f}{_pm(ma[1])} ({ka} of "
+                            f"{na}) vs {tb} classes {mb[0]:.3f}{_pm(mb[1])} ({kb} of {nb}), Fisher's exact test "
+                            f"{verdict}; 95% CIs {cis}."
                         ),
                     })  # fmt: skip
     return out
 
 
 def _cell(m: tuple[float, float] | None) -> str:
-    return "-" if m is None else f"{m[0]:.3f} ± {m[1]:.2g}"
+    return "-" if m is None else f"{m[0]:.3f}{_pm(m[1])}"
 
 
 def targets_markdown(d: dict[str, Any]) -> list[str]:

@@ -72,8 +72,11 @@ def paired_bootstrap_ci(
     return (sum(d) / n, lo, hi)
 
 
-def intervals_overlap(mean_a: float, ci_a: float, mean_b: float, ci_b: float) -> bool:
-    """Whether [mean_a - ci_a, mean_a + ci_a] and [mean_b - ci_b, mean_b + ci_b] share a point."""
+def intervals_overlap(mean_a: float, ci_a: float, mean_b: float, ci_b: float) -> bool | None:
+    """Whether [mean_a - ci_a, mean_a + ci_a] and [mean_b - ci_b, mean_b + ci_b] share a point; None where a CI is
+    not known (NaN: a mean of one episode), which neither overlaps nor does not."""
+    if math.isnan(ci_a) or math.isnan(ci_b):
+        return None
     return mean_a - ci_a <= mean_b + ci_b and mean_b - ci_b <= mean_a + ci_a
 
 

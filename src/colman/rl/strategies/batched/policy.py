@@ -50,7 +50,7 @@ def resolve_device(want: str, note: Callable[[str], None] | None = None) -> torc
 
 def cpu_has_bf16() -> bool:
     """Whether this CPU runs bfloat16 convolutions and matrix products in hardware (AMX or AVX512-BF16, as oneDNN
-    sees it: Intel Xeon from Sapphire Rapids, AMD from Zen 4); elsewhere bfloat16 runs in software."""
+    sees it: e.g. Intel Xeon from Cooper Lake and Sapphire Rapids on, AMD from Zen 4 on); elsewhere bfloat16 runs in software."""
     try:
         return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
     except (AttributeError, RuntimeError):
