@@ -192,6 +192,14 @@ def test_batched_trainer_config_rules():
     A3CConfig(trainer="batched", distributed=True)  # --distributed is the batched learner over ranks
     with pytest.raises(ConfigError):
         A3CConfig(trainer="nope")
+    # what only the batched learner does is refused with the hogwild workers, not silently ignored
+    with pytest.raises(ConfigError, match=r"--amp\) needs --trainer batched or --distributed"):
+        A3CConfig(amp=True)
+    with pytest.raises(ConfigError, match=r"--device cuda\) needs --trainer batched or --distributed"):
+        A3CConfig(device="cuda")
+    A3CConfig(trainer="batched", amp=True, device="cuda")
+    A3CConfig(distributed=True, amp=True)
+    A3CConfig(device="cpu")  # the hogwild workers' own place
 
 
 def test_channels_last_weights_give_the_same_policy():

@@ -96,6 +96,14 @@ class A3CConfig(ConfigBase):
             resolve_scenes(self.val_scenes)
         except ConfigError as e:
             raise ConfigError(f"train.val_scenes (--val-scenes): {e}") from None
+        # what the hogwild workers cannot do is refused, not ignored
+        if self.trainer == "hogwild" and not self.distributed:
+            if self.amp:
+                raise ConfigError("train.amp (--amp) needs --trainer batched or --distributed: the hogwild workers run "
+                                  "float32 at batch 1 on the CPU; add --trainer batched or drop --amp")  # fmt: skip
+            if self.device == "cuda":
+                raise ConfigError("train.device (--device cuda) needs --trainer batched or --distributed: the hogwild "
+                                  "workers run on the CPU; add --trainer batched or drop --device")  # fmt: skip
 
 
 @dataclass(frozen=True)
