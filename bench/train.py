@@ -26,7 +26,8 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
   planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
 - with ``--amp`` (the policy forward under bfloat16 autocast), where the CPU runs bfloat16 in hardware (AMX or
   AVX512-BF16; ``COLMAN_BENCH_TRAIN_AMP=0`` leaves it out, ``1`` times it anyway): its own ceiling at bfloat16, the
-  trained rate against the 2 hogwild workers, its ceiling and the float32 batched run of the same run.
+  trained rate against the 2 hogwild workers, its ceiling and the float32 batched run of the same run; and with
+  ``--samplers 2`` too.
 ``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode;
 ``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at;
 ``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes;
@@ -334,6 +335,15 @@ def amp_batched(b: Any, root: Path, tag: str, rb: float, r2: float) -> None:
         b.report(
             f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}_{tag}_amp", 100_000 * steps / ra / 3600, "h"
         )
+    # with the model twice as fast, the simulator and the expert are a larger share: sampler processes step the
+    # environments (two at a time) and plan while the forward runs
+    (root.parent / f"{root.name}-k2").mkdir()
+    rk = trained_rate_batched(
+        ENVS, root.parent / f"{root.name}-k2", samplers=2, threads=torch.get_num_threads(), amp=True
+    )
+    b.compare(f"{name}_samplers2_vs_2workers", rk, r2, "agent-steps/s (goal ratio >= 2)")
+    b.compare(f"{name}_samplers2_vs_ceiling", rk, ceil_a, "agent-steps/s (its bfloat16 ceiling)")
+    b.compare(f"{name}_samplers2_vs_in_process", rk, ra, "agent-steps/s")
 
 
 def main() -> None:
