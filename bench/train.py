@@ -55,6 +55,7 @@ import torch.multiprocessing as mp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import Bench  # noqa: E402
+from _null_env import null_env_rate  # noqa: E402
 from colman.config import (  # noqa: E402
     A3CConfig,
     DaggerConfig,
@@ -66,11 +67,8 @@ from colman.config import (  # noqa: E402
 )
 from colman.config.settings import TrainSettings
 from colman.policies.registry import build_model  # noqa: E402
-from colman.rl.counters import Counters  # noqa: E402
 from colman.rl.loop import Trainer  # noqa: E402
 from colman.rl.problems.furnlift_adapter import FurnLiftPolicy  # noqa: E402
-from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters  # noqa: E402
-from colman.rl.strategies.hogwild.worker import Worker  # noqa: E402
 from colman.tracking.logger import read_metrics  # noqa: E402
 from colman.tracking.run import open_run  # noqa: E402
 
@@ -161,45 +159,6 @@ def loadavg() -> float:
         return float(Path("/proc/loadavg").read_text().split()[0])
     except OSError:
         return float("nan")
-
-
-class NullEnv:
-    """Fixed frames, no simulator: isolates the trainer's own cost."""
-
-    n_agents, n_actions = 2, 5
-
-    def __init__(self) -> None:
-        self.frames = np.random.default_rng(1).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
-        self.t = 0
-
-    def reset(self, seed: int) -> np.ndarray:
-        self.t = 0
-        return self.frames
-
-    def step(self, actions):  # type: ignore[no-untyped-def]
-        self.t += 1
-        done = self.t >= CAP // 2
-        return self.frames, [-0.01, -0.01], done, ({"success": 0.0} if done else {})
-
-    def expert_actions(self) -> None:
-        return None
-
-    def close(self) -> None:
-        pass
-
-
-def null_env_rate() -> float:
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    shared = build_model(ModelConfig())
-    opt = SharedAdam(trainable_parameters(shared))
-    w = Worker(0, NullEnv(), FurnLiftPolicy(build_model(ModelConfig())), shared, opt, Counters(n_slots=1),
-               A3CConfig(), DaggerConfig(warm_episodes=0), run_seed=1, total_episodes=3)  # fmt: skip
-    w.run_episode()
-    t0 = time.perf_counter()
-    w.run_episode()
-    w.run_episode()
-    return 2 * CAP / (time.perf_counter() - t0)
 
 
 def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[float, float]:
@@ -354,7 +313,7 @@ def main() -> None:
     b.report("ceiling_cnn_sync_fwd_bwd_1core_best", best1, "agent-steps/s (best rollout)")
     with tempfile.TemporaryDirectory() as tmp:
         if not QUICK:
-            b.compare("null_env_1worker", null_env_rate(), ceil1, "agent-steps/s")
+            b.compare("null_env_1worker", null_env_rate(CAP), ceil1, "agent-steps/s")
             r1, _ = trained_rate(1, Path(tmp))
             b.compare("furnlift_cnn_sync_1worker", r1, ceil1, "agent-steps/s")
             conc2 = ceiling_concurrent(2)
