@@ -76,8 +76,8 @@ class A3CConfig(ConfigBase):
     )
     amp: bool = option(
         False,
-        "bfloat16 autocast of the policy forward in --trainer batched (the losses stay float32); on a CPU it pays "
-        "only where the CPU has bfloat16 instructions (AMX, AVX512-BF16), as the run's start says.",
+        "bfloat16 autocast of the policy forward in --trainer batched (losses in float32); on a CPU only with "
+        "AMX or AVX512-BF16.",
     )
     distributed: bool = option(
         False,
