@@ -12,16 +12,17 @@ simulator), against the CNN+SYNC model's forward+backward ceiling at the same ba
 - the 2-core ceiling two ways: twice the 1-core figure (the goal, >= 0.65 of it, is stated against that),
   and two processes running the ceiling loop at the same time (what two cores of this machine give the model
   while the other users' jobs and the memory system are shared: the attainable ceiling).
-Ceilings are the mean over several rollouts (like the trained figures, which are means over a run), not the best
-one: on a shared machine the best of a few is an optimistic outlier. The load average is reported before and after.
-Also: an estimate of the hours 100k training episodes take at the 2-worker rate.
+Ceilings are means over rollouts, not the best one (on a shared machine an optimistic outlier). The load average is
+reported before and after; and the hours 100k training episodes take at the 2-worker rate.
 
 Batched mode (``--trainer batched``, ``COLMAN_BENCH_TRAIN_ENVS`` environments, default 4, on all the process's
 threads), on the same episodes as the hogwild pool (the same count, seeded by index):
 - its ceiling: the batched model's own forward+backward, 50 joint steps at ``[N, 2, 84, 84, 3]``, the same threads;
 - trained: agent-steps/s between the first and the last batch of episode reports (episodes here all run to the
   cap, so the N environments finish theirs together: the first batch's time holds the start-up and is left out);
-- ratios: trained batched / 2 hogwild workers (goal >= 2) and / its ceiling (goal >= 0.8); hours for 100k episodes.
+- ratios: trained batched / 2 hogwild workers (goal >= 2) and / its ceiling (goal >= 0.8); hours for 100k episodes;
+  and a second run with a ceiling rollout after each of its rollouts, its rate / those ceilings (``_interleaved``:
+  both in the same seconds, see bench/_interleave.py).
 - the same with the environments in sampler processes (``--samplers K``, frames in shared memory, the expert
   planning while the learner runs its forward): K = 1 and 2 at 1 learner thread, K = 2 at every core.
 - with ``--amp`` (the policy forward under bfloat16 autocast), where the CPU runs bfloat16 in hardware (AMX or
@@ -44,17 +45,16 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import time
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-import torch.multiprocessing as mp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _ceilings import ROLLOUT, batched_ceiling, batched_ceiling_rollout, ceiling, ceiling_concurrent  # noqa: E402
 from _common import Bench  # noqa: E402
+from _interleave import interleaved  # noqa: E402
 from _null_env import null_env_rate  # noqa: E402
 from colman.config import (  # noqa: E402
     A3CConfig,
@@ -66,15 +66,11 @@ from colman.config import (  # noqa: E402
     TaskConfig,
 )
 from colman.config.settings import TrainSettings
-from colman.policies.registry import build_model  # noqa: E402
 from colman.rl.loop import Trainer  # noqa: E402
-from colman.rl.problems.furnlift_adapter import FurnLiftPolicy  # noqa: E402
 from colman.tracking.logger import read_metrics  # noqa: E402
 from colman.tracking.run import open_run  # noqa: E402
 
-ROLLOUT = 50
 EPISODES = int(os.environ.get("COLMAN_BENCH_TRAIN_EPISODES", "12"))
-CEILING_ROLLOUTS = 4
 CAP = 200  # agent-steps per episode (100 joint steps: two rollouts each)
 ENVS = int(os.environ.get("COLMAN_BENCH_TRAIN_ENVS", "4"))
 QUICK = os.environ.get("COLMAN_BENCH_TRAIN_QUICK", "") == "1"
@@ -98,60 +94,6 @@ def window_rate(rows: list[dict[str, Any]], skip: int) -> float:
     rows = sorted(rows, key=lambda r: r["time"])
     skip = max(1, min(skip, len(rows) - 1))
     return sum(r["train/ep_length"] for r in rows[skip:]) / max(rows[-1]["time"] - rows[skip - 1]["time"], 1e-9)
-
-
-def _ceiling_rollout() -> Any:
-    torch.set_num_threads(1)
-    model = FurnLiftPolicy(build_model(ModelConfig(encoder="cnn", head="sync")))
-    frames = np.random.default_rng(0).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
-    gen = torch.Generator().manual_seed(0)
-
-    def rollout() -> None:
-        state = model.initial_state()
-        terms = []
-        for _ in range(ROLLOUT):
-            out, state = model.forward(frames, state)
-            acts, j = model.sample(out, gen)
-            terms.append(model.log_prob(out, acts, j).sum() + model.values(out).sum() + model.entropy(out).sum())
-        model.model.zero_grad()
-        torch.stack(terms).sum().backward()
-
-    return rollout
-
-
-def ceiling(rollouts: int = CEILING_ROLLOUTS) -> tuple[float, float]:
-    """(mean, best) agent-steps/s of the model's forward+backward on one thread."""
-    rollout = _ceiling_rollout()
-    rollout()
-    times = []
-    for _ in range(rollouts):
-        t0 = time.perf_counter()
-        rollout()
-        times.append(time.perf_counter() - t0)
-    return 2 * ROLLOUT * len(times) / sum(times), 2 * ROLLOUT / min(times)
-
-
-def _ceiling_child(barrier: Any, q: Any, rollouts: int) -> None:
-    rollout = _ceiling_rollout()
-    rollout()
-    barrier.wait()
-    t0 = time.perf_counter()
-    for _ in range(rollouts):
-        rollout()
-    q.put(2 * ROLLOUT * rollouts / (time.perf_counter() - t0))
-
-
-def ceiling_concurrent(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
-    """Summed agent-steps/s of ``n`` processes running the ceiling loop at the same time (one thread each)."""
-    ctx = mp.get_context("spawn")
-    barrier, q = ctx.Barrier(n), ctx.Queue()
-    procs = [ctx.Process(target=_ceiling_child, args=(barrier, q, rollouts)) for _ in range(n)]
-    for p in procs:
-        p.start()
-    rates = [q.get(timeout=600) for _ in procs]
-    for p in procs:
-        p.join()
-    return sum(rates)
 
 
 def loadavg() -> float:
@@ -189,32 +131,14 @@ def trained_rate(workers: int, root: Path, *, expert: bool = True) -> tuple[floa
     return window_rate(rows, max(1, WARMUP)), sum(steps) / len(steps)
 
 
-def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS, amp: bool = False) -> float:
-    """Mean agent-steps/s of the batched model's forward+backward over 50 joint steps of ``n`` environments
-    (``amp``: the forward under bfloat16 autocast, as ``--amp``)."""
-    from colman.rl.strategies.batched.policy import BatchedPolicy, prepare_model
-
-    cpu = torch.device("cpu")
-    policy = BatchedPolicy(prepare_model(build_model(ModelConfig(encoder="cnn", head="sync")), cpu), cpu, amp=amp)
-    frames = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (n, 2, 84, 84, 3), dtype=np.uint8))
-    gen = torch.Generator().manual_seed(0)
-
-    def rollout() -> None:
-        state, outs = policy.initial_state(n), []
-        for _ in range(ROLLOUT):
-            out, state = policy.forward(frames, state)
-            policy.sample(out, gen)
-            outs.append(out)
-        acts = torch.zeros(ROLLOUT, n, 2, dtype=torch.long)
-        lp, ent, val, _ = policy.terms(outs, acts, torch.zeros(ROLLOUT, n, dtype=torch.long), False)
-        policy.model.zero_grad()
-        (lp.sum() + ent.sum() + val.sum()).backward()
-
-    rollout()
-    t0 = time.perf_counter()
-    for _ in range(rollouts):
-        rollout()
-    return 2 * ROLLOUT * n * rollouts / (time.perf_counter() - t0)
+def interleaved_batched(n: int, root: Path, threads: int, amp: bool = False) -> tuple[float, float]:
+    """(trained, ceiling) agent-steps/s of a batched run with a ceiling rollout after each of its rollouts
+    (bench/_interleave.py); the rollouts after the first batch of episodes (and WARMUP) are counted."""
+    rollout = batched_ceiling_rollout(n, amp)
+    root.mkdir()
+    with interleaved(rollout, 2 * ROLLOUT * n, max(n, -(-WARMUP // n) * n)) as rec:
+        trained_rate_batched(n, root, threads=threads, amp=amp)
+    return rec.trained(), rec.ceiling()
 
 
 def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0, amp: bool = False) -> float:
@@ -289,6 +213,8 @@ def amp_batched(b: Any, root: Path, tag: str, rb: float, r2: float) -> None:
     name = f"furnlift_cnn_sync_batched{ENVS}_{tag}_amp"
     b.compare(f"{name}_vs_2workers", ra, r2, "agent-steps/s (goal ratio >= 2)")
     b.compare(f"{name}_vs_ceiling", ra, ceil_a, "agent-steps/s (its bfloat16 ceiling)")
+    ri, ci = interleaved_batched(ENVS, root.parent / f"{root.name}-interleaved", torch.get_num_threads(), amp=True)
+    b.compare(f"{name}_vs_ceiling_interleaved", ri, ci, "agent-steps/s (its bfloat16 ceiling, interleaved)")
     b.compare(f"{name}_vs_float32", ra, rb, "agent-steps/s")
     for steps in (500, 200):
         b.report(
@@ -340,6 +266,9 @@ def main() -> None:
                 b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_pooled_vs_private_views", rb, rp, "agent-steps/s")
             b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_2workers", rb, r2, "agent-steps/s (goal ratio >= 2)")
             b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_ceiling", rb, ceil_b, "agent-steps/s (goal >= 0.8)")
+            ri, ci = interleaved_batched(ENVS, Path(tmp) / f"{tag}-interleaved", threads)
+            b.compare(f"furnlift_cnn_sync_batched{ENVS}_{tag}_vs_ceiling_interleaved", ri, ci,
+                      "agent-steps/s (goal >= 0.8; a ceiling rollout after each of its rollouts)")  # fmt: skip
             for steps in (500, 200):
                 b.report(
                     f"hours_100k_episodes_at_{steps}_agent_steps_batched{ENVS}_{tag}", 100_000 * steps / rb / 3600, "h"
