@@ -382,3 +382,55 @@ def test_a_goal_conditioned_policy_gets_each_environments_target(tmp_path, monke
         assert {c for g in seen for c in g} <= {"Television", "ArmChair"}
     finally:
         learner.close()
+
+
+def test_the_options_a_trainer_does_not_read_are_named_when_set():
+    """--envs/--samplers/--threads belong to the batched learner, --workers/--serial to the hogwild workers: a value
+    set away from its default is named in one line (a config file shared by both trainers stays valid)."""
+    from colman.rl.strategies import unused_options
+    from colman.rl.strategies.batched.strategy import Batched
+    from colman.rl.strategies.hogwild.strategy import Hogwild
+
+    assert unused_options(A3CConfig(), *Hogwild.unused) is None  # the defaults: nothing to say
+    assert unused_options(A3CConfig(envs=8, samplers=-1, threads=0), *Hogwild.unused) is None
+    assert (
+        unused_options(A3CConfig(envs=16, threads=2), *Hogwild.unused)
+        == "--envs 16, --threads 2: options of --trainer batched, which this run does not use "
+        "(the hogwild workers: --workers)"
+    )
+    assert (
+        unused_options(A3CConfig(trainer="batched", workers=4), *Batched.unused)
+        == "--workers 4: an option of the hogwild workers, which this run does not use (the batched learner: --envs)"
+    )
+    assert unused_options(A3CConfig(trainer="batched", envs=3, threads=1), *Batched.unused) is None
+
+
+@pytest.mark.parametrize("trainer", ["hogwild", "batched"])
+def test_a_run_names_the_options_its_trainer_does_not_read(tmp_path, capsys, trainer):
+    from colman.rl.loop import train
+    from colman.tracking.run import open_run
+
+    other = {"envs": 5, "samplers": 0} if trainer == "hogwild" else {"workers": 3}
+    cfg = TrainSettings.from_configs(
+        {
+            "run": RunConfig(name=trainer, runs_dir=str(tmp_path), seed=4),
+            "model": ModelConfig(),
+            "train": A3CConfig(
+                episodes=4,
+                trainer=trainer,
+                serial=trainer == "hogwild",
+                rollout=6,
+                checkpoint_every=10,
+                log_every=2,
+                val_every=0,
+                **other,
+            ),  # fmt: skip
+            "dagger": DaggerConfig(warm_episodes=2),
+            "emissions": EmissionsConfig(emissions=False),
+        }
+    )
+    with open_run("train", cfg) as run:
+        assert train(cfg, run, problem="toy", progress=False).episodes == 4
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "which this run does not use" in ln]
+    want = "--envs 5, --samplers 0" if trainer == "hogwild" else "--workers 3"
+    assert len(lines) == 1 and lines[0].startswith(want + ":")

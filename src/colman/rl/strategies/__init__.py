@@ -15,7 +15,8 @@ Each strategy is a folder whose ``strategy.py`` is the plug-in and whose other f
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -26,16 +27,33 @@ if TYPE_CHECKING:
     from colman.rl.loop import Trainer
 
 
+def unused_options(cfg: Any, names: Sequence[str], used_by: str, instead: str) -> str | None:
+    """The line that names the options of ``names`` set away from their defaults in ``cfg`` (a config dataclass),
+    which the run's strategy does not read; None when all are at their defaults."""
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    set_ = [f"--{n.replace('_', '-')} {getattr(cfg, n)}" for n in names if getattr(cfg, n) != defaults[n]]
+    if not set_:
+        return None
+    what = "an option" if len(set_) == 1 else "options"
+    return f"{', '.join(set_)}: {what} of {used_by}, which this run does not use ({instead})"
+
+
 class Strategy:
     """The defaults; a strategy overrides :meth:`setup`, :meth:`make_counters` and :meth:`run` at least."""
 
     name = ""
     #: Write a checkpoint when an unexpected error stops the run (distributed: another rank died).
     checkpoint_on_error = False
+    #: ``train`` options this strategy does not read, whose owner, and what it reads instead: a value set away from
+    #: its default is named in a note at the start (a config file shared by both trainers stays valid).
+    unused: tuple[tuple[str, ...], str, str] = ((), "", "")
 
     def __init__(self, loop: Trainer) -> None:
         self.loop, self.cfg = loop, loop.cfg
         self.workers = 1  # perf/workers: processes or environments that play episodes at once
+        names, used_by, instead = self.unused
+        if names and (line := unused_options(self.cfg, names, used_by, instead)) is not None:
+            loop.note(line)
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, torch.optim.Optimizer]:
         """The model where it trains, and its optimiser (before a resume loads their states)."""

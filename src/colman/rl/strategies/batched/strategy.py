@@ -34,6 +34,7 @@ def learner_threads(threads: int, samplers: int, cpus: int) -> int:
 
 class Batched(Strategy):
     name = "batched"
+    unused = (("workers", "serial"), "the hogwild workers", "the batched learner: --envs")
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
         self.device = resolve_device(self.cfg.device, note=self.loop.note)

@@ -67,6 +67,7 @@ def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S, drain: Any = N
 
 class Hogwild(Strategy):
     name = "hogwild"
+    unused = (("envs", "samplers", "threads"), "--trainer batched", "the hogwild workers: --workers")
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
         model.share_memory()
