@@ -25,10 +25,10 @@ from colman.sim.embedded.geometry import (
     rects_overlap,
     union_box,
 )
-from colman.sim.embedded.render import Parts
 from colman.sim.embedded.rng import StableRandom
 from colman.sim.embedded.scenes import SceneObject, make_object_id
-from colman.sim.embedded.world import CAMERA_HEIGHT, MAX_AGENTS, OBJ_BASE, ObjectTable
+from colman.sim.embedded.visibility import visible_poses
+from colman.sim.embedded.world import MAX_AGENTS, OBJ_BASE, ObjectTable
 
 if TYPE_CHECKING:
     from colman.sim.embedded.controller import EmbeddedController
@@ -203,43 +203,13 @@ def teleport_object(c: EmbeddedController, agent: int, objectId: Any = None, pos
 
 
 def visible_from(c: EmbeddedController, agent: int, objectId: Any = None, horizons: Any = None) -> list[dict]:
-    """Poses (reachable position x rotation in rotateStepDegrees steps x horizon) from which the object is visible."""
+    """Poses (reachable position x rotation in rotateStepDegrees steps x horizon) from which the object is visible
+    (:mod:`colman.sim.embedded.visibility`)."""
     i = c.table.index(objectId) if isinstance(objectId, str) else None
     if i is None:
         raise ActionFailed(f"object {objectId!r} is not in the scene")
-    obj = c.table.objects[i]
-    oid = int(c.table.ids[i])
     hs = [c.poses[agent].horizon] if horizons is None else [number("horizons", h) for h in horizons]
-    step = c.settings["rotateStepDegrees"]
-    yaws = [round(k * step, 6) for k in range(int(round(360.0 / step)))]
-    fp = obj.footprint
-    g = c.grid
-    mine = np.asarray(obj.parts, dtype=np.float32).reshape(-1, 6)
-    everything = Parts.concat([c.table.static_parts, c.table.moving_parts])
-    lo, hi = everything.lo, everything.hi
-    out = []
-    for ci, cj in c.reachable_cells():
-        x, z = ci * g, cj * g
-        dx, dz = max(fp[0] - x, 0.0, x - fp[2]), max(fp[1] - z, 0.0, z - fp[3])
-        if math.hypot(dx, dz) > c.settings["visibilityDistance"]:
-            continue
-        # only boxes between the camera and the object can hide it: those meeting the box spanning both
-        bx0, bx1, bz0, bz1 = min(x, fp[0]), max(x, fp[2]), min(z, fp[1]), max(z, fp[3])
-        near = (lo[:, 0] <= bx1) & (hi[:, 0] >= bx0) & (lo[:, 2] <= bz1) & (hi[:, 2] >= bz0)
-        sub = Parts(lo[near], hi[near], everything.ids[near])
-        for h in hs:
-            for yw in yaws:
-                eye = np.array([x, CAMERA_HEIGHT, z])
-                rects = c.camera.project_boxes(mine[:, :3], mine[:, 3:], eye, yw, h)
-                live = rects[:, 1] > rects[:, 0]
-                if not live.any():
-                    continue
-                r = rects[live]
-                region = (int(r[:, 0].min()), int(r[:, 1].max()), int(r[:, 2].min()), int(r[:, 3].max()))
-                ids = c.renderer.region_ids(eye, yw, h, sub, region)
-                if (ids == oid).any():
-                    out.append({"x": x, "y": 0.9, "z": z, "rotation": yw, "horizon": h})
-    return out
+    return visible_poses(c, i, hs)
 
 
 OBJECT_ACTIONS: dict[str, tuple[Any, tuple[str, ...]]] = {

@@ -138,6 +138,32 @@ class Renderer(SpriteDrawing):
                 np.broadcast_to(face, shape))  # fmt: skip
         return t, code, face
 
+    def shell_depth_at(self, ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, dy: np.ndarray, ox: np.ndarray,
+                       oy: float, oz: np.ndarray) -> np.ndarray:  # fmt: skip
+        """:meth:`shell`'s depth at single pixels: rays' inverses and dy (N,) float32, camera x/z (N,) float64.
+
+        The same float32 operations as :meth:`shell` (a camera offset rounded to float32, times the inverse), one
+        pixel per element, so each value equals that pixel of :meth:`shell` bit for bit (the visibility probes of
+        :mod:`colman.sim.embedded.visibility` rely on it; its tests compare against the region render).
+        """
+        t_fc = np.where(dy < 0, (0.0 - oy) * iy, (self.wall_height - oy) * iy)
+        exits, enters = [], []
+        home = np.zeros(len(ox), np.int64)
+        for k in reversed(range(len(self.floor_rects))):  # the first rectangle holding the camera, as shell
+            x0, z0, x1, z1 = self.floor_rects[k]
+            home[(x0 < ox) & (ox < x1) & (z0 < oz) & (oz < z1)] = k
+        for x0, z0, x1, z1 in self.floor_rects:
+            ax, bx = (x0 - ox).astype(np.float32) * ix, (x1 - ox).astype(np.float32) * ix
+            az, bz = (z0 - oz).astype(np.float32) * iz, (z1 - oz).astype(np.float32) * iz
+            exits.append(np.minimum(np.maximum(ax, bx), np.maximum(az, bz)))
+            enters.append(np.maximum(np.minimum(ax, bx), np.minimum(az, bz)))
+        t_wall = np.choose(home, exits)
+        for _ in range(len(self.floor_rects) - 1):
+            for k in range(len(self.floor_rects)):
+                go = (enters[k] <= t_wall + 1e-4) & (exits[k] > t_wall) & (enters[k] <= exits[k]) & (home != k)
+                t_wall = np.where(go, exits[k], t_wall)
+        return np.minimum(t_fc, t_wall).astype(np.float32)
+
     # ---- parts ----------------------------------------------------------------------------------------------
     def draw(self, rays: Rays, o: np.ndarray, parts: Parts, rects: np.ndarray, t: np.ndarray, code: np.ndarray,
              face: np.ndarray, offset: int = 0, region: tuple[int, int, int, int] | None = None) -> None:  # fmt: skip
@@ -254,6 +280,18 @@ class Renderer(SpriteDrawing):
         self.draw(rays, o, parts, rects, t, code, face, region=region)
         lut = np.concatenate([self.shell_ids, parts.ids.astype(np.int16)])
         return lut[code + 4]
+
+
+def slab_at(lo: np.ndarray, hi: np.ndarray, ox: np.ndarray, oy: float, oz: np.ndarray, ix: np.ndarray,
+            iy: np.ndarray, iz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:meth:`Renderer.draw`'s slab test at single pixels: entry and exit depths (N,) float32 of boxes lo/hi (N, 3)
+    float64 (float32 values) from camera x/z (N,) float64, with the same float32 operations as ``draw``."""
+    ax, bx = (lo[:, 0] - ox).astype(np.float32) * ix, (hi[:, 0] - ox).astype(np.float32) * ix
+    az, bz = (lo[:, 2] - oz).astype(np.float32) * iz, (hi[:, 2] - oz).astype(np.float32) * iz
+    ay, by = (lo[:, 1] - oy).astype(np.float32) * iy, (hi[:, 1] - oy).astype(np.float32) * iy
+    tn = np.maximum(np.maximum(np.minimum(ax, bx), np.minimum(az, bz)), np.minimum(ay, by))
+    tf = np.minimum(np.minimum(np.maximum(ax, bx), np.maximum(az, bz)), np.maximum(ay, by))
+    return tn, tf
 
 
 def render_naive(renderer: Renderer, o: np.ndarray, yaw: float, horizon: float, parts: Parts) -> View:
