@@ -215,8 +215,7 @@ def _proved(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, 
     pose = cell * V + view
     q = np.flatnonzero(seen)
     if len(q):
-        # the bounding box of each pose's seeing probes; candidate occluders: the near boxes not surely off
-        # screen whose rectangle, grown by 2 pixels, meets it (or whose rectangle is unknown)
+        # the bounding box of each pose's probes that see the object
         rc = pix.take(q) % (H * W)
         r, col, pq = rc // W, rc % W, pose.take(q)
         box = np.empty((4, n_cells * V), np.int64)
@@ -225,19 +224,7 @@ def _proved(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, 
         np.maximum.at(box[1], pq, r)
         np.minimum.at(box[2], pq, col)
         np.maximum.at(box[3], pq, col)
-        cand_pose, cand_part = [], []
-        for v, (h, yw) in enumerate(views):
-            oc, op = np.nonzero(others & (box[1].reshape(n_cells, V)[:, v] >= 0)[:, None])
-            rect, off, unknown = _screen(lo64[op], hi64[op], xs[oc], zs[oc], yw, h, W, H, cam.tan_h, cam.tan_v)
-            pb = box[:, oc * V + v]
-            meet = (rect[:, 0] - 2 <= pb[1]) & (rect[:, 1] + 2 > pb[0]) & (rect[:, 2] - 2 <= pb[3]) & \
-                (rect[:, 3] + 2 > pb[2])  # fmt: skip
-            keep = np.flatnonzero(~off & (unknown | meet))
-            cand_pose.append(oc[keep] * V + v)
-            cand_part.append(op[keep])
-        cp, cq = np.concatenate(cand_pose), np.concatenate(cand_part)
-        order = np.argsort(cp, kind="stable")
-        cp, cq = cp[order], cq[order]
+        cp, cq = _occluders(c, views, xs, zs, others, box, lo64, hi64)
         start = np.searchsorted(cp, pq, "left")
         count = np.searchsorted(cp, pq, "right") - start
         pair = np.repeat(q, count)  # one pair per (probe that sees the object, candidate occluder of its pose)
@@ -249,3 +236,26 @@ def _proved(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, 
     out = np.zeros(n_cells * V, bool)
     out[pose[seen]] = True
     return out.reshape(n_cells, V)
+
+
+def _occluders(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, others: np.ndarray,
+               box: np.ndarray, lo64: np.ndarray, hi64: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Candidate occluders (pose = cell * views + view, part index), sorted by pose: per pose, the boxes of
+    ``others`` (cells, parts) not surely off screen whose rectangle, grown by 2 pixels, meets the pixels
+    ``box`` (4, poses) = rows min/max, columns min/max (max -1: none), or whose rectangle is unknown. Every box
+    the reference draws on one of those pixels is among them."""
+    cam, V, n_cells = c.camera, len(views), len(xs)
+    cand_pose, cand_part = [], []
+    for v, (h, yw) in enumerate(views):
+        oc, op = np.nonzero(others & (box[1].reshape(n_cells, V)[:, v] >= 0)[:, None])
+        rect, off, unknown = _screen(lo64[op], hi64[op], xs[oc], zs[oc], yw, h, cam.width, cam.height, cam.tan_h,
+                                     cam.tan_v)  # fmt: skip
+        pb = box[:, oc * V + v]
+        meet = (rect[:, 0] - 2 <= pb[1]) & (rect[:, 1] + 2 > pb[0]) & (rect[:, 2] - 2 <= pb[3]) & \
+            (rect[:, 3] + 2 > pb[2])  # fmt: skip
+        keep = np.flatnonzero(~off & (unknown | meet))
+        cand_pose.append(oc[keep] * V + v)
+        cand_part.append(op[keep])
+    cp, cq = np.concatenate(cand_pose), np.concatenate(cand_part)
+    order = np.argsort(cp, kind="stable")
+    return cp[order], cq[order]
