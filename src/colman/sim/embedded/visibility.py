@@ -5,15 +5,16 @@ The rule (:func:`visible_poses_reference`, the plain algorithm): for every reach
 draw the id buffer of their screen rectangle (:meth:`Renderer.region_ids`) with the boxes near the line of sight,
 and keep the pose when some pixel shows the object.
 
-:func:`visible_poses` gives exactly the same list, about 4x cheaper, by proving most answers on a few pixels
+:func:`visible_poses` gives exactly the same list, about 5x cheaper, by proving most answers on a few pixels
 for all poses at once, and drawing the region (the reference's own code) only for the poses it cannot prove:
 
 1. every box near each cell is projected for every rotation in one float64 pass (:func:`_screen`). Its rectangle
    differs from the camera's only by rounding, so by at most one pixel a side (the camera's rectangles carry a
    one-pixel margin): grown by a pixel it holds the camera's, shrunk by two it lies inside it. Boxes that reach
    within a micrometre of the near plane are treated as covering any pixel;
-2. a pose whose object rectangles, grown by a pixel, are all off screen (or wholly behind the camera) has no live
-   rectangle in the reference either: it is skipped, as the reference skips it;
+2. a pose whose object boxes are all surely off screen (rectangle grown by a pixel off screen, wholly behind the
+   near plane, or wholly beyond one side of the view) has no live rectangle in the reference either: it is
+   skipped, as the reference skips it;
 3. probe pixels are spread over each object box's rectangle shrunk by two pixels (so they lie inside the
    rectangle the reference draws that box in, and inside its region). At a probe the shell depth and the box's
    slab hit are computed with the renderer's own float32 arithmetic (:meth:`Renderer.shell_depth_at`,
