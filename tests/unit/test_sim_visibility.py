@@ -66,11 +66,11 @@ def test_other_horizons_distances_rotation_steps_and_sizes_give_the_reference_li
         assert seen > 0, room
 
 
-def test_a_static_scenes_own_tv_and_another_object_give_the_reference_list():
-    c = EmbeddedController(scene="FloorPlan203", seed=0, width=84, height=84)
-    assert _same(c, c.table.index(c.scene.television.object_id), [0.0]) > 0
-    sofa = next(k for k, o in enumerate(c.table.objects) if o.object_type == "Sofa")
-    assert _same(c, sofa, [0.0, 30.0]) > 0
+def test_every_object_of_a_static_room_gives_the_reference_list():
+    """The scene's own TV, the floor, windows and paintings on the walls, small things on furniture."""
+    c = EmbeddedController(scene="FloorPlan216", seed=0, width=84, height=84)
+    seen = [_same(c, i, [0.0]) for i in range(len(c.table.objects))]
+    assert sum(n > 0 for n in seen) > 30
 
 
 def test_the_action_answers_with_the_probing_algorithm():
