@@ -317,31 +317,28 @@ def test_amp_says_whether_this_cpu_runs_bfloat16_in_hardware():
     assert cpu_has_bf16() == bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())  # oneDNN's own answer
 
 
-def test_a_batched_run_with_amp_says_what_it_runs_on(tmp_path, capsys):
+def _toy_run(tmp_path, name: str, episodes: int, **train_options) -> None:  # type: ignore[no-untyped-def]
+    """A toy-problem training run of ``episodes`` episodes, the first half with the expert's decaying help."""
     from colman.rl.loop import train
     from colman.tracking.run import open_run
 
     cfg = TrainSettings.from_configs(
         {
-            "run": RunConfig(name="amp", runs_dir=str(tmp_path), seed=4),
+            "run": RunConfig(name=name, runs_dir=str(tmp_path), seed=4),
             "model": ModelConfig(),
             "train": A3CConfig(
-                episodes=6,
-                trainer="batched",
-                envs=3,
-                rollout=6,
-                device="cpu",
-                amp=True,
-                checkpoint_every=10,
-                log_every=3,
-                val_every=0,
-            ),  # fmt: skip
-            "dagger": DaggerConfig(warm_episodes=3),
+                episodes=episodes, rollout=6, checkpoint_every=10, log_every=episodes // 2, val_every=0, **train_options
+            ),
+            "dagger": DaggerConfig(warm_episodes=episodes // 2),
             "emissions": EmissionsConfig(emissions=False),
         }
     )
     with open_run("train", cfg) as run:
-        assert train(cfg, run, problem="toy", progress=False).episodes == 6
+        assert train(cfg, run, problem="toy", progress=False).episodes == episodes
+
+
+def test_a_batched_run_with_amp_says_what_it_runs_on(tmp_path, capsys):
+    _toy_run(tmp_path, "amp", 6, trainer="batched", envs=3, device="cpu", amp=True)
     err = capsys.readouterr().err
     assert amp_note(torch.device("cpu"), True) in err.splitlines()
 
@@ -407,30 +404,8 @@ def test_the_options_a_trainer_does_not_read_are_named_when_set():
 
 @pytest.mark.parametrize("trainer", ["hogwild", "batched"])
 def test_a_run_names_the_options_its_trainer_does_not_read(tmp_path, capsys, trainer):
-    from colman.rl.loop import train
-    from colman.tracking.run import open_run
-
     other = {"envs": 5, "samplers": 0} if trainer == "hogwild" else {"workers": 3}
-    cfg = TrainSettings.from_configs(
-        {
-            "run": RunConfig(name=trainer, runs_dir=str(tmp_path), seed=4),
-            "model": ModelConfig(),
-            "train": A3CConfig(
-                episodes=4,
-                trainer=trainer,
-                serial=trainer == "hogwild",
-                rollout=6,
-                checkpoint_every=10,
-                log_every=2,
-                val_every=0,
-                **other,
-            ),  # fmt: skip
-            "dagger": DaggerConfig(warm_episodes=2),
-            "emissions": EmissionsConfig(emissions=False),
-        }
-    )
-    with open_run("train", cfg) as run:
-        assert train(cfg, run, problem="toy", progress=False).episodes == 4
+    _toy_run(tmp_path, trainer, 4, trainer=trainer, serial=trainer == "hogwild", **other)
     lines = [ln for ln in capsys.readouterr().err.splitlines() if "which this run does not use" in ln]
     want = "--envs 5, --samplers 0" if trainer == "hogwild" else "--workers 3"
     assert len(lines) == 1 and lines[0].startswith(want + ":")
