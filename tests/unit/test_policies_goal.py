@@ -13,6 +13,7 @@ from colman.config import ModelConfig
 from colman.encoders.clip_load import load_clip
 from colman.errors import CheckpointError, ConfigError
 from colman.policies import build_model, load_model_checkpoint, save_model_checkpoint
+from colman.policies.distributions import log_marginals
 from colman.policies.goal import GOAL_DIM
 
 TINY = "colman-tiny-test"
@@ -59,8 +60,11 @@ def test_a_learned_goal_changes_the_policy_and_is_required(head: str) -> None:
     with torch.no_grad():
         out = model(f, goal=["Television", "Safe"])
         same = model(f, goal=["Television", "Television"])
-    assert not torch.equal(out.values[0], out.values[1])  # same frames, another target: another policy
-    assert torch.equal(same.values[0], same.values[1])
+    # Two rows of one batch may take different kernel paths (vector body and tail), so equal inputs give equal
+    # outputs up to float32 rounding, not bit for bit: the same target within 1e-5, another target well beyond it.
+    assert (out.values[0] - out.values[1]).abs().max() > 1e-3  # same frames, another target: another policy
+    torch.testing.assert_close(same.values[0], same.values[1], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(log_marginals(same)[0], log_marginals(same)[1], rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="goal-conditioned"):
         model(f)
     assert model.build_info["goal"] == {"kind": "learned", "dim": GOAL_DIM}

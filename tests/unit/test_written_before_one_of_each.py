@@ -1,4 +1,4 @@
-"""Written before the "one of each" change (issue 18): checkpoints still load, and the one episode loop scores as
+"""Written before the "one of each" change: checkpoints still load, and the one episode loop scores as
 the two loops did.
 
 tests/fixtures/before_one_of_each/ holds files written by colman at commit e59ab25 (``make.py`` beside them): a
@@ -7,6 +7,11 @@ copy. A FurnLift model's files are too large to keep, so the test writes them as
 and checks its reconstruction against the keys and weight digests the old writers produced (``old_payloads.json``).
 ``episode_loop.json`` holds what that seeded, untrained model scored before validation and ``colman eval`` shared
 one loop: two validation episodes and, as a training checkpoint, two ``colman eval`` episodes.
+
+Those scores were recorded on one CPU. What a seeded rollout does with its actions (lengths, failures, rewards,
+distances) is the simulator's integer and fixed arithmetic and holds on every CPU; what the model computes
+(``invalid_prob_mass``, ``dist_to_low_rank``) goes through the kernels PyTorch and oneDNN pick for the CPU, so it is
+compared within float32 rounding, and two computations of this process (old and new file) are compared exactly.
 """
 
 from __future__ import annotations
@@ -155,7 +160,20 @@ def test_an_old_toy_run_continues_with_colman_train_resume(tmp_path) -> None:
     assert load_checkpoint(last)["counters"]["episodes"] == 4 and load_checkpoint(last)["version"] == 2
 
 
-def test_validation_and_checkpoint_eval_score_exactly_as_before(tmp_path, monkeypatch) -> None:
+#: metrics computed from the model's float outputs: they differ across CPUs in the last bits of float32
+MODEL_FLOATS = frozenset({"invalid_prob_mass", "dist_to_low_rank"})
+
+
+def _same_scores(got: list[dict], want: list[dict]) -> None:
+    assert [sorted(r) for r in got] == [sorted(r) for r in want]
+    for g, w in zip(got, want, strict=True):
+        assert {k: v for k, v in g.items() if k not in MODEL_FLOATS} == {
+            k: v for k, v in w.items() if k not in MODEL_FLOATS
+        }
+        assert {k: g[k] for k in MODEL_FLOATS} == pytest.approx({k: w[k] for k in MODEL_FLOATS}, rel=1e-5, abs=1e-7)
+
+
+def test_validation_and_checkpoint_eval_score_as_before(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
     before = json.loads((FIXTURES / "episode_loop.json").read_text())
     cfgs = _configs()
@@ -165,14 +183,16 @@ def test_validation_and_checkpoint_eval_score_exactly_as_before(tmp_path, monkey
         rows = run_episodes(env, FurnLiftPolicy(model), env.eval_keys("val", 2), seed=7)
     finally:
         env.close()
-    assert rows == before["validation"]  # every metric, bit for bit
+    _same_scores(rows, before["validation"])  # every metric; the model's within float32 rounding
     old = tmp_path / "old.pt"
     _old_train_checkpoint(old, model, cfgs)
     new = save_checkpoint(tmp_path / "new.pt", model=model, optimizer=None, counters={"episodes": 0}, configs=cfgs,
                           problem="furnlift")  # fmt: skip
+    scored = {}
     for name, ck in (("old", old), ("new", new)):  # the file the old code scored, and today's of the same model
         runs = tmp_path / "runs"
         assert main(["eval", "--checkpoint", str(ck), "--scenes", "FloorPlan201", "--episodes", "2", "--runs-dir",
                      str(runs), "--name", name, "--no-emissions"]) == 0  # fmt: skip
-        records = [json.loads(line) for line in (runs / name / "episodes.jsonl").read_text().splitlines()]
-        assert records == before["eval"], name
+        scored[name] = [json.loads(line) for line in (runs / name / "episodes.jsonl").read_text().splitlines()]
+        _same_scores(scored[name], before["eval"])
+    assert scored["old"] == scored["new"]  # one process, one CPU: the two files score bit for bit alike
