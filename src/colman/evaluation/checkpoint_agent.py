@@ -18,6 +18,7 @@ import numpy as np
 from colman.config.settings import EvalSettings, TrainSettings
 from colman.errors import ConfigError
 from colman.evaluation.agents import register_agent
+from colman.evaluation.trained_task import trained_task
 from colman.rl.adapters import GoalObservation
 from colman.rl.checkpoint import load_checkpoint, restore_model
 from colman.rl.episode_loop import PolicyActor
@@ -31,7 +32,7 @@ def configs_of_checkpoint(ck: Mapping[str, Any]) -> TrainSettings:
     """The configs a checkpoint was trained with (sections it does not hold: their defaults)."""
     by_section = {c.section: c for c in TrainSettings.classes()}
     return TrainSettings.from_configs(
-        {s: by_section[s].from_dict(d) for s, d in ck["configs"].items() if s in by_section}
+        {s: by_section[s].from_recorded(d) for s, d in ck["configs"].items() if s in by_section}
     )
 
 
@@ -90,13 +91,10 @@ class CheckpointAgent:
 
 
 def prepare_checkpoint_eval(settings: EvalSettings, given: Mapping[str, set[str]] | None = None) -> EvalSettings:
-    """For ``colman eval --checkpoint``: use the checkpoint agent, render at the model's input size, and take the
-    task rules the policy was trained with (its action set, episode cap, pickup distance) so its action indices mean
-    the same thing. Registers the agent with the evaluator.
-
-    The scene type (static: the scene's own TV; dynamic: a TV placed at random) is the training run's too, as the
-    paper scores its static models on static scenes, unless ``given`` ({section: fields} the user set) names
-    ``task.scene_type`` (``--scene-type`` scores a model on the other kind)."""
+    """For ``colman eval --checkpoint``: use the checkpoint agent, render at the model's input size, and score the
+    task the policy was trained on (:func:`colman.evaluation.trained_task.trained_task`: every option that defines
+    the episodes, unless ``given`` ({section: fields} the user set) names it; each difference is printed). Registers
+    the agent with the evaluator."""
     ev = settings.eval
     if not ev.checkpoint:
         return settings
@@ -113,10 +111,7 @@ def prepare_checkpoint_eval(settings: EvalSettings, given: Mapping[str, set[str]
     size = getattr(policy.model, "input_size", None)
     if size:
         settings = settings.replace(sim=settings.sim.replace(size=int(size)))
-    t = trained.task
-    task = settings.task.replace(
-        action_set=t.action_set, max_agent_steps=t.max_agent_steps, min_pickup_distance=t.min_pickup_distance
-    )
-    if "scene_type" not in (given or {}).get("task", set()):
-        task = task.replace(scene_type=t.scene_type)
-    return settings.replace(task=task)
+    settings, lines = trained_task(settings, trained, given)
+    for line in lines:
+        print(line)
+    return settings
