@@ -1,8 +1,13 @@
 """The paper's Figures 5-7: metric curves over training episodes, read from the runs' ``metrics.jsonl``.
 
-- Figure 5 (dynamic-scene runs): (a) accuracy (b) episode length (c) final distance (d) MD-SPL (e) reward (f) A3C loss;
+- Figure 5 (dynamic-scene runs; the static ones when no run is dynamic, and its title says which): (a) accuracy
+  (b) episode length (c) final distance (d) MD-SPL (e) reward (f) A3C loss;
 - Figure 6 (all runs): (a) accuracy (b) episode length (c) final distance (d) reward (e) MD-SPL;
 - Figure 7: validation accuracy.
+
+The training accuracy panels draw two curves per run: all episodes (solid; during the DAgger warm start the expert
+plays part of them, so this curve falls as the expert withdraws) and the episodes the policy played alone, without
+an expert step (dashed: the policy's own success; it starts when such episodes do).
 
 Train curves use the ``train/*`` means the trainer logs every ``log_every`` episodes, smoothed with a trailing
 moving average (``smooth`` points; TensorBoard-style smoothing is what the paper's curves show); validation
@@ -36,6 +41,8 @@ FIG6 = [
     ("train/md_spl", "(e) MD-SPL"),
 ]
 FIG7 = [("val/success", "accuracy (validation)")]
+#: A second curve drawn dashed in a key's panel, and the legend entries of the two: {key: (key, solid, dashed)}.
+COMPANIONS = {"train/success": ("train/success_policy_alone", "all episodes", "policy alone")}
 
 
 def run_label(run_dir: Path) -> str:
@@ -96,7 +103,8 @@ def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str,
     fig = Figure(figsize=(4.2 * cols, 3.2 * rows + 0.25 * legend_rows + 0.6), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
-    data = {r: curves(r, [k for k, _ in panels]) for r in runs}
+    keys = [k for k, _ in panels] + [COMPANIONS[k][0] for k, _ in panels if k in COMPANIONS]
+    data = {r: curves(r, keys) for r in runs}
     labels = {r: run_label(r) for r in runs}
     handles: dict[str, Any] = {}
     for ax, (key, label) in zip(axes.flat, panels, strict=False):
@@ -109,6 +117,17 @@ def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str,
             (line,) = ax.plot(xs, ys, color=f"C{i % 10}", linestyle=_STYLES[(i // 10) % len(_STYLES)],
                               marker="o" if few else None, markersize=4, label=labels[r])  # fmt: skip
             handles.setdefault(labels[r], line)
+            if key in COMPANIONS:
+                cx, cy = data[r][COMPANIONS[key][0]]
+                if cx:
+                    ax.plot(cx, smooth(cy, window), color=line.get_color(), linestyle="--",
+                            marker="o" if len(cx) <= _MARKERS_UP_TO else None, markersize=3)  # fmt: skip
+        if key in COMPANIONS and ax.lines:  # which line is whose: one entry per style, in the panel
+            from matplotlib.lines import Line2D
+
+            _, solid, dashed = COMPANIONS[key]
+            styles = [Line2D([], [], color="0.3", linestyle=ls) for ls in ("-", "--")]
+            ax.legend(styles, [solid, dashed], loc="best", fontsize="x-small", framealpha=0.6)
         if not ax.lines:  # say so instead of an empty frame with meaningless ticks
             ax.text(0.5, 0.5, "not logged by these runs", ha="center", va="center", transform=ax.transAxes,
                     color="0.45")  # fmt: skip
@@ -128,25 +147,35 @@ def _figure(runs: Sequence[Path], panels: Sequence[tuple[str, str]], title: str,
     return fig
 
 
-def _dynamic(run: Path) -> bool:
+def _scene_type(run: Path) -> str | None:
     try:
-        return read_run_config(run)["configs"]["task"]["scene_type"] == "dynamic"
-    except Exception:
-        return True
+        return str(read_run_config(run)["configs"]["task"]["scene_type"])
+    except Exception:  # a run without a readable config: drawn with the dynamic ones, as before
+        return None
+
+
+def figure_specs(run_dirs: Sequence[Path]) -> list[tuple[str, list[Path], list[tuple[str, str]], str]]:
+    """(file name, runs, panels, title) of Figures 5-7. Figure 5 is the paper's dynamic-scene figure: its runs are
+    the dynamic ones, or every run when none is, and its title says which."""
+    kinds = {r: _scene_type(r) for r in run_dirs}
+    dynamic = [r for r in run_dirs if kinds[r] in ("dynamic", None)]
+    if dynamic:
+        fig5, what = dynamic, "dynamic scenes"
+    else:
+        fig5 = list(run_dirs)
+        what = "static scenes" if all(k == "static" for k in kinds.values()) else "all runs"
+    return [
+        ("fig5.png", fig5, FIG5, f"Figure 5: {what} (training)"),
+        ("fig6.png", list(run_dirs), FIG6, "Figure 6: all experiments (training)"),
+        ("fig7.png", list(run_dirs), FIG7, "Figure 7: accuracy (validation)"),
+    ]
 
 
 def plot_figures(runs: Sequence[str | Path], out_dir: str | Path, *, window: int = 10) -> list[Path]:
     """Write fig5.png, fig6.png and fig7.png (atomically) for the given training runs; returns the paths."""
-    run_dirs = [Path(r) for r in runs]
     out = Path(out_dir)
     written = []
-    dynamic = [r for r in run_dirs if _dynamic(r)] or run_dirs
-    specs = [
-        ("fig5.png", dynamic, FIG5, "Figure 5: dynamic scenes (training)"),
-        ("fig6.png", run_dirs, FIG6, "Figure 6: all experiments (training)"),
-        ("fig7.png", run_dirs, FIG7, "Figure 7: accuracy (validation)"),
-    ]
-    for name, selection, panels, title in specs:
+    for name, selection, panels, title in figure_specs([Path(r) for r in runs]):
         fig = _figure(selection, panels, title, window)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=120)

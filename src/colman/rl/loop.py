@@ -60,6 +60,12 @@ class _Window:
 
     def flush(self) -> dict[str, float]:
         out = {f"train/{k}": v for k, v in mean_metrics([r.metrics for r in self.rows]).items()}
+        # train/success counts the warm start's episodes, which the expert partly played: the policy's own success
+        # is that of the episodes without an expert step (none in the window: no mean, and the count says so)
+        alone = [r.metrics["success"] for r in self.rows if r.expert_steps == 0 and "success" in r.metrics]
+        out["train/policy_alone_episodes"] = float(len(alone))
+        if alone:
+            out["train/success_policy_alone"] = sum(alone) / len(alone)
         out.update({f"loss/{k}": v for k, v in mean_metrics([r.losses for r in self.rows]).items()})
         dt = max(time.perf_counter() - self.t0, 1e-9)
         out["perf/agent_steps_per_s"] = sum(r.agent_steps for r in self.rows) / dt
@@ -109,6 +115,7 @@ class Trainer:
         self.done = int(start["episodes"])
         self.window = _Window()
         self.recent: deque[float] = deque(maxlen=100)
+        self.recent_alone: deque[float] = deque(maxlen=100)  # the last 100 episodes without an expert step
         self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
         self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress and run is not None)
         self.replaced = 0
@@ -156,9 +163,12 @@ class Trainer:
             return
         self.window.rows.append(log)
         self.recent.append(float(log.metrics.get("success", 0.0)))
+        if log.expert_steps == 0:
+            self.recent_alone.append(self.recent[-1])
         if self.done % self.cfg.log_every == 0:
             self._log_window()
-        self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent))
+        alone = sum(self.recent_alone) / len(self.recent_alone) if self.recent_alone else None
+        self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent), alone)
         if self.done >= self.next_ckpt and not self._stopping:  # (stopping: the final checkpoint holds it all)
             self.checkpoint()
             self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every

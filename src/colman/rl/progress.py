@@ -1,4 +1,8 @@
-"""The training progress bar: episodes, agent-steps/s, recent success (rich, on stderr)."""
+"""The training progress bar: episodes, agent-steps/s, recent success (rich, on stderr).
+
+Two successes, each over the last 100 episodes of its kind: ``success(100)`` of all episodes (during the DAgger
+warm start the expert plays part of them), and ``policy alone`` of the episodes without an expert step (``-``
+until there is one): the policy's own."""
 
 from __future__ import annotations
 
@@ -29,12 +33,15 @@ class TrainProgress:
                 TextColumn("[bold]train"),
                 BarColumn(),
                 MofNCompleteColumn(),
-                TextColumn("episodes  {task.fields[sps]:>7} agent-steps/s  success(100) {task.fields[succ]}"),
+                TextColumn(
+                    "episodes  {task.fields[sps]:>7} agent-steps/s  success(100) {task.fields[succ]} "
+                    "policy alone {task.fields[alone]}"
+                ),
                 TimeElapsedColumn(),
                 TimeRemainingColumn(),
                 console=self.console,
             )
-            self._task = self._progress.add_task("train", total=total, completed=done, sps="-", succ="-")
+            self._task = self._progress.add_task("train", total=total, completed=done, sps="-", succ="-", alone="-")
 
     def __enter__(self) -> TrainProgress:
         if self._progress is not None:
@@ -45,7 +52,9 @@ class TrainProgress:
         if self._progress is not None:
             self._progress.stop()
 
-    def update(self, done: int, agent_steps: int, recent_success: float) -> None:
+    def update(self, done: int, agent_steps: int, recent_success: float, alone_success: float | None = None) -> None:
+        """``recent_success``: of the last 100 episodes; ``alone_success``: of the last 100 without an expert step
+        (None: none yet)."""
         if self._progress is None:
             return
         now = time.perf_counter()
@@ -57,7 +66,8 @@ class TrainProgress:
         window = now - self._t0  # since the first logged episode: a burst (the batched learner logs the episodes
         # of one update together) measured over microseconds would show millions of agent-steps/s
         sps = f"{(agent_steps - self._steps0) / window:.0f}" if window >= MIN_RATE_WINDOW_S else "-"
-        self._progress.update(self._task, completed=done, sps=sps, succ=f"{recent_success:.2f}")
+        alone = "-" if alone_success is None else f"{alone_success:.2f}"
+        self._progress.update(self._task, completed=done, sps=sps, succ=f"{recent_success:.2f}", alone=alone)
 
     def note(self, message: str) -> None:
         """A line above the bar (worker replaced, errors)."""

@@ -169,7 +169,14 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 #: The scalar tags the HParams tab compares runs on, per kind of run.
 HPARAM_METRICS = {
-    "train": ("train/success", "train/md_spl", "train/reward", "val/success", "val/md_spl"),
+    "train": (
+        "train/success",
+        "train/success_policy_alone",
+        "train/md_spl",
+        "train/reward",
+        "val/success",
+        "val/md_spl",
+    ),
     "eval": ("eval/success", "eval/md_spl", "eval/ep_length", "eval/reward"),
     "finetune-clip": ("val/top1", "val/loss", "train/loss", "test/top1"),
 }
