@@ -22,7 +22,10 @@ class HpcConfig(ConfigBase):
     time: str = option("24:00:00", "Time limit of each job, HH:MM:SS or D-HH:MM:SS.")
     nodes: int = option(2, "Nodes for train-multinode.sbatch (the other jobs use one node).", min=1, max=4096)
     tasks_per_node: int = option(
-        0, "train-multinode: processes per node (0: one per GPU, or one without GPUs).", min=0, max=256
+        0,
+        "train-multinode: processes per node (0: one per GPU, or one without GPUs; with GPUs it must be --gpus).",
+        min=0,
+        max=256,
     )
     cpus: int = option(8, "CPU cores per task (colman process).", min=1, max=1024)
     mem: str | None = option(None, "Memory per node, as SLURM writes it (32G, 500M); default: the partition's.")
@@ -64,6 +67,11 @@ class HpcConfig(ConfigBase):
                 f"--time {self.time} is not longer than --signal-secs {self.signal_secs}; the job "
                 "would be told to checkpoint before it starts; give a longer --time or a smaller "
                 "--signal-secs"
+            )
+        if self.gpus > 0 and self.tasks_per_node not in (0, self.gpus):
+            raise ConfigError(
+                f"--tasks-per-node {self.tasks_per_node} with --gpus {self.gpus}: train-multinode runs one rank per "
+                f"GPU; drop --tasks-per-node or pass --tasks-per-node {self.gpus}"
             )
         if self.mem is not None:
             v.memory(self.mem)

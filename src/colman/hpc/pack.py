@@ -68,6 +68,44 @@ def _git_revision(checkout: Path | None) -> str:
     return rev + ("-dirty" if dirty else "")
 
 
+#: What a bundle with GPUs adds to its train jobs: the batched learner on CUDA (one forward for N environments),
+#: not the hogwild workers, which run batch 1 on the CPU and would leave the GPUs idle.
+GPU_TRAIN_ARGS = ("--trainer", "batched", "--device", "cuda")
+#: ... and to each rank of train-multinode.sbatch (--distributed runs the batched learner on every rank).
+GPU_MULTINODE_ARGS = ("--device", "cuda")
+
+
+def _trainer_values(cfg: HpcConfig) -> dict[str, str]:
+    """How the bundle's train jobs train: the batched learner on CUDA with GPUs, colman's default without."""
+    if cfg.gpus == 0:
+        return {
+            "TRAIN_ARGS": "",
+            "TRAINER_SHORT": "colman train's default, the hogwild A3C workers on the CPU (the bundle has no GPUs)",
+            "MULTINODE_ARGS": "",
+            "MULTINODE_SHORT": "the CPU (the bundle has no GPUs)",
+            "TRAINER_README": (
+                "This bundle has no GPUs (`--gpus 0`), so `jobs/train.sbatch` runs `colman train`'s default trainer,\n"
+                "the paper's hogwild A3C: one worker process per CPU core (`--workers`), batch-1 updates on the CPU.\n"
+                "`jobs/train-multinode.sbatch` runs its `--distributed` ranks on the CPU."
+            ),
+        }
+    return {
+        "TRAIN_ARGS": render.quote_words(GPU_TRAIN_ARGS),
+        "TRAINER_SHORT": "the batched learner on the GPU (" + " ".join(GPU_TRAIN_ARGS) + ")",
+        "MULTINODE_ARGS": render.quote_words(GPU_MULTINODE_ARGS),
+        "MULTINODE_SHORT": "one rank per GPU, each on its own (cuda:SLURM_LOCALID)",
+        "TRAINER_README": (
+            f"This bundle has GPUs ({cfg.gpus} per node), so `jobs/train.sbatch` runs the batched learner on the GPU:\n"
+            f"`colman train {' '.join(GPU_TRAIN_ARGS)}` (the environments stepped in lockstep, one forward of the\n"
+            "model for all of them per step, one update per rollout), not the hogwild CPU workers, which would leave\n"
+            f"the GPU idle. `jobs/train-multinode.sbatch` runs `colman train --distributed {' '.join(GPU_MULTINODE_ARGS)}`"
+            f" with\none rank per GPU ({cfg.ranks_per_node} per node), each rank on its own GPU (`cuda:SLURM_LOCALID`).\n"
+            "Your arguments come after these options, so yours win: add the batched learner's (`--envs`, `--amp`,\n"
+            "`--samplers`) after the script name, or pass `--trainer hogwild --device cpu` for the paper's A3C workers."
+        ),
+    }
+
+
 def _values(cfg: HpcConfig, *, wheel_name: str, revision: str, commit: str) -> dict[str, str]:
     """Every placeholder value of the non-job templates."""
     bootstrap, _, ref = cfg.base_image.partition("://")
@@ -102,6 +140,7 @@ def _values(cfg: HpcConfig, *, wheel_name: str, revision: str, commit: str) -> d
         "MODULE_LIST": ", ".join(cfg.modules) or "(none)",
         "BIND_LIST": ", ".join(cfg.binds) or "(none)",
         "BASE_IMAGE": cfg.base_image,
+        **_trainer_values(cfg),
     }
 
 

@@ -9,6 +9,10 @@
 
 @@COMMON@@
 
+# Where each rank trains: @@MULTINODE_SHORT@@.
+# Your arguments come after these options, so yours win.
+TRAIN_ARGS=(@@MULTINODE_ARGS@@)
+
 own_options --name --resume --runs-dir -- "$@"
 
 MASTER_ADDR=$(scontrol show hostnames "${SLURM_JOB_NODELIST:-localhost}" | head -n 1)
@@ -20,5 +24,6 @@ say "rendezvous at $MASTER_ADDR:$MASTER_PORT for $WORLD_SIZE processes"
 RUN_NAME=${COLMAN_RUN_NAME:-train-${SLURM_JOB_ID:-local}}
 run_args "$RUN_NAME" resume
 rc=0
-run_step srun --kill-on-bad-exit=1 --export=ALL "${COLMAN[@]}" train --distributed "${RUN_ARGS[@]}" --no-progress "$@" || rc=$?
+run_step srun --kill-on-bad-exit=1 --export=ALL "${COLMAN[@]}" train --distributed "${RUN_ARGS[@]}" \
+  ${TRAIN_ARGS[@]+"${TRAIN_ARGS[@]}"} --no-progress "$@" || rc=$?
 finish "$rc"

@@ -7,10 +7,14 @@
 
 @@COMMON@@
 
+# How this bundle trains: @@TRAINER_SHORT@@.
+# Your arguments come after these options, so yours win.
+TRAIN_ARGS=(@@TRAIN_ARGS@@)
+
 own_options --name --resume --runs-dir -- "$@"
 
 RUN_NAME=${COLMAN_RUN_NAME:-train-${SLURM_JOB_ID:-local}}
 run_args "$RUN_NAME" resume
 rc=0
-run_step "${COLMAN[@]}" train "${RUN_ARGS[@]}" --no-progress "$@" || rc=$?
+run_step "${COLMAN[@]}" train "${RUN_ARGS[@]}" ${TRAIN_ARGS[@]+"${TRAIN_ARGS[@]}"} --no-progress "$@" || rc=$?
 finish "$rc"
