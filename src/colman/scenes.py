@@ -37,6 +37,17 @@ def _canonical(name: str) -> str | None:
     return canon if canon in LIVING_ROOMS else None
 
 
+#: Letters typed for the digits they look like (``FloorPlan2O1``: a capital O for the zero).
+_DIGIT_LOOKALIKES = str.maketrans("oOlIi", "00111")
+
+
+def _look_alike(name: str) -> str | None:
+    """The living room a name means when some of its digits were typed as look-alike letters, else None."""
+    if name[:9].lower() != "floorplan":
+        return None
+    return _canonical(name[:9] + name[9:].translate(_DIGIT_LOOKALIKES))
+
+
 def resolve_scenes(spec: str | list[str] | tuple[str, ...]) -> list[str]:
     """The scene names a spec stands for, in order, without duplicates.
 
@@ -52,7 +63,8 @@ def resolve_scenes(spec: str | list[str] | tuple[str, ...]) -> list[str]:
         if names is None:
             canon = _canonical(item)
             if canon is None:
-                hint = did_you_mean(item, [*SCENE_SETS, *LIVING_ROOMS])
+                meant = _look_alike(item)  # difflib would rank FloorPlan221 above FloorPlan201 for FloorPlan2O1
+                hint = f" (did you mean {meant}?)" if meant else did_you_mean(item, [*SCENE_SETS, *LIVING_ROOMS])
                 raise ConfigError(
                     f"unknown scene {item!r}{hint}; use a set ({', '.join(SCENE_SETS)}) or living-room names "
                     f"FloorPlan201 ... FloorPlan230, comma-separated"

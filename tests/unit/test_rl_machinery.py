@@ -65,8 +65,11 @@ def test_checkpoint_round_trip_and_damage(tmp_path):
     assert all(torch.equal(ck["policy"]["state_dict"][k], v) for k, v in model.state_dict().items())
     assert (tmp_path / "b.pt").read_bytes() == (tmp_path / "a.pt").read_bytes()
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="damaged"):
+    with pytest.raises(CheckpointError, match="is not a checkpoint"):
         load_checkpoint(tmp_path / "bad.pt")
+    (tmp_path / "torn.pt").write_bytes((tmp_path / "a.pt").read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_checkpoint(tmp_path / "torn.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
     torch.save({"x": 1}, tmp_path / "foreign.pt")

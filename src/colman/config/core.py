@@ -222,10 +222,29 @@ def load_config_file(path: str | Path) -> dict[str, dict[str, Any]]:
     tables = run_config_tables(data) if kind == "JSON" else None
     if tables is not None:  # a run's own config.json (colman <cmd> --config runs/R/config.json reruns R)
         data = tables
+    flat = any(not isinstance(v, dict) for v in data.values())
+    if flat and not set(data) & _colman_names():  # another tool's file: say so, not which key is no table
+        looks = " (it looks like an open_clip model config)" if {"embed_dim", "vision_cfg"} <= set(data) else ""
+        raise ConfigError(
+            f"config file {p} is not a colman config{looks}: none of its top-level keys "
+            f"({', '.join(list(data)[:4])}{', ...' if len(data) > 4 else ''}) is a colman section or option; give "
+            "--config a file with tables such as [task] or [model], like the one 'colman <command> --print-config' "
+            "writes"
+        )
     for key, value in data.items():
         if not isinstance(value, dict):
             raise ConfigError(f"config file {p}: top-level key {key!r} must be a table such as [{key}]")
     return data
+
+
+def _colman_names() -> set[str]:
+    """The section and field names of every config class (``colman.config`` imports them all)."""
+    out, todo = set(), list(ConfigBase.__subclasses__())
+    while todo:
+        cls = todo.pop()
+        out |= {str(getattr(cls, "section", "")), *(f.name for f in dataclasses.fields(cls))}
+        todo += cls.__subclasses__()
+    return out - {""}
 
 
 def build_configs(

@@ -168,6 +168,26 @@ def _from_version_1(obj: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _written_by_torch(path: Path) -> bool:
+    """Whether a file starts the way torch.save's files do: a zip archive, or (before torch 1.6) a pickle."""
+    with path.open("rb") as fh:
+        head = fh.read(4)
+    return head.startswith(b"PK\x03\x04") or head[:1] == b"\x80"
+
+
+def is_policy_file(path: str | Path) -> bool:
+    """Whether ``path`` is a file holding a colman policy: a training checkpoint (or its ``--export-policy`` copy) or
+    a policy file of colman.policies (so a message can say what the file is when it is given as something else)."""
+    p = Path(path).expanduser()
+    if not p.is_file() or not _written_by_torch(p):
+        return False
+    try:
+        obj = torch.load(p, map_location="cpu", weights_only=True, mmap=True)  # mmap: no weights read
+    except Exception:  # damaged, or another tool's: not a colman policy either way
+        return False
+    return isinstance(obj, dict) and obj.get("format") in (FORMAT, POLICY_FORMAT)
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Read a checkpoint with ``weights_only=True``; a missing, corrupt or foreign file is a CheckpointError."""
     p = Path(path)
@@ -175,6 +195,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         p = p / "checkpoints" / "last.pt" if (p / "checkpoints").is_dir() else p / "last.pt"
     if not p.is_file():
         raise CheckpointError(f"checkpoint {p} does not exist; give a .pt file from runs/<name>/checkpoints/")
+    if not _written_by_torch(p):
+        raise CheckpointError(
+            f"{p} is not a checkpoint (not a file torch.save wrote); give a .pt file from runs/<name>/checkpoints/ "
+            "or a training run's name"
+        )
     try:
         obj = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises several types for damaged files

@@ -17,7 +17,7 @@ from rich.console import Console
 from colman.config.core import ConfigBase, field_default
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
-from colman.rl.checkpoint import check_encoder, load_checkpoint
+from colman.rl.checkpoint import check_encoder, is_policy_file, load_checkpoint
 from colman.rl.loop import Trainer, TrainResult, build_seeded_model
 from colman.rl.strategies.hogwild.capacity import check_worker_count
 from colman.rl.strategies.hogwild.strategy import resolve_workers
@@ -101,6 +101,20 @@ def absolute_model_paths(settings: TrainSettings) -> TrainSettings:
     return settings.replace(model=model.replace(**changes)) if changes else settings
 
 
+def refuse_policy_as_clip(settings: TrainSettings) -> None:
+    """A colman policy checkpoint given as CLIP weights is refused with what it is and what the option wants (the
+    CLIP loader can only say that the file is not one of its own)."""
+    model = settings.model
+    for name, wanted in (("clip_checkpoint", ""), ("clip_pretrained", ", or open_clip weights")):
+        value = getattr(model, name)
+        if value and is_policy_file(value):
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(
+                f"{flag} {value} is a colman policy checkpoint (written by colman train), not CLIP weights; {flag} "
+                f"wants the clip_best.pt that colman finetune-clip writes (runs/<finetune-run>/clip_best.pt){wanted}"
+            )
+
+
 def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
     """Refuse, before anything is written, a resume that would not continue the run.
 
@@ -153,6 +167,7 @@ def run_training(
             )
         check_resumable(Path(runs_dir) / resume, resume, settings.train.episodes)
     else:
+        refuse_policy_as_clip(settings)
         settings = absolute_model_paths(settings)
     problem = settings.train.problem
     model = build_seeded_model(settings, problem)  # a bad model setting stops here: no run directory is made
