@@ -184,6 +184,7 @@ def test_a_stopped_group_resumes_and_trains_every_episode_once(tmp_path: Path, h
     assert sorted(logged) == list(range(total))  # none lost, none doubled
 
 
+@pytest.mark.cuda
 @pytest.mark.skipif(
     not torch.cuda.is_available(), reason="no CUDA device here: the distributed CUDA path (NCCL, the model on the "
     "rank's GPU) is tested where torch sees one",

@@ -80,6 +80,7 @@ def test_bad_launcher_environments_are_one_line_config_errors(env, words):
     assert "\n" not in str(e.value)
 
 
+@pytest.mark.cuda  # NCCL where torch sees a GPU, gloo elsewhere
 def test_backend_choice_and_override():
     expected = "nccl" if torch.cuda.is_available() else "gloo"
     assert choose_backend({}) == expected and choose_backend({"COLMAN_DIST_BACKEND": "gloo"}) == "gloo"

@@ -219,6 +219,7 @@ def test_channels_last_weights_give_the_same_policy():
     assert torch.allclose(a.log_pi, b.log_pi, atol=1e-5) and torch.allclose(a.values, b.values, atol=1e-5)
 
 
+@pytest.mark.cuda
 @pytest.mark.skipif(not CUDA, reason="no CUDA device here: the CUDA path (model, optimiser, frames on the GPU) "
                     "is tested where torch sees one")  # fmt: skip
 @pytest.mark.parametrize("amp", [False, True])
