@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import hashlib
+import json
+from pathlib import Path
 
 import open_clip
 import pytest
@@ -15,14 +16,16 @@ from colman.errors import CheckpointError, ConfigError
 from colman.policies import build_model, load_model_checkpoint, save_model_checkpoint
 from colman.policies.distributions import log_marginals
 from colman.policies.goal import GOAL_DIM
+from weight_moments import assert_same_weights
 
 TINY = "colman-tiny-test"
 pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
 
-#: sha1 of the names and initial weights (torch.manual_seed(0)) of the default sync, central and marginal CNN
-#: models, computed with colman before goal inputs existed (commit aab6f12): the paper's models are unchanged,
-#: so the checkpoint architecture stays 2 and old checkpoints load.
-DEFAULT_MODELS_SHA1 = "63825d5bdc1c3edbe72c75ea1d72dbfa45986987"
+#: The default sync, central and marginal CNN models (torch.manual_seed(0)) as colman built them before goal inputs
+#: existed (commit aab6f12): the paper's models are unchanged, so the checkpoint architecture stays 2 and old
+#: checkpoints load. Recorded as weight moments (tests/weight_moments.py), which hold on every CPU, where a sha1 of
+#: the weights' bytes held only on the CPU that wrote it.
+DEFAULT_MODELS = json.loads((Path(__file__).resolve().parents[1] / "data" / "default_models_moments.json").read_text())
 
 
 def _frames(model, b: int = 1) -> torch.Tensor:
@@ -41,15 +44,11 @@ def _fake_finetuned(path, bump: float = 0.0) -> str:
 
 
 def test_the_default_models_are_the_same_as_before_goals() -> None:
-    h = hashlib.sha1()
     for head in ("sync", "central", "marginal"):
         torch.manual_seed(0)
         m = build_model(ModelConfig(head=head))
         assert m.goal is None and not m.goal_conditioned and "goal" not in m.build_info
-        for k, v in m.state_dict().items():
-            h.update(k.encode())
-            h.update(v.numpy().tobytes())
-    assert h.hexdigest() == DEFAULT_MODELS_SHA1
+        assert_same_weights(m.state_dict(), DEFAULT_MODELS["models"][head])
 
 
 @pytest.mark.parametrize("head", ["sync", "central", "marginal"])

@@ -16,7 +16,6 @@ compared within float32 rounding, and two computations of this process (old and 
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -39,17 +38,10 @@ from colman.rl.checkpoint import (
 from colman.rl.episode_loop import run_episodes
 from colman.rl.problems.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv, build_furnlift_model
 from colman.rl.problems.toy import ToySyncModel
+from weight_moments import assert_same_weights
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "before_one_of_each"
 OLD = json.loads((FIXTURES / "old_payloads.json").read_text())
-
-
-def _digest(sd: dict[str, torch.Tensor]) -> str:
-    h = hashlib.sha1()
-    for k in sorted(sd):
-        h.update(k.encode())
-        h.update(sd[k].contiguous().view(torch.uint8).reshape(-1).numpy().tobytes())
-    return h.hexdigest()
 
 
 def _configs() -> dict:
@@ -87,13 +79,17 @@ def test_the_reconstructions_are_what_the_old_writers_wrote(tmp_path) -> None:
     _old_train_checkpoint(tmp_path / "t.pt", model, cfgs)
     _old_policy_file(tmp_path / "p.pt", model)
     t, p = (torch.load(tmp_path / f, weights_only=True) for f in ("t.pt", "p.pt"))
-    assert sorted(t) == OLD["train"]["keys"] and _digest(t["model"]) == OLD["train"]["model"]
+    assert sorted(t) == OLD["train"]["keys"]
+    assert_same_weights(t["model"], OLD["train"]["model_moments"])  # the sha1s beside them hold on one CPU only
     # fields added to the configs after the fixture was written (train.samplers: --samplers) are not in it
     old_cfgs = OLD["train"]["configs"]
     assert {s: {k: v for k, v in d.items() if k in old_cfgs.get(s, {})} for s, d in t["configs"].items()} == old_cfgs
-    assert sorted(p) == OLD["policy"]["keys"] and _digest(p["state_dict"]) == OLD["policy"]["state_dict"]
-    assert all(p[k] == OLD["policy"][k] for k in ("format", "version", "architecture", "model_config", "n_agents",
-                                                  "n_actions", "cnn_channels", "encoder", "clip_fingerprint"))  # fmt: skip
+    assert sorted(p) == OLD["policy"]["keys"]
+    assert_same_weights(p["state_dict"], OLD["policy"]["state_dict_moments"])
+    assert all(p[k] == OLD["policy"][k] for k in ("format", "version", "architecture", "n_agents", "n_actions",
+                                                  "cnn_channels", "encoder", "clip_fingerprint"))  # fmt: skip
+    old_model = OLD["policy"]["model_config"]  # fields added since (model.text_feature) are not in it
+    assert {k: v for k, v in p["model_config"].items() if k in old_model} == old_model
 
 
 def test_an_old_furnlift_training_checkpoint_loads_for_eval_and_as_a_policy(tmp_path) -> None:
