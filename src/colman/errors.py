@@ -45,6 +45,13 @@ class TrainingError(ColmanError):
     """Training cannot go on: an episode kills its worker every time, a worker never starts."""
 
 
+class StoppedError(ColmanError):
+    """A job stopped by Ctrl-C or SIGTERM after keeping what it had written; the message says how to continue it
+    (the CLI prints it after its "interrupted" line, exit status 130 as for any interrupt)."""
+
+    exit_code = 130
+
+
 class DiskFullError(ColmanError):
     """A write found its filesystem full (or over quota): the user's disk, not colman's bug. The message names the
     folder and how many bytes the write needed; the previous version of the file is intact, no partial file left."""

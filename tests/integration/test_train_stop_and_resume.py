@@ -61,7 +61,7 @@ def test_sigint_mid_run_logs_every_episode_once_and_resume_continues(tmp_path, m
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130
     assert err.strip().splitlines()[-1].startswith("interrupted:") and "Traceback" not in err
-    assert "colman train --resume RUN" in err.strip().splitlines()[-1]  # how this command continues
+    assert "colman train --resume s" in err.strip().splitlines()[-1]  # how this run continues: its name
     run = runs / "s"
     done = load_checkpoint(run / "checkpoints" / "last.pt")["counters"]["episodes"]
     assert done >= 10

@@ -16,7 +16,7 @@ import typer
 import colman
 from colman import threads
 from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, streams, study, train
-from colman.errors import ColmanError
+from colman.errors import ColmanError, StoppedError
 from colman.tracking.atomic import NO_SPACE, disk_full
 
 app = typer.Typer(
@@ -74,7 +74,8 @@ _CLICK = _exception_classes("ClickException")
 _INTERRUPTED = "interrupted: what was written so far is kept"
 #: How each long job continues after an interruption (the commands' own pages say more).
 _CONTINUE = {
-    "train": "continue it with colman train --resume RUN (the run's name)",
+    # (a run of this process says its own name: colman.rl.session raises StoppedError with it)
+    "train": "if its run had started, continue it with colman train --resume NAME (the run's name)",
     "collect": "run the same collect command again to continue the dataset",
     "finetune-clip": "the best epoch so far (if one finished) is in the run's clip_best.pt; finetune-clip has no "
     "resume (start again, or from it with --pretrained)",
@@ -125,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
         code = rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
         if code == 130:
             typer.echo(_interrupted_line(args), err=True)
+    except StoppedError as e:  # an interrupted job that says how it continues (the run it names)
+        typer.echo(f"{_INTERRUPTED}; {e}", err=True)
+        code = e.exit_code
     except ColmanError as e:
         if debug:
             raise

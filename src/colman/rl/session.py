@@ -16,14 +16,14 @@ from rich.console import Console
 
 from colman.config.core import ConfigBase, field_default
 from colman.config.settings import TrainSettings
-from colman.errors import ConfigError
+from colman.errors import ColmanError, ConfigError, StoppedError
 from colman.rl.checkpoint import check_encoder, is_policy_file, load_checkpoint
 from colman.rl.loop import Trainer, TrainResult, build_seeded_model
 from colman.rl.strategies.hogwild.capacity import check_worker_count
 from colman.rl.strategies.hogwild.strategy import resolve_workers
 from colman.threads import pin_role
 from colman.tracking.logger import read_metrics
-from colman.tracking.run import open_run, read_run_config
+from colman.tracking.run import NewRun, open_run, read_run_config
 
 #: Fields a resumed run may change.
 RESUME_MAY_CHANGE = {
@@ -177,16 +177,32 @@ def run_training(
     last = Path(runs_dir) / str(resume) / "checkpoints" / "last.pt"
     if resume and last.is_file():  # a replaced CLIP file is refused before the run is reopened
         check_encoder(model, load_checkpoint(last))
-    with open_run("train", settings, resume=bool(resume), default_name=default_run_name(settings)) as run:
-        trainer = Trainer(settings, run, problem=problem, progress=progress, model=model)
-        if resume:
-            console.print(f"resuming {run.dir} at episode {trainer.done} of {settings.train.episodes}")
-        else:
-            console.print(f"training run {run.dir}")
-        result = trainer.train()
-        console.print(
-            f"done: {result.episodes} episodes, {result.agent_steps} agent-steps, {result.updates} updates in "
-            f"{result.seconds:.1f} s; checkpoint {result.checkpoint}"
-            + (f"; {result.workers_replaced} worker(s) replaced" if result.workers_replaced else "")
-        )
-        return result, str(run.dir)
+    made = NewRun.before(runs_dir, settings.run.name) if not resume else None
+    opened: list[str] = []
+    try:
+        with open_run("train", settings, resume=bool(resume), default_name=default_run_name(settings)) as run:
+            opened.append(run.name)
+            try:
+                trainer = Trainer(settings, run, problem=problem, progress=progress, model=model)
+            except ColmanError:  # refused at the start (--device cuda without CUDA, ...): nothing to keep
+                if made is not None:
+                    made.refused = run.dir
+                raise
+            if resume:
+                console.print(f"resuming {run.dir} at episode {trainer.done} of {settings.train.episodes}")
+            else:
+                console.print(f"training run {run.dir}")
+            result = trainer.train()
+            console.print(
+                f"done: {result.episodes} episodes, {result.agent_steps} agent-steps, {result.updates} updates in "
+                f"{result.seconds:.1f} s; checkpoint {result.checkpoint}"
+                + (f"; {result.workers_replaced} worker(s) replaced" if result.workers_replaced else "")
+            )
+            return result, str(run.dir)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM, after the trainer kept what it had: say which run to continue
+        if not opened:
+            raise
+        raise StoppedError(f"continue it with colman train --resume {opened[0]}") from None
+    finally:
+        if made is not None:
+            made.remove_if_refused()  # after open_run closed its logs, lock and emissions tracker

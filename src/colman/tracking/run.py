@@ -18,6 +18,7 @@ import contextlib
 import datetime as _dt
 import json
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -108,6 +109,41 @@ def generated_name(prefix: str, runs_dir: Path) -> str:
         k += 1
         name = f"{base}-{k}"
     return name
+
+
+@dataclass
+class NewRun:
+    """What a new run's start finds before it makes its folder, so that a job refused after :func:`open_run` made
+    it (a setting checked only when the trainer starts) can take back what it made: nothing is left that
+    ``colman emissions report runs/*`` or ``--compare`` would list as a run."""
+
+    root: Path
+    root_existed: bool
+    named: Path | None  # the --name folder, when it existed (empty: open_run refuses a folder with files)
+    refused: Path | None = None  # set to the run's folder when its start was refused
+
+    @classmethod
+    def before(cls, runs_dir: str | Path | None, name: str | None) -> NewRun:
+        root = Path(runs_dir or "runs")
+        folder = root / name if name else None
+        return cls(root, root.exists(), folder if folder is not None and folder.is_dir() else None)
+
+    def remove_if_refused(self) -> None:
+        """Remove the refused run's folder (a folder the user had made is emptied, not removed), and the runs
+        folder when this start made it and nothing else is in it."""
+        if self.refused is None:
+            return
+        if self.refused == self.named:
+            for entry in self.refused.iterdir():
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry)
+                else:
+                    entry.unlink()
+        else:
+            shutil.rmtree(self.refused, ignore_errors=True)
+        if not self.root_existed:
+            with contextlib.suppress(OSError):  # another job's run is in it now: it stays
+                self.root.rmdir()
 
 
 def check_run_name(name: str) -> str:
