@@ -21,7 +21,16 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Column
+from rich.text import Text
 
 from colman.config import SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
@@ -40,17 +49,66 @@ from colman.tasks.metrics import summarize
 from colman.tracking.atomic import atomic_open, atomic_write_text
 from colman.tracking.run import open_run
 
+#: Episodes after which the command says the time it expects for all of them (measured on those).
+EXPECT_AFTER = 10
+#: A total above this, from the default 200 per scene, gets the quick way in the line that announces it.
+LONG_DEFAULT = 100
+QUICK_PER_SCENE = 20
+
+
+class _Label(ProgressColumn):
+    """The bar's description, cut with an ellipsis when the terminal is narrow (the line above says it in full)."""
+
+    def render(self, task: Any) -> Text:
+        return Text(task.description, no_wrap=True, overflow="ellipsis")
+
 
 def _progress(console: Any) -> Any:
+    """The bars of ``colman eval``: in a narrow terminal the description and the bar shrink, while the count, the
+    elapsed time and the ETA stay whole (down to about 50 columns)."""
+    whole = {"table_column": Column(no_wrap=True)}
     return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
+        _Label(table_column=Column(min_width=4)),
+        BarColumn(table_column=Column()),
+        MofNCompleteColumn(**whole),
+        TimeElapsedColumn(**whole),
+        TimeRemainingColumn(**whole),
         console=console,
         transient=False,
     )
+
+
+def plan_line(label: str, episodes: Sequence[Any], scenes: Sequence[str], *, per_scene_default: bool) -> str:
+    """'scoring LABEL on 1000 episodes (200 per scene x 5 scenes)', with the quick way when the default is long."""
+    line = f"scoring {label} on {_count(episodes, scenes)}"
+    if per_scene_default and len(episodes) > LONG_DEFAULT:
+        quick = QUICK_PER_SCENE * len(scenes)
+        line += f"; --episodes {QUICK_PER_SCENE} scores {quick} episodes for a quick look"
+    return line
+
+
+def _say_expected(console: Any, total: int) -> Any:
+    """An ``on_episode`` that says, after the first :data:`EXPECT_AFTER` episodes, the time expected for all."""
+    t0, done = time.perf_counter(), [0]
+
+    def on_episode() -> None:
+        done[0] += 1
+        if done[0] == EXPECT_AFTER and total > EXPECT_AFTER:
+            took = time.perf_counter() - t0
+            console.print(f"expected: about {_duration(took * total / done[0])} for all {total} ({done[0]} took "
+                          f"{took:.1f} s)", highlight=False)  # fmt: skip
+
+    return on_episode
+
+
+def _duration(seconds: float) -> str:
+    """'45 s', '3 min 20 s', '2 h 05 min'."""
+    s = round(seconds)
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
 def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, Any]:
@@ -93,13 +151,15 @@ def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, 
             with _progress(console) as progress:
                 key = episode_key(sim, task, ev.episode_seed)
                 write_episode_file(run.path("episodes.json"), key, digests, episodes)
-                console.print(f"scoring {label} on {_count(episodes, scenes)}", highlight=False)
+                default = ev.episodes is None and ev.episodes_file is None
+                console.print(plan_line(label, episodes, scenes, per_scene_default=default), highlight=False)
                 bar = progress.add_task(f"eval {label}", total=len(episodes))
+                expected = _say_expected(progress.console, len(episodes))
                 recorder = make_recorder(settings.record, episodes, run.path("recordings"), console)
                 t0 = time.perf_counter()
                 records = evaluate(
                     ev.agent, episodes, sim, task, configs=settings, workers=ev.workers,
-                    on_episode=lambda r: progress.advance(bar), env=env if ev.workers <= 1 else None,
+                    on_episode=lambda r: (progress.advance(bar), expected()), env=env if ev.workers <= 1 else None,
                     observer=recorder,
                 )  # fmt: skip
                 seconds = time.perf_counter() - t0
