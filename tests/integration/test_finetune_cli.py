@@ -54,6 +54,31 @@ def test_finetune_learns_and_writes_a_loadable_checkpoint(setup):
     assert loaded.model_name == "colman-test-tiny" and loaded.preprocess["size"] == 32
     for k, v in loaded.model.state_dict().items():
         torch.testing.assert_close(v, ck["state_dict"][k])
+    assert set(m["val"]["map_groups"]) == {"television", "liftable", "surfaces"}
+    assert m["logit_scale"] == pytest.approx(float(loaded.model.logit_scale))
+
+
+def test_the_checkpoint_holds_the_train_split_statistics_of_the_text_features(setup):
+    """What --text-feature standardised divides by: each class's mean and std of the policy's own softmax feature
+    over the train frames, recomputed here through the policy's encoder."""
+    from colman.data.reader import ImageStore, open_index
+    from colman.encoders.clip import build_clip_encoder
+
+    root, cfg, data = setup
+    assert main(_args(root, cfg, data, "stats", "--epochs", "1", "--freeze", "1")) == 0
+    path = root / "runs" / "stats" / "clip_best.pt"
+    stats = torch.load(path, map_location="cpu", weights_only=True)["text_feature_stats"]
+    index = open_index(str(data))
+    rows = index.indices("train")
+    assert stats["frames"] == len(rows)
+    frames = torch.from_numpy(ImageStore(index).get(rows)).permute(0, 3, 1, 2).contiguous()
+    for kind in ("similarity", "logits", "softmax"):
+        feats = build_clip_encoder(checkpoint=str(path), text=True, text_feature=kind, cache_size=0)(frames)
+        torch.testing.assert_close(stats[kind]["mean"], feats.mean(0), rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(stats[kind]["std"], feats.std(0, correction=0), rtol=1e-3, atol=1e-6)
+    out = build_clip_encoder(checkpoint=str(path), text=True, text_feature="standardised", cache_size=0)(frames)
+    torch.testing.assert_close(out.mean(0), torch.zeros(50), rtol=0, atol=1e-3)  # per class: mean 0, std 1
+    torch.testing.assert_close(out.std(0, correction=0), torch.ones(50), rtol=0, atol=1e-2)
 
 
 def test_cached_trunk_trains_the_same_function_as_the_plain_loop(setup):

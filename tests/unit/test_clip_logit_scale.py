@@ -63,11 +63,15 @@ def test_one_checkpoint_one_frame_equal_outputs(checkpoint) -> None:
     with torch.no_grad():  # what colman finetune-clip computes (evaluate / the training loss)
         image = model.encode_image(clip_preprocess(frame.permute(0, 3, 1, 2), preprocess_record(model)))
         tuned = torch.softmax(finetune_logits(model, image, model.encode_text(tokens)), dim=-1)
-    enc = build_clip_encoder(BIASED, checkpoint=str(path), text=True, cache_size=0)  # what RL's policy reads
+    # what RL's policy reads with --text-feature softmax
+    enc = build_clip_encoder(BIASED, checkpoint=str(path), text=True, cache_size=0, text_feature="softmax")
     rl = enc(frame.permute(0, 3, 1, 2).contiguous())
     assert rl.shape == tuned.shape == (1, 50)
     assert torch.allclose(rl, tuned, atol=1e-5)
     capped = torch.softmax(  # the old RL rule (scale clamped at 100) is measurably another distribution
-        100.0 * torch.nn.functional.normalize(image, dim=-1) @ enc.text_features.T, dim=-1
+        100.0
+        * torch.nn.functional.normalize(image, dim=-1)
+        @ torch.nn.functional.normalize(enc.text_features, dim=-1).T,
+        dim=-1,
     )
     assert (capped - tuned).abs().max() > 1e-3

@@ -52,25 +52,55 @@ def test_image_embedding_without_text() -> None:
     assert torch.allclose(out, expected, atol=1e-6)
 
 
-def test_text_feature_is_a_distribution_over_exactly_the_50_class_prompts() -> None:
+def _by_hand(enc, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(raw image features, raw text features of the 50 prompts), each prompt encoded on its own."""
+    tok = open_clip.get_tokenizer(TINY)
+    with torch.no_grad():
+        img = enc.clip_model.encode_image(clip_preprocess(frames, enc.preprocess_cfg))
+        text = torch.cat([enc.clip_model.encode_text(tok([p])) for p in prompts()])
+    return img, text
+
+
+def test_the_default_text_feature_is_the_raw_dot_product_of_the_reference_code() -> None:
     enc = build_clip_encoder(TINY, text=True)
     assert enc.prompts == prompts() and len(enc.prompts) == 50 == len(CLASSES)
-    assert enc.text_features.shape == (50, 64)
-    tok = open_clip.get_tokenizer(TINY)
-    with torch.no_grad():  # each class prompt encoded on its own gives the same row, in class-list order
-        for i in (0, 7, 32, 49):
-            row = torch.nn.functional.normalize(enc.clip_model.encode_text(tok([prompts()[i]])), dim=-1)[0]
-            assert torch.allclose(enc.text_features[i], row, atol=1e-5)
+    assert enc.text_feature == "similarity" and enc.describe()["text_feature"] == "similarity"
     frames = _frames(4)
+    img, text = _by_hand(enc, frames)
+    assert torch.allclose(enc.text_features, text, atol=1e-5)  # raw, one row per class in class-list order
     out = enc(frames)
     assert out.shape == (4, 50) and enc.output_dim == 50
-    assert torch.allclose(out.sum(1), torch.ones(4), atol=1e-5) and (out >= 0).all()
-    with torch.no_grad():  # softmax(logit_scale * cosine) by hand
-        img = torch.nn.functional.normalize(
-            enc.clip_model.encode_image(clip_preprocess(frames, enc.preprocess_cfg)), dim=-1
-        )
-        scale = enc.clip_model.logit_scale.exp()
-        assert torch.allclose(out, torch.softmax(scale * img @ enc.text_features.T, -1), atol=1e-5)
+    assert torch.allclose(out, img @ text.T, rtol=1e-5, atol=1e-4)  # COLMAN: image_features @ text_features.T
+
+
+@pytest.mark.parametrize("kind", ["logits", "softmax"])
+def test_the_logits_and_their_softmax_use_the_models_own_scale(kind: str) -> None:
+    enc = build_clip_encoder(TINY, text=True, text_feature=kind)
+    frames = _frames(4)
+    img, text = _by_hand(enc, frames)
+    cos = torch.nn.functional.normalize(img, dim=-1) @ torch.nn.functional.normalize(text, dim=-1).T
+    logits = enc.clip_model.logit_scale.exp() * cos  # the tiny model has no logit_bias
+    want = logits if kind == "logits" else torch.softmax(logits, -1)
+    out = enc(frames)
+    assert torch.allclose(out, want, atol=1e-5)
+    if kind == "softmax":
+        assert torch.allclose(out.sum(1), torch.ones(4), atol=1e-5) and (out >= 0).all()
+
+
+def test_the_standardised_feature_reads_the_fine_tuned_checkpoints_statistics(tmp_path) -> None:
+    weights = load_clip(TINY).model.state_dict()
+    mean, std = torch.linspace(0.01, 0.03, 50), torch.linspace(0.002, 0.004, 50)
+    ck = tmp_path / "clip_best.pt"
+    stats = {"softmax": {"mean": mean, "std": std}, "frames": 10}
+    torch.save({"open_clip_model": TINY, "state_dict": weights, "text_feature_stats": stats}, ck)
+    frames = _frames(3)
+    probs = build_clip_encoder(checkpoint=str(ck), text=True, text_feature="softmax")(frames)
+    out = build_clip_encoder(checkpoint=str(ck), text=True, text_feature="standardised")(frames)
+    assert torch.allclose(out, (probs - mean) / std, atol=1e-4)
+    old = tmp_path / "old.pt"  # written before the statistics were stored
+    torch.save({"open_clip_model": TINY, "state_dict": weights}, old)
+    with pytest.raises(CheckpointError, match="has none.*fine-tune again"):
+        build_clip_encoder(checkpoint=str(old), text=True, text_feature="standardised")
 
 
 def test_swapping_two_class_names_swaps_their_outputs() -> None:

@@ -17,9 +17,7 @@ def _direct(enc, frames: torch.Tensor) -> torch.Tensor:
         img = enc.clip_model.encode_image(clip_preprocess(frames, enc.preprocess_cfg)).float()
     if not enc.text:
         return img
-    img = torch.nn.functional.normalize(img, dim=-1)
-    # logit_scale is the model's log-scale parameter (open_clip's convention), logit_bias 0 for models without one
-    return torch.softmax(enc.logit_scale.exp() * img @ enc.text_features.T + enc.logit_bias, -1)
+    return img @ enc.text_features.T  # the default text feature: raw image-text dot products
 
 
 def test_cache_is_keyed_by_frame_and_owned_by_one_model() -> None:

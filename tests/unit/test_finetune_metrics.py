@@ -39,3 +39,20 @@ def test_topk_dominant():
     targets = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     assert topk_dominant(probs, targets, 1) == 0.5
     assert topk_dominant(probs, targets, 2) == 1.0
+
+
+def test_group_maps_score_each_group_over_its_own_present_classes():
+    from colman.classes import CLASS_INDEX
+    from colman.finetune.metrics import group_maps
+
+    t = np.zeros((4, 50))
+    p = np.zeros((4, 50))
+    tv, floor = CLASS_INDEX["Television"], CLASS_INDEX["Floor"]
+    t[[0, 1], tv] = 0.5  # TV in view in frames 0 and 1; the model ranks frame 2 above frame 1
+    p[:, tv] = [0.9, 0.2, 0.5, 0.1]
+    t[:, floor] = [1, 1, 1, 1]  # always in view: AP 1 whatever the scores
+    p[:, floor] = [0.1, 0.2, 0.3, 0.4]
+    g = group_maps(p, t)
+    assert g["television"] == pytest.approx((1 / 2) * 1 + (1 / 2) * (2 / 3))  # P at recall 1/2 = 1, at 1 = 2/3
+    assert g["liftable"] == g["television"]  # the TV is the only liftable class present
+    assert g["surfaces"] == 1.0

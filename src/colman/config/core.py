@@ -186,6 +186,18 @@ class ConfigBase:
             )
         return cls(**merged)
 
+    @classmethod
+    def upgrade_recorded(cls, data: Mapping[str, Any]) -> dict[str, Any]:
+        """A section as an older colman recorded it in a run or checkpoint (a whole ``to_dict()``), with the fields
+        added since set to what that run used where that is not the default. Not for config files a user writes,
+        where a missing key means the default. Subclasses override it; this one changes nothing."""
+        return dict(data)
+
+    @classmethod
+    def from_recorded(cls: type[T], data: Mapping[str, Any] | None = None, **overrides: Any) -> T:
+        """Build from a section a run or checkpoint recorded (see :meth:`upgrade_recorded`)."""
+        return cls.from_dict(cls.upgrade_recorded(data or {}), **overrides)
+
     def to_dict(self) -> dict[str, Any]:
         out = {}
         for f in dataclasses.fields(self):

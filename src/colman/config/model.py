@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
+
+#: The class-prompt features a CLIP + text policy reads (colman.encoders.clip.text_feature computes them).
+TEXT_FEATURES = ("similarity", "logits", "softmax", "standardised")
+#: What a model config recorded before ``text_feature`` existed fed with ``text = true``.
+TEXT_FEATURE_BEFORE = "softmax"
 
 
 @dataclass(frozen=True)
@@ -20,8 +27,12 @@ class ModelConfig(ConfigBase):
     )
     text: bool = option(
         False,
-        "CLIP only: feed the 50-d softmax over class-prompt similarities instead of the image "
-        "embedding (the paper's WT).",
+        "CLIP: 50 class-prompt features instead of the image embedding (the paper's WT).",
+    )
+    text_feature: str = option(
+        "similarity",
+        "With --text: similarity (raw dot products, the COLMAN code), logits, softmax (the paper) or standardised.",
+        choices=TEXT_FEATURES,
     )
     head: str = option(
         "sync",
@@ -31,8 +42,7 @@ class ModelConfig(ConfigBase):
     mixture: int = option(2, "SYNC: number of mixture components m.", min=1, max=64)
     comm: bool = option(
         True,
-        "TBONE talk/reply communication between the agents (--no-comm: each hears itself); marginal and SYNC heads "
-        "only: the central model sees both frames and has no messages.",
+        "TBONE talk/reply between the agents (--no-comm: each hears itself); the central head has none.",
     )
     clip_model: str = option("ViT-B-32", "CLIP: open_clip model name.")
     clip_pretrained: str = option(
@@ -43,9 +53,9 @@ class ModelConfig(ConfigBase):
     )
     goal_embedding: str = option(
         "none",
-        "The target class as policy input: none (the paper's TV-only model), text (the prompt's embedding by "
-        "CLIP's frozen text tower; with the CNN, the CLIP of --clip-checkpoint), or learned (one trained vector "
-        "per class; cannot generalise to classes never trained on).",
+        "The target class as policy input: none (the paper's TV-only model), text (its prompt through CLIP's "
+        "frozen text tower; with the CNN, --clip-checkpoint's) or learned (a vector per class; never "
+        "generalises).",
         choices=("none", "text", "learned"),
     )
     cnn_channels: int = option(
@@ -59,9 +69,27 @@ class ModelConfig(ConfigBase):
         65536, "Frozen-encoder cache: most frame embeddings kept in memory (0 disables).", min=0, max=10_000_000
     )
 
+    @classmethod
+    def upgrade_recorded(cls, data: Mapping[str, Any]) -> dict[str, Any]:
+        """A CLIP + text run recorded before ``text_feature`` existed fed the softmax."""
+        out = dict(data)
+        if "text_feature" not in out and out.get("text"):
+            out["text_feature"] = TEXT_FEATURE_BEFORE
+        return out
+
     def validate(self) -> None:
         if self.text and self.encoder != "clip":
             raise ConfigError("model.text needs the CLIP encoder; pass --encoder clip with --text, or drop --text")
+        if self.text_feature != "similarity" and not self.text:
+            raise ConfigError(
+                f"model.text_feature = {self.text_feature!r} shapes the text feature; pass --text with it, or drop "
+                "--text-feature"
+            )
+        if self.text_feature == "standardised" and not self.clip_checkpoint:
+            raise ConfigError(
+                "--text-feature standardised needs the train-split statistics that colman finetune-clip stores; "
+                "pass --clip-checkpoint clip_best.pt, or another --text-feature"
+            )
         # CLIP weights asked for with the CNN encoder: refused, not ignored (the run would train a CNN silently)
         text_tower = self.goal_embedding == "text"  # the CNN's text goal reads CLIP's text tower
         if self.encoder == "cnn" and text_tower and not self.clip_checkpoint and self._pretrained_none():

@@ -1,11 +1,20 @@
 """Frozen CLIP image encoder (open_clip), with or without the 50-class text feature.
 
 Without text the policy sees CLIP's image embedding (512-d for ViT-B-32, unnormalised, as the COLMAN code feeds it).
-With text it sees softmax(class_logits(image, prompts)) over the 50 class prompts of colman.classes, in class order:
-a 50-d distribution, which is what the paper describes. ``class_logits`` (exp(logit_scale) * cosine + logit_bias,
-with the model's own learnt scale and bias, unclamped) is the one function ``colman finetune-clip`` trains with, so
-a fine-tuned checkpoint gives RL the very softmax it was fine-tuned on. (The public COLMAN code tokenised the 408 characters
-of the comma-separated class string instead and skipped normalisation, scale and softmax; colman does not copy that.)
+With text it sees 50 numbers per frame, one per class prompt of colman.classes in class order, instead of the image
+embedding; ``--text-feature`` picks which (:func:`text_feature`):
+
+- ``similarity`` (default): the raw dot products of the image features with the prompts' text features, neither
+  normalised, as the COLMAN code computes them (``image_features @ text_features.T``, the code that produced the
+  paper's numbers; it tokenised the characters of its class string instead of 50 prompts, colman does not copy that).
+- ``logits``: ``class_logits``, exp(logit_scale) * cosine + logit_bias with the model's own scale and bias.
+- ``softmax``: the softmax of the logits over the 50 classes, the paper's "Softmax ... 1x50". 50 numbers that sum to
+  one move the LSTM's gates hundreds of times less than any other input (docs/models.md measures it).
+- ``standardised``: that softmax per class, minus its train-split mean, over its train-split std, the statistics
+  ``colman finetune-clip`` computes with its best model and stores in its checkpoint (colman's, not the paper's).
+
+``class_logits`` is the one function ``colman finetune-clip`` trains with, so a fine-tuned checkpoint gives RL the
+very logits and softmax it was fine-tuned on.
 
 Frames get CLIP's own preprocessing (resize with CLIP's interpolation, centre crop, CLIP mean/std) done on tensors,
 not the ImageNet normalisation the COLMAN code applied. The open_clip model is held outside the module tree: it is
@@ -26,6 +35,7 @@ from colman.classes import CLASSES, prompt_name, prompts
 from colman.encoders.base import Encoder
 from colman.encoders.cache import EmbeddingCache
 from colman.encoders.clip_load import LoadedClip, load_clip
+from colman.errors import CheckpointError
 
 
 def clip_preprocess(frames: torch.Tensor, cfg: dict[str, Any], device: torch.device | None = None) -> torch.Tensor:
@@ -78,6 +88,35 @@ def class_logits(
     return out + logit_bias if logit_bias is not None else out
 
 
+def text_feature(
+    image: torch.Tensor,
+    text: torch.Tensor,
+    logit_scale: torch.Tensor,
+    logit_bias: torch.Tensor | None = None,
+    kind: str = "similarity",
+    stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> torch.Tensor:
+    """The 50 class-prompt features ``[N, C]`` of image features ``[N, E]`` and raw text features ``[C, E]``.
+
+    kind: similarity (``image @ text.T``, nothing normalised), logits (:func:`class_logits`), softmax (of the
+    logits over the classes) or standardised (the softmax minus ``stats[0]``, over ``stats[1]``, per class).
+    """
+    if kind == "similarity":
+        return image @ text.T
+    logits = class_logits(image, text, logit_scale, logit_bias)
+    if kind == "logits":
+        return logits
+    probs = torch.softmax(logits, dim=-1)
+    if kind == "softmax":
+        return probs
+    if kind == "standardised":
+        if stats is None:
+            raise ValueError("the standardised text feature needs the train-split mean and std of each class")
+        mean, std = stats
+        return (probs - mean) / std
+    raise ValueError(f"unknown text feature {kind!r}")
+
+
 def class_prompts(classes: Sequence[str] | None = None, template: str = "a photo of a {}") -> list[str]:
     """The text prompts, one per class in order (default: the 50 COLMAN classes, colman.classes.prompts)."""
     if classes is None or tuple(classes) == CLASSES:
@@ -97,6 +136,7 @@ class ClipEncoder(Encoder):
         text: bool = False,
         cache_size: int = 65536,
         classes: Sequence[str] | None = None,
+        text_feature: str = "similarity",
     ) -> None:
         super().__init__()
         object.__setattr__(self, "_clip", loaded.model)  # hidden from parameters()/state_dict() on purpose
@@ -105,6 +145,7 @@ class ClipEncoder(Encoder):
         self.preprocess_cfg = dict(loaded.preprocess)
         self.prompt_template = loaded.prompt_template
         self.text = text
+        self.text_feature = text_feature if text else None
         self.input_size = int(self.preprocess_cfg["size"])
         self.cache = EmbeddingCache(cache_size)
         self._fingerprint: str | None = None
@@ -117,14 +158,17 @@ class ClipEncoder(Encoder):
                 import open_clip  # start-up time: open_clip (and torch) load only for CLIP
 
                 tokens = open_clip.get_tokenizer(self.model_name)(self.prompts)
-                feats = nn.functional.normalize(self._clip.encode_text(tokens).float(), dim=-1)
+                feats = self._clip.encode_text(tokens).float()  # raw: similarity reads them unnormalised
             else:
                 feats = torch.zeros(0, image_dim)
+            mean, std = _text_stats(loaded, text_feature, len(self.prompts)) if text else (None, None)
             scale = getattr(self._clip, "logit_scale", None)
             bias = getattr(self._clip, "logit_bias", None)
             scale = scale.detach().float().reshape(()).clone() if scale is not None else torch.tensor(0.0)
             bias = bias.detach().float().reshape(()).clone() if bias is not None else torch.tensor(0.0)
-        self.register_buffer("text_features", feats, persistent=False)  # [n_classes, E], computed once
+        self.register_buffer("text_features", feats, persistent=False)  # [n_classes, E] raw, computed once
+        self.register_buffer("text_mean", mean, persistent=False)  # standardised only: [n_classes] train-split stats
+        self.register_buffer("text_std", std, persistent=False)
         self.register_buffer("logit_scale", scale, persistent=False)  # the log-scale parameter, as class_logits wants
         self.register_buffer("logit_bias", bias, persistent=False)  # 0 for models without one
         self.image_dim = image_dim
@@ -156,8 +200,9 @@ class ClipEncoder(Encoder):
             img = self._clip.encode_image(x).float()
             if not self.text:
                 return img
-            logits = class_logits(img, self.text_features.float(), self.logit_scale.float(), self.logit_bias.float())
-            return torch.softmax(logits, dim=-1)
+            stats = (self.text_mean, self.text_std) if self.text_mean is not None else None
+            return text_feature(img, self.text_features.float(), self.logit_scale.float(), self.logit_bias.float(),
+                                str(self.text_feature), stats)  # fmt: skip
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         return self.cache.lookup(frames, self._encode).to(self.text_features.device)
@@ -179,6 +224,7 @@ class ClipEncoder(Encoder):
             **self.origin,
             "open_clip_model": self.model_name,
             "text": self.text,
+            **({"text_feature": self.text_feature} if self.text else {}),
             "prompt_template": self.prompt_template,
             "n_prompts": len(self.prompts),
         }
@@ -192,6 +238,25 @@ def build_clip_encoder(
     text: bool = False,
     cache_size: int = 65536,
     classes: Sequence[str] | None = None,
+    text_feature: str = "similarity",
 ) -> ClipEncoder:
     """Load the open_clip model (see clip_load.load_clip) and wrap it as a frozen encoder."""
-    return ClipEncoder(load_clip(model_name, pretrained, checkpoint), text=text, cache_size=cache_size, classes=classes)
+    loaded = load_clip(model_name, pretrained, checkpoint)
+    return ClipEncoder(loaded, text=text, cache_size=cache_size, classes=classes, text_feature=text_feature)
+
+
+def _text_stats(loaded: LoadedClip, kind: str, n: int) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """The standardised feature's per-class train-split mean and std, from the fine-tuned checkpoint."""
+    if kind != "standardised":
+        return None, None
+    stats = (loaded.text_stats or {}).get("softmax")
+    where = loaded.origin.get("clip_checkpoint") or loaded.origin.get("clip_pretrained") or loaded.model_name
+    if not stats:
+        raise CheckpointError(
+            f"--text-feature standardised needs the train-split statistics that colman finetune-clip stores, and "
+            f"{where} has none (written before they were); fine-tune again, or pass another --text-feature"
+        )
+    mean, std = (torch.as_tensor(stats[k], dtype=torch.float32).reshape(-1) for k in ("mean", "std"))
+    if mean.numel() != n or std.numel() != n or not bool((std > 0).all()):
+        raise CheckpointError(f"the text-feature statistics in {where} do not fit its {n} prompts; fine-tune again")
+    return mean, std

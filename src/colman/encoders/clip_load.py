@@ -14,6 +14,9 @@ The colman fine-tuned checkpoint (written by ``colman finetune-clip``) is a ``to
     "prompt_template": str (optional)  the prompt wording used in fine-tuning (default "a photo of a {}")
     "open_clip_config": dict (optional) the open_clip model config; registered under the model name when that
                                        name is unknown here (so a checkpoint of a custom config is self-contained)
+    "text_feature_stats": dict (optional) per text feature ("softmax", ...) the per-class mean and std over the
+                                       train split, as tensors [50] ("mean", "std"), and "frames": the count;
+                                       ``--text-feature standardised`` reads the softmax's
 
 Other keys are ignored. ``colman finetune-clip`` writes these files and continues from them through this module
 (:func:`colman_model`, :func:`preprocess_record`, :func:`register_model_config`): one reader for both.
@@ -51,6 +54,8 @@ class LoadedClip:
     preprocess: dict[str, Any]
     prompt_template: str = DEFAULT_TEMPLATE
     origin: dict[str, Any] = field(default_factory=dict)  # how to rebuild: strings only
+    #: a fine-tuned checkpoint's train-split statistics of the text features ({"softmax": {"mean", "std"}, ...})
+    text_stats: dict[str, Any] | None = None
 
 
 def _open_clip() -> Any:
@@ -237,7 +242,8 @@ def _load_colman(path: str) -> LoadedClip:
     template = str(ck.get("prompt_template") or DEFAULT_TEMPLATE)
     pre = preprocess_cfg(model, ck.get("preprocess"))
     origin = {"clip_model": name, "clip_checkpoint": str(Path(path).resolve())}
-    return _finish(LoadedClip(model, name, "colman", pre, prompt_template=template, origin=origin))
+    stats = ck.get("text_feature_stats") if isinstance(ck.get("text_feature_stats"), dict) else None
+    return _finish(LoadedClip(model, name, "colman", pre, prompt_template=template, origin=origin, text_stats=stats))
 
 
 def _finish(loaded: LoadedClip) -> LoadedClip:

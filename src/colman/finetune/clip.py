@@ -155,6 +155,26 @@ def evaluate(model: torch.nn.Module, feats: _Features, rows: np.ndarray, targets
     return split_metrics(lg, targets[rows].cpu())  # the logits were gathered on the CPU (targets may be on CUDA)
 
 
+@torch.no_grad()
+def text_feature_stats(model: torch.nn.Module, feats: _Features, rows: np.ndarray, batch: int) -> dict[str, Any]:
+    """Per class, the mean and std over ``rows`` (the train split) of each text feature RL can read
+    (colman.encoders.clip.text_feature): what ``--text-feature standardised`` divides by, and what docs/models.md
+    reports of a CLIP. A std of 0 (a class the model never tells apart) is stored as 1e-8."""
+    model.eval()
+    text = feats.text().float()
+    parts: dict[str, list[torch.Tensor]] = {"similarity": [], "logits": [], "softmax": []}
+    for k in range(0, len(rows), batch):
+        img = feats.image(rows[k : k + batch]).float()
+        lg = logits(model, img, text).float()
+        for name, v in (("similarity", img @ text.T), ("logits", lg), ("softmax", torch.softmax(lg, dim=-1))):
+            parts[name].append(v.cpu())
+    out: dict[str, Any] = {"frames": int(len(rows))}
+    for name, vs in parts.items():
+        v = torch.cat(vs)
+        out[name] = {"mean": v.mean(0), "std": v.std(0, correction=0).clamp_min(1e-8)}
+    return out
+
+
 def finetune_clip(
     cfg: FinetuneConfig,
     run: Any,
@@ -268,7 +288,9 @@ def finetune_clip(
         # scoring the best model can take minutes on big splits: an interrupt there must keep it too
         model.load_state_dict(best_state)
         val, test = (evaluate(model, feats, r, targets, eval_bs) for r in (val_rows, test_rows))
-        final = {**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": {"val": val, "test": test}}
+        stats = text_feature_stats(model, feats, train_rows, eval_bs)
+        final = {**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": {"val": val, "test": test},
+                 "text_feature_stats": stats}  # fmt: skip
         atomic_torch_save(final, ckpt_path)
         unsaved = False
     except KeyboardInterrupt:  # keep the best model so far
@@ -285,6 +307,7 @@ def finetune_clip(
         "test": test,
         "history": history,
         "timing": {"cache_s": feats.cache_seconds, "train_s": train_seconds, "cached": feats.cached},
+        "logit_scale": float(getattr(model, "logit_scale", torch.tensor(0.0)).detach().float().reshape(())),
         "trainable_parameters": n_train_params,
         "data": meta["data"],
     }
@@ -293,6 +316,10 @@ def finetune_clip(
         log("no epoch beat the start model's val loss: the checkpoint holds the start model (epoch 0)")
     log(
         f"best epoch {best['epoch']}: val loss {val['loss']:.4f} mAP {val['map']:.3f}; test loss {test['loss']:.4f} top1 {test['top1']:.3f} top5 {test['top5']:.3f} mAP {test['map']:.3f}"
+    )
+    groups = ", ".join(f"{k} {v:.3f}" for k, v in val["map_groups"].items())
+    log(
+        f"val mAP by class group: {groups}; logit scale exp({metrics['logit_scale']:.3f}) = {math.exp(metrics['logit_scale']):.1f}"
     )
     return FinetuneResult(ckpt_path, best["epoch"], metrics)
 

@@ -5,13 +5,26 @@
   probable classes;
 - mAP: the mean over classes present in the split of the average precision of the class's probability as a
   score for "the class is in view" (target share > 0). AP is the area under the step precision-recall curve,
-  sum_n (R_n - R_{n-1}) P_n over distinct score thresholds (scikit-learn's definition; ties count together).
+  sum_n (R_n - R_{n-1}) P_n over distinct score thresholds (scikit-learn's definition; ties count together);
+- the same mAP over groups of classes (:data:`CLASS_GROUPS`): the TV, the liftable targets, the large surfaces.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
+
+from colman.classes import CLASS_INDEX, LIFTABLE
+
+#: Groups of classes whose mAP a fine-tuning run reports beside the mean over all 50: what a FurnLift policy looks
+#: for (the TV, every liftable target) and the large surfaces that take most of the labelled pixels.
+CLASS_GROUPS: dict[str, tuple[str, ...]] = {
+    "television": ("Television",),
+    "liftable": LIFTABLE,
+    "surfaces": ("Floor", "Window", "Curtains", "Blinds", "Painting", "Mirror"),
+}
 
 
 def soft_cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -54,8 +67,18 @@ def mean_average_precision(probs: np.ndarray, targets: np.ndarray) -> tuple[floa
     return float(np.mean(aps)), len(present)
 
 
-def split_metrics(logits: torch.Tensor, targets: torch.Tensor) -> dict[str, float]:
-    """loss, top1, top5, map and the number of frames/classes for one split's logits and soft targets."""
+def group_maps(probs: np.ndarray, targets: np.ndarray) -> dict[str, float]:
+    """mAP over the classes of each :data:`CLASS_GROUPS` group present in the split (NaN: none present)."""
+    out = {}
+    for name, classes in CLASS_GROUPS.items():
+        cols = [CLASS_INDEX[c] for c in classes]
+        out[name] = mean_average_precision(probs[:, cols], targets[:, cols])[0]
+    return out
+
+
+def split_metrics(logits: torch.Tensor, targets: torch.Tensor) -> dict[str, Any]:
+    """loss, top1, top5, map, the mAP per class group and the number of frames/classes for one split's logits
+    and soft targets."""
     loss = float(soft_cross_entropy(logits, targets)) if len(logits) else float("nan")
     probs = torch.softmax(logits, dim=-1).cpu().numpy()
     t = targets.cpu().numpy()
@@ -65,6 +88,7 @@ def split_metrics(logits: torch.Tensor, targets: torch.Tensor) -> dict[str, floa
         "top1": topk_dominant(probs, t, 1),
         "top5": topk_dominant(probs, t, 5),
         "map": m,
+        "map_groups": group_maps(probs, t),
         "frames": float(len(t)),
         "classes": float(n_classes),
     }

@@ -182,7 +182,7 @@ def model_from_payload(
     """Rebuild the model a payload describes and load its weights (bit-exact)."""
     check_architecture(payload, where)
     try:
-        cfg = ModelConfig.from_dict(payload["model_config"], **(overrides or {}))
+        cfg = ModelConfig.from_recorded(payload["model_config"], **(overrides or {}))
         model = build_model(cfg, payload["n_agents"], payload["n_actions"], cnn_channels=payload["cnn_channels"] or 0)
     except KeyError as e:
         raise CheckpointError(f"{where} lacks {e.args[0]!r}; it is incomplete or from another tool") from None

@@ -54,7 +54,12 @@ def _cnn(cfg: ModelConfig, channels: int) -> Encoder:
 
 def _clip(cfg: ModelConfig, channels: int) -> Encoder:
     return build_clip_encoder(
-        cfg.clip_model, cfg.clip_pretrained, cfg.clip_checkpoint, text=cfg.text, cache_size=cfg.cache_size
+        cfg.clip_model,
+        cfg.clip_pretrained,
+        cfg.clip_checkpoint,
+        text=cfg.text,
+        cache_size=cfg.cache_size,
+        text_feature=cfg.text_feature,
     )
 
 

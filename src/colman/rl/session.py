@@ -70,7 +70,7 @@ def resumed_configs(
     """
     out: dict[str, ConfigBase] = {}
     for section, cfg in given.items():
-        base = dict(stored.get(section) or {})
+        base = type(cfg).upgrade_recorded(stored.get(section) or {})
         known = {f.name for f in dataclasses.fields(cfg)}
         base = {k: v for k, v in base.items() if k in known}  # fields added since the run started: defaults
         changes = _given(cfg)
