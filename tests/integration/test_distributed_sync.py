@@ -15,6 +15,7 @@ import socket
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 import torch.multiprocessing as mp
 
@@ -27,6 +28,9 @@ from colman.rl.problems import Problem
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.loss import Batch
 from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer, prepare_model
+
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
 
 EPISODES, ENVS = 12, 2
 

@@ -17,6 +17,9 @@ from colman.policies.checkpoint import ARCHITECTURE
 from colman.rl.checkpoint import load_checkpoint, save_checkpoint
 from colman.rl.problems.toy import ToySyncModel
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 def _rewrite(path, where=None, **changes) -> None:
     raw = torch.load(path, weights_only=True)

@@ -20,6 +20,9 @@ from colman.encoders.clip_load import preprocess_record
 from colman.finetune.clip import PROMPT_TEMPLATE
 from colman.finetune.towers import logits as finetune_logits
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 BIASED = "colman-tiny-bias-test"
 CONFIG = {
     "embed_dim": 64,

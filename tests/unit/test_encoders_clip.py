@@ -20,7 +20,7 @@ from colman.errors import CheckpointError, ConfigError, DataError
 TINY = "colman-tiny-test"
 
 
-pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
+pytestmark = [pytest.mark.usefixtures("tiny_clip"), pytest.mark.numerics]  # registers TINY (tests/conftest.py)
 
 
 def _frames(n: int, size: int = 64, seed: int = 0) -> torch.Tensor:

@@ -9,7 +9,7 @@ from colman.encoders.clip import build_clip_encoder, clip_preprocess
 
 TINY = "colman-tiny-test"
 
-pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
+pytestmark = [pytest.mark.usefixtures("tiny_clip"), pytest.mark.numerics]  # registers TINY (tests/conftest.py)
 
 
 def _direct(enc, frames: torch.Tensor) -> torch.Tensor:

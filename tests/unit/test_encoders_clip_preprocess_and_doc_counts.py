@@ -18,6 +18,9 @@ from colman.policies.heads import MarginalHead, SyncHead
 from colman.policies.model import TBONEPolicy
 from colman.policies.registry import parameter_table
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 DOC = Path(__file__).resolve().parents[2] / "docs" / "models.md"
 
 

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from colman.encoders.cache import EmbeddingCache, frame_digest
 from colman.encoders.cnn import IMAGENET_MEAN, IMAGENET_STD, CNNEncoder
+
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
 
 
 def test_cnn_layer_sides_and_output_width() -> None:

@@ -19,6 +19,9 @@ from colman.tasks.metrics import (
     summarize,
 )
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 def _record(success: bool) -> dict:
     return episode_metrics(success=success, starts=[(0.0, 0.0), (1.0, 0.0)], ends=[(0.0, 0.0), (1.0, 0.0)],

@@ -22,7 +22,7 @@ from colman.policies import (
 TINY = "colman-tiny-test"
 
 
-pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
+pytestmark = [pytest.mark.usefixtures("tiny_clip"), pytest.mark.numerics]  # registers TINY (tests/conftest.py)
 
 
 ENCODERS = {

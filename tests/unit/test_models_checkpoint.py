@@ -13,7 +13,7 @@ from colman.policies import build_model, load_model_checkpoint, save_model_check
 TINY = "colman-tiny-test"
 
 
-pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
+pytestmark = [pytest.mark.usefixtures("tiny_clip"), pytest.mark.numerics]  # registers TINY (tests/conftest.py)
 
 
 @pytest.mark.parametrize(

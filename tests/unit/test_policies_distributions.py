@@ -22,6 +22,9 @@ from colman.policies import (
     shared_seed,
 )
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 def _hand_sync() -> PolicyOutput:
     """alpha = (.25, .75); agent 1: pi_0 = (.5, .5), pi_1 = (.9, .1); agent 2: pi_0 = (.2, .8), pi_1 = (.6, .4)."""

@@ -19,7 +19,7 @@ from colman.policies.goal import GOAL_DIM
 from weight_moments import assert_same_weights
 
 TINY = "colman-tiny-test"
-pytestmark = pytest.mark.usefixtures("tiny_clip")  # registers TINY (tests/conftest.py)
+pytestmark = [pytest.mark.usefixtures("tiny_clip"), pytest.mark.numerics]  # registers TINY (tests/conftest.py)
 
 #: The default sync, central and marginal CNN models (torch.manual_seed(0)) as colman built them before goal inputs
 #: existed (commit aab6f12): the paper's models are unchanged, so the checkpoint architecture stays 2 and old

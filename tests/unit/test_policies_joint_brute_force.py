@@ -26,6 +26,9 @@ from colman.policies import (
     shared_seed,
 )
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 N = 5
 
 

@@ -26,6 +26,9 @@ from colman.config import ModelConfig
 from colman.policies import build_model, count_parameters
 from colman.policies.registry import least_upper_bound, matched_marginal_channels
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 LSTM_BOUND = 1 / math.sqrt(512)  # PyTorch's LSTM default init: uniform(+-1/sqrt(hidden))
 
 

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from colman.config import ModelConfig
 from colman.policies import build_model
 from colman.policies.tbone import TBONECore, heard_index
+
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
 
 
 def test_sizes_follow_cordial_syncs_models() -> None:

@@ -25,6 +25,9 @@ from colman.rl.strategies.batched.policy import (
 from colman.rl.strategies.batched.strategy import learner_threads
 from colman.rl.strategies.hogwild.worker import rollout_loss
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 CUDA = torch.cuda.is_available()
 
 

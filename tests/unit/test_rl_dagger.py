@@ -10,6 +10,9 @@ import torch
 from colman.config import DaggerConfig
 from colman.rl.maths.dagger import combine, expert_probability, imitation_active, take_expert
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 @pytest.mark.parametrize(
     "episode, p", [(0, 0.9), (2500, 0.675), (5000, 0.45), (9000, 0.09), (10_000, 0.0), (10_001, 0.0), (99_999, 0.0)]

@@ -14,6 +14,9 @@ from colman.rl.episode_loop import JointDiagnostics, mean_metrics, run_episodes
 from colman.rl.problems.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
 from colman.rl.session import resumed_configs
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 def test_joint_diagnostics_are_step_means_by_hand():
     d = JointDiagnostics(pickup_index=1)

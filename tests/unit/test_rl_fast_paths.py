@@ -14,6 +14,9 @@ from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
 from colman.rl.strategies.hogwild.shared_optim import SharedAdam
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 class _PerStep:
     """The same adapter with its batched method hidden: the worker's step-by-step fallback."""

@@ -18,6 +18,9 @@ from colman.rl.strategies.hogwild.shared_optim import SharedAdam, push_gradients
 from colman.rl.strategies.hogwild.worker import Worker
 from colman.tracking.run import open_run
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 def _step_in_child(model, opt):
     model.weight.grad = torch.ones_like(model.weight)

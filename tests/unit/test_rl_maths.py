@@ -11,6 +11,9 @@ from colman.policies.distributions import PolicyOutput, entropy, joint_log_probs
 from colman.rl.maths.losses import a3c_loss, imitation_loss
 from colman.rl.maths.returns import discounted_returns, gae_advantages
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 T = torch.tensor
 
 

@@ -22,6 +22,9 @@ from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer
 from colman.rl.strategies.batched.samplers import MAX_DEATHS, SamplerPool, frame_shape, resolve_samplers
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 
 def _pool(make, n: int = 4, k: int = 2) -> SamplerPool:  # type: ignore[no-untyped-def]
     return SamplerPool(make, n, k, (2, 8, 8, 3))

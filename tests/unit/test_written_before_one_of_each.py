@@ -40,6 +40,9 @@ from colman.rl.problems.furnlift_adapter import FurnLiftPolicy, FurnLiftTrainEnv
 from colman.rl.problems.toy import ToySyncModel
 from weight_moments import assert_same_weights
 
+# compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
+pytestmark = pytest.mark.numerics
+
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "before_one_of_each"
 OLD = json.loads((FIXTURES / "old_payloads.json").read_text())
 
