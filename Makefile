@@ -6,7 +6,7 @@ STAMP := $(VENV)/.colman-installed
 export OMP_NUM_THREADS ?= 1
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install test test-slow demo bench lint clean
+.PHONY: install test test-slow demo bench lint clean gpu-check gpu-wheels
 
 install: $(STAMP)
 
@@ -29,6 +29,24 @@ demo: install
 
 bench: install
 	$(BIN)/python bench/run_all.py
+
+# The GPU machine's check (docs/train.md): nothing is installed there (no network), so it takes the Python on PATH
+# (this checkout's .venv where there is one) and the wheels `make gpu-wheels` fetched here. GPU_CHECK_ARGS="--device
+# cpu" is the dry run.
+GPU_WHEELS ?= gpu-wheels
+GPU_CHECK_ARGS ?=
+HOST_PY = $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PY))
+gpu-check:
+	PYTHON=$(HOST_PY) bash scripts/gpu_check.sh --wheels $(GPU_WHEELS) $(GPU_CHECK_ARGS)
+
+# The pure-Python wheels (py3-none-any) of scripts/gpu-wheels.txt, pinned, for the GPU machine's Python 3.12.
+gpu-wheels:
+	rm -rf $(GPU_WHEELS).partial
+	$(HOST_PY) -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.12 --implementation py \
+	  --abi none --platform any -d $(GPU_WHEELS).partial -r scripts/gpu-wheels.txt
+	@if ls $(GPU_WHEELS).partial | grep -v -- '-none-any\.whl$$'; then echo "gpu-wheels: not pure Python" >&2; exit 1; fi
+	rm -rf $(GPU_WHEELS) && mv $(GPU_WHEELS).partial $(GPU_WHEELS)
+	@ls $(GPU_WHEELS) && du -sh $(GPU_WHEELS)
 
 # lint-imports checks the layer contracts of pyproject.toml on this tree's src/ (not on whichever colman is installed).
 lint: install

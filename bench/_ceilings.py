@@ -1,6 +1,6 @@
 """The model-alone ceilings of bench/train.py: the CNN+SYNC model's forward+backward over a rollout of 50 joint
 steps, at batch 1 on one thread (one hogwild worker's model work), in N processes at once, and batched over N
-environments (the batched learner's model work)."""
+environments (the batched learner's model work; also another model, on CUDA, for bench/gpu_check.py)."""
 
 from __future__ import annotations
 
@@ -74,33 +74,56 @@ def ceiling_concurrent(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
     return sum(rates)
 
 
-def batched_ceiling_rollout(n: int, amp: bool = False) -> Callable[[], None]:
+def batched_ceiling_rollout(
+    n: int, amp: bool = False, *, model: ModelConfig | None = None, device: str = "cpu", fresh: bool = False
+) -> Callable[[], None]:
     """One rollout of the batched model's forward+backward: 50 joint steps of ``n`` environments (``amp``: the forward
-    under bfloat16 autocast, as ``--amp``), on a model of its own."""
+    under bfloat16 autocast, as ``--amp``), on a model of its own (``model``: CNN+SYNC by default) on ``device``.
+
+    ``fresh``: one byte of the frames changes every step, so an encoder that caches frames it has seen (a frozen
+    CLIP) encodes all of them, as it does for the new views of a run; without it every step repeats one frame."""
     from colman.rl.strategies.batched.policy import BatchedPolicy, prepare_model
 
-    cpu = torch.device("cpu")
-    policy = BatchedPolicy(prepare_model(build_model(ModelConfig(encoder="cnn", head="sync")), cpu), cpu, amp=amp)
-    frames = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (n, 2, 84, 84, 3), dtype=np.uint8))
+    dev = torch.device(device)
+    net = build_model(model or ModelConfig(encoder="cnn", head="sync"))
+    side = getattr(net, "input_size", None) or 84
+    policy = BatchedPolicy(prepare_model(net, dev), dev, amp=amp)
+    frames = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (n, 2, side, side, 3), dtype=np.uint8))
+    frames = frames.to(dev)
     gen = torch.Generator().manual_seed(0)
+    calls = [0]
 
     def rollout() -> None:
         state, outs = policy.initial_state(n), []
-        for _ in range(ROLLOUT):
+        for t in range(ROLLOUT):
+            if fresh:
+                frames[:, :, 0, 0, 0] = (calls[0] * ROLLOUT + t) % 256
+                frames[:, :, 0, 0, 1] = (calls[0] * ROLLOUT + t) // 256 % 256
             out, state = policy.forward(frames, state)
             policy.sample(out, gen)
             outs.append(out)
+        calls[0] += 1
         acts = torch.zeros(ROLLOUT, n, 2, dtype=torch.long)
         lp, ent, val, _ = policy.terms(outs, acts, torch.zeros(ROLLOUT, n, dtype=torch.long), False)
         policy.model.zero_grad()
         (lp.sum() + ent.sum() + val.sum()).backward()
+        if dev.type == "cuda":  # the backward's kernels run after the call returns
+            torch.cuda.synchronize(dev)
 
     return rollout
 
 
-def batched_ceiling(n: int, rollouts: int = CEILING_ROLLOUTS, amp: bool = False) -> float:
+def batched_ceiling(
+    n: int,
+    rollouts: int = CEILING_ROLLOUTS,
+    amp: bool = False,
+    *,
+    model: ModelConfig | None = None,
+    device: str = "cpu",
+    fresh: bool = False,
+) -> float:
     """Mean agent-steps/s of :func:`batched_ceiling_rollout` over ``rollouts`` rollouts, after one untimed."""
-    rollout = batched_ceiling_rollout(n, amp)
+    rollout = batched_ceiling_rollout(n, amp, model=model, device=device, fresh=fresh)
     rollout()
     t0 = time.perf_counter()
     for _ in range(rollouts):

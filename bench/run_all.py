@@ -11,7 +11,9 @@ HERE = Path(__file__).resolve().parent
 
 
 def main() -> int:
-    scripts = sorted(p for p in HERE.glob("*.py") if not p.name.startswith("_") and p.name != "run_all.py")
+    # gpu_check.py is the GPU machine's check, a step at a time (scripts/gpu_check.sh), not a benchmark to run here
+    skip = ("run_all.py", "gpu_check.py")
+    scripts = sorted(p for p in HERE.glob("*.py") if not p.name.startswith("_") and p.name not in skip)
     only = set(sys.argv[1:])
     failed = []
     for script in scripts:
