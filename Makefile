@@ -6,7 +6,7 @@ STAMP := $(VENV)/.colman-installed
 export OMP_NUM_THREADS ?= 1
 export HF_HUB_OFFLINE ?= 1
 
-.PHONY: install test test-slow demo bench lint clean gpu-check gpu-wheels
+.PHONY: install test test-slow test-kernels demo bench lint clean gpu-check gpu-wheels
 
 install: $(STAMP)
 
@@ -20,6 +20,16 @@ $(STAMP): pyproject.toml constraints.txt
 
 test: install
 	$(BIN)/python -m pytest -q
+
+# The tests that compare floats of a model, a loss or a rollout (pytest -m numerics) under another kernel set than
+# this CPU's own, as a machine without its instructions would pick: a float that holds on one CPU only fails here.
+# KERNELS: default (no AVX2; oneDNN SSE4.1), avx2 or avx512.
+KERNELS ?= default
+ONEDNN_ISA_default := SSE41
+ONEDNN_ISA_avx2 := AVX2
+ONEDNN_ISA_avx512 := AVX512_CORE
+test-kernels: install
+	ATEN_CPU_CAPABILITY=$(KERNELS) ONEDNN_MAX_CPU_ISA=$(ONEDNN_ISA_$(KERNELS)) $(BIN)/python -m pytest -q -m numerics
 
 test-slow: install
 	$(BIN)/python -m pytest -q -m slow
