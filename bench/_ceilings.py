@@ -75,10 +75,17 @@ def ceiling_concurrent(n: int, rollouts: int = CEILING_ROLLOUTS) -> float:
 
 
 def batched_ceiling_rollout(
-    n: int, amp: bool = False, *, model: ModelConfig | None = None, device: str = "cpu", fresh: bool = False
+    n: int,
+    amp: bool = False,
+    *,
+    model: ModelConfig | None = None,
+    device: str = "cpu",
+    fresh: bool = False,
+    steps: int = ROLLOUT,
 ) -> Callable[[], None]:
-    """One rollout of the batched model's forward+backward: 50 joint steps of ``n`` environments (``amp``: the forward
-    under bfloat16 autocast, as ``--amp``), on a model of its own (``model``: CNN+SYNC by default) on ``device``.
+    """One rollout of the batched model's forward+backward: ``steps`` (50) joint steps of ``n`` environments (``amp``:
+    the forward under bfloat16 autocast, as ``--amp``), on a model of its own (``model``: CNN+SYNC by default) on
+    ``device``.
 
     ``fresh``: one byte of the frames changes every step, so an encoder that caches frames it has seen (a frozen
     CLIP) encodes all of them, as it does for the new views of a run; without it every step repeats one frame."""
@@ -95,16 +102,16 @@ def batched_ceiling_rollout(
 
     def rollout() -> None:
         state, outs = policy.initial_state(n), []
-        for t in range(ROLLOUT):
+        for t in range(steps):
             if fresh:
-                frames[:, :, 0, 0, 0] = (calls[0] * ROLLOUT + t) % 256
-                frames[:, :, 0, 0, 1] = (calls[0] * ROLLOUT + t) // 256 % 256
+                frames[:, :, 0, 0, 0] = (calls[0] * steps + t) % 256
+                frames[:, :, 0, 0, 1] = (calls[0] * steps + t) // 256 % 256
             out, state = policy.forward(frames, state)
             policy.sample(out, gen)
             outs.append(out)
         calls[0] += 1
-        acts = torch.zeros(ROLLOUT, n, 2, dtype=torch.long)
-        lp, ent, val, _ = policy.terms(outs, acts, torch.zeros(ROLLOUT, n, dtype=torch.long), False)
+        acts = torch.zeros(steps, n, 2, dtype=torch.long)
+        lp, ent, val, _ = policy.terms(outs, acts, torch.zeros(steps, n, dtype=torch.long), False)
         policy.model.zero_grad()
         (lp.sum() + ent.sum() + val.sum()).backward()
         if dev.type == "cuda":  # the backward's kernels run after the call returns
@@ -121,11 +128,12 @@ def batched_ceiling(
     model: ModelConfig | None = None,
     device: str = "cpu",
     fresh: bool = False,
+    steps: int = ROLLOUT,
 ) -> float:
     """Mean agent-steps/s of :func:`batched_ceiling_rollout` over ``rollouts`` rollouts, after one untimed."""
-    rollout = batched_ceiling_rollout(n, amp, model=model, device=device, fresh=fresh)
+    rollout = batched_ceiling_rollout(n, amp, model=model, device=device, fresh=fresh, steps=steps)
     rollout()
     t0 = time.perf_counter()
     for _ in range(rollouts):
         rollout()
-    return 2 * ROLLOUT * n * rollouts / (time.perf_counter() - t0)
+    return 2 * steps * n * rollouts / (time.perf_counter() - t0)

@@ -2,8 +2,8 @@
 ``OUT/parts/<step>.json``; the script runs each under its own time limit.
 
 - ``env``: Python, torch, CUDA and the GPU; whether colman and the packages it imports load;
-- ``ceilings``: the learner's own ceiling (bench/_ceilings.py: the model's forward+backward over a 50-step
-  rollout, no simulator) at every shape the trained runs use;
+- ``ceilings``: the learner's own ceiling (bench/_ceilings.py: the model's forward+backward over a rollout, 50
+  joint steps, no simulator) at every shape the trained runs use;
 - ``cnn``, ``cnn-amp``, ``clip``: trained agent-steps/s of ``colman train --trainer batched`` on the embedded
   simulator, one run per setting (CNN-D at --envs 16/64/256 with 0 and 14 sampler processes, float32 or ``--amp``;
   CLIP-D-WT with a randomly initialised colman-clip-s at one setting), each stopped at its share of the step's
@@ -41,7 +41,7 @@ import torch
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _ceilings import batched_ceiling  # noqa: E402
+from _ceilings import ROLLOUT, batched_ceiling  # noqa: E402
 from _common import machine  # noqa: E402
 from _interleave import Interleaved, interleaved  # noqa: E402
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, TaskConfig  # noqa: E402
@@ -310,7 +310,7 @@ def step_ceilings(device: str, budget: float) -> dict[str, Any]:
         try:
             fresh = case.experiment.startswith("CLIP")  # the frozen CLIP's cache would make repeated frames free
             rate = batched_ceiling(case.envs, s.ceiling_rollouts, case.amp, model=model_config(case, device),
-                                   device=device, fresh=fresh)  # fmt: skip
+                                   device=device, fresh=fresh, steps=s.rollout or ROLLOUT)  # fmt: skip
             rows.append({**row, "agent_steps_per_s": rate})
         except Exception as e:  # out of GPU memory at 256 environments, say: the other shapes still count
             rows.append({**row, "agent_steps_per_s": None, "error": f"{type(e).__name__}: {str(e)[:300]}"})
