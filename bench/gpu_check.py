@@ -82,7 +82,7 @@ class Sizes:
 
 
 SIZES = {
-    "cuda": Sizes((16, 64, 256), (0, AUTO), Case("CLIP-D-WT", 32, AUTO, True), "colman-clip-s", (2, 10_000), 4),
+    "cuda": Sizes((16, 64, 256), (0, AUTO), Case("CLIP-D-WT", 32, AUTO, True), "colman-clip-s", (1, 10_000), 3),
     # the dry run: two static rooms, episodes of 24 agent-steps, rollouts of 6 joint steps
     "cpu": Sizes((2,), (0, 1), Case("CLIP-D-WT", 2, 0, False), "colman-clip-tiny", (1, 1), 1,
                  {"scenes": "FloorPlan201,FloorPlan202", "scene_type": "static", "max_agent_steps": 24}, 6),
@@ -320,14 +320,20 @@ def step_ceilings(device: str, budget: float) -> dict[str, Any]:
     return {"rows": rows}
 
 
+def weight(case: Case) -> int:
+    """A run's share of its step's time: its start-up, then a rollout's steps (256 environments' take longest)."""
+    return 32 + case.envs
+
+
 def step_train(device: str, group: str, budget: float, out_file: Path) -> dict[str, Any]:
-    """The trained runs of ``group``, each given an equal share of what is left of ``budget``; written after each."""
+    """The trained runs of ``group``, each given its share (:func:`weight`) of what is left of ``budget`` when it
+    starts; the results are written after each run."""
     start = time.perf_counter()
     hard_end, todo, rows = start + budget, cases(device, group), []
     with tempfile.TemporaryDirectory(prefix="colman-gpu-check-") as tmp:
         for i, case in enumerate(todo):
             now = time.perf_counter()
-            share_end = now + (hard_end - now) / (len(todo) - i)
+            share_end = now + (hard_end - now) * weight(case) / sum(weight(c) for c in todo[i:])
             if now >= hard_end:
                 rows.append({**asdict(case), "agent_steps_per_s": None, "error": "not run: the step's time was up"})
                 continue

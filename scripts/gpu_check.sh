@@ -56,7 +56,7 @@ trap 'rm -rf "$WORK"' EXIT
 # ---- the time budget: each step's limit, and the seconds `timeout` waits after TERM before KILL ---------------
 GRACE=3
 STEPS=(wheels env tests ceilings cnn cnn-amp clip report)
-declare -A LIMIT=([wheels]=20 [env]=40 [tests]=100 [ceilings]=35 [cnn]=90 [cnn-amp]=90 [clip]=40 [report]=15)
+declare -A LIMIT=([wheels]=15 [env]=40 [tests]=100 [ceilings]=45 [cnn]=90 [cnn-amp]=90 [clip]=40 [report]=10)
 total=0
 for s in "${STEPS[@]}"; do
   total=$((total + LIMIT[$s]))
