@@ -17,6 +17,7 @@ import colman
 from colman import threads
 from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, streams, study, train
 from colman.errors import ColmanError, StoppedError
+from colman.rl.processes import join_parent_job
 from colman.tracking.atomic import NO_SPACE, disk_full
 
 app = typer.Typer(
@@ -116,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if argv is None:  # the console script, before torch or numpy is imported: colman sizes its thread pools itself
         threads.pin_environment(1)
+        join_parent_job()  # a command of a study dies with the study
     debug = _debug_requested(args)
     if argv is None:  # the console script: a reader of its output that goes away must not stop the job
         streams.guard()

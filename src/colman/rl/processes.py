@@ -2,7 +2,8 @@
 
 The hogwild pool's workers (:mod:`colman.rl.strategies.hogwild.pool`) and the batched learner's sampler
 processes (:mod:`colman.rl.strategies.batched.samplers`) both call :func:`die_with_parent` first thing, so a
-``kill -9`` of the trainer takes them with it at once.
+``kill -9`` of the trainer takes them with it at once. A ``colman`` command that another colman job started
+(``colman study run``'s commands, :data:`PARENT_ENV`) does the same with that job: :func:`join_parent_job`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ import threading
 import time
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+#: Set by a colman job in the environment of each ``colman`` command it starts as a part of it (``colman study
+#: run``): the job's pid. Such a command dies with the job, and leaves saying how to continue to it.
+PARENT_ENV = "COLMAN_PARENT_JOB"
 
 
 def die_with_parent(parent_pid: int) -> str:
@@ -43,3 +48,13 @@ def die_with_parent(parent_pid: int) -> str:
 
         threading.Thread(target=watch, name="colman-parent-watchdog", daemon=True).start()
     return how
+
+
+def join_parent_job() -> bool:
+    """In a ``colman`` command started by another colman job (:data:`PARENT_ENV`): die with that job, so that a
+    ``kill -9`` of it leaves no command (nor the command's own workers) holding its runs. Whether it was one."""
+    pid = os.environ.pop(PARENT_ENV, "")  # (this command's own processes are no part of that job's)
+    if not pid.isdigit():
+        return False
+    die_with_parent(int(pid))
+    return True

@@ -18,13 +18,16 @@ What is finished is read from the study's folder, never from a separate state fi
   moved aside and run again (``colman eval`` has no resume).
 
 Ctrl-C reaches the running command too (same process group): it saves what it has, the study stops, and the same
-``colman study run`` continues. SIGTERM to the study is passed on to the running command.
+``colman study run`` continues. SIGTERM to the study is passed on to the running command. A ``kill -9`` of the
+study takes the running command with it (and the command's workers with the command): a rerun finds nobody
+holding the run it continues.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shlex
 import signal
 import subprocess
@@ -38,6 +41,7 @@ from typing import Any
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.core import build_configs, load_config_file
 from colman.errors import ColmanError, ConfigError
+from colman.rl.processes import PARENT_ENV
 from colman.study.spec import StudySpec, steps_needed
 from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
 
@@ -211,7 +215,7 @@ def _run_command(args: list[str], log: Path, echo: Callable[[str], None], in_pro
     if in_process is not None:
         rc = in_process(list(args))  # Ctrl-C inside it: it saves, and returns 130
     else:
-        proc = subprocess.Popen(_command(args))
+        proc = subprocess.Popen(_command(args), env={**os.environ, PARENT_ENV: str(os.getpid())})  # dies with us
 
         def on_term(signum: int, frame: Any) -> None:
             if not received:
