@@ -1,0 +1,266 @@
+"""Learning per hour: validation success against wall-clock minutes and against episodes, trainers side by side.
+
+What a user waits for is a policy that succeeds, not agent-steps: this bench trains two or more configurations in
+the same seconds (two runs at a time, each pinned to its own core), each for the same wall-clock budget, keeps
+their periodic checkpoints with the minute each was written (from the launch of ``colman train``: start-up counts),
+then scores a time-spread subset of them with ``colman eval`` on the same fixed validation episodes (20 in each of
+the 5 val living rooms by default, the trained task's options). Per configuration, over seeds:
+
+- the validation success (mean over seeds, with the 95% interval over seeds; one seed: the episodes' interval) at
+  each minute mark and at each episode mark;
+- the minutes to reach the baseline's (hogwild's) success at the end of its budget, and the success at a fixed
+  minute, each as a ratio to the baseline;
+- the optimiser updates per training episode (from the last checkpoint's counters).
+
+    python bench/learn.py                                   # hogwild vs batched, 3 seeds, 20 min each (~2 h)
+    python bench/learn.py --minutes 3 --seeds 1 --configs hogwild,batched-e4r10
+    python bench/learn.py --config 'mine=--trainer batched --envs 8 --rollout 10'
+    python bench/learn.py --score-only                      # rescore the runs already in --out
+
+The easy configuration (``COMMON``) is the heads study's: the 20 training living rooms, dynamic TV, starts within 6
+joint steps of a goal pose pair, a 100 agent-step cap, lr 1e-3, a DAgger warm start over 1,500 episodes. The runs,
+their evaluations, ``learn.json`` and ``learn.png`` go to ``--out``; the figures to bench/results/learn.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from _common import RESULTS, Bench
+from _learn_report import aggregate, figure, level_minutes, success_at
+
+COMMON = ("--scenes living-train --scene-type dynamic --max-start-steps 6 --max-agent-steps 100 --lr 1e-3 "
+          "--warm-episodes 1500 --val-every 0 --no-progress --no-emissions")  # fmt: skip
+#: Named configurations: the trainers as users run them on 2 cores (one core each here), and recipe candidates.
+CONFIGS = {
+    "hogwild": "--trainer hogwild --workers 1",
+    "batched": "--trainer batched --threads 1",
+    "batched-e16": "--trainer batched --threads 1 --envs 16",
+    "batched-e4r10": "--trainer batched --threads 1 --envs 4 --rollout 10",
+    "batched-e8r10": "--trainer batched --threads 1 --envs 8 --rollout 10",
+}
+VAL_SCENES = "living-val"
+
+
+def _cores() -> list[int]:
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux: no pinning
+        return list(range(os.cpu_count() or 1))
+
+
+def _pinned(cmd: list[str], core: int | None) -> list[str]:
+    return ["taskset", "-c", str(core), *cmd] if core is not None and _has_taskset() else cmd
+
+
+def _has_taskset() -> bool:
+    return subprocess.call(["sh", "-c", "command -v taskset"], stdout=subprocess.DEVNULL) == 0
+
+
+def _colman() -> list[str]:
+    return [sys.executable, "-m", "colman.cli.app"]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+
+
+def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, every: int) -> None:
+    """Train up to one job per core at once for ``minutes`` each; a job's run folder that holds ``launch.json`` with
+    ``done`` is skipped (so an interrupted bench continues with the runs it has not finished)."""
+    cores = _cores()
+    procs: list[tuple[subprocess.Popen, Path, float]] = []
+    for k, (name, args, seed) in enumerate(jobs):
+        run = out / "runs" / f"{name}-s{seed}"
+        meta = run.parent / f"{run.name}.launch.json"
+        if meta.is_file() and json.loads(meta.read_text()).get("done"):
+            continue
+        if run.exists():  # a run killed before the bench recorded it done: train it again from scratch
+            subprocess.call(["rm", "-rf", str(run)])
+        cmd = [*_colman(), "train", *shlex.split(COMMON), *shlex.split(args), "--seed", str(seed),
+               "--episodes", "1000000", "--checkpoint-every", str(every), "--runs-dir", str(run.parent),
+               "--name", run.name]  # fmt: skip
+        core = cores[k % len(cores)] if len(cores) > 1 else None
+        run.parent.mkdir(parents=True, exist_ok=True)
+        log = open(run.parent / f"{run.name}.log", "w")  # noqa: SIM115 (closed with the process)
+        launched = time.time()
+        p = subprocess.Popen(_pinned(cmd, core), stdout=log, stderr=subprocess.STDOUT, env=_env())
+        meta.write_text(json.dumps({"config": name, "args": args, "seed": seed, "launched": launched, "core": core,
+                                    "cmd": cmd, "minutes": minutes}))  # fmt: skip
+        procs.append((p, meta, launched))
+        print(f"training {run.name} on core {core} for {minutes:g} min", flush=True)
+    deadline = max((t for _, _, t in procs), default=time.time()) + minutes * 60
+    while procs and time.time() < deadline:
+        if all(p.poll() is not None for p, _, _ in procs):
+            break
+        left = deadline - time.time()
+        print(f"  {max(0.0, left) / 60:.1f} min left", flush=True)
+        time.sleep(min(60.0, max(0.0, left)))
+    for p, _, _ in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)  # the trainer writes its checkpoint and exits
+    for p, meta, _launched in procs:
+        try:
+            p.wait(timeout=300)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+        info = json.loads(meta.read_text())
+        info.update(done=True, stopped=time.time(), returncode=p.returncode)
+        meta.write_text(json.dumps(info))
+
+
+def checkpoints(run: Path, launched: float, points: int) -> list[tuple[float, Path]]:
+    """Up to ``points`` periodic checkpoints spread over the run's time, and its last one: (minute, path)."""
+    ck = sorted((run / "checkpoints").glob("ep*.pt"))
+    timed = [((p.stat().st_mtime - launched) / 60, p) for p in ck]
+    last = run / "checkpoints" / "last.pt"
+    if last.is_file():
+        timed.append(((last.stat().st_mtime - launched) / 60, last))
+    if len(timed) <= points:
+        return timed
+    step = (len(timed) - 1) / (points - 1)
+    return [timed[round(i * step)] for i in range(points)]
+
+
+def counters(path: Path) -> dict[str, int]:
+    import torch
+
+    ck = torch.load(path, map_location="cpu", weights_only=True)
+    c = ck.get("counters") or {}
+    return {"episodes": int(c.get("episodes", 0)), "updates": int(c.get("updates", 0))}
+
+
+def score(ckpts: list[tuple[str, Path]], out: Path, episodes: int) -> dict[str, dict[str, Any]]:
+    """``colman eval`` of each checkpoint on the fixed val episodes, one per core at a time: {key: result}."""
+    cores = _cores()
+    done: dict[str, dict[str, Any]] = {}
+    todo = list(ckpts)
+    running: list[tuple[subprocess.Popen, str, Path]] = []
+    while todo or running:
+        while todo and len(running) < len(cores):
+            key, path = todo.pop(0)
+            res = out / "evals" / key
+            if (res / "episodes.jsonl").is_file() and (res / "summary.done").is_file():
+                done[key] = _read_eval(res)
+                continue
+            if res.exists():
+                subprocess.call(["rm", "-rf", str(res)])
+            cmd = [*_colman(), "eval", "--checkpoint", str(path), "--scenes", VAL_SCENES, "--episodes", str(episodes),
+                   "--runs-dir", str(res.parent), "--name", res.name, "--no-emissions"]  # fmt: skip
+            core = cores[len(running) % len(cores)] if len(cores) > 1 else None
+            p = subprocess.Popen(_pinned(cmd, core), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+            running.append((p, key, res))
+        time.sleep(0.5)
+        for item in list(running):
+            p, key, res = item
+            if p.poll() is None:
+                continue
+            running.remove(item)
+            if p.returncode != 0:
+                err = (p.stderr.read().decode(errors="replace") if p.stderr else "").strip().splitlines()
+                raise SystemExit(f"bench learn: colman eval of {key} failed: {err[-1] if err else p.returncode}")
+            (res / "summary.done").write_text("")
+            done[key] = _read_eval(res)
+            print(f"  scored {key}: success {done[key]['success']:.3f} over {done[key]['n']} episodes", flush=True)
+    return done
+
+
+def _read_eval(res: Path) -> dict[str, Any]:
+    rows = [json.loads(line) for line in (res / "episodes.jsonl").read_text().splitlines() if line.strip()]
+    wins = [float(r["success"]) for r in rows]
+    return {"success": sum(wins) / len(wins) if wins else float("nan"), "n": len(wins), "wins": wins}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--configs", default="hogwild,batched", help="names of CONFIGS (and --config) to compare")
+    ap.add_argument(
+        "--config", action="append", default=[], help="NAME=ARGS: another configuration (colman train args)"
+    )
+    ap.add_argument("--baseline", default="hogwild", help="the configuration the ratios are to")
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--minutes", type=float, default=20.0, help="wall-clock budget of each run")
+    ap.add_argument("--checkpoint-every", type=int, default=250, help="episodes between checkpoints")
+    ap.add_argument("--points", type=int, default=8, help="checkpoints scored per run (spread over its time)")
+    ap.add_argument("--eval-episodes", type=int, default=20, help="fixed val episodes per scene (5 scenes)")
+    ap.add_argument("--at-minutes", type=float, default=0.0, help="the minute of the success ratio (0: half budget)")
+    ap.add_argument("--out", type=Path, default=RESULTS / "learn")
+    ap.add_argument("--score-only", action="store_true", help="score and report the runs already in --out")
+    args = ap.parse_args()
+    table = dict(CONFIGS)
+    for item in args.config:
+        name, sep, cli = item.partition("=")
+        if not sep or not name:
+            raise SystemExit(f"bench learn: --config {item!r} is not NAME=ARGS; e.g. 'mine=--trainer batched --envs 8'")
+        table[name] = cli
+    names = [n.strip() for n in args.configs.split(",") if n.strip()]
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise SystemExit(f"bench learn: unknown configuration {', '.join(unknown)}; known: {', '.join(table)}")
+    if args.baseline not in names:
+        names.insert(0, args.baseline)
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    args.out.mkdir(parents=True, exist_ok=True)
+    if not args.score_only:
+        for seed in seeds:  # the configurations of one seed share the same seconds, one core each
+            jobs = [(n, table[n], seed) for n in names]
+            for k in range(0, len(jobs), max(1, len(_cores()))):
+                train_pair(jobs[k : k + max(1, len(_cores()))], args.out, args.minutes, args.checkpoint_every)
+    curves: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
+    wanted: list[tuple[str, Path]] = []
+    plan: dict[str, tuple[str, int, float, Path]] = {}
+    for n in names:
+        for seed in seeds:
+            run = args.out / "runs" / f"{n}-s{seed}"
+            meta = run.parent / f"{run.name}.launch.json"
+            if not meta.is_file():
+                continue
+            launched = json.loads(meta.read_text())["launched"]
+            for minute, path in checkpoints(run, launched, args.points):
+                key = f"{run.name}-{path.stem}"
+                wanted.append((key, path))
+                plan[key] = (n, seed, minute, path)
+    scored = score(wanted, args.out, args.eval_episodes)
+    for key, (n, seed, minute, path) in plan.items():
+        curves[n].append({"seed": seed, "minutes": minute, **counters(path), **scored[key]})
+    report = aggregate(curves, budget=args.minutes)
+    (args.out / "learn.json").write_text(json.dumps({"common": COMMON, "configs": {n: table[n] for n in names},
+                                                     "report": report}, indent=1))  # fmt: skip
+    png = figure(
+        report, args.out / "learn.png", title=f"validation success, {len(seeds)} seed(s), {COMMON.split('--val')[0]}"
+    )
+    bench = Bench("learn")
+    base = report[args.baseline]
+    level = base["final"]["mean"]
+    at = args.at_minutes or args.minutes / 2
+    base_min = level_minutes(base, level)
+    base_at = success_at(base, at)
+    for n in names:
+        r = report[n]
+        bench.report(f"{n}.updates_per_episode", r["updates_per_episode"], "updates")
+        bench.report(f"{n}.final_success", r["final"]["mean"], "success", ci=r["final"]["ci"], seeds=r["seeds"])
+        if n == args.baseline:
+            continue
+        bench.compare(f"{n}.success_at_{at:g}min", success_at(r, at), base_at, "success")
+        mins = level_minutes(r, level)
+        # ratio: the baseline's minutes over this one's (above 1: reaches the level sooner)
+        if mins is not None and base_min is not None:
+            bench.compare(f"{n}.minutes_to_{level:.2f}", mins, base_min, "min", speedup=base_min / mins)
+        else:
+            print(f"bench learn.{n}.minutes_to_{level:.2f}: not reached in {args.minutes:g} min", flush=True)
+    print(f"figure {png}; runs and evaluations in {args.out}; saved {bench.save()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""How many optimiser steps each trainer takes per episode: what decides how far the weights move per episode
+(Adam moves each weight by about the learning rate per step, whatever the batch), pinned so a change is seen.
+
+The toy problem with the expert acting on every step (DAgger warm start, expert probability 1): the episodes' lengths
+come from the seeded starts and the expert's integer moves, not from the model, so the counts hold on every CPU.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from colman.cli.app import main
+from colman.rl.checkpoint import load_checkpoint
+
+
+def _run(tmp_path, name: str, *trainer: str) -> dict:
+    cfg = tmp_path / "toy.toml"
+    cfg.write_text('[train]\nproblem = "toy"\n')
+    args = ["train", "--config", str(cfg), *trainer, "--episodes", "24", "--rollout", "3", "--warm-episodes", "1000",
+            "--expert-prob", "1.0", "--val-every", "0", "--no-emissions", "--no-progress", "--seed", "1",
+            "--runs-dir", str(tmp_path / "runs"), "--name", name]  # fmt: skip
+    assert main(args) == 0
+    return dict(load_checkpoint(tmp_path / "runs" / name / "checkpoints" / "last.pt")["counters"])
+
+
+def test_updates_per_episode_of_each_trainer(tmp_path) -> None:
+    torch.set_num_threads(1)
+    hog = _run(tmp_path, "hogwild", "--trainer", "hogwild", "--serial")
+    bat = _run(tmp_path, "batched", "--trainer", "batched", "--envs", "4")
+    assert hog["episodes"] == bat["episodes"] == 24
+    assert hog["agent_steps"] == bat["agent_steps"] == 178  # the same 24 expert-driven episodes: 89 joint steps
+    # hogwild (the reference's A3C): one update per rollout of one environment, ceil(length / 3) per episode
+    assert hog["updates"] == 36
+    # batched: one update per 3 joint steps of all 4 environments in lockstep: 89 / 12 -> 8 rollouts
+    assert bat["updates"] == 8
+    assert hog["updates"] / hog["episodes"] == pytest.approx(1.5) and bat["updates"] / bat["episodes"] < 0.34
