@@ -1,4 +1,4 @@
-"""Tables that fit the terminal without cutting a name or a number.
+"""Tables that fit the terminal without cutting a name or a number (and :func:`duration`: a time said as people do).
 
 rich shrinks a table wider than the console by cutting cells (``5.16e-…``, run names ending in ``…``). Here a
 table is laid out to fit instead: first as it is; then with its cells folded (a two-line variant the caller gives,
@@ -92,3 +92,13 @@ def fold_ci(rows: Rows, keys: int = 1, sep: str = "±") -> Rows:
     """'0.312±0.051' -> '0.312\\n±0.051': the CI under its mean, halving the column's width."""
     under = "\n" + sep.lstrip()
     return [r[:keys] + [c.replace(sep, under, 1) if sep in c else c for c in r[keys:]] for r in rows]
+
+
+def duration(seconds: float) -> str:
+    """'45 s', '3 min 20 s', '2 h 05 min': a wait, as the commands announce it."""
+    s = round(seconds)
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import shlex
 import sys
 
 import typer
@@ -81,7 +82,7 @@ _CONTINUE = {
     "finetune-clip": "the best epoch so far (if one finished) is in the run's clip_best.pt; finetune-clip has no "
     "resume (start again, or from it with --pretrained)",
     "eval": "eval has no resume: run it again",
-    "study": "run the same colman study run command again to continue (finished runs are kept, stopped ones resume)",
+    "study": "continue with the same command: colman {command} (finished runs are kept, stopped ones resume)",
 }
 
 
@@ -97,7 +98,9 @@ def _interrupted_line(args: list[str]) -> str:
     command = _command(args)
     if command == "hpc-pack":  # it writes its bundle in a staging folder that an interrupt removes
         return "interrupted: the unfinished bundle was removed; nothing was written"
-    how = _CONTINUE.get(command)
+    if command == "study" and "run" not in args:  # study status / report: nothing to continue
+        return _INTERRUPTED
+    how = _CONTINUE.get(command, "").format(command=shlex.join(args))
     return f"{_INTERRUPTED}; {how}" if how else _INTERRUPTED
 
 
@@ -112,13 +115,22 @@ def _debug_requested(argv: list[str]) -> bool:
     return "--debug" in argv or os.environ.get("COLMAN_DEBUG", "") not in ("", "0")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Console entry point; returns (and exits with) the status code."""
+def main(argv: list[str] | None = None, *, part_of_job: bool = False) -> int:
+    """Console entry point; returns (and exits with) the status code.
+
+    ``part_of_job``: this command is a part of another colman job (``colman study run``), which says how to
+    continue after an interrupt: this one says nothing of it (a subprocess of such a job: :data:`colman.rl.processes.PARENT_ENV`).
+    """
     args = list(sys.argv[1:] if argv is None else argv)
     if argv is None:  # the console script, before torch or numpy is imported: colman sizes its thread pools itself
         threads.pin_environment(1)
-        join_parent_job()  # a command of a study dies with the study
+        part_of_job = join_parent_job()  # a command of a study dies with the study
     debug = _debug_requested(args)
+
+    def interrupted(line: str) -> None:
+        if not part_of_job:
+            typer.echo(line, err=True)
+
     if argv is None:  # the console script: a reader of its output that goes away must not stop the job
         streams.guard()
     try:
@@ -127,9 +139,9 @@ def main(argv: list[str] | None = None) -> int:
         # (KeyboardInterrupt) into Exit(130) before we could catch it.
         code = rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
         if code == 130:
-            typer.echo(_interrupted_line(args), err=True)
+            interrupted(_interrupted_line(args))
     except StoppedError as e:  # an interrupted job that says how it continues (the run it names)
-        typer.echo(f"{_INTERRUPTED}; {e}", err=True)
+        interrupted(f"{_INTERRUPTED}; {e}")
         code = e.exit_code
     except ColmanError as e:
         if debug:
@@ -148,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         e.show()
         code = getattr(e, "exit_code", 1)
     except (KeyboardInterrupt, *_ABORT):
-        typer.echo(_interrupted_line(args), err=True)
+        interrupted(_interrupted_line(args))
         code = 130
     except Exception as e:  # an internal error: still one line unless --debug
         if debug:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import typer
@@ -43,14 +44,15 @@ def run(
     from colman.study.runner import run_study  # start-up time: a command loads its library only when it runs
 
     spec, target = _load(spec_dir, out)
+    # (in this process, each command leaves saying how to continue to the study, as a subprocess of it does)
     report = run_study(spec, target, echo=lambda line: typer.echo(line, err=True), only=only,
-                       in_process=main if in_process else None)  # fmt: skip
+                       in_process=partial(main, part_of_job=True) if in_process else None)  # fmt: skip
     typer.echo(f"report: {report}")
 
 
 @study_app.command("status", help="What is done, partly done and still to do, from the study's folder.")
 def status(spec_dir: Path = _SPEC, out: Path | None = _OUT) -> None:
-    from colman.study.runner import plan  # start-up time: a command loads its library only when it runs
+    from colman.study.state import plan, time_left  # start-up time: a command loads its library only when it runs
 
     spec, target = _load(spec_dir, out)
     items = plan(spec, target)
@@ -60,6 +62,9 @@ def status(spec_dir: Path = _SPEC, out: Path | None = _OUT) -> None:
     done = sum(i.state == "done" for i in items)
     report = target / "report.md"
     typer.echo(f"{done} of {len(items)} done; report: {report if report.is_file() else 'not written yet'}")
+    left = time_left(spec, target) if done < len(items) else None
+    if left is not None:
+        typer.echo(f"study: {left}")
 
 
 @study_app.command("report", help="Write report.md / report.json from what is done so far (runs nothing).")

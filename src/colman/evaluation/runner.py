@@ -42,6 +42,7 @@ from colman.evaluation.evaluator import evaluate
 from colman.evaluation.recording import make_recorder
 from colman.evaluation.tables import cell, csv_text, rich_table
 from colman.scenes import resolve_scenes, split_scenes
+from colman.tablefit import duration
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episode_sets import episode_key, fixed_episodes, load_episodes
 from colman.tasks.episodes import write_episode_file
@@ -95,20 +96,10 @@ def _say_expected(console: Any, total: int) -> Any:
         done[0] += 1
         if done[0] == EXPECT_AFTER and total > EXPECT_AFTER:
             took = time.perf_counter() - t0
-            console.print(f"expected: about {_duration(took * total / done[0])} for all {total} ({done[0]} took "
+            console.print(f"expected: about {duration(took * total / done[0])} for all {total} ({done[0]} took "
                           f"{took:.1f} s)", highlight=False)  # fmt: skip
 
     return on_episode
-
-
-def _duration(seconds: float) -> str:
-    """'45 s', '3 min 20 s', '2 h 05 min'."""
-    s = round(seconds)
-    if s < 60:
-        return f"{s} s"
-    if s < 3600:
-        return f"{s // 60} min {s % 60:02d} s"
-    return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
 def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, Any]:

@@ -23,8 +23,8 @@ from colman.evaluation.compare import run_rows
 from colman.evaluation.plots import plot_figures
 from colman.study import paper, stats
 from colman.study.report_targets import slot_key, target_split_comparisons, targets_markdown
-from colman.study.runner import baseline_name, eval_name, final_checkpoint, plan, slot_label, target_splits
 from colman.study.spec import StudySpec
+from colman.study.state import baseline_name, eval_name, final_checkpoint, plan, slot_label, target_splits
 from colman.tasks.metrics import mean_ci
 from colman.tracking.atomic import atomic_write_text
 from colman.tracking.emissions_report import emissions_report, experiment_name

@@ -7,15 +7,10 @@ and memory go when it ends, and a run that fails stops the study with that comma
 report can list the commands that made it. The cost, a second or two of start-up per command, is nothing beside a
 run of 40 minutes.
 
-What is finished is read from the study's folder, never from a separate state file that could disagree with it:
-
-- a step: its ``done/<name>.json`` marker, written after its command exited 0;
-- a training run: a checkpoint ``ep<N>.pt`` with N >= the budget; a run with a checkpoint short of it resumes;
-  a run folder without a checkpoint (stopped while starting) is moved aside (``<name>.interrupted-K``) and started
-  again, so nothing is deleted;
-- an evaluation: ``results.json`` in ``runs/<run>-<split>-ep<N>`` (N: the scored checkpoint; with ``[eval] targets``
-  one per target-class split, ``runs/<run>-<split>-<seen|unseen>-ep<N>``); an unfinished one is
-  moved aside and run again (``colman eval`` has no resume).
+What is finished is read from the study's folder (:mod:`colman.study.state`): a finished step, run or evaluation
+is not done again; a run with a checkpoint short of the budget resumes; a run folder without a checkpoint (stopped
+while starting) is moved aside (``<name>.interrupted-K``) and started again, as is an unfinished evaluation
+(``colman eval`` has no resume), so nothing is deleted.
 
 Ctrl-C reaches the running command too (same process group): it saves what it has, the study stops, and the same
 ``colman study run`` continues. SIGTERM to the study is passed on to the running command. A ``kill -9`` of the
@@ -42,24 +37,13 @@ from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig,
 from colman.config.core import build_configs, load_config_file
 from colman.errors import ColmanError, ConfigError
 from colman.rl.processes import PARENT_ENV
+from colman.study.report import write_report
 from colman.study.spec import StudySpec, steps_needed
+from colman.study.state import baseline_name, eval_name, final_checkpoint, target_splits, time_left
 from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
 
 #: Sections of a run's config that `colman eval --checkpoint` needs to score it on the same fixed episodes.
 EVAL_SECTIONS = ("sim", "task", "emissions")
-
-
-@dataclasses.dataclass(frozen=True)
-class Item:
-    """One piece of work of a study."""
-
-    kind: str  # step | train | eval
-    name: str  # the run directory's name in OUT/runs
-    state: str  # done | partial | todo
-    detail: str  # what the state means (episodes trained, ...)
-    run: str = ""  # the training run an evaluation scores
-    split: str = ""  # the evaluation's split
-    targets: str = ""  # the evaluation's target-class split (seen, unseen; "": the run's own targets)
 
 
 def default_out(spec: StudySpec) -> Path:
@@ -117,73 +101,6 @@ def _string_options(sections: tuple[type, ...], args: list[str]) -> dict[str, di
             section, field = flags[flag]
             out.setdefault(section, {})[field] = value
     return out
-
-
-def _episodes_of(path: Path) -> int:
-    try:
-        return int(path.stem[2:])
-    except ValueError:
-        return -1
-
-
-def final_checkpoint(out: Path, run: str) -> tuple[int, Path | None]:
-    """(episodes, file) of the run's latest numbered checkpoint; (0, None) when it has none."""
-    folder = out / "runs" / run / "checkpoints"
-    best = max((p for p in folder.glob("ep*.pt")), key=_episodes_of, default=None) if folder.is_dir() else None
-    return (_episodes_of(best), best) if best is not None else (0, None)
-
-
-def target_splits(spec: StudySpec) -> tuple[str, ...]:
-    """The target-class splits each scene split is scored on: ``[eval] targets``, or ("",): the run's own."""
-    return spec.eval.targets or ("",)
-
-
-def eval_name(run: str, split: str, targets: str, episodes: int | None) -> str:
-    """``<run>-<split>[-<targets>]-ep<N>``: the evaluation of checkpoint ``ep<N>.pt`` (N None: not trained yet)."""
-    base = f"{run}-{split}" + (f"-{targets}" if targets else "")
-    return base if episodes is None else f"{base}-ep{episodes}"
-
-
-def plan(spec: StudySpec, out: Path) -> list[Item]:
-    """Every step, run and evaluation of the study with its state, in the order they run."""
-    items = []
-    for step in spec.steps:
-        done = (out / "done" / f"{step.name}.json").is_file()
-        started = (out / "runs" / step.name).exists()
-        items.append(Item("step", step.name, "done" if done else "partial" if started else "todo",
-                          step.command if done else f"{step.command}, not finished" if started else step.command))  # fmt: skip
-    for run in spec.runs:
-        episodes, ckpt = final_checkpoint(out, run.name)
-        if episodes >= spec.episodes:
-            items.append(Item("train", run.name, "done", f"{episodes} episodes"))
-        elif ckpt is not None:
-            items.append(Item("train", run.name, "partial", f"{episodes} of {spec.episodes} episodes"))
-        else:
-            items.append(Item("train", run.name, "todo", f"0 of {spec.episodes} episodes"))
-        for split in spec.eval.splits:
-            for targets in target_splits(spec):
-                name = eval_name(run.name, split, targets, episodes if episodes >= spec.episodes else None)
-                has = (out / "runs" / name / "results.json").is_file()
-                state = "done" if has and episodes >= spec.episodes else "todo"
-                items.append(Item("eval", name, state, f"{slot_label(split, targets)}, {spec.eval.episodes} episodes "
-                                  "per scene", run.name, split, targets))  # fmt: skip
-    for agent in spec.eval.baselines:
-        for split in spec.eval.splits:
-            for targets in target_splits(spec):
-                name = baseline_name(agent, split, targets)
-                state = "done" if (out / "runs" / name / "results.json").is_file() else "todo"
-                items.append(Item("eval", name, state, f"{agent} agent, {slot_label(split, targets)}", agent, split,
-                                  targets))  # fmt: skip
-    return items
-
-
-def slot_label(split: str, targets: str) -> str:
-    """How the status and the report name an evaluation's episodes: ``val``, or ``val, unseen classes``."""
-    return f"{split}, {targets} classes" if targets else split
-
-
-def baseline_name(agent: str, split: str, targets: str = "") -> str:
-    return f"baseline-{agent}-{split}" + (f"-{targets}" if targets else "")
 
 
 def _command(args: list[str]) -> list[str]:
@@ -320,8 +237,6 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
             for targets in target_splits(spec):
                 cfg = eval_config(spec, spec.runs[0].name, split, None, agent, targets)
                 _eval_command(out, baseline_name(agent, split, targets), cfg, call, echo)
-    from colman.study.report import write_report  # import cycle: report imports this module
-
     return write_report(spec, out)
 
 
@@ -335,7 +250,10 @@ def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call:
         return
     run = next(r for r in spec.runs if r.name == name)
     cfg_path = out / "configs" / f"{name}.json"
-    budget = ["--episodes", str(spec.episodes), "--no-progress", "--runs-dir", str(runs_dir)]
+    budget = ["--episodes", str(spec.episodes), "--runs-dir", str(runs_dir)]  # (with its progress bar)
+    left = time_left(spec, out)
+    if left is not None:
+        echo(f"study: {left}")
     if ckpt is not None:
         last = ckpt.with_name("last.pt")
         if not last.is_file():  # killed between its ep<N>.pt and last.pt (same content): the resume reads last.pt

@@ -133,6 +133,16 @@ def hold(path: str | os.PathLike[str], *, subject: str, fix: str) -> Iterator[Ho
         fh.close()  # closing drops the flock
 
 
+def live_holder(path: str | os.PathLike[str]) -> Holder | None:
+    """The live process holding the lock file ``path`` (as its record says), None when nobody holds it."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            holder = _read(fh)
+    except OSError:
+        return None
+    return holder if holder is not None and is_alive(holder) else None
+
+
 RUN_LOCK = ".run.lock"
 
 
