@@ -2,7 +2,7 @@
 
 Start reading ``rl/`` here. :class:`Trainer` owns what every run has, whatever updates the model: the resume
 (the checkpoint's weights, optimiser, counters, ledger and RNG states; the rows a killed job logged after it are
-rewound), the checkpoints (every ``checkpoint_every`` episodes, on SIGINT/SIGTERM, on a stopping error and at the
+rewound; a validation round the stop cut short is run first), the checkpoints (every ``checkpoint_every`` episodes, on SIGINT/SIGTERM, on a stopping error and at the
 end, each only when something was learned since the last one), the train/*, loss/*, perf/* rows every
 ``log_every`` episodes (every episode in exactly one row), val/* rows, the progress bar, and the final result.
 
@@ -37,6 +37,7 @@ from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
 from colman.rl.strategies import make_strategy
+from colman.tracking.logger import read_metrics
 from colman.tracking.run import Run
 
 
@@ -197,13 +198,16 @@ class Trainer:
         self.run.log(report["episode"], metrics, val_episodes=report.get("n", 0))
         self.val_rounds.append(report)
 
-    def validate_inline(self) -> None:
-        """Score the model on the val episodes in this process when ``done`` is a multiple of ``val_every``.
+    def validate_inline(self, at: int | None = None) -> None:
+        """Score the model on the val episodes in this process when ``done`` is a multiple of ``val_every`` (or now,
+        as the round of episode ``at``).
 
         On the CPU at batch 1 (the evaluator's adapter), whatever device trains; rank 0 alone in a group."""
         every = self.cfg.val_every
-        if self.run is None or not every or self.done % every != 0:
-            return
+        if at is None:
+            if self.run is None or not every or self.done % every != 0:
+                return
+            at = self.done
         val = self._val
         if not val:
             size = getattr(self.model, "input_size", None)
@@ -211,8 +215,20 @@ class Trainer:
             val["keys"] = self.problem.eval_keys(val["env"], "val", self.cfg.val_episodes)
             val["policy"] = self.problem.policy(self.problem.build_model())
         copy_weights(val["policy"].model, self.model, trainable_only=False)
-        rows = run_episodes(val["env"], val["policy"], val["keys"], seed=self.done)
-        self.on_val({"episode": self.done, "metrics": mean_metrics(rows), "n": len(rows)})
+        rows = run_episodes(val["env"], val["policy"], val["keys"], seed=at)
+        self.on_val({"episode": at, "metrics": mean_metrics(rows), "n": len(rows)})
+
+    def lost_round(self) -> int | None:
+        """The validation round a stopped job lost, which the resumed run plays first: the last multiple of
+        ``val_every`` at or below the episodes it resumes at, when the log has no val/* row there (the job was
+        stopped during that round, or between its checkpoint and it). Scored on the checkpoint's model, the one
+        that round would have scored (the hogwild validation process takes the live model a little after it)."""
+        every, run = self.cfg.val_every, self.run
+        if run is None or not run.resumed or not every or self.done < every:
+            return None
+        due = self.done // every * every
+        logged = {int(r.get("step", -1)) for r in read_metrics(run.dir) if "val_episodes" in r}
+        return None if due in logged else due
 
     def checkpoint(self) -> Path | None:
         """Write ep<N>.pt and last.pt (atomically) with the current model, optimiser, counters, ledger and RNG states.
@@ -245,6 +261,10 @@ class Trainer:
         try:
             try:
                 with self.progress:
+                    lost = self.lost_round()
+                    if lost is not None:
+                        self.progress.note(f"validation round at episode {lost} was cut short by the stop: run first")
+                        self.validate_inline(lost)
                     if self.done < self.cfg.episodes:
                         self.strategy.run()
             finally:
