@@ -218,3 +218,12 @@ def test_the_start_model_is_kept_when_no_epoch_beats_it(setup, capsys):
     start = torch.load(root / "runs" / "good" / "clip_best.pt", map_location="cpu", weights_only=True)
     for k, v in start["state_dict"].items():  # the start model's weights, unchanged
         torch.testing.assert_close(ck["state_dict"][k], v)
+
+
+def test_the_trunk_cache_says_what_it_costs_before_the_long_part(setup, capsys):
+    root, cfg, data = setup
+    assert main(_args(root, cfg, data, "cost", "--epochs", "1", "--freeze", "1")) == 0
+    out = capsys.readouterr().out
+    line = next((x for x in out.splitlines() if x.startswith("caching the frozen trunk")), out)
+    assert line.startswith("caching the frozen trunk of 240 frames: about ") and line.endswith(" frames/s"), line
+    assert out.index(line) < out.index("trunk cache of 240 frames")  # before the cache is done

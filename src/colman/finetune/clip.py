@@ -40,6 +40,7 @@ from colman.errors import ConfigError, DataError, RunExistsError
 from colman.finetune.metrics import soft_cross_entropy, split_metrics
 from colman.finetune.models import build_model
 from colman.finetune.towers import TowerSplit, logits
+from colman.tablefit import duration
 from colman.threads import available_cpus, use_threads
 from colman.tracking.atomic import atomic_torch_save, atomic_write_json
 from colman.tracking.run import open_run
@@ -90,10 +91,14 @@ class _Features:
             log(f"trunk cache: {nbytes / 2**30:.1f} GiB in {path}")
         else:
             self.image_cache = np.empty(shape, dtype=dtype)
-        bs = max(cfg.batch_size, 64)
+        bs, t0 = max(cfg.batch_size, 64), time.perf_counter()
         for k in range(0, len(rows), bs):
             sel = rows[k : k + bs]
             self.image_cache[sel] = self.split.image_trunk(self._images(sel)).float().cpu().numpy().astype(dtype)
+            if k == 0 and len(rows) > len(sel):  # the first batch measures the rate: say what the whole cache costs
+                rate = len(sel) / max(time.perf_counter() - t0, 1e-9)  # (ViT-B-32 on 2 CPU cores: ~6 frames/s)
+                log(f"caching the frozen trunk of {len(rows)} frames: about {duration(len(rows) / rate)} at "
+                    f"{rate:.1f} frames/s")  # fmt: skip
         self.text_cache = self.split.text_trunk(self.tokens)
 
     def close(self) -> None:
