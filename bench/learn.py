@@ -47,6 +47,8 @@ CONFIGS = {
     "batched-e16": "--trainer batched --threads 1 --envs 16",
     "batched-e4r10": "--trainer batched --threads 1 --envs 4 --rollout 10",
     "batched-e8r10": "--trainer batched --threads 1 --envs 8 --rollout 10",
+    "batched-e2r5": "--trainer batched --threads 1 --envs 2 --rollout 5",
+    "batched-e4r10-lr3e-3": "--trainer batched --threads 1 --envs 4 --rollout 10 --lr 3e-3",
 }
 VAL_SCENES = "living-val"
 

@@ -21,7 +21,6 @@ import numpy as np
 import torch
 
 from _common import Bench
-
 from colman.config import ModelConfig
 from colman.finetune.models import PACKAGED_CONFIGS
 from colman.policies import build_model
