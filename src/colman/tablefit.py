@@ -1,10 +1,13 @@
-"""Tables that fit the terminal without cutting a name or a number (and :func:`duration`: a time said as people do).
+"""Tables and progress bars that fit the terminal without cutting a number (and :func:`duration`: a wait in words).
 
 rich shrinks a table wider than the console by cutting cells (``5.16e-…``, run names ending in ``…``). Here a
 table is laid out to fit instead: first as it is; then with its cells folded (a two-line variant the caller gives,
 such as the 95% CI under the mean); then split into several tables, one below the other, each repeating the key
 columns (the row names), so every value is printed whole. Cells never overflow with an ellipsis: a cell that
 cannot fit even alone wraps onto a second line.
+
+A progress bar is one such table row too: :func:`fitting_progress` lays out a rich Progress whose counts, rates and
+times are never cut; in a narrow terminal the bar and the words (:class:`Words` cut with an ellipsis) give way instead.
 """
 
 from __future__ import annotations
@@ -13,7 +16,15 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from rich.console import Console
-from rich.table import Table
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Column, Table
 from rich.text import Text
 
 Rows = list[list[str]]
@@ -102,3 +113,35 @@ def duration(seconds: float) -> str:
     if s < 3600:
         return f"{s // 60} min {s % 60:02d} s"
     return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+class Words(ProgressColumn):
+    """A progress bar's text from a template (``{task.description}``, ``"{task.fields[sps]} agent-steps/s"``): kept
+    whole, or with ``cut`` the part that gives way with an ellipsis when the terminal is narrow."""
+
+    def __init__(self, template: str, *, cut: bool = False) -> None:
+        super().__init__(table_column=Column(min_width=4) if cut else Column(no_wrap=True))
+        self.template, self.cut = template, cut
+
+    def render(self, task: Any) -> Text:
+        return Text(self.template.format(task=task), no_wrap=True, overflow="ellipsis" if self.cut else "fold")
+
+
+def fitting_progress(console: Console, label: str, *middle: str | Words, **kwargs: Any) -> Progress:
+    """``label``, the bar, ``done/total``, then each of ``middle``, the elapsed time and the ETA.
+
+    The count, the times and each ``middle`` template stay whole; the label, the bar and a ``Words(..., cut=True)``
+    give way: at 80 columns the numbers stay readable.
+    """
+    whole = {"table_column": Column(no_wrap=True)}
+    return Progress(
+        Words(label, cut=True),
+        BarColumn(bar_width=None, table_column=Column(ratio=1)),  # the room the numbers and words leave
+        MofNCompleteColumn(**whole),
+        *(m if isinstance(m, Words) else Words(m) for m in middle),
+        TimeElapsedColumn(**whole),
+        TimeRemainingColumn(**whole),
+        console=console,
+        expand=True,  # (the bar's ratio only counts in a table as wide as the terminal)
+        **kwargs,
+    )

@@ -21,16 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    ProgressColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Column
-from rich.text import Text
 
 from colman.config import SimConfig, TaskConfig
 from colman.config.eval import EvalConfig
@@ -42,7 +32,7 @@ from colman.evaluation.evaluator import evaluate
 from colman.evaluation.recording import make_recorder
 from colman.evaluation.tables import cell, csv_text, rich_table
 from colman.scenes import resolve_scenes, split_scenes
-from colman.tablefit import duration
+from colman.tablefit import duration, fitting_progress
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episode_sets import episode_key, fixed_episodes, load_episodes
 from colman.tasks.episodes import write_episode_file
@@ -57,26 +47,10 @@ LONG_DEFAULT = 100
 QUICK_PER_SCENE = 20
 
 
-class _Label(ProgressColumn):
-    """The bar's description, cut with an ellipsis when the terminal is narrow (the line above says it in full)."""
-
-    def render(self, task: Any) -> Text:
-        return Text(task.description, no_wrap=True, overflow="ellipsis")
-
-
 def _progress(console: Any) -> Any:
-    """The bars of ``colman eval``: in a narrow terminal the description and the bar shrink, while the count, the
-    elapsed time and the ETA stay whole (down to about 50 columns)."""
-    whole = {"table_column": Column(no_wrap=True)}
-    return Progress(
-        _Label(table_column=Column(min_width=4)),
-        BarColumn(table_column=Column()),
-        MofNCompleteColumn(**whole),
-        TimeElapsedColumn(**whole),
-        TimeRemainingColumn(**whole),
-        console=console,
-        transient=False,
-    )
+    """The bars of ``colman eval``: in a narrow terminal the description (the line above says it in full) and the bar
+    shrink, while the count, the elapsed time and the ETA stay whole (down to about 50 columns)."""
+    return fitting_progress(console, "{task.description}", transient=False)
 
 
 def plan_line(label: str, episodes: Sequence[Any], scenes: Sequence[str], *, per_scene_default: bool) -> str:

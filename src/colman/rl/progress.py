@@ -10,7 +10,9 @@ import time
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import Progress
+
+from colman.tablefit import Words, fitting_progress
 
 #: Seconds of logged episodes before the bar shows a rate.
 MIN_RATE_WINDOW_S = 1.0
@@ -19,27 +21,23 @@ MIN_RATE_WINDOW_S = 1.0
 class TrainProgress:
     """A context manager around a rich Progress; ``enabled=False`` makes every call a no-op."""
 
-    def __init__(self, total: int, done: int, *, enabled: bool = True) -> None:
+    def __init__(self, total: int, done: int, *, enabled: bool = True, console: Console | None = None) -> None:
+        """``console``: where the bar goes (standard error)."""
         self.enabled = enabled
         self.total, self.start_done = total, done
         self._t0 = time.perf_counter()
         self._steps0: int | None = None
         self._last = 0.0
-        self.console = Console(stderr=True)
+        self.console = console or Console(stderr=True)
         self._progress: Progress | None = None
         self._task: Any = None
-        if enabled:
-            self._progress = Progress(
-                TextColumn("[bold]train"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn(
-                    "episodes  {task.fields[sps]:>7} agent-steps/s  success(100) {task.fields[succ]} "
-                    "policy alone {task.fields[alone]}"
-                ),
-                TimeElapsedColumn(),
-                TimeRemainingColumn(),
-                console=self.console,
+        if enabled:  # at 80 columns the bar and the successes give way, never the count, the rate or the ETA
+            self._progress = fitting_progress(
+                self.console,
+                "train",
+                "episodes {task.fields[sps]} agent-steps/s",
+                Words("success(100) {task.fields[succ]} policy alone {task.fields[alone]}", cut=True),
+                get_time=time.perf_counter,
             )
             self._task = self._progress.add_task("train", total=total, completed=done, sps="-", succ="-", alone="-")
 
