@@ -50,6 +50,24 @@ def test_emissions_chart_labels_and_legend_never_overlap(tmp_path, n):
     assert "1.00e-04" in values  # each bar carries its figure, however small next to the others
 
 
+@pytest.mark.parametrize("n", [1, 25])
+def test_the_car_distance_axis_has_readable_ticks(tmp_path, n):
+    """Grams of CO2 are millimetres of driving: the car axis picks a unit whose ticks are short, apart and few (and
+    the energy and CO2 axes write their small numbers in powers of ten)."""
+    report = build_report([_emission_runs(tmp_path, n)])
+    if not report.runs:
+        pytest.skip("the CSV columns of this CodeCarbon version differ")
+    fig = emissions_figure(report)
+    fig.canvas.draw()
+    (car,) = fig.axes[1].child_axes
+    for axis in (car, *fig.axes[:2]):  # (the kWh and kg axes too)
+        texts = [t for t in axis.get_xticklabels() if t.get_text()]
+        boxes = _boxes(fig, texts)
+        assert 2 <= len(boxes) <= 6 and all(len(t.get_text()) <= 5 for t in texts), [t.get_text() for t in texts]
+        assert all(a.x1 + 4 < b.x0 for a, b in zip(boxes, boxes[1:], strict=False)), "tick labels run together"
+    assert car.get_xlabel() in {f"{u} of an average ICE car" for u in ("km", "metres", "millimetres")}
+
+
 def _train_run(root: Path, name: str, points: int, val: bool = False) -> Path:
     d = root / name
     d.mkdir(parents=True)

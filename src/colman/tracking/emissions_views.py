@@ -209,12 +209,29 @@ def plot_report(report: EmissionsReport, path: str | Path) -> Path:
     return out
 
 
+#: Units of the car axis, largest first: the first in which the axis reaches 1 (a short run's grams of CO2 are
+#: millimetres of driving, whose km ticks would read 0.000025, 0.000050, ... and run together).
+CAR_UNITS = (("km", 1.0), ("metres", 1e3), ("millimetres", 1e6))
+
+
+def _car_axis(ax: Any, kg_per_km: float, kg_top: float) -> None:
+    """The distance an average combustion-engine car drives for the same CO2, on top of the kg axis (0..kg_top)."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator  # start-up time: matplotlib loads only to draw
+
+    unit, per_km = next((u for u in CAR_UNITS if kg_top / kg_per_km * u[1] >= 1), CAR_UNITS[-1])
+    car = ax.secondary_xaxis("top", functions=(lambda kg: kg / kg_per_km * per_km, lambda d: d / per_km * kg_per_km))
+    car.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 5, 10]))
+    car.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    car.set_xlabel(f"{unit} of an average ICE car", fontsize="small")
+
+
 def emissions_figure(report: EmissionsReport) -> Any:
     """Horizontal bars, one row per run (so names never overlap, at 1 run or 100): energy by component (left) and
     kg CO2eq by group with car km on a second axis (right); each bar carries its value, so a run far smaller than
     the others still shows its figure; the legends sit below the panels, never over a bar."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # start-up time: matplotlib loads only to draw
     from matplotlib.figure import Figure  # start-up time: matplotlib loads only to draw
+    from matplotlib.ticker import MaxNLocator  # start-up time: matplotlib loads only to draw
 
     ordered = [(g, r) for g, runs, _ in report.groups() for r in runs]
     labels = [_plot_label(r) for _, r in ordered]
@@ -243,14 +260,14 @@ def emissions_figure(report: EmissionsReport) -> Any:
         ax_c.annotate(_num(kg), (kg, y), xytext=(3, 0), textcoords="offset points", va="center", fontsize="small")
     ax_c.set_xlabel("kg CO2eq")
     ax_c.set_title("Emissions")
-    f = report.car_kg_per_km
-    km = ax_c.secondary_xaxis("top", functions=(lambda kg: kg / f, lambda k: k * f))
-    km.set_xlabel("km of an average ICE car", fontsize="small")
+    kg_max = max((r.totals.kg_co2eq for _, r in ordered), default=0.0)
+    _car_axis(ax_c, report.car_kg_per_km, 1.22 * kg_max if kg_max > 0 else 1.0)
     ax_e.set_yticks(ys, labels, fontsize="small")
     ax_e.invert_yaxis()  # Table III's order, top to bottom
-    kg_max = max((r.totals.kg_co2eq for _, r in ordered), default=0.0)
     for ax, top in ((ax_e, max(left, default=0.0)), (ax_c, kg_max)):
         ax.set_xlim(0, 1.22 * top if top > 0 else 1.0)  # room for the value labels
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 5, 10]))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 4))  # 0.00012 kWh: ticks 0..1.2, "1e-4" at the end
         ax.grid(axis="x", alpha=0.3)
         ax.set_axisbelow(True)
     handles, names = [], []
