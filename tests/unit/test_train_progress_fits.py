@@ -32,6 +32,7 @@ def test_the_train_bar_keeps_count_rate_and_eta_at_80_columns(monkeypatch):
         assert len(lines) == 1 and len(lines[0]) <= width, lines
         line = lines[0]
         assert "112/3000" in line and "74 agent-steps/s" in line, line
-        assert len(re.findall(r"\d+:\d\d:\d\d", line)) == 2, line  # the elapsed time and the ETA, whole
+        # the elapsed time and the ETA, whole (rich's own clock: the ETA may not be known yet, as wide)
+        assert len(re.findall(r"\d+:\d\d:\d\d \S:\S\S:\S\S$", line)) == 1, line
         if width == 100:
             assert "policy alone 0.52" in line, line

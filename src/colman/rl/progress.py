@@ -37,7 +37,6 @@ class TrainProgress:
                 "train",
                 "episodes {task.fields[sps]} agent-steps/s",
                 Words("success(100) {task.fields[succ]} policy alone {task.fields[alone]}", cut=True),
-                get_time=time.perf_counter,
             )
             self._task = self._progress.add_task("train", total=total, completed=done, sps="-", succ="-", alone="-")
 
