@@ -145,3 +145,20 @@ def test_a_killed_study_takes_its_training_with_it_and_continues(tmp_path):
     assert final_checkpoint(out, "sync")[0] == stopped_at + 2
     resumes = [json.loads(line) for line in (out / "runs" / "sync" / "resumes.jsonl").read_text().splitlines()]
     assert len(resumes) == 1  # continued through colman train --resume, with nobody else holding the run
+
+
+def test_a_run_another_live_process_writes_is_left_alone(tmp_path, capsys):
+    """Two studies on one folder: the second says who holds the run and touches nothing (it would have moved a run
+    without a checkpoint aside, under the job writing it)."""
+    from colman.tracking.lock import run_lock
+
+    spec, out = study(tmp_path, 4), tmp_path / "out"
+    run = out / "runs" / "sync"
+    run.mkdir(parents=True)
+    (run / "metrics.jsonl").write_text('{"step": 0, "time": 0.0, "event": "start"}\n')
+    capsys.readouterr()
+    with run_lock(run, "train"):  # as the first study's training job holds it
+        assert main(["study", "run", str(spec), "--out", str(out), "--in-process"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: run sync is being trained by") and f"pid {os.getpid()}" in err[0]
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["sync"] and not (out / "commands.jsonl").exists()

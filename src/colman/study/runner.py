@@ -41,6 +41,7 @@ from colman.study.report import write_report
 from colman.study.spec import StudySpec, steps_needed
 from colman.study.state import baseline_name, eval_name, final_checkpoint, target_splits, time_left
 from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
+from colman.tracking.lock import RUN_LOCK, live_holder
 
 #: Sections of a run's config that `colman eval --checkpoint` needs to score it on the same fixed episodes.
 EVAL_SECTIONS = ("sim", "task", "emissions")
@@ -248,6 +249,10 @@ def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call:
     episodes, ckpt = final_checkpoint(out, name)
     if episodes >= spec.episodes:
         return
+    holder = live_holder(runs_dir / name / RUN_LOCK)
+    if holder is not None:  # another study (or a colman train by hand) on the same folder: leave its run alone
+        raise ColmanError(f"run {name} is being trained by another process ({holder.describe()}); let it finish "
+                          f"or stop it, then run the study again")  # fmt: skip
     run = next(r for r in spec.runs if r.name == name)
     cfg_path = out / "configs" / f"{name}.json"
     budget = ["--episodes", str(spec.episodes), "--runs-dir", str(runs_dir)]  # (with its progress bar)

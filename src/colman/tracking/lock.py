@@ -46,15 +46,20 @@ class Holder:
         return f"pid {self.pid} on {self.host}, since {self.since}: {self.command}"
 
 
-def process_start(pid: int) -> str | None:
-    """The start time of process ``pid`` (clock ticks since boot), or None when there is no such process."""
+def _stat(pid: int) -> list[str]:
+    """The fields of /proc/PID/stat from the state on (field 3); [] when there is no such process."""
     try:
         with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as fh:
             stat = fh.read()
     except OSError:
-        return None
+        return []
     # the command name (field 2) may hold spaces and parentheses: the fields after the last ')' are fixed
-    fields = stat.rsplit(")", 1)[-1].split()
+    return stat.rsplit(")", 1)[-1].split()
+
+
+def process_start(pid: int) -> str | None:
+    """The start time of process ``pid`` (clock ticks since boot), or None when there is no such process."""
+    fields = _stat(pid)
     return fields[19] if len(fields) > 19 else None
 
 
@@ -70,7 +75,9 @@ def is_alive(holder: Holder) -> bool:
         except PermissionError:
             return True
         return True
-    return holder.started is not None and process_start(holder.pid) == holder.started
+    fields = _stat(holder.pid)
+    # a zombie (dead, not yet reaped: a killed job's orphan where nothing reaps them) holds nothing any more
+    return holder.started is not None and len(fields) > 19 and fields[19] == holder.started and fields[0] not in "ZX"
 
 
 def _me() -> Holder:
