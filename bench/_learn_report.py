@@ -58,13 +58,14 @@ def aggregate(curves: dict[str, list[dict[str, Any]]], budget: float) -> dict[st
                          "updates_per_episode": float("nan"), "points": []}  # fmt: skip
             continue
         most = max(p["episodes"] for p in points)
+        span = max(budget, max(p["minutes"] for p in points))  # the last checkpoint, written on the stop, counts
         last = {s: pts[-1] for s, pts in by_seed.items()}
         finals = [p["success"] for p in last.values()]
         final_mean, final_ci = mean_ci(next(iter(last.values()))["wins"]) if len(finals) == 1 else mean_ci(finals)
         upe = [p["updates"] / p["episodes"] for p in last.values() if p["episodes"]]
         out[name] = {
             "seeds": len(by_seed),
-            "minutes": [_across(by_seed, "minutes", budget * k / MARKS) for k in range(1, MARKS + 1)],
+            "minutes": [_across(by_seed, "minutes", span * k / MARKS) for k in range(1, MARKS + 1)],
             "episodes": [_across(_by_episodes(by_seed), "episodes", most * k / MARKS) for k in range(1, MARKS + 1)],
             "final": {
                 "mean": final_mean,
