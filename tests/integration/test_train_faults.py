@@ -13,12 +13,16 @@ from pathlib import Path
 from colman.rl.checkpoint import load_checkpoint
 from colman.tracking.logger import read_metrics
 
+#: ``colman train`` with faults patched into its hogwild workers (tests/faulty_train.py: colman has no test hooks)
+FAULTY_TRAIN = Path(__file__).resolve().parents[1] / "faulty_train.py"
 
-def _toy_cmd(runs: Path, *extra: str, workers: int = 3) -> list[str]:
+
+def _toy_cmd(runs: Path, *extra: str, workers: int = 3, faults: tuple[str, ...] = ()) -> list[str]:
     cfg = runs.parent / "toy.toml"
     cfg.write_text('[train]\nproblem = "toy"\nlr = 0.001\n')
-    return [sys.executable, "-m", "colman.cli.app", "train", "--config", str(cfg), "--runs-dir", str(runs),
-            "--workers", str(workers), "--val-every", "0", "--no-emissions", "--no-progress", *extra]  # fmt: skip
+    cli = [sys.executable, str(FAULTY_TRAIN), *faults, "--"] if faults else [sys.executable, "-m", "colman.cli.app"]
+    return [*cli, "train", "--config", str(cfg), "--runs-dir", str(runs), "--workers", str(workers),
+            "--val-every", "0", "--no-emissions", "--no-progress", *extra]  # fmt: skip
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -31,9 +35,10 @@ def _trained(run: Path) -> list[int]:
 
 def test_a_worker_killed_mid_episode_loses_and_repeats_no_episode(tmp_path):
     runs = tmp_path / "runs"
-    env = _env(COLMAN_TEST_CRASH_EPISODE="5", COLMAN_TEST_CRASH_ONCE=str(tmp_path / "crashed"))
-    cmd = _toy_cmd(runs, "--name", "k", "--episodes", "24", "--log-every", "1", "--checkpoint-every", "100")
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    faults = ("--crash-episode", "5", "--crash-once", str(tmp_path / "crashed"))
+    cmd = _toy_cmd(runs, "--name", "k", "--episodes", "24", "--log-every", "1", "--checkpoint-every", "100",
+                   faults=faults)  # fmt: skip
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert _trained(runs / "k") == list(range(24))  # every index exactly once: 5 again, none running elsewhere
     events = [row["event"] for row in read_metrics(runs / "k") if "perf/workers_replaced" in row]
@@ -44,8 +49,9 @@ def test_a_worker_killed_mid_episode_loses_and_repeats_no_episode(tmp_path):
 
 def test_an_episode_that_always_kills_its_worker_stops_the_run(tmp_path):
     runs = tmp_path / "runs"
-    cmd = _toy_cmd(runs, "--name", "k", "--episodes", "40", "--log-every", "1", "--checkpoint-every", "100")
-    r = subprocess.run(cmd, env=_env(COLMAN_TEST_CRASH_EPISODE="5"), capture_output=True, text=True, timeout=300)
+    cmd = _toy_cmd(runs, "--name", "k", "--episodes", "40", "--log-every", "1", "--checkpoint-every", "100",
+                   faults=("--crash-episode", "5"))  # fmt: skip
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 2 and err[-1].startswith("error: episode 5 made its worker die 3 times (last exit code 3)")
     assert "Traceback" not in r.stderr
@@ -81,10 +87,9 @@ def _gone(pid: int) -> bool:
 
 def test_sigint_during_startup_of_a_multiworker_run_stops_it_at_once(tmp_path):
     runs = tmp_path / "runs"
-    cmd = _toy_cmd(runs, "--name", "k", "--episodes", "1000", workers=2)
     # the workers take 60 s to start: the Ctrl-C surely lands while they start
-    proc = subprocess.Popen(cmd, env=_env(COLMAN_TEST_SLOW_START="60"), stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # fmt: skip
+    cmd = _toy_cmd(runs, "--name", "k", "--episodes", "1000", workers=2, faults=("--slow-start", "60"))
+    proc = subprocess.Popen(cmd, env=_env(), stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.time() + 120
         while len(_workers(proc.pid)) < 2 and time.time() < deadline:
@@ -93,7 +98,7 @@ def test_sigint_during_startup_of_a_multiworker_run_stops_it_at_once(tmp_path):
         assert len(workers) == 2
         time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C does: to the whole process group
-        _, err = proc.communicate(timeout=30)  # (a hang limit; it takes about 2 s here, see docs/train.md)
+        _, err = proc.communicate(timeout=30)  # (a hang limit; it takes a few seconds)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -8,7 +8,6 @@ whatever they are doing, start-up and the middle of a rollout included).
 
 from __future__ import annotations
 
-import os
 import signal
 import time
 import traceback
@@ -24,13 +23,6 @@ from colman.rl.problems import Problem
 from colman.rl.processes import die_with_parent
 from colman.rl.strategies.hogwild.worker import Worker
 
-#: Test hook: a worker that is running this episode index exits abruptly (exit code 3) at its first env step.
-CRASH_ENV = "COLMAN_TEST_CRASH_EPISODE"
-#: Test hook, with CRASH_ENV: only the first worker to create this file crashes (a one-off crash, not every time).
-CRASH_ONCE_ENV = "COLMAN_TEST_CRASH_ONCE"
-#: Test hook: seconds a worker sleeps at start-up, before it builds anything (a slow start, for signal tests).
-SLOW_START_ENV = "COLMAN_TEST_SLOW_START"
-
 
 def _child_setup(parent_pid: int) -> None:
     die_with_parent(parent_pid)
@@ -39,36 +31,6 @@ def _child_setup(parent_pid: int) -> None:
     # the main process starts workers with SIGINT blocked (a Ctrl-C during start-up must not print a traceback
     # from each half-started worker): it is ignored now, so unblocking it drops one that is pending
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    slow = float(os.environ.get(SLOW_START_ENV, "0") or 0)
-    if slow > 0:
-        time.sleep(slow)
-
-
-def _crash_hook(worker: Worker, env: Any, queue: Any) -> None:
-    """Install the CRASH_ENV test hook: exit abruptly in the middle of episode k (after its first env step).
-
-    The reports already put are flushed first (as they would be by a worker that had run for a moment): a report
-    still in the buffer of a worker that crashes is lost from the log, though its episode counts as trained."""
-    crash_at = int(os.environ.get(CRASH_ENV, "-1"))
-    if crash_at < 0:
-        return
-    once = os.environ.get(CRASH_ONCE_ENV)
-    step = env.step
-
-    def crashing_step(actions: Any) -> Any:
-        out = step(actions)
-        if worker.episode == crash_at:
-            if once:
-                try:
-                    os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-                except FileExistsError:
-                    return out
-            queue.close()
-            queue.join_thread()
-            os._exit(3)
-        return out
-
-    env.step = crashing_step
 
 
 def worker_main(
@@ -94,7 +56,6 @@ def worker_main(
             rank, env, local, shared_model, optimizer, counters, train, dagger,
             run_seed=seed, total_episodes=train.episodes,
         )  # fmt: skip
-        _crash_hook(worker, env, queue)
         while not stop.is_set():
             more, log = worker.rollout()
             if not more:
