@@ -8,23 +8,32 @@ Figures (each baseline is measured in the same run, on the same episodes):
   TV visibility, which makes the embedded simulator render the views it computes lazily.
 - eval.expert_offpath_call_us: the expert's planning alone (``ExpertPlanner.actions_for``) on training-like
   trajectories (each step a random joint action with probability 0.9, else the expert's; 150 joint steps), so
-  most states are off the expert's path, against the old planner (a forward search per new pose, the full
-  joint-pose search re-run whenever the agents obstruct each other, no per-state cache) on the same states.
+  most states are off the expert's path, against a planner without the cheap paths (a forward search per new
+  pose, the full joint-pose search re-run whenever the agents obstruct each other, no per-state cache) on the same
+  states;
 - eval.expert_training_call_us: the planner (``actions_for``) on DAgger-like trajectories in the 20 training
-  scenes (each joint step random with probability 0.4, the last joint action repeated with probability 0.4, so
-  the agents bump into each other and the joint search runs, else the expert's), against the planner before
-  issue 19 (bench/_expert_before19.py) on the same states; eval.expert_training_joint_search_ms and
-  eval.expert_training_best_pair_us split out its joint searches (with the tables an episode's first search
-  makes) and goal pair choices, and
-  eval.joint_search_near_ms times the bounded joint search alone from start states next to each other by the
-  goals (the golden test's). eval.expert_training_mismatches counts calls where the two planners disagree (0).
+  scenes (bench/_planner_timing.py: the agents bump into each other and the joint search runs);
+  eval.expert_training_joint_search_ms and eval.expert_training_best_pair_us split out its joint searches (with
+  the tables an episode's first search makes) and goal pair choices, and eval.joint_search_near_ms times the
+  bounded joint search alone from start states next to each other by the goals (the golden test's,
+  ``colman.testing.near_starts``). With ``--baseline-rev REV`` each of them has as its baseline the planner of git
+  revision REV on the same states (a worktree of REV, replayed in a process of its own), and
+  eval.expert_training_mismatches counts the calls where the two planners answer differently (0 while the
+  expert's behaviour is unchanged). For instance ``--baseline-rev b11186c``: the planner before its array-based
+  joint search, its kept bound tables and its per-row goal pairs.
+
 Short by default (2 scenes x 10 episodes); ``COLMAN_BENCH_EPISODES`` changes the count per scene
 (``COLMAN_BENCH_TRAINING_EPISODES``: the DAgger-like trajectories per action set, default 20).
+
+    python bench/eval.py [--baseline-rev REV]
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -34,18 +43,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import _planner_timing  # noqa: E402
 from _common import Bench  # noqa: E402
-from _expert_before19 import PlannerBefore19  # noqa: E402
-from _expert_before19 import joint_plan_bounded as joint_plan_bounded_before19  # noqa: E402
 from colman.config import SimConfig, TaskConfig  # noqa: E402
 from colman.tasks.env import FurnLiftEnv  # noqa: E402
 from colman.tasks.episode_sets import fixed_episodes  # noqa: E402
 from colman.tasks.expert import ExpertPlanner  # noqa: E402
-from colman.tasks.joint_plan import BoundTables, joint_plan, joint_plan_bounded, partner_distance  # noqa: E402
+from colman.tasks.joint_plan import joint_plan  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
 
 
-class _OldPlanner(ExpertPlanner):
-    """The planner before the cheap paths: the baseline of eval.expert_offpath_call_us."""
+class _UncachedPlanner(ExpertPlanner):
+    """The planner without its cheap paths (the full joint search, nothing kept): eval.expert_offpath_call_us's
+    baseline."""
 
     shares = False  # it runs on the env's graph: keep its answers (and work) its own
 
@@ -76,7 +87,7 @@ def offpath(env: FurnLiftEnv, episodes: int, steps: int = 150, seed: int = 0) ->
     for ep in range(episodes):
         env.reset(seed=seed + ep)
         base = task.expert
-        legacy = _OldPlanner(base.graph, base.goals.tolist(), task.task.min_pickup_distance, base.actions)
+        legacy = _UncachedPlanner(base.graph, base.goals.tolist(), task.task.min_pickup_distance, base.actions)
         for _ in range(steps):
             if not env.agents:
                 break
@@ -94,93 +105,34 @@ def offpath(env: FurnLiftEnv, episodes: int, steps: int = 150, seed: int = 0) ->
     return sum(new) / len(new), sum(old) / len(old), len(new)
 
 
-class _Timed:
-    """Adds up the seconds a planner spends in its joint searches and goal pair choices."""
-
-    def _timed(self, key, call, nodes):
-        t0 = time.perf_counter()
+def baseline(rev: str, rec: dict) -> dict:
+    """The planner of git revision ``rev`` replayed on ``rec``'s states (bench/_planner_timing.py), in a process of
+    its own with a worktree of ``rev`` first on its path; the worktree is removed again."""
+    root = HERE.parent
+    with tempfile.TemporaryDirectory(prefix="colman-baseline-") as tmp:
+        tree, rec_path, out_path = Path(tmp) / "tree", Path(tmp) / "record.json", Path(tmp) / "replayed.json"
+        add = ["git", "-C", str(root), "worktree", "add", "--detach", "--quiet", str(tree), rev]
+        if subprocess.run(add).returncode != 0:
+            raise SystemExit(f"--baseline-rev {rev}: git could not check it out (git worktree add failed)")
         try:
-            return call(nodes)
+            rec_path.write_text(json.dumps(rec))
+            path = os.pathsep.join(p for p in (str(tree / "src"), os.environ.get("PYTHONPATH", "")) if p)
+            cmd = [sys.executable, str(HERE / "_planner_timing.py"), str(rec_path), str(out_path)]
+            subprocess.run(cmd, env={**os.environ, "PYTHONPATH": path}, cwd=tmp, check=True)
+            out = json.loads(out_path.read_text())
+            if not Path(out["colman"]).is_relative_to(tree.resolve()):
+                raise SystemExit(f"--baseline-rev {rev}: the replay imported colman from {out['colman']}, not {tree}")
         finally:
-            self.spent[key] += time.perf_counter() - t0
-            self.spent[f"{key}_calls"] += 1
-
-    def _joint_search(self, nodes):
-        return self._timed("joint", super()._joint_search, nodes)
-
-    def _best_pair(self, nodes):
-        return self._timed("pair", super()._best_pair, nodes)
-
-
-class _TimedNew(_Timed, ExpertPlanner):
-    pass
-
-
-class _TimedBefore19(_Timed, PlannerBefore19):
-    pass
-
-
-def training_like(episodes: int, steps: int = 150, seed: int = 0) -> dict[str, dict[str, float]]:
-    """Seconds (per planner: calls, joint searches, pair choices, near-goal searches) on DAgger-like trajectories."""
-    out = {w: {"call": 0.0, "calls": 0, "joint": 0.0, "joint_calls": 0, "pair": 0.0, "pair_calls": 0, "near": 0.0}
-           for w in ("new", "old")}  # fmt: skip
-    out["new"]["mismatches"] = 0
-    near_calls = 0
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "unit"))
-    from test_task_expert_golden import _near_starts
-
-    for action_set in ("code", "paper"):
-        env = FurnLiftEnv(SimConfig(), TaskConfig(action_set=action_set), frames=False)
-        rng = np.random.default_rng(seed)
-        for ep in range(episodes):
-            env.reset(seed=seed + ep)
-            task = env.task
-            base = task.expert
-            planners = {}
-            for w, cls in (("new", _TimedNew), ("old", _TimedBefore19)):
-                planners[w] = cls(base.graph, base.goals.tolist(), task.task.min_pickup_distance, base.actions)
-                planners[w].spent = out[w]
-            each = base.to_each_goal()
-            partner = partner_distance(each, base.valid)
-            tables = BoundTables(each, partner)  # kept per episode, as the expert keeps them
-            for start in _near_starts(base, np.random.default_rng(ep), 4):
-                args = (base.graph, base.goals, base.valid, start, each)
-                t0 = time.perf_counter()
-                joint_plan_bounded(*args, partner=partner, tables=tables)
-                t1 = time.perf_counter()
-                joint_plan_bounded_before19(*args, partner=partner)
-                out["new"]["near"] += t1 - t0
-                out["old"]["near"] += time.perf_counter() - t1
-                near_calls += 1
-            last = None
-            for _ in range(steps):
-                if not env.agents:
-                    break
-                nodes = [task.agent_node(i) for i in range(2)]
-                hold = task.conditions().hold
-                acts = {}
-                for w in ("new", "old"):
-                    t0 = time.perf_counter()
-                    acts[w] = planners[w].actions_for(nodes, hold)
-                    out[w]["call"] += time.perf_counter() - t0
-                    out[w]["calls"] += 1
-                out["new"]["mismatches"] += acts["new"] != acts["old"]
-                u, rand = rng.random(), [int(x) for x in rng.integers(len(env.action_names), size=2)]
-                if last is not None and u < 0.4:
-                    act = last
-                elif u < 0.8:
-                    act = rand
-                else:
-                    act = [env.action_names.index(a) for a in acts["new"]]
-                last = act
-                env.step({"agent_0": act[0], "agent_1": act[1]})
-        env.close()
-    for w in ("new", "old"):
-        out[w]["near_calls"] = near_calls
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)])
     return out
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description="Evaluation speed: episode generation, the expert, its planning.")
+    parser.add_argument("--baseline-rev", metavar="REV",
+                        help="time the planner of git revision REV on the same DAgger-like states as this tree's "
+                        "(the baselines of the expert_training_* and joint_search_near_ms figures)")  # fmt: skip
+    args = parser.parse_args()
     b = Bench("eval")
     n = int(os.environ.get("COLMAN_BENCH_EPISODES", "10"))
     scenes = ["FloorPlan226", "FloorPlan227"]
@@ -226,20 +178,26 @@ def main() -> None:
     b.compare("expert_offpath_call_us", 1e6 * t_new, 1e6 * t_old, "us")
     b.report("expert_offpath_calls", n_calls, "calls")
     env.close()
-    t = training_like(int(os.environ.get("COLMAN_BENCH_TRAINING_EPISODES", "20")))
-    new, old = t["new"], t["old"]
-    b.compare("expert_training_call_us", 1e6 * new["call"] / new["calls"], 1e6 * old["call"] / old["calls"], "us")
+    new, rec = _planner_timing.record(int(os.environ.get("COLMAN_BENCH_TRAINING_EPISODES", "20")))
+    old = baseline(args.baseline_rev, rec) if args.baseline_rev else None
+
+    def figure(key: str, scale: float, value: str, calls: str, unit: str) -> None:
+        mean = scale * new[value] / new[calls] if new[calls] else float("nan")
+        if old is None:
+            b.report(key, mean, unit)
+        else:
+            b.compare(key, mean, scale * old[value] / old[calls] if old[calls] else float("nan"), unit,
+                      baseline_rev=args.baseline_rev)  # fmt: skip
+
+    figure("expert_training_call_us", 1e6, "call", "calls", "us")
     b.report("expert_training_calls", new["calls"], "calls")
     if new["joint_calls"]:
-        b.compare("expert_training_joint_search_ms", 1e3 * new["joint"] / new["joint_calls"],
-                  1e3 * old["joint"] / old["joint_calls"], "ms")  # fmt: skip
+        figure("expert_training_joint_search_ms", 1e3, "joint", "joint_calls", "ms")
     b.report("expert_training_joint_searches", new["joint_calls"], "calls")
-    b.compare("expert_training_best_pair_us", 1e6 * new["pair"] / new["pair_calls"],
-              1e6 * old["pair"] / old["pair_calls"], "us")  # fmt: skip
-    b.compare(
-        "joint_search_near_ms", 1e3 * new["near"] / new["near_calls"], 1e3 * old["near"] / old["near_calls"], "ms"
-    )
-    b.report("expert_training_mismatches", new["mismatches"], "calls")
+    figure("expert_training_best_pair_us", 1e6, "pair", "pair_calls", "us")
+    figure("joint_search_near_ms", 1e3, "near", "near_calls", "ms")
+    if old is not None:
+        b.report("expert_training_mismatches", _planner_timing.mismatches(rec, old), "calls")
     b.save()
 
 

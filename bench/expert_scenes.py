@@ -1,8 +1,8 @@
-"""The expert's per-episode and per-scene work (issue 19's second pass), each against its baseline in the same run.
+"""The expert's per-episode and per-scene work, each against its baseline in the same run.
 
 - expert_scenes.call_us: the expert's planning (``ExpertPlanner.actions_for`` and the goal pair the task checks)
   over many DAgger-like episodes back to back in two static scenes, the batched trainer's bench set-up, against a
-  planner that shares nothing across episodes (``shares = False``: every cache per episode, as before), on the
+  planner that shares nothing across episodes (``shares = False``: every cache per episode), on the
   same states;
 - expert_scenes.goal_distances_ms: ``PoseGraph.distances_to_each`` on dynamic episodes' graphs and goal poses
   against the search that unpacked every level's new bits (kept below as the baseline);
@@ -23,15 +23,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "unit"))
-
-from test_task_posegraph_tables import _successors_edge_by_edge  # noqa: E402
 
 from _common import Bench  # noqa: E402
 from colman.config import SimConfig, TaskConfig  # noqa: E402
 from colman.tasks.env import AGENTS, FurnLiftEnv  # noqa: E402
 from colman.tasks.expert import ExpertPlanner  # noqa: E402
 from colman.tasks.posegraph import UNREACHABLE, PoseGraph  # noqa: E402
+from colman.testing import successors_edge_by_edge  # noqa: E402
 
 
 class _PerEpisode(ExpertPlanner):
@@ -39,7 +37,7 @@ class _PerEpisode(ExpertPlanner):
 
 
 def distances_unpacking_each_level(graph: PoseGraph, targets: Sequence[int]) -> np.ndarray:
-    """distances_to_each as it was: each level's frontier rows unpacked to (rows, targets) bits and put in place."""
+    """distances_to_each by unpacking each level: its frontier rows unpacked to (rows, targets) bits and put in place."""
     key = tuple(int(t) for t in targets)
     g, n = len(key), graph.n
     dist = np.full((g, n), UNREACHABLE, dtype=np.int32)
@@ -118,7 +116,7 @@ def dynamic_tables(episodes: int) -> tuple[float, float, float, float]:
             t0 = time.perf_counter()
             fresh = PoseGraph(g.cells, g.actions)
             t1 = time.perf_counter()
-            _successors_edge_by_edge(fresh)
+            successors_edge_by_edge(fresh)
             t2 = time.perf_counter()
             new = fresh.distances_to_each(goals)
             t3 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""The expert against a golden file written by the planner before its speed-up (issue 19): the same actions, plans,
+"""The expert against a golden file written by the planner before its speed-up: the same actions, plans,
 goal pairs and TV visibility on training-like trajectories, bit for bit.
 
 The trajectories are DAgger-like: each joint step the agents take a random joint action with probability ``p``,
@@ -26,6 +26,7 @@ from colman.config import SimConfig, TaskConfig
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.joint_plan import joint_plan_bounded, partner_distance
 from colman.tasks.rules import PASS
+from colman.testing import near_starts
 
 GOLDEN = Path(__file__).resolve().parent.parent / "data" / "expert_golden.json.gz"
 #: (action set, episode seed, p random, p repeat, joint steps)
@@ -43,27 +44,6 @@ def _plan_rows(plan: dict[tuple[int, int], tuple[str, str]] | None, names: tuple
     return sorted([s[0], s[1], names.index(a[0]), names.index(a[1])] for s, a in plan.items())
 
 
-def _near_starts(expert: Any, rng: np.random.Generator, count: int, far: int = 6) -> list[list[int]]:
-    """Start states by the goals: agent 0 a few steps from a goal pose, agent 1 in a neighbouring cell."""
-    g = expert.graph
-    each = expert.to_each_goal()
-    out: list[list[int]] = []
-    for _ in range(50 * count):
-        if len(out) == count:
-            break
-        i = int(rng.integers(expert.goals.size))
-        near = np.flatnonzero((each[i] >= 1) & (each[i] <= far))
-        if near.size == 0:
-            continue
-        a = int(rng.choice(near))
-        cx, cz = g.cell_of(a)
-        dx, dz = ((0, 1), (1, 0), (0, -1), (-1, 0))[int(rng.integers(4))]
-        if not g.has_cell((cx + dx, cz + dz)):
-            continue
-        out.append([a, g.node((cx + dx, cz + dz), int(rng.integers(4)))])
-    return out
-
-
 def run_trajectory(action_set: str, seed: int, p: float, sticky: float, steps: int) -> dict[str, Any]:
     """Everything the expert says along one trajectory, and its searches and pairs from extra states."""
     env = FurnLiftEnv(SimConfig(), TaskConfig(action_set=action_set), frames=False)
@@ -77,7 +57,7 @@ def run_trajectory(action_set: str, seed: int, p: float, sticky: float, steps: i
         valid, each = ex.valid.copy(), ex.to_each_goal()
         partner = partner_distance(each, valid)
         searches = []
-        for k, start in enumerate(_near_starts(ex, rng, SEARCHES_PER_EPISODE)):
+        for k, start in enumerate(near_starts(ex, rng, SEARCHES_PER_EPISODE)):
             budget = 200_000 if k % 4 else 1_000
             plan = joint_plan_bounded(ex.graph, ex.goals, valid, start, each, budget=budget, partner=partner)
             searches.append({"start": start, "budget": budget, "plan": _plan_rows(plan, names)})

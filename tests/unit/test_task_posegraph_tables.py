@@ -1,25 +1,12 @@
-"""The pose graph's tables, built with whole-column numpy operations (issue 19), against the edge-by-edge rule."""
+"""The pose graph's tables, built with whole-column numpy operations, against the edge-by-edge rule."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from colman.tasks.posegraph import PoseGraph, step_cell, step_rotation
+from colman.tasks.posegraph import PoseGraph
 from colman.tasks.rules import ACTION_SETS, PASS, PICKUP
-
-
-def _successors_edge_by_edge(g: PoseGraph) -> np.ndarray:
-    """The successor table by its definition: per node and action, the move's cell if reachable, the turn's pose."""
-    succ = np.full((len(g.actions), g.n + 1), g.n, dtype=np.int32)
-    for c, ci in g.index.items():
-        for r in range(4):
-            for ai, a in enumerate(g.actions):
-                dest = step_cell(c, r, a)
-                if dest is None:
-                    succ[ai, ci * 4 + r] = ci * 4 + step_rotation(r, a)
-                elif dest in g.index:
-                    succ[ai, ci * 4 + r] = g.index[dest] * 4 + r
-    return succ
+from colman.testing import successors_edge_by_edge
 
 
 def test_successor_tables_follow_the_edge_rule_on_random_floors():
@@ -29,7 +16,7 @@ def test_successor_tables_follow_the_edge_rule_on_random_floors():
         w, h = (int(v) for v in rng.integers(1, 14, 2))
         cells = [(x - 4, z - 9) for x in range(w) for z in range(h) if rng.random() > 0.3]  # negative cells too
         g = PoseGraph(cells, action_sets[k % 3])
-        assert np.array_equal(g.succ, _successors_edge_by_edge(g)), k
+        assert np.array_equal(g.succ, successors_edge_by_edge(g)), k
         for node in range(g.n):
             for a in (*g.actions, PASS, PICKUP):
                 s = g.succ[g.actions.index(a), node] if a in g.actions else g.n
