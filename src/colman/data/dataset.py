@@ -57,7 +57,7 @@ def _image_suffix(encoding: str) -> str:
 
 # ---- writing ------------------------------------------------------------------------------------------------------
 def encode_png(frame: np.ndarray, level: int = 1) -> bytes:
-    """One frame as PNG bytes (zlib level 1: fast, still 4-8x smaller than raw for the embedded rooms)."""
+    """One frame as PNG bytes (zlib level 1: fast, and still much smaller than raw for the embedded rooms)."""
     buf = io.BytesIO()
     Image.fromarray(frame).save(buf, format="PNG", compress_level=level)
     return buf.getvalue()

@@ -3,8 +3,8 @@
 The expert's per-agent shortest paths ignore the other agent. When one agent stands in the other's way, this
 search finds the fewest joint steps to a valid goal pair under the real dynamics: agent 0's action runs first,
 then agent 1's; a move into the cell the other agent occupies at that moment fails (the agent stays). The state
-space is (number of poses)^2, a few million for a living room, searched level by level with numpy in well under
-a second; the expert only calls it when the agents are about to obstruct each other (about 1% of episodes).
+space is (number of poses)^2, a few million for a living room, searched level by level with numpy; the expert
+only calls it when the agents are about to obstruct each other (bench/eval.py counts and times those calls).
 """
 
 from __future__ import annotations

@@ -145,7 +145,7 @@ class PoseGraph:
         ``len(targets)`` searches (the expert needs every goal pose's distance map for its joint-pose search).
         The bits new at level d are ORed into the bit planes of d (bit p of d set: plane p), so a level costs a
         few row operations whatever the number of targets, and the planes are unpacked into distances once at
-        the end (unpacking each level's new bits cost ~20 times more on a living room with 150 goal poses).
+        the end (bench/expert_scenes.py's ``goal_distances_ms`` times it against unpacking each level's new bits).
         Cached per target set: a static scene's graph outlives its episodes.
         """
         key = tuple(int(t) for t in targets)

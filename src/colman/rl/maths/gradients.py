@@ -2,7 +2,7 @@
 
 Cordial Sync's code clips the gradients' infinity norm (``clip_grad_norm_(..., norm_type=inf)``); this reads
 the gradients once and scales them only when the norm is over the limit (``torch.nn.utils.clip_grad_norm_``
-always rescales, ~10x slower on the CNN+SYNC model, bench/train.py). It works on the gradients in place: the
+always rescales: a second pass over every gradient). It works on the gradients in place: the
 one function of this folder that writes, and only into the tensors it is given.
 """
 

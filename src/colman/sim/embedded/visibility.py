@@ -5,8 +5,9 @@ The rule (:func:`visible_poses_reference`, the plain algorithm): for every reach
 draw the id buffer of their screen rectangle (:meth:`Renderer.region_ids`) with the boxes near the line of sight,
 and keep the pose when some pixel shows the object.
 
-:func:`visible_poses` gives exactly the same list, about 5x cheaper, by proving most answers on a few pixels
-for all poses at once, and drawing the region (the reference's own code) only for the poses it cannot prove:
+:func:`visible_poses` gives exactly the same list for less (bench/visible_from.py times the two on the real task's
+placements) by proving most answers on a few pixels for all poses at once, and drawing the region (the reference's
+own code) only for the poses it cannot prove:
 
 1. every box near each cell is projected for every rotation in one float64 pass (:func:`_screen`). Its rectangle
    differs from the camera's only by rounding, so by at most one pixel a side (the camera's rectangles carry a

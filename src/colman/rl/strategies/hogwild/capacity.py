@@ -17,8 +17,8 @@ from colman.errors import ConfigError
 from colman.threads import available_cpus
 
 #: Memory of one worker process besides its model copy and gradients: Python, torch, open_clip and the embedded
-#: simulator. Measured on this project's machine: a FurnLift CNN worker (17 MiB of parameters) holds 553 MiB of
-#: private memory (USS; 630 MiB PSS, 1.2 GiB resident counting the shared libraries and the shared model).
+#: simulator: a little under a FurnLift CNN worker's private memory (USS, from /proc/PID/smaps_rollup of a running
+#: worker; bench/README.md logs the figure).
 WORKER_BASE_BYTES = 520 * 2**20
 #: Workers per usable CPU above which a count is refused: hogwild workers time-share the cores, a few per core
 #: still keeps them busy (while one waits for the simulator), many more only thrash.

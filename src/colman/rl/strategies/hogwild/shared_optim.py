@@ -5,10 +5,10 @@ moment estimates and step counts are shared tensors, so a step taken by any work
 Cordial Sync's ``rl_base/shared_optim.py``, steps are not locked against each other (hogwild): two workers may interleave their updates.
 Defaults follow Cordial Sync's (its ``SharedAdam`` and ``utils/flag_parser.py``): betas (0.9, 0.999), eps 1e-3, amsgrad.
 
-Speed (bench/train.py): the step uses torch's fused Adam kernel (one pass over each tensor instead of ~8, about
-4x faster on the CNN+SYNC model's 4.35 M weights; it updates the shared tensors in place like the per-tensor path),
-and the gradient's inf-norm clip (:mod:`colman.rl.maths.gradients`) reads the gradients once. With FurnLift's
-short episodes a rollout can be a few joint steps, so these per-update costs matter.
+Speed: the step uses torch's fused Adam kernel (one pass over each tensor instead of ~8; it updates the shared
+tensors in place like the per-tensor path), and the gradient's inf-norm clip (:mod:`colman.rl.maths.gradients`)
+reads the gradients once. With FurnLift's short episodes a rollout can be a few joint steps, so these per-update
+costs matter; bench/train.py measures the trainers that pay them.
 """
 
 from __future__ import annotations
