@@ -1,9 +1,9 @@
 """The batched learner against its model's ceiling in the same seconds (bench/train.py).
 
 bench/train.py times the ceiling (the model's forward+backward alone) for a few rollouts, then the trained run for
-minutes. On a shared machine the speed of the model itself drifts over minutes (the same ceiling rollout takes
-3.8-6.1 s within one run, 2026-12-18), so a ratio of two figures taken minutes apart carries that drift. Here the
-trained run is timed with one ceiling rollout run after each of its rollouts: each training rollout and the
+minutes. On a shared machine the speed of the model itself drifts over minutes (the same ceiling rollout can take
+anywhere from 3.8 to 6.1 s within one run on a 2-core host), so a ratio of two figures taken minutes apart carries
+that drift. Here the trained run is timed with one ceiling rollout run after each of its rollouts: each training rollout and the
 ceiling rollout beside it see the same machine, and the ratio of their sums is the share of the training time
 the model would need alone.
 

@@ -10,7 +10,7 @@ positions differ from the warm-up ones (no frame is served from a cache).
 
 Pooled: 16 controllers in one process (what ``--trainer batched --envs 16`` holds), each walking random episodes of
 the 20 training rooms, with the process's one view cache (each controller adds its 256 MB) against the same
-controllers each with a private 256 MB cache (colman before the pool), in the same run, after the same warm-up;
+controllers each with a private 256 MB cache (no pooling), in the same run, after the same warm-up;
 and the same at 16 MB per controller, where the private caches overflow within the warm-up (as 256 MB ones do over
 a long run on the 20 rooms, about 1 GB of views).
 

@@ -2,8 +2,8 @@
 and the same command with ``OMP_NUM_THREADS=1`` (and MKL/OpenBLAS) set, as the Makefile and the demo export.
 
 colman chooses its own thread counts (colman.threads), so the two should take the same time: the ratio
-(bare / tuned) is the figure, ~1 is the goal. Before, on a 2-core machine whose cores were busy, the bare command
-took up to ten times as long (torch's two OpenMP threads spin-waiting for each other). The busy cores are part of
+(bare / tuned) is the figure, ~1 is the goal. Left to torch's own thread count on a 2-core machine whose cores are
+busy, a command can take up to ten times as long (torch's two OpenMP threads spin-waiting for each other). The busy cores are part of
 the measurement: ``COLMAN_BENCH_LOAD`` spinning processes (default 1) compete for the CPUs during both runs, as
 other jobs do on a shared machine. Each command runs ``COLMAN_BENCH_REPEAT`` times (default 2), alternating; the
 figure is the best of each.

@@ -32,8 +32,8 @@ threads), on the same episodes as the hogwild pool (the same count, seeded by in
 ``COLMAN_BENCH_TRAIN_QUICK=1`` measures only the 1-core ceiling, the 2-worker pool and batched mode;
 ``COLMAN_BENCH_TRAIN_THREADS`` (e.g. ``1``) the learner threads batched mode is timed at;
 ``COLMAN_BENCH_TRAIN_CEILINGS`` (e.g. ``1,4,16,32``) adds a sweep of the batched model's ceiling over batch sizes;
-``COLMAN_BENCH_TRAIN_PRIVATE_VIEWS=1`` times batched mode again with a private view cache per environment (colman
-before the process's one cache), against the pooled cache in the same run;
+``COLMAN_BENCH_TRAIN_PRIVATE_VIEWS=1`` times batched mode again with a private view cache per environment (no
+pooling), against the pooled cache in the same run;
 ``COLMAN_BENCH_TRAIN_WARMUP`` (episodes, default 0) leaves the first episode reports of every trained run out of
 its rate, hogwild and batched alike (batched: rounded up to a whole batch of N): the first minutes of a run fill
 the simulator's view cache and the allocator's pools, which a 100k-episode run pays once. Each trained run then
@@ -177,7 +177,7 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0
 
 
 def private_views(run: Any) -> Any:
-    """``run()`` with every new simulator controller on a cache of its own (no pooling), as before the process's one."""
+    """``run()`` with every new simulator controller on a cache of its own (no pooling): the pooled cache's baseline."""
     from colman.sim.embedded import controller
     from colman.sim.embedded.views import ViewCache
 

@@ -2,8 +2,8 @@
 
 As a dynamic episode's set-up asks it: in each of the 20 training rooms (84x84), a TV placed on a seeded reachable
 spot at one of 4 rotations, then the call. Each placement is answered by ``visible_poses`` and by
-``visible_poses_reference`` (every pose's region drawn, the algorithm before 2026-12-18) in turns, in the same
-process; the figures are process CPU ms per call over all placements, and the two answers must be equal.
+``visible_poses_reference`` (every pose's region drawn: the plain algorithm) in turns, in the same process; the
+figures are process CPU ms per call over all placements, and the two answers must be equal.
 
     OMP_NUM_THREADS=1 python bench/visible_from.py       # about 10 seconds
 """
