@@ -162,3 +162,41 @@ def test_a_run_another_live_process_writes_is_left_alone(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: run sync is being trained by") and f"pid {os.getpid()}" in err[0]
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["sync"] and not (out / "commands.jsonl").exists()
+
+
+def _kill_alone_takes_the_workers(cmd: list[str], workers: int) -> None:
+    """Start ``cmd`` (a colman command with worker processes), wait for its workers, ``kill -9`` the command alone,
+    and assert that no process of its tree is left 5 s later."""
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    tree: dict[int, str | None] = {}
+    try:
+        deadline = time.monotonic() + 120
+        while len(tree := descendants(proc.pid)) < workers:  # the workers (and the resource tracker)
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]  # type: ignore[union-attr]
+            assert time.monotonic() < deadline, f"the workers never started: {tree}"
+            time.sleep(0.1)
+        time.sleep(1.0)  # the workers past their start-up, at work
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 5
+        while (left := alive(tree)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert left == [], f"still running 5 s after the command was killed: {left}"
+    finally:
+        for pid in alive(tree):
+            os.kill(pid, signal.SIGKILL)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_a_killed_collect_takes_its_workers_with_it(tmp_path):
+    """(A study's collect step dies with the study; its workers used to outlive a kill -9 of the command.)"""
+    cmd = [sys.executable, "-m", "colman.cli.app", "collect", "--scenes", "living-train", "--workers", "2",
+           "--out", str(tmp_path / "data"), "--no-emissions", "--runs-dir", str(tmp_path / "runs")]  # fmt: skip
+    _kill_alone_takes_the_workers(cmd, 2)
+
+
+def test_a_killed_eval_takes_its_workers_with_it(tmp_path):
+    cmd = [sys.executable, "-m", "colman.cli.app", "eval", "--agent", "random", "--scenes", "living-val",
+           "--episodes", "200", "--workers", "2", "--no-emissions", "--runs-dir", str(tmp_path / "runs")]  # fmt: skip
+    _kill_alone_takes_the_workers(cmd, 2)

@@ -68,7 +68,7 @@ def test_worker_count_far_above_cpus_or_memory_is_refused():
 
 _PARENT = """
 import multiprocessing as mp, sys, time
-from colman.rl.processes import die_with_parent
+from colman.processes import die_with_parent
 
 def child(ppid):
     die_with_parent(ppid)

@@ -18,7 +18,7 @@ import colman
 from colman import threads
 from colman.cli import collect, emissions, evaluate, finetune, hpc, scene, streams, study, train
 from colman.errors import ColmanError, StoppedError
-from colman.rl.processes import join_parent_job
+from colman.processes import join_parent_job
 from colman.tracking.atomic import NO_SPACE, disk_full
 
 app = typer.Typer(
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None, *, part_of_job: bool = False) -> int:
     """Console entry point; returns (and exits with) the status code.
 
     ``part_of_job``: this command is a part of another colman job (``colman study run``), which says how to
-    continue after an interrupt: this one says nothing of it (a subprocess of such a job: :data:`colman.rl.processes.PARENT_ENV`).
+    continue after an interrupt: this one says nothing of it (a subprocess of such a job: :data:`colman.processes.PARENT_ENV`).
     """
     args = list(sys.argv[1:] if argv is None else argv)
     if argv is None:  # the console script, before torch or numpy is imported: colman sizes its thread pools itself

@@ -31,6 +31,7 @@ from colman.data import dataset as ds
 from colman.data.plan import collect_shard, plan_scene
 from colman.data.resume import LOCK, adopt_finished, collection_sim, is_foreign, make_plan, make_split, open_dataset
 from colman.errors import BackendError, ColmanError, DataError
+from colman.processes import die_with_parent
 from colman.scenes import resolve_scenes
 from colman.sim import make_backend
 from colman.threads import pin_role
@@ -87,8 +88,9 @@ def _make_backend(sim: SimConfig) -> Any:
     return make_backend(sim)
 
 
-def _worker(sim_dict: dict[str, Any], plan: dict[str, Any], out: str, tasks: Any, results: Any) -> None:
-    """Worker process: one backend, whole scenes from ``tasks`` until the None sentinel."""
+def _worker(sim_dict: dict[str, Any], plan: dict[str, Any], out: str, tasks: Any, results: Any, parent: int) -> None:
+    """Worker process: one backend, whole scenes from ``tasks`` until the None sentinel; dies with ``parent``."""
+    die_with_parent(parent)
     pin_role("collect")
     backend = None
     try:
@@ -161,7 +163,7 @@ def _run_parallel(
     os.environ["OMP_NUM_THREADS"] = "1"  # one core per worker
     try:
         procs = [
-            ctx.Process(target=_worker, args=(sim.to_dict(), plan, str(out), tasks, results), daemon=True)
+            ctx.Process(target=_worker, args=(sim.to_dict(), plan, str(out), tasks, results, os.getpid()), daemon=True)
             for _ in range(n)
         ]
         for p in procs:

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from colman.config import SimConfig, TaskConfig
 from colman.evaluation.agents import AGENTS, Agent, make_agent
+from colman.processes import die_with_parent
 from colman.rl.episode_loop import play_episode
 from colman.tasks.env import FurnLiftEnv
 from colman.tasks.episodes import EpisodeSpec
@@ -79,7 +81,9 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(sim: dict, task: dict, agent: str, target: str, configs: Mapping[str, Any],
-                 observer: Any = None) -> None:  # fmt: skip
+                 observer: Any = None, parent: int = 0) -> None:  # fmt: skip
+    if parent:
+        die_with_parent(parent)  # a kill -9 of colman eval (or of the study it is a part of) takes the workers too
     pin_role("eval")  # whatever the parent's environment said (see colman.threads)
     agent_obj = make_agent(agent, configs, target)
     _WORKER["agent"] = agent_obj
@@ -126,7 +130,7 @@ def evaluate(
     chunks = [[e.to_dict() for e in episodes[i : i + chunk]] for i in range(0, len(episodes), chunk)]
     results: list[list[dict[str, Any]] | None] = [None] * len(chunks)
     ctx = mp.get_context("spawn")  # no fork: the parent may hold threads (progress bar, TensorBoard, CodeCarbon)
-    init = (sim.to_dict(), task.to_dict(), agent_name, target, configs, observer)
+    init = (sim.to_dict(), task.to_dict(), agent_name, target, configs, observer, os.getpid())
     with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=init) as pool:
         futures = {pool.submit(_worker_run, c): k for k, c in enumerate(chunks)}
         for fut in cf.as_completed(futures):

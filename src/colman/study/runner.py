@@ -36,7 +36,7 @@ from typing import Any
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.core import build_configs, load_config_file
 from colman.errors import ColmanError, ConfigError
-from colman.rl.processes import PARENT_ENV
+from colman.processes import PARENT_ENV
 from colman.study.report import write_report
 from colman.study.spec import StudySpec, steps_needed
 from colman.study.state import baseline_name, eval_name, final_checkpoint, target_splits, time_left

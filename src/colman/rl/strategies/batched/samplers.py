@@ -44,8 +44,8 @@ import torch
 import torch.multiprocessing as mp
 
 from colman.errors import TrainingError
+from colman.processes import die_with_parent
 from colman.rl.adapters import Observation, frames_of, goal_of
-from colman.rl.processes import die_with_parent
 from colman.threads import available_cpus
 
 #: Joint action per environment, and what a step returns per environment: (rewards, done, info).

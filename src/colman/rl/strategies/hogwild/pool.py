@@ -2,7 +2,7 @@
 
 Both are started with ``torch.multiprocessing`` (spawn), get the shared model (and the shared Adam) by handle,
 use one thread each, ignore SIGINT (the main process coordinates the stop) and die with the main process
-(:func:`~colman.rl.processes.die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once,
+(:func:`~colman.processes.die_with_parent`: a ``kill -9`` of the trainer takes its workers with it at once,
 whatever they are doing, start-up and the middle of a rollout included).
 """
 
@@ -16,11 +16,11 @@ from typing import Any
 
 import torch
 
+from colman.processes import die_with_parent
 from colman.rl.adapters import copy_weights
 from colman.rl.counters import Counters
 from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
-from colman.rl.processes import die_with_parent
 from colman.rl.strategies.hogwild.worker import Worker
 
 

@@ -1,8 +1,9 @@
-"""What every strategy that starts processes needs: the CPUs this process may use, and children that die with it.
+"""Child processes that die with their parent.
 
-The hogwild pool's workers (:mod:`colman.rl.strategies.hogwild.pool`) and the batched learner's sampler
-processes (:mod:`colman.rl.strategies.batched.samplers`) both call :func:`die_with_parent` first thing, so a
-``kill -9`` of the trainer takes them with it at once. A ``colman`` command that another colman job started
+Every worker process colman starts calls :func:`die_with_parent` first thing: the hogwild pool's workers
+(:mod:`colman.rl.strategies.hogwild.pool`), the batched learner's sampler processes
+(:mod:`colman.rl.strategies.batched.samplers`), ``colman collect``'s (:mod:`colman.data.collect`) and ``colman
+eval``'s (:mod:`colman.evaluation.evaluator`), so a ``kill -9`` of the command takes them with it at once. A ``colman`` command that another colman job started
 (``colman study run``'s commands, :data:`PARENT_ENV`) does the same with that job: :func:`join_parent_job`.
 """
 
