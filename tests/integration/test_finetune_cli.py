@@ -49,7 +49,7 @@ def test_finetune_learns_and_writes_a_loadable_checkpoint(setup):
         assert key in ck
     assert ck["open_clip_model"] == "colman-test-tiny" and ck["preprocess"]["size"] == 32 and len(ck["classes"]) == 50
     assert ck["prompts"][7] == "a photo of a television" and ck["data"]["manifest_sha256"]
-    assert ck["epoch"] == m["best_epoch"]
+    assert ck["epoch"] == m["best_epoch"] and ck["complete"] is True and ck["epochs"] == 8
     # the policy's CLIP encoder loads it (colman train --encoder clip --clip-checkpoint PATH)
     from colman.encoders.clip_load import load_clip
 
@@ -184,6 +184,15 @@ def test_interrupt_while_scoring_the_best_model_keeps_it(setup, tmp_path, monkey
     rows = [json.loads(ln) for ln in (tmp_path / "runs" / "late" / "metrics.jsonl").read_text().splitlines()]
     val = {r["step"]: r["val/loss"] for r in rows if "val/loss" in r and r["step"] > 0}
     assert ck["epoch"] == min(val, key=val.get) and ck["metrics"]["val"]["loss"] == pytest.approx(min(val.values()))
+    # an interim save has no text-feature statistics: it says so, and the standardised feature names the cause
+    assert ck["complete"] is False and "text_feature_stats" not in ck
+    from colman.encoders.clip import build_clip_encoder
+    from colman.errors import CheckpointError
+
+    path = str(tmp_path / "runs" / "late" / "clip_best.pt")
+    with pytest.raises(CheckpointError, match="interrupted run .* run finetune-clip to the end"):
+        build_clip_encoder(checkpoint=path, text=True, text_feature="standardised")
+    build_clip_encoder(checkpoint=path, text=True)  # the default feature needs no statistics
 
 
 def test_a_file_backed_trunk_cache_gives_the_same_run_and_is_removed(setup, tmp_path, monkeypatch):

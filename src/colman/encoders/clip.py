@@ -251,6 +251,12 @@ def _text_stats(loaded: LoadedClip, kind: str, n: int) -> tuple[torch.Tensor | N
         return None, None
     stats = (loaded.text_stats or {}).get("softmax")
     where = loaded.origin.get("clip_checkpoint") or loaded.origin.get("clip_pretrained") or loaded.model_name
+    if not stats and loaded.interrupted:
+        raise CheckpointError(
+            f"--text-feature standardised needs the train-split statistics that colman finetune-clip stores at its "
+            f"end, and {where} was saved by an interrupted run (its best epoch so far); run finetune-clip to the "
+            "end, or pass another --text-feature"
+        )
     if not stats:
         raise CheckpointError(
             f"--text-feature standardised needs the train-split statistics that colman finetune-clip stores, and "

@@ -17,6 +17,8 @@ The colman fine-tuned checkpoint (written by ``colman finetune-clip``) is a ``to
     "text_feature_stats": dict (optional) per text feature ("softmax", ...) the per-class mean and std over the
                                        train split, as tensors [50] ("mean", "std"), and "frames": the count;
                                        ``--text-feature standardised`` reads the softmax's
+    "complete": bool (optional)        False in an interim save (an interrupted run's best epoch so far, no
+                                       statistics); absent in files written before the flag
 
 Other keys are ignored. ``colman finetune-clip`` writes these files and continues from them through this module
 (:func:`colman_model`, :func:`preprocess_record`, :func:`register_model_config`): one reader for both.
@@ -56,6 +58,8 @@ class LoadedClip:
     origin: dict[str, Any] = field(default_factory=dict)  # how to rebuild: strings only
     #: a fine-tuned checkpoint's train-split statistics of the text features ({"softmax": {"mean", "std"}, ...})
     text_stats: dict[str, Any] | None = None
+    #: a fine-tuned checkpoint saved by an interrupted colman finetune-clip (its best epoch so far, no statistics)
+    interrupted: bool = False
 
 
 def _open_clip() -> Any:
@@ -243,7 +247,9 @@ def _load_colman(path: str) -> LoadedClip:
     pre = preprocess_cfg(model, ck.get("preprocess"))
     origin = {"clip_model": name, "clip_checkpoint": str(Path(path).resolve())}
     stats = ck.get("text_feature_stats") if isinstance(ck.get("text_feature_stats"), dict) else None
-    return _finish(LoadedClip(model, name, "colman", pre, prompt_template=template, origin=origin, text_stats=stats))
+    interrupted = ck.get("complete") is False  # absent in checkpoints written before the flag: complete ones
+    return _finish(LoadedClip(model, name, "colman", pre, prompt_template=template, origin=origin, text_stats=stats,
+                              interrupted=interrupted))  # fmt: skip
 
 
 def _finish(loaded: LoadedClip) -> LoadedClip:

@@ -247,7 +247,9 @@ def finetune_clip(
     def save_best() -> None:
         nonlocal unsaved, last_save
         metrics = {"val": best["val"]}
-        atomic_torch_save({**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": metrics}, ckpt_path)
+        # an interim save (once a minute, or on an interrupt) has no text-feature statistics: "complete" says so
+        atomic_torch_save({**meta, "state_dict": best_state, "epoch": best["epoch"], "epochs": cfg.epochs,
+                           "metrics": metrics, "complete": False}, ckpt_path)  # fmt: skip
         unsaved, last_save = False, time.monotonic()
 
     try:
@@ -294,8 +296,8 @@ def finetune_clip(
         model.load_state_dict(best_state)
         val, test = (evaluate(model, feats, r, targets, eval_bs) for r in (val_rows, test_rows))
         stats = text_feature_stats(model, feats, train_rows, eval_bs)
-        final = {**meta, "state_dict": best_state, "epoch": best["epoch"], "metrics": {"val": val, "test": test},
-                 "text_feature_stats": stats}  # fmt: skip
+        final = {**meta, "state_dict": best_state, "epoch": best["epoch"], "epochs": cfg.epochs,
+                 "metrics": {"val": val, "test": test}, "text_feature_stats": stats, "complete": True}  # fmt: skip
         atomic_torch_save(final, ckpt_path)
         unsaved = False
     except KeyboardInterrupt:  # keep the best model so far
