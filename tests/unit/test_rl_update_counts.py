@@ -35,3 +35,7 @@ def test_updates_per_episode_of_each_trainer(tmp_path) -> None:
     # batched: one update per 3 joint steps of all 4 environments in lockstep: 89 / 12 -> 8 rollouts
     assert bat["updates"] == 8
     assert hog["updates"] / hog["episodes"] == pytest.approx(1.5) and bat["updates"] / bat["episodes"] < 0.34
+    # --algo ppo: passes x minibatches steps per rollout of the same 8 rollouts
+    ppo = _run(tmp_path, "ppo", "--trainer", "batched", "--envs", "4", "--algo", "ppo", "--ppo-epochs", "2",
+               "--ppo-minibatches", "2")  # fmt: skip
+    assert ppo["agent_steps"] == 178 and ppo["updates"] == 8 * 2 * 2

@@ -53,15 +53,14 @@ class ModelConfig(ConfigBase):
     )
     goal_embedding: str = option(
         "none",
-        "The target class as policy input: none (the paper's TV-only model), text (its prompt through CLIP's "
-        "frozen text tower; with the CNN, --clip-checkpoint's) or learned (a vector per class; never "
-        "generalises).",
+        "The target class as policy input: none (the paper's), text (its prompt through CLIP's text tower) or "
+        "learned (a vector per class).",
         choices=("none", "text", "learned"),
     )
     cnn_channels: int = option(
         0,
-        "CNN: final conv channels (0 = automatic: 64 for SYNC, 19 for central, and for "
-        "marginal the width that matches the SYNC model's parameter count).",
+        "CNN: final conv channels (0 = automatic: 64 for SYNC, 19 for central, for marginal the SYNC model's "
+        "parameter count).",
         min=0,
         max=1024,
     )

@@ -28,8 +28,7 @@ class RunConfig(ConfigBase):
     seed: int = option(1, "Master random seed of the run.", min=0)
     tracker: str = option(
         "none",
-        "Also send the run's config and metrics to an experiment tracker: wandb, offline unless WANDB_MODE says "
-        "otherwise, kept in RUN_DIR/wandb (the colman[wandb] extra; see docs/train.md).",
+        "Also log the run to wandb (offline unless WANDB_MODE says otherwise; the colman[wandb] extra).",
         choices=("none", "wandb"),
     )
 

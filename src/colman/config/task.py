@@ -27,8 +27,8 @@ class TaskConfig(ConfigBase):
     )
     target: str = option(
         "Television",
-        "What the agents must find and lift: a liftable class or comma-separated classes (each episode draws one), "
-        "e.g. Television,ArmChair,Safe. Television is the paper's task.",
+        "What the agents find and lift: a liftable class or comma-separated classes, one drawn per episode "
+        "(the paper's: Television).",
     )
     target_split: str = option(
         "given",

@@ -55,10 +55,8 @@ class A3CConfig(ConfigBase):
                        min=1, max=4096)  # fmt: skip
     samplers: int = option(
         -1,
-        "Sampler processes that step --trainer batched's environments (frames in shared memory; a dead one is "
-        "replaced and its unfinished episodes run again): 0 steps them in the learner process; -1 (auto) is 0 "
-        "below 8 usable CPUs, else one per CPU left after two for the learner (at most --envs). The same numbers "
-        "either way on the same seeds.",
+        "Processes that step --trainer batched's environments (0: the learner's own; -1: 0 below 8 CPUs, else one "
+        "per CPU after two for the learner); the same numbers either way.",
         min=-1,
         max=4096,
     )
@@ -68,6 +66,15 @@ class A3CConfig(ConfigBase):
         min=0,
         max=1024,
     )
+    algo: str = option(
+        "a3c",
+        "Update rule of --trainer batched: a3c (the reference's, one step per rollout) or ppo (colman's: "
+        "clipped steps, docs/train.md).",
+        choices=("a3c", "ppo"),
+    )
+    ppo_epochs: int = option(2, "--algo ppo: passes over each rollout.", min=1, max=100)
+    ppo_minibatches: int = option(1, "--algo ppo: steps per pass, each on a share of --envs.", min=1)
+    ppo_clip: float = option(0.2, "--algo ppo: clip range of the probability ratio.", min=0.0, max=10.0)
     device: str = option(
         "auto",
         "Where --trainer batched and --distributed run the model and optimiser: cuda, cpu, or auto (cuda when "
@@ -98,12 +105,18 @@ class A3CConfig(ConfigBase):
             raise ConfigError(f"train.val_scenes (--val-scenes): {e}") from None
         # what the hogwild workers cannot do is refused, not ignored
         if self.trainer == "hogwild" and not self.distributed:
+            if self.algo != "a3c":
+                raise ConfigError("train.algo (--algo ppo) needs --trainer batched or --distributed: the hogwild "
+                                  "workers run the reference's A3C; add --trainer batched or drop --algo")  # fmt: skip
             if self.amp:
                 raise ConfigError("train.amp (--amp) needs --trainer batched or --distributed: the hogwild workers run "
                                   "float32 at batch 1 on the CPU; add --trainer batched or drop --amp")  # fmt: skip
             if self.device == "cuda":
                 raise ConfigError("train.device (--device cuda) needs --trainer batched or --distributed: the hogwild "
                                   "workers run on the CPU; add --trainer batched or drop --device")  # fmt: skip
+        if self.algo == "ppo" and self.ppo_minibatches > self.envs:
+            raise ConfigError(f"train.ppo_minibatches (--ppo-minibatches {self.ppo_minibatches}) splits the "
+                              f"--envs {self.envs} environments: use at most {self.envs}")  # fmt: skip
 
 
 @dataclass(frozen=True)

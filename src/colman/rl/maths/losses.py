@@ -95,6 +95,17 @@ def a3c_loss(
     return A3CLoss(policy=policy, value=value, entropy=entropy)
 
 
+def ppo_policy_gain(log_probs: Tensor, old_log_probs: Tensor, advantages: Tensor, clip: float) -> Tensor:
+    """PPO's clipped surrogate per step (Schulman et al. 2017, eq. 7), the counterpart of ``policy_gain``:
+    min(rho * A, clamp(rho, 1 - clip, 1 + clip) * A), rho = exp(log_probs - old_log_probs).
+
+    ``old_log_probs`` and ``advantages`` are the collection's (detached here). At rho = 1 (the first step on a
+    rollout) its gradient is A * grad log pi, the A3C policy term's."""
+    ratio = torch.exp(log_probs - old_log_probs.detach())
+    adv = advantages.detach()
+    return torch.minimum(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv)
+
+
 def expert_log_probs(joint_log_probs: Tensor, expert_actions: Tensor) -> Tensor:
     """log P_joint(expert pair at t) per step: joint_log_probs [T, n, n], expert_actions [T, 2] (long) -> [T]."""
     t = torch.arange(joint_log_probs.shape[0], device=joint_log_probs.device)

@@ -10,7 +10,9 @@ One :meth:`BatchedLearner.rollout` reads top to bottom:
    episode ends starts the next one at once (its state row zeroed) and goes on in the same rollout;
 3. the loss (:mod:`colman.rl.strategies.batched.loss`): each environment's rollout cut at episode ends into
    segments, each segment's loss exactly the hogwild worker's rollout loss, the batch's loss their sum;
-4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step.
+4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step; or, with ``--algo
+   ppo`` (colman's option), ``--ppo-epochs`` passes of ``--ppo-minibatches`` clipped steps over the rollout
+   (:mod:`colman.rl.strategies.batched.ppo`: the collection's forwards then ran without a graph).
 
 Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
 (:class:`colman.rl.loop.Trainer`); this class only turns episodes into updates.
@@ -21,7 +23,7 @@ from __future__ import annotations
 import random
 import signal
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,6 +36,7 @@ from colman.rl.maths.dagger import expert_probability, imitation_active, take_ex
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.strategies.batched.loss import Batch, batch_loss
 from colman.rl.strategies.batched.policy import BatchedPolicy, FrameBuffer
+from colman.rl.strategies.batched.ppo import Replay, ppo_update
 from colman.rl.strategies.batched.samplers import LocalEnvs, SamplerDied
 
 #: An episode that ended in a rollout, not yet counted: (ledger slot, episode, info, agent-steps, expert steps).
@@ -85,6 +88,7 @@ class _Rollout:
         self.took = torch.zeros(t_max, n, dtype=torch.bool)
         self.dones = torch.zeros(t_max, n, dtype=torch.bool)
         self.segment = torch.full((t_max, n), -1, dtype=torch.long)
+        self.zeroed = torch.zeros(t_max, n, dtype=torch.bool)  # state rows zeroed after the step (a replay's resets)
         self.raw_rewards = np.zeros((t_max, n, a), dtype=np.float32)
         self.seg_of = [-1] * n  # each environment's current segment
         self.seg_episode: list[int] = []
@@ -139,6 +143,8 @@ class BatchedLearner:
         self._loss_n: dict[int, dict[str, int]] = {}
         self._ended: list[Ended] = []
         self.reruns = 0  # episodes started over after their sampler died
+        self.ppo = train.algo == "ppo"
+        self.last_replay: Replay | None = None  # (record=True, --algo ppo) what the passes replayed
 
     # ---- episodes ------------------------------------------------------------------------------------------------
     def _start(self, i: int) -> bool:
@@ -240,11 +246,16 @@ class BatchedLearner:
         start_state = state
         outs, frames_seen = [], []
         r = self._roll = _Rollout(t_max, n, a)
+        replay = Replay([], [], r.zeroed) if self.ppo else None
         for t in range(t_max):
             x = self.frames.tensor()
             if self.record:
                 frames_seen.append(self.frames.view.copy())  # type: ignore[union-attr]
-            out, state = self.policy.forward(x, state, self.goals)
+            if replay is not None:  # the passes replay these forwards with their own graph
+                replay.frames.append(x)
+                replay.goals.append(None if self.goals is None else list(self.goals))
+            with torch.no_grad() if self.ppo else nullcontext():
+                out, state = self.policy.forward(x, state, self.goals)
             act, comp = self.policy.sample(out, self.gen)
             outs.append(out)
             try:
@@ -289,7 +300,8 @@ class BatchedLearner:
             r.actions[t], r.components[t] = act, comp
             if bool(r.dones[t].any()):
                 state = self.policy.reset_state(state, r.dones[t])
-            state = self._zero_fresh(state)
+            r.zeroed[t] = r.dones[t]
+            state = self._zero_fresh(state, r.zeroed[t])
         self.state, self._roll = state, None
         with torch.no_grad():
             nxt, _ = self.policy.forward(self.frames.tensor(), state, self.goals)
@@ -299,18 +311,26 @@ class BatchedLearner:
             frames_seen, start_state, r.actions, r.components, rewards, r.dones, r.experts, r.has_expert, r.took,
             r.segment, r.seg_episode, bootstrap,
         )  # fmt: skip
-        self._update(outs, batch)
+        if replay is not None:
+            ppo_update(self, outs, batch, replay)
+        else:
+            self._update(outs, batch)
         if self.record:
-            self.last = batch
+            self.last, self.last_replay = batch, replay
         ended, self._ended = self._ended, []
         return True, [self._log(*e) for e in ended] if count else ended
 
-    def _zero_fresh(self, state: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
-        """Zero the state rows of the environments whose episode started over (see :meth:`_rerun`)."""
+    def _zero_fresh(
+        self, state: tuple[torch.Tensor, ...], into: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, ...]:
+        """Zero the state rows of the environments whose episode started over (see :meth:`_rerun`); ``into`` (a
+        [N] bool row) gets them marked."""
         if not self._fresh:
             return state
         mask = torch.zeros(self.n, dtype=torch.bool)
         mask[sorted(self._fresh)] = True
+        if into is not None:
+            into |= mask
         self._fresh.clear()
         return self.policy.reset_state(state, mask)
 
@@ -321,12 +341,20 @@ class BatchedLearner:
 
     def _update(self, outs: list[Any], b: Batch) -> None:
         total, seg_parts = self.loss(outs, b)
+        self.log_parts(b, seg_parts)
+        self.apply(total, b)
+
+    def log_parts(self, b: Batch, seg_parts: dict[int, dict[str, float]]) -> None:
+        """Add each segment's logged loss parts to its episode's sums."""
         for s, row in seg_parts.items():
             e = b.episodes[s]
             sums, n = self._loss_sums.setdefault(e, {}), self._loss_n.setdefault(e, {})
             for k, v in row.items():
                 sums[k] = sums.get(k, 0.0) + v
                 n[k] = n.get(k, 0) + 1
+
+    def apply(self, total: torch.Tensor | None, b: Batch) -> None:
+        """One optimiser step on ``total``: backward, the ranks' sum (distributed), the clip, Adam."""
         has_gradient = total is not None and total.requires_grad
         if has_gradient or self.reduce_gradients is not None:
             self.optimizer.zero_grad(set_to_none=True)

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 
 from colman.config import A3CConfig, DaggerConfig
-from colman.rl.maths.losses import a3c_step_terms, expert_log_probs
+from colman.rl.maths.losses import A3CStepTerms, a3c_step_terms, expert_log_probs, ppo_policy_gain
+from colman.rl.maths.returns import discounted_returns, gae_advantages
 from colman.rl.strategies.batched.policy import BatchedPolicy
 
 
@@ -40,14 +41,55 @@ class Batch:
     bootstrap: torch.Tensor  # [N, K] V after the last step
     loss: float = 0.0
 
+    def columns(self, cols: torch.Tensor) -> Batch:
+        """The batch of the environments ``cols`` (sorted indices): what one PPO minibatch trains on. Segment
+        indices stay the batch's (each segment lies in one environment's column)."""
+        c = cols.tolist()
+        return Batch(
+            [f[c] for f in self.frames], tuple(s[cols.to(s.device)] for s in self.start_state), self.actions[:, cols],
+            self.components[:, cols], self.rewards[:, cols], self.dones[:, cols], self.experts[:, cols],
+            self.has_expert[:, cols], self.took[:, cols], self.segment[:, cols], self.episodes, self.bootstrap[cols],
+        )  # fmt: skip
+
+
+@dataclass
+class PPOTargets:
+    """What ``--algo ppo`` holds fixed over its passes on a rollout, ``[T, N, K]``: the collection's log-probs of
+    the actions taken, the GAE advantages and the returns (from the collection's values, as A3C's are)."""
+
+    old_log_probs: torch.Tensor
+    advantages: torch.Tensor
+    returns: torch.Tensor
+    clip: float
+
+    def columns(self, cols: torch.Tensor) -> PPOTargets:
+        c = cols.to(self.advantages.device)
+        return PPOTargets(self.old_log_probs[:, c], self.advantages[:, c], self.returns[:, c], self.clip)
+
+
+@torch.no_grad()
+def ppo_targets(model: BatchedPolicy, outs: list[Any], b: Batch, train: A3CConfig) -> PPOTargets:
+    """The rollout's fixed PPO targets from the collection's forwards ``outs`` (the same returns and advantages
+    as :func:`colman.rl.maths.losses.a3c_step_terms` computes)."""
+    dev = outs[0].values.device
+    lp, _, val, _ = model.terms(outs, b.actions, b.components, False)
+    ends = (b.dones | (b.segment < 0)).to(dev)
+    rewards, boot = b.rewards.to(dev), b.bootstrap.to(dev)
+    returns = discounted_returns(rewards, boot, train.gamma, ends)
+    adv = gae_advantages(rewards, val, boot, train.gamma, train.gae_lambda, ends)
+    return PPOTargets(lp, adv, returns, train.ppo_clip)
+
 
 def batch_loss(
-    model: BatchedPolicy, outs: list[Any], b: Batch, train: A3CConfig, dagger: DaggerConfig
-) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:
+    model: BatchedPolicy, outs: list[Any], b: Batch, train: A3CConfig, dagger: DaggerConfig,
+    ppo: PPOTargets | None = None,
+) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:  # fmt: skip
     """The batch's loss (the sum of its segments' hogwild rollout losses) and each segment's logged parts.
 
     ``outs``: the T forwards of the rollout (with their graph); the parts per segment are detached floats, by
-    segment index (a segment whose steps were all struck, its episode running again, is left out)."""
+    segment index (a segment whose steps were all struck, its episode running again, is left out). With ``ppo``
+    (``--algo ppo``) the policy term is PPO's clipped surrogate and the value term regresses the fixed returns;
+    the weights, the entropy and the imitation terms are A3C's."""
     dev = outs[0].values.device
     valid = b.segment >= 0
     n_seg = len(b.episodes)
@@ -70,10 +112,14 @@ def batch_loss(
     lp, ent, val, jl = model.terms(outs, b.actions, b.components, use_joint)
     # a step after which the episode ended, or after which the environment had no episode, bootstraps nothing
     ends = (b.dones | ~valid).to(dev)
-    terms = a3c_step_terms(
-        lp, ent, val, b.rewards.to(dev), b.bootstrap.to(dev), gamma=train.gamma,
-        gae_lambda=train.gae_lambda, dones=ends,
-    )  # fmt: skip
+    if ppo is None:
+        terms = a3c_step_terms(
+            lp, ent, val, b.rewards.to(dev), b.bootstrap.to(dev), gamma=train.gamma,
+            gae_lambda=train.gae_lambda, dones=ends,
+        )  # fmt: skip
+    else:
+        gain = ppo_policy_gain(lp, ppo.old_log_probs, ppo.advantages, ppo.clip)
+        terms = A3CStepTerms(policy_gain=gain, half_sq_error=0.5 * (ppo.returns - val).pow(2), entropy=ent)
     policy = -terms.policy_gain.sum(-1) * w_a3c
     value = train.value_coef * terms.half_sq_error.sum(-1) * w_a3c
     entropy = -train.entropy_coef * terms.entropy.sum(-1) * w_a3c

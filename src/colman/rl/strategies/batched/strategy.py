@@ -14,7 +14,7 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from colman.rl.counters import Counters
-from colman.rl.strategies import Strategy
+from colman.rl.strategies import Strategy, unused_options
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.policy import (
     BatchedPolicy,
@@ -37,6 +37,14 @@ class Batched(Strategy):
     unused = (("workers", "serial"), "the hogwild workers", "the batched learner: --envs")
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
+        if self.cfg.algo == "a3c":
+            ppo = unused_options(self.cfg, ("ppo_epochs", "ppo_minibatches", "ppo_clip"), "--algo ppo",
+                                 "the A3C update: one step per rollout")  # fmt: skip
+            if ppo is not None:
+                self.loop.note(ppo)
+        else:
+            self.loop.note(f"--algo ppo (colman's, not the paper's): {self.cfg.ppo_epochs} passes of "
+                           f"{self.cfg.ppo_minibatches} clipped steps ({self.cfg.ppo_clip:g}) over each rollout")  # fmt: skip
         self.device = resolve_device(self.cfg.device, note=self.loop.note)
         # the console script pins every process to one thread (colman.threads); the batched model gains from more
         cpus = available_cpus()

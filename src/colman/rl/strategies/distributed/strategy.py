@@ -38,6 +38,7 @@ from colman.rl.problems import Problem
 from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched.learner import ledger_slots
 from colman.rl.strategies.batched.policy import amp_note, make_optimizer, prepare_model, resolve_device
+from colman.rl.strategies.batched.ppo import steps_per_rollout
 from colman.rl.strategies.batched.strategy import Batched
 from colman.rl.strategies.distributed.launch import scene_shard
 from colman.rl.strategies.distributed.sync import GradientAllReduce, RankLedger, stop_flag
@@ -137,14 +138,16 @@ class Distributed(Strategy):
 
     # ---- the updates ---------------------------------------------------------------------------------------------
     def _idle_update(self) -> None:
-        """A rank without episodes left takes part in the update with no gradient, and steps as the others do."""
+        """A rank without episodes left takes part in the updates with no gradient, and steps as the others do (as
+        many times as a rollout steps: ``--algo ppo`` takes several)."""
         opt = self.loop.optimizer
-        opt.zero_grad(set_to_none=True)
-        if self.sync(self.params, False):
-            if self.cfg.grad_clip > 0:
-                clip_grad_inf_norm_(self.params, self.cfg.grad_clip)
-            opt.step()
-            self.ledger.add_update()
+        for _ in range(steps_per_rollout(self.cfg, self.cfg.envs)):
+            opt.zero_grad(set_to_none=True)
+            if self.sync(self.params, False):
+                if self.cfg.grad_clip > 0:
+                    clip_grad_inf_norm_(self.params, self.cfg.grad_clip)
+                opt.step()
+                self.ledger.add_update()
 
     def run(self) -> None:
         loop = self.loop

@@ -67,7 +67,8 @@ def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S, drain: Any = N
 
 class Hogwild(Strategy):
     name = "hogwild"
-    unused = (("envs", "samplers", "threads"), "--trainer batched", "the hogwild workers: --workers")
+    unused = (("envs", "samplers", "threads", "ppo_epochs", "ppo_minibatches", "ppo_clip"), "--trainer batched",
+              "the hogwild workers: --workers")  # fmt: skip
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
         model.share_memory()
