@@ -49,6 +49,11 @@ CONFIGS = {
     "batched-e8r10": "--trainer batched --threads 1 --envs 8 --rollout 10",
     "batched-e2r5": "--trainer batched --threads 1 --envs 2 --rollout 5",
     "batched-e4r10-lr3e-3": "--trainer batched --threads 1 --envs 4 --rollout 10 --lr 3e-3",
+    # --algo ppo: passes (e) x minibatches (m) optimiser steps per rollout
+    "ppo-e4r10-m2": "--trainer batched --threads 1 --envs 4 --rollout 10 --algo ppo --ppo-epochs 1 --ppo-minibatches 2",
+    "ppo-e4r10-e2m2": "--trainer batched --threads 1 --envs 4 --rollout 10 --algo ppo --ppo-epochs 2 --ppo-minibatches 2",
+    "ppo-e4r10-e4m2": "--trainer batched --threads 1 --envs 4 --rollout 10 --algo ppo --ppo-epochs 4 --ppo-minibatches 2",
+    "ppo-e8r10-e2m4": "--trainer batched --threads 1 --envs 8 --rollout 10 --algo ppo --ppo-epochs 2 --ppo-minibatches 4",
 }
 VAL_SCENES = "living-val"
 
@@ -84,7 +89,7 @@ def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, ever
     for k, (name, args, seed) in enumerate(jobs):
         run = out / "runs" / f"{name}-s{seed}"
         meta = run.parent / f"{run.name}.launch.json"
-        if meta.is_file() and json.loads(meta.read_text()).get("done"):
+        if _done(out, name, seed):
             continue
         if run.exists():  # a run killed before the bench recorded it done: train it again from scratch
             subprocess.call(["rm", "-rf", str(run)])
@@ -119,6 +124,12 @@ def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, ever
         info = json.loads(meta.read_text())
         info.update(done=True, stopped=time.time(), returncode=p.returncode)
         meta.write_text(json.dumps(info))
+
+
+def _done(out: Path, name: str, seed: int) -> bool:
+    """Whether the run of ``name`` and ``seed`` in ``out`` was trained to its budget (its launch.json says done)."""
+    meta = out / "runs" / f"{name}-s{seed}.launch.json"
+    return meta.is_file() and bool(json.loads(meta.read_text()).get("done"))
 
 
 def checkpoints(run: Path, launched: float, points: int) -> list[tuple[float, Path]]:
@@ -215,7 +226,7 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.score_only:
         for seed in seeds:  # the configurations of one seed share the same seconds, one core each
-            jobs = [(n, table[n], seed) for n in names]
+            jobs = [(n, table[n], seed) for n in names if not _done(args.out, n, seed)]
             for k in range(0, len(jobs), max(1, len(_cores()))):
                 train_pair(jobs[k : k + max(1, len(_cores()))], args.out, args.minutes, args.checkpoint_every)
     curves: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
