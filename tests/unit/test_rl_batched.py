@@ -24,6 +24,7 @@ from colman.rl.strategies.batched.policy import (
 )
 from colman.rl.strategies.batched.strategy import learner_threads
 from colman.rl.strategies.hogwild.worker import rollout_loss
+from small_furnlift import small_furnlift_settings
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
 pytestmark = pytest.mark.numerics
@@ -121,15 +122,7 @@ def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, 
 @pytest.mark.parametrize("head", ["sync", "central"])
 def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_furnlift(tmp_path, monkeypatch, head):
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
-    cfgs = TrainSettings.from_configs(
-        {
-            "sim": SimConfig(),
-            "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_start_steps=2, max_agent_steps=12),
-            "model": ModelConfig(encoder="cnn", head=head),
-            "train": A3CConfig(rollout=8),
-            "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
-        }
-    )
+    cfgs = small_furnlift_settings(head)
     problem = Problem("furnlift", cfgs)
     torch.manual_seed(1)
     model = problem.build_model()

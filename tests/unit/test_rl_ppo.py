@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from colman.cli.app import main
-from colman.config import A3CConfig, DaggerConfig, ModelConfig, SimConfig, TaskConfig
-from colman.config.settings import TrainSettings
+from colman.config import A3CConfig, DaggerConfig
 from colman.errors import ConfigError
 from colman.rl.checkpoint import load_checkpoint
 from colman.rl.counters import Counters
@@ -20,6 +19,7 @@ from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.policy import BatchedPolicy, make_optimizer
 from colman.rl.strategies.batched.ppo import minibatches, replay
+from small_furnlift import small_furnlift_settings
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
 pytestmark = pytest.mark.numerics
@@ -73,15 +73,7 @@ def test_one_pass_of_one_step_takes_the_a3c_step_toy():
 def test_one_pass_of_one_step_takes_the_a3c_step_furnlift(tmp_path, monkeypatch, head):
     """The CNN + TBONE model over FurnLift episodes that end inside the rollout (the replay's resets)."""
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
-    cfgs = TrainSettings.from_configs(
-        {
-            "sim": SimConfig(),
-            "task": TaskConfig(scenes="FloorPlan201", scene_type="static", max_start_steps=2, max_agent_steps=12),
-            "model": ModelConfig(encoder="cnn", head=head),
-            "train": A3CConfig(rollout=8),
-            "dagger": DaggerConfig(warm_episodes=1_000_000, expert_prob=0.4),
-        }
-    )
+    cfgs = small_furnlift_settings(head)
     problem = Problem("furnlift", cfgs)
     torch.manual_seed(1)
     models = [problem.build_model()]
