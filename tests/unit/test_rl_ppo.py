@@ -97,6 +97,48 @@ def test_one_pass_of_one_step_takes_the_a3c_step_furnlift(tmp_path, monkeypatch,
             learner.close()
 
 
+class GradientSum(torch.optim.SGD):
+    """Weights that stay put, and the sum of the gradients of every step taken."""
+
+    def __init__(self, params) -> None:  # type: ignore[no-untyped-def]
+        self.held = [p for p in params if p.requires_grad]
+        super().__init__(self.held, lr=0.0)
+        self.sum = [torch.zeros_like(p) for p in self.held]
+        self.steps = 0
+
+    def step(self, closure=None):  # type: ignore[no-untyped-def, override]
+        self.steps += 1
+        for s, p in zip(self.sum, self.held, strict=True):
+            if p.grad is not None:
+                s += p.grad
+
+
+@pytest.mark.parametrize(("epochs", "parts", "times"), [(1, 2, 1), (2, 1, 2), (1, 3, 1)])
+def test_replayed_steps_sum_to_the_a3c_gradient_toy(epochs, parts, times):
+    """With the weights held still, the steps' gradients over a pass sum to A3C's gradient of the whole rollout (the
+    loss is a sum over segments, and each step's share replays the collection exactly); two passes: twice."""
+    torch.manual_seed(4)
+    models = [ToySyncModel()]
+    models.append(copy.deepcopy(models[0]))
+    opts, learners = [], []
+    for model, algo in zip(models, ("a3c", "ppo"), strict=True):
+        train = A3CConfig(rollout=9, gae_lambda=0.9, grad_clip=0.0, trainer="batched", algo=algo,
+                          ppo_epochs=epochs, ppo_minibatches=parts)  # fmt: skip
+        opts.append(GradientSum(model.parameters()))
+        envs = [ToyLiftEnv(length=4, max_joint_steps=5 + i) for i in range(3)]
+        learners.append(BatchedLearner(envs, BatchedPolicy(model, torch.device("cpu")), opts[-1],
+                                       Counters(n_slots=ledger_slots(3, 9)), train,
+                                       DaggerConfig(warm_episodes=1_000_000, expert_prob=0.5), run_seed=3,
+                                       total_episodes=10_000))  # fmt: skip
+    for _ in range(2):  # the second rollout starts from carried-over state
+        for learner in learners:
+            learner.rollout()
+    assert opts[0].steps == 2 and opts[1].steps == 2 * epochs * parts
+    for a, p in zip(opts[0].sum, opts[1].sum, strict=True):
+        torch.testing.assert_close(p, times * a, rtol=1e-4, atol=1e-6)
+    assert max(float(a.abs().max()) for a in opts[0].sum) > 1e-3
+
+
 def test_a_minibatch_replays_its_environments_exactly():
     torch.manual_seed(2)
     model = ToySyncModel()
@@ -162,3 +204,32 @@ def test_ppo_options_without_algo_ppo_are_named(tmp_path, capsys):
     assert _toy_run(tmp_path, "a3c", "--trainer", "batched", "--envs", "2", "--ppo-epochs", "3") == 0
     out = capsys.readouterr()
     assert "--ppo-epochs 3: an option of --algo ppo, which this run does not use" in out.out + out.err
+
+
+def test_replayed_steps_sum_to_the_a3c_gradient_furnlift(tmp_path, monkeypatch):
+    """The CNN + TBONE + SYNC model, two environments replayed one per step."""
+    monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
+    cfgs = small_furnlift_settings("sync")
+    problem = Problem("furnlift", cfgs)
+    torch.manual_seed(1)
+    models = [problem.build_model()]
+    models.append(copy.deepcopy(models[0]))
+    opts, learners = [], []
+    for model, algo in zip(models, ("a3c", "ppo"), strict=True):
+        envs = [problem.make_env("train", i, size=84) for i in range(2)]
+        train = A3CConfig(rollout=8, grad_clip=0.0, trainer="batched", algo=algo, ppo_epochs=1, ppo_minibatches=2)
+        opts.append(GradientSum(model.parameters()))
+        learners.append(BatchedLearner(envs, BatchedPolicy(model, torch.device("cpu")), opts[-1],
+                                       Counters(n_slots=ledger_slots(2, 8)), train, cfgs["dagger"], run_seed=3,
+                                       total_episodes=10_000, record=True))  # fmt: skip
+    try:
+        for _ in range(2):
+            for learner in learners:
+                learner.rollout()
+        assert learners[1].last is not None and learners[1].last.dones.any()
+        assert opts[1].steps == 2 * opts[0].steps == 4
+        for a, p in zip(opts[0].sum, opts[1].sum, strict=True):
+            torch.testing.assert_close(p, a, rtol=1e-3, atol=1e-5)
+    finally:
+        for learner in learners:
+            learner.close()

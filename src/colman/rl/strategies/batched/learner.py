@@ -12,7 +12,7 @@ One :meth:`BatchedLearner.rollout` reads top to bottom:
    segments, each segment's loss exactly the hogwild worker's rollout loss, the batch's loss their sum;
 4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step; or, with ``--algo
    ppo`` (colman's option), ``--ppo-epochs`` passes of ``--ppo-minibatches`` clipped steps over the rollout
-   (:mod:`colman.rl.strategies.batched.ppo`: the collection's forwards then ran without a graph).
+   (:mod:`colman.rl.strategies.batched.ppo`).
 
 Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
 (:class:`colman.rl.loop.Trainer`); this class only turns episodes into updates.
@@ -36,7 +36,7 @@ from colman.rl.maths.dagger import expert_probability, imitation_active, take_ex
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.strategies.batched.loss import Batch, batch_loss
 from colman.rl.strategies.batched.policy import BatchedPolicy, FrameBuffer
-from colman.rl.strategies.batched.ppo import Replay, ppo_update
+from colman.rl.strategies.batched.ppo import Replay, ppo_update, steps_per_rollout
 from colman.rl.strategies.batched.samplers import LocalEnvs, SamplerDied
 
 #: An episode that ended in a rollout, not yet counted: (ledger slot, episode, info, agent-steps, expert steps).
@@ -144,6 +144,8 @@ class BatchedLearner:
         self._ended: list[Ended] = []
         self.reruns = 0  # episodes started over after their sampler died
         self.ppo = train.algo == "ppo"
+        # the collection's forwards keep their graph unless every PPO step replays its share of the rollout
+        self.graph = not self.ppo or min(train.ppo_minibatches, self.n) == 1
         self.last_replay: Replay | None = None  # (record=True, --algo ppo) what the passes replayed
 
     # ---- episodes ------------------------------------------------------------------------------------------------
@@ -239,7 +241,9 @@ class BatchedLearner:
                 self._start(i)
         if all(s.episode is None for s in self.slots):
             return False, []
-        self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + self.counters.updates) + (self.stream << 32))
+        # each rollout's sampling stream, by the rollout's index (A3C: the update count; PPO steps several times)
+        index = self.counters.updates // steps_per_rollout(self.cfg, self.n)
+        self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + index) + (self.stream << 32))
         self.policy.model.train()
         n, a, t_max = self.n, self.n_agents, self.cfg.rollout
         state = self._zero_fresh(self.policy.detach_state(self.state))
@@ -254,7 +258,7 @@ class BatchedLearner:
             if replay is not None:  # the passes replay these forwards with their own graph
                 replay.frames.append(x)
                 replay.goals.append(None if self.goals is None else list(self.goals))
-            with torch.no_grad() if self.ppo else nullcontext():
+            with nullcontext() if self.graph else torch.no_grad():
                 out, state = self.policy.forward(x, state, self.goals)
             act, comp = self.policy.sample(out, self.gen)
             outs.append(out)

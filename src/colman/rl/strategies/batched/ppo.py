@@ -12,8 +12,9 @@ Per step the loss is the batched A3C loss (:func:`colman.rl.strategies.batched.l
 per-segment weights, entropy and imitation terms) with two changes: the policy term is the clipped surrogate
 (:func:`colman.rl.maths.losses.ppo_policy_gain`) on advantages fixed at collection, and the value term regresses
 the returns fixed at collection. At one pass of one step (``--ppo-epochs 1 --ppo-minibatches 1``) the step is
-A3C's (the ratio is 1 and the gradients agree); the collection's forwards then ran without a graph, and each step
-runs its own forward and backward: a pass costs about one forward and one backward of the rollout.
+A3C's (the ratio is 1 and the gradients agree). With one minibatch the first step uses the collection's forwards,
+with their graph, as A3C does; every other step replays its share of the rollout: a pass costs about one forward
+and one backward of the rollout.
 
 The per-episode losses logged are those of the last pass.
 """
@@ -74,7 +75,7 @@ def minibatches(n: int, k: int, generator: torch.Generator) -> list[torch.Tensor
 
 def ppo_update(learner: BatchedLearner, outs: list[Any], b: Batch, rep: Replay) -> None:
     """``--ppo-epochs`` x ``--ppo-minibatches`` optimiser steps on the rollout ``b`` (``outs``: its collection's
-    forwards, without a graph)."""
+    forwards; with their graph when there is one minibatch)."""
     cfg, policy = learner.cfg, learner.policy
     targets = ppo_targets(policy, outs, b, cfg)
     k = steps_per_rollout(cfg, learner.n) // cfg.ppo_epochs
@@ -82,8 +83,10 @@ def ppo_update(learner: BatchedLearner, outs: list[Any], b: Batch, rep: Replay) 
         last = epoch == cfg.ppo_epochs - 1
         for cols in minibatches(learner.n, k, learner.gen):
             part = b.columns(cols)
-            total, seg_parts = batch_loss(policy, replay(policy, rep, b.start_state, cols), part, cfg, learner.dagger,
-                                          targets.columns(cols))  # fmt: skip
+            # the first step of one minibatch runs on the weights that collected: the collection's graph serves
+            fresh = outs if epoch == 0 and k == 1 and outs[0].values.requires_grad else None
+            now = fresh or replay(policy, rep, b.start_state, cols)
+            total, seg_parts = batch_loss(policy, now, part, cfg, learner.dagger, targets.columns(cols))
             if last:
                 learner.log_parts(b, seg_parts)
             learner.apply(total, b)
