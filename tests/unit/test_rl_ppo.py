@@ -69,20 +69,21 @@ def test_one_pass_of_one_step_takes_the_a3c_step_toy():
     assert a3c.counters.updates == ppo.counters.updates == 3
 
 
-@pytest.mark.parametrize("head", ["sync", "central"])
-def test_one_pass_of_one_step_takes_the_a3c_step_furnlift(tmp_path, monkeypatch, head):
-    """The CNN + TBONE model over FurnLift episodes that end inside the rollout (the replay's resets)."""
+def _furnlift_pair(tmp_path, monkeypatch, head: str, make_opt, **ppo) -> tuple[list, list]:  # type: ignore[no-untyped-def]
+    """Two copies of one FurnLift model, one trained by A3C and one by ``--algo ppo`` (``ppo``: its options), two
+    rollouts of 2 environments each (episodes end inside them); returns (the models, their optimisers)."""
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
     cfgs = small_furnlift_settings(head)
     problem = Problem("furnlift", cfgs)
     torch.manual_seed(1)
     models = [problem.build_model()]
     models.append(copy.deepcopy(models[0]))
-    learners = []
+    opts, learners = [], []
     for model, algo in zip(models, ("a3c", "ppo"), strict=True):
         envs = [problem.make_env("train", i, size=84) for i in range(2)]
-        train = A3CConfig(rollout=8, trainer="batched", algo=algo, ppo_epochs=1)
-        learners.append(BatchedLearner(envs, BatchedPolicy(model, torch.device("cpu")), make_optimizer(model, 1e-3),
+        train = A3CConfig(rollout=8, trainer="batched", algo=algo, **ppo)
+        opts.append(make_opt(model))
+        learners.append(BatchedLearner(envs, BatchedPolicy(model, torch.device("cpu")), opts[-1],
                                        Counters(n_slots=ledger_slots(2, 8)), train, cfgs["dagger"], run_seed=3,
                                        total_episodes=10_000, record=True))  # fmt: skip
     try:
@@ -90,11 +91,18 @@ def test_one_pass_of_one_step_takes_the_a3c_step_furnlift(tmp_path, monkeypatch,
             for learner in learners:
                 learner.rollout()
         assert learners[1].last is not None and learners[1].last.dones.any()
-        for (name, p), q in zip(models[0].named_parameters(), models[1].parameters(), strict=True):
-            torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-5, msg=name)
     finally:
         for learner in learners:
             learner.close()
+    return models, opts
+
+
+@pytest.mark.parametrize("head", ["sync", "central"])
+def test_one_pass_of_one_step_takes_the_a3c_step_furnlift(tmp_path, monkeypatch, head):
+    """The CNN + TBONE model over FurnLift episodes that end inside the rollout (the replay's resets)."""
+    models, _ = _furnlift_pair(tmp_path, monkeypatch, head, lambda m: make_optimizer(m, 1e-3), ppo_epochs=1)
+    for (name, p), q in zip(models[0].named_parameters(), models[1].parameters(), strict=True):
+        torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-5, msg=name)
 
 
 class GradientSum(torch.optim.SGD):
@@ -208,28 +216,8 @@ def test_ppo_options_without_algo_ppo_are_named(tmp_path, capsys):
 
 def test_replayed_steps_sum_to_the_a3c_gradient_furnlift(tmp_path, monkeypatch):
     """The CNN + TBONE + SYNC model, two environments replayed one per step."""
-    monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
-    cfgs = small_furnlift_settings("sync")
-    problem = Problem("furnlift", cfgs)
-    torch.manual_seed(1)
-    models = [problem.build_model()]
-    models.append(copy.deepcopy(models[0]))
-    opts, learners = [], []
-    for model, algo in zip(models, ("a3c", "ppo"), strict=True):
-        envs = [problem.make_env("train", i, size=84) for i in range(2)]
-        train = A3CConfig(rollout=8, grad_clip=0.0, trainer="batched", algo=algo, ppo_epochs=1, ppo_minibatches=2)
-        opts.append(GradientSum(model.parameters()))
-        learners.append(BatchedLearner(envs, BatchedPolicy(model, torch.device("cpu")), opts[-1],
-                                       Counters(n_slots=ledger_slots(2, 8)), train, cfgs["dagger"], run_seed=3,
-                                       total_episodes=10_000, record=True))  # fmt: skip
-    try:
-        for _ in range(2):
-            for learner in learners:
-                learner.rollout()
-        assert learners[1].last is not None and learners[1].last.dones.any()
-        assert opts[1].steps == 2 * opts[0].steps == 4
-        for a, p in zip(opts[0].sum, opts[1].sum, strict=True):
-            torch.testing.assert_close(p, a, rtol=1e-3, atol=1e-5)
-    finally:
-        for learner in learners:
-            learner.close()
+    _, opts = _furnlift_pair(tmp_path, monkeypatch, "sync", lambda m: GradientSum(m.parameters()), grad_clip=0.0,
+                             ppo_epochs=1, ppo_minibatches=2)  # fmt: skip
+    assert opts[1].steps == 2 * opts[0].steps == 4
+    for a, p in zip(opts[0].sum, opts[1].sum, strict=True):
+        torch.testing.assert_close(p, a, rtol=1e-3, atol=1e-5)
