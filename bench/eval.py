@@ -16,16 +16,16 @@ Figures (each baseline is measured in the same run, on the same episodes):
   eval.expert_training_joint_search_ms and eval.expert_training_best_pair_us split out its joint searches (with
   the tables an episode's first search makes) and goal pair choices, and eval.joint_search_near_ms times the
   bounded joint search alone from start states next to each other by the goals (the golden test's,
-  ``colman.testing.near_starts``). With ``--baseline-rev REV`` each of them has as its baseline the planner of git
-  revision REV on the same states (a worktree of REV, replayed in a process of its own), and
-  eval.expert_training_mismatches counts the calls where the two planners answer differently (0 while the
-  expert's behaviour is unchanged). For instance ``--baseline-rev b11186c``: the planner before its array-based
-  joint search, its kept bound tables and its per-row goal pairs.
+  ``colman.testing.near_starts``). Each of them has as its baseline the planner of git revision ``--baseline-rev``
+  on the same states (a worktree of it, replayed in a process of its own), and eval.expert_training_mismatches
+  counts the calls where the two planners answer differently (0 while the expert's behaviour is unchanged). The
+  default, ``BASELINE_REV``, is the planner before its array-based joint search, its kept bound tables and its
+  per-row goal pairs; ``--baseline-rev none`` (or a tree without that revision's history) reports them alone.
 
 Short by default (2 scenes x 10 episodes); ``COLMAN_BENCH_EPISODES`` changes the count per scene
 (``COLMAN_BENCH_TRAINING_EPISODES``: the DAgger-like trajectories per action set, default 20).
 
-    python bench/eval.py [--baseline-rev REV]
+    python bench/eval.py [--baseline-rev REV|none]
 """
 
 from __future__ import annotations
@@ -52,6 +52,8 @@ from colman.tasks.expert import ExpertPlanner  # noqa: E402
 from colman.tasks.joint_plan import joint_plan  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+#: The planner the DAgger-like figures are compared with: the revision before its array-based joint search.
+BASELINE_REV = "b11186c"
 
 
 class _UncachedPlanner(ExpertPlanner):
@@ -105,6 +107,12 @@ def offpath(env: FurnLiftEnv, episodes: int, steps: int = 150, seed: int = 0) ->
     return sum(new) / len(new), sum(old) / len(old), len(new)
 
 
+def has_revision(rev: str) -> bool:
+    """Whether this checkout's git history holds ``rev`` (a source tarball or a shallow clone may not)."""
+    probe = ["git", "-C", str(HERE.parent), "cat-file", "-e", f"{rev}^{{commit}}"]
+    return subprocess.run(probe, capture_output=True).returncode == 0
+
+
 def baseline(rev: str, rec: dict) -> dict:
     """The planner of git revision ``rev`` replayed on ``rec``'s states (bench/_planner_timing.py), in a process of
     its own with a worktree of ``rev`` first on its path; the worktree is removed again."""
@@ -129,10 +137,17 @@ def baseline(rev: str, rec: dict) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="Evaluation speed: episode generation, the expert, its planning.")
-    parser.add_argument("--baseline-rev", metavar="REV",
+    parser.add_argument("--baseline-rev", metavar="REV", default=BASELINE_REV,
                         help="time the planner of git revision REV on the same DAgger-like states as this tree's "
-                        "(the baselines of the expert_training_* and joint_search_near_ms figures)")  # fmt: skip
+                        "(the baselines of the expert_training_* and joint_search_near_ms figures; default "
+                        f"{BASELINE_REV}; none: no baseline)")  # fmt: skip
     args = parser.parse_args()
+    rev = None if args.baseline_rev.lower() == "none" else args.baseline_rev
+    if rev is not None and not has_revision(rev):
+        if args.baseline_rev != BASELINE_REV:
+            raise SystemExit(f"--baseline-rev {rev}: no such revision in this checkout's git history")
+        print(f"bench eval: no baseline planner ({rev} is not in this checkout's history): its figures stand alone")
+        rev = None
     b = Bench("eval")
     n = int(os.environ.get("COLMAN_BENCH_EPISODES", "10"))
     scenes = ["FloorPlan226", "FloorPlan227"]
@@ -179,7 +194,7 @@ def main() -> None:
     b.report("expert_offpath_calls", n_calls, "calls")
     env.close()
     new, rec = _planner_timing.record(int(os.environ.get("COLMAN_BENCH_TRAINING_EPISODES", "20")))
-    old = baseline(args.baseline_rev, rec) if args.baseline_rev else None
+    old = baseline(rev, rec) if rev else None
 
     def figure(key: str, scale: float, value: str, calls: str, unit: str) -> None:
         mean = scale * new[value] / new[calls] if new[calls] else float("nan")
@@ -187,7 +202,7 @@ def main() -> None:
             b.report(key, mean, unit)
         else:
             b.compare(key, mean, scale * old[value] / old[calls] if old[calls] else float("nan"), unit,
-                      baseline_rev=args.baseline_rev)  # fmt: skip
+                      baseline_rev=rev)  # fmt: skip
 
     figure("expert_training_call_us", 1e6, "call", "calls", "us")
     b.report("expert_training_calls", new["calls"], "calls")
