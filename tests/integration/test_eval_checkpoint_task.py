@@ -79,3 +79,44 @@ def test_linked_options_come_together_and_other_training_scenes_are_named():
     assert "--scenes FloorPlan201" in lines[-1]
     _, lines = trained_task(EvalSettings(), TrainSettings(task=TaskConfig(scene_type="static")))
     assert lines == []  # trained on the training scenes: nothing to say
+
+
+def _counting(monkeypatch):
+    """Record every torch.load (its file and weights_only) and every model build for the rest of the test."""
+    reads, builds = [], []
+    load, build = torch.load, Problem.build_model
+
+    def counting_load(f, *args, **kwargs):
+        reads.append((str(f), kwargs.get("weights_only")))
+        return load(f, *args, **kwargs)
+
+    def counting_build(self):
+        builds.append(self.name)
+        return build(self)
+
+    monkeypatch.setattr(torch, "load", counting_load)
+    monkeypatch.setattr(Problem, "build_model", counting_build)
+    return reads, builds
+
+
+def test_an_eval_reads_the_checkpoint_once_and_builds_its_model_once(tmp_path, capsys, monkeypatch):
+    from colman.config.settings import EvalSettings
+    from colman.evaluation.agents import make_agent
+
+    _checkpoint(tmp_path)
+    path = str(tmp_path / "runs" / "easy" / "checkpoints" / "last.pt")
+    reads, builds = _counting(monkeypatch)
+    out, _, _, rows = _eval(tmp_path, capsys, "once")
+    assert len(rows) == 2 and "checkpoint" in out
+    assert reads == [(path, True)] and builds == ["furnlift"]
+    # what each --workers process does (colman.evaluation.evaluator's worker start-up): its own read and build
+    reads.clear(), builds.clear()
+    agent = make_agent("checkpoint", EvalSettings().replace(eval=EvalSettings().eval.replace(checkpoint=path)))
+    assert agent.name == "easy-ep0000001" and reads == [(path, True)] and builds == ["furnlift"]
+
+
+def test_workers_score_a_checkpoint_as_the_serial_mode_does(tmp_path, capsys):
+    _checkpoint(tmp_path)  # 11 episodes: more than one chunk of 10, so two worker processes share them
+    *_, serial = _eval(tmp_path, capsys, "serial", "--episodes", "11")
+    *_, parallel = _eval(tmp_path, capsys, "parallel", "--episodes", "11", "--workers", "2")
+    assert len(serial) == 11 and parallel == serial

@@ -26,7 +26,7 @@ from colman.cli.app import main
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.settings import TrainSettings
 from colman.errors import CheckpointError
-from colman.evaluation.checkpoint_agent import load_policy
+from colman.evaluation.checkpoint_agent import policy_of
 from colman.policies import load_model_checkpoint
 from colman.rl.checkpoint import (
     export_eval_checkpoint,
@@ -99,7 +99,8 @@ def test_an_old_furnlift_training_checkpoint_loads_for_eval_and_as_a_policy(tmp_
     cfgs = _configs()
     model = _furnlift_model(cfgs)
     _old_train_checkpoint(tmp_path / "last.pt", model, cfgs)
-    policy, configs, ck = load_policy(str(tmp_path / "last.pt"))
+    ck = load_checkpoint(tmp_path / "last.pt")
+    policy, configs = policy_of(ck)
     want = model.state_dict()
     assert all(torch.equal(policy.model.state_dict()[k], v) for k, v in want.items())
     assert ck["version"] == 2 and ck["policy"]["architecture"] == 2 and configs["task"].max_agent_steps == 40

@@ -70,10 +70,6 @@ def register(app: typer.Typer) -> None:
         given: Given | None = None,
     ) -> None:
         # start-up time: a command loads its library only when it runs
-        from colman.evaluation.command import checkpoint_or_compare
-        from colman.evaluation.runner import run_evaluation
+        from colman.evaluation.command import eval_command
 
-        settings = EvalSettings.from_configs(configs)
-        scored = checkpoint_or_compare(settings, runs, compare, plot, given, export_policy)  # --checkpoint, --compare
-        if scored is not None:
-            run_evaluation(scored)
+        eval_command(EvalSettings.from_configs(configs), runs, compare, plot, given, export_policy)

@@ -67,6 +67,14 @@ class Settings(Mapping[str, ConfigBase]):
             given[name] = value
         return cls(**given)
 
+    @classmethod
+    def from_recorded(cls, configs: Mapping[str, Mapping[str, Any]]) -> Self:
+        """The bundle of the sections a run or checkpoint recorded ({section: ``to_dict()``}: ``config.json``'s
+        ``configs``, a checkpoint's ``configs``); sections the bundle does not have are skipped, those the record
+        lacks get their defaults."""
+        by_section = {c.section: c for c in cls.classes()}
+        return cls.from_configs({s: by_section[s].from_recorded(d) for s, d in configs.items() if s in by_section})
+
     def replace(self, **sections: ConfigBase) -> Self:
         """A copy with some sections replaced (``settings.replace(run=settings.run.replace(name=...))``)."""
         return dataclasses.replace(self, **sections)

@@ -17,7 +17,6 @@ import numpy as np
 
 from colman.config.settings import EvalSettings, TrainSettings
 from colman.errors import ConfigError
-from colman.evaluation.agents import register_agent
 from colman.evaluation.trained_task import trained_task
 from colman.rl.adapters import GoalObservation
 from colman.rl.checkpoint import load_checkpoint, restore_model
@@ -25,26 +24,16 @@ from colman.rl.episode_loop import PolicyActor
 from colman.rl.problems import Problem
 from colman.scenes import scene_number
 
-TARGET = "colman.evaluation.checkpoint_agent:CheckpointAgent"
 
-
-def configs_of_checkpoint(ck: Mapping[str, Any]) -> TrainSettings:
-    """The configs a checkpoint was trained with (sections it does not hold: their defaults)."""
-    by_section = {c.section: c for c in TrainSettings.classes()}
-    return TrainSettings.from_configs(
-        {s: by_section[s].from_recorded(d) for s, d in ck["configs"].items() if s in by_section}
-    )
-
-
-def load_policy(path: str) -> tuple[Any, TrainSettings, dict[str, Any]]:
-    """(policy adapter, training configs, checkpoint dict) of a checkpoint file or run directory."""
-    ck = load_checkpoint(path)
-    configs = configs_of_checkpoint(ck)
+def policy_of(ck: dict[str, Any]) -> tuple[Any, TrainSettings]:
+    """(policy adapter, training configs) of a checkpoint that was read: its model built from its configs, with
+    its weights, in eval mode."""
+    configs = TrainSettings.from_recorded(ck["configs"])
     problem = Problem(ck.get("problem", "furnlift"), configs)
     model = problem.build_model()
     restore_model(model, ck)
     model.eval()
-    return problem.policy(model), configs, ck
+    return problem.policy(model), configs
 
 
 def checkpoint_name(path: str, episodes: int) -> str:
@@ -60,9 +49,12 @@ class CheckpointAgent:
 
     needs_frames = True
 
-    def __init__(self, configs: Mapping[str, Any]) -> None:
+    def __init__(self, configs: Mapping[str, Any], checkpoint: dict[str, Any] | None = None) -> None:
+        """``checkpoint``: the checkpoint dict already read (``colman eval`` reads it once); by default it is read
+        from ``--checkpoint`` (what each ``--workers`` process does)."""
         settings = EvalSettings.from_configs(configs)  # the evaluator hands every agent factory its mapping
-        self.policy, self.train_configs, ck = load_policy(str(settings.eval.checkpoint))
+        ck = checkpoint if checkpoint is not None else load_checkpoint(str(settings.eval.checkpoint))
+        self.policy, self.train_configs = policy_of(ck)
         self.seed = settings.run.seed
         self.agents: list[str] = []
         self.episodes = int(ck["counters"].get("episodes", 0))
@@ -90,28 +82,28 @@ class CheckpointAgent:
         return self.actor.metrics() if self.actor is not None else {}
 
 
-def prepare_checkpoint_eval(settings: EvalSettings, given: Mapping[str, set[str]] | None = None) -> EvalSettings:
-    """For ``colman eval --checkpoint``: use the checkpoint agent, render at the model's input size, and score the
-    task the policy was trained on (:func:`colman.evaluation.trained_task.trained_task`: every option that defines
-    the episodes, unless ``given`` ({section: fields} the user set) names it; each difference is printed). Registers
-    the agent with the evaluator."""
+def prepare_checkpoint_eval(
+    settings: EvalSettings, given: Mapping[str, set[str]] | None = None
+) -> tuple[EvalSettings, CheckpointAgent]:
+    """For ``colman eval --checkpoint``: read the checkpoint once and build its agent; use the checkpoint agent,
+    render at the model's input size, and score the task the policy was trained on
+    (:func:`colman.evaluation.trained_task.trained_task`: every option that defines the episodes, unless ``given``
+    ({section: fields} the user set) names it; each difference is printed)."""
     ev = settings.eval
-    if not ev.checkpoint:
-        return settings
-    register_agent("checkpoint", TARGET)
-    if ev.agent != "checkpoint":
-        settings = settings.replace(eval=ev.replace(agent="checkpoint"))
-    problem = load_checkpoint(str(ev.checkpoint)).get("problem", "furnlift")
+    ck = load_checkpoint(str(ev.checkpoint))
+    problem = ck.get("problem", "furnlift")
     if problem != "furnlift":  # its model does not read FurnLift frames: refuse before a run directory exists
         raise ConfigError(
             f"checkpoint {ev.checkpoint} was trained on the {problem!r} problem (trainer tests), not FurnLift; "
             f"colman eval scores FurnLift policies"
         )
-    policy, trained, _ = load_policy(str(ev.checkpoint))
-    size = getattr(policy.model, "input_size", None)
+    if ev.agent != "checkpoint":
+        settings = settings.replace(eval=ev.replace(agent="checkpoint"))
+    agent = CheckpointAgent(settings, ck)
+    size = getattr(agent.policy.model, "input_size", None)
     if size:
         settings = settings.replace(sim=settings.sim.replace(size=int(size)))
-    settings, lines = trained_task(settings, trained, given)
+    settings, lines = trained_task(settings, agent.train_configs, given)
     for line in lines:
         print(line)
-    return settings
+    return settings, agent

@@ -107,13 +107,15 @@ def evaluate(
     on_episode: Callable[[dict[str, Any]], None] | None = None,
     env: FurnLiftEnv | None = None,
     observer: Any = None,
+    agent: Agent | None = None,
 ) -> list[dict[str, Any]]:
     """Records of ``agent_name`` on ``episodes``, in order. ``on_episode(record)`` after each (progress bars);
-    ``observer``: see :func:`run_episode` (each worker process gets its own copy)."""
+    ``observer``: see :func:`run_episode` (each worker process gets its own copy); ``agent``: ``agent_name``
+    already built, for the serial mode (worker processes build their own from ``agent_name``)."""
     configs = dict(configs or {})
     pin_role("eval")  # this process; spawned workers inherit the environment and pin themselves again
     if workers <= 1 or len(episodes) <= chunk:
-        agent = make_agent(agent_name, configs)
+        agent = agent if agent is not None else make_agent(agent_name, configs)
         own = env is None
         env = env or FurnLiftEnv(sim, task, frames=agent.needs_frames)
         try:

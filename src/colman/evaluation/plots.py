@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from colman.config.settings import TrainSettings
 from colman.tracking.atomic import atomic_write_bytes
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import read_run_config
@@ -52,9 +53,7 @@ def run_label(run_dir: Path) -> str:
         cfg = read_run_config(run_dir)
         if "model" not in cfg.get("configs", {}):  # an eval run: its own name says what it scored
             return run_dir.name
-        from colman.evaluation.checkpoint_agent import configs_of_checkpoint  # start-up time: torch
-
-        name = default_run_name(configs_of_checkpoint({"configs": cfg.get("configs", {})}))
+        name = default_run_name(TrainSettings.from_recorded(cfg.get("configs", {})))
         return f"{name} ({run_dir.name})" if name and name not in run_dir.name else run_dir.name
     except Exception:  # a label is never worth failing a plot for
         return run_dir.name

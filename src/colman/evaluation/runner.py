@@ -27,7 +27,7 @@ from colman.config.eval import EvalConfig
 from colman.config.run import RunConfig
 from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
-from colman.evaluation.agents import make_agent
+from colman.evaluation.agents import Agent, make_agent
 from colman.evaluation.evaluator import evaluate
 from colman.evaluation.recording import make_recorder
 from colman.evaluation.tables import cell, csv_text, rich_table
@@ -76,8 +76,10 @@ def _say_expected(console: Any, total: int) -> Any:
     return on_episode
 
 
-def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, Any]:
-    """Score ``settings.eval.agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}."""
+def run_evaluation(settings: EvalSettings, *, console: Any = None, agent: Agent | None = None) -> dict[str, Any]:
+    """Score ``settings.eval.agent`` on the fixed episodes; returns {"run_dir", "summary", "records", "seconds"}.
+    ``agent``: that agent already built (a checkpoint's, from the one read of its file); by default it is made
+    here, once, from its name."""
     if console is None:
         console = Console()
         if not console.is_terminal and not os.environ.get("COLUMNS"):  # logs and pipes: one line per table row
@@ -87,7 +89,7 @@ def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, 
     if ev.episodes_file is None and ev.default_episodes < 1:
         raise ConfigError("--episodes must be at least 1")
     # Check what can be checked before a run directory exists (bad input writes nothing).
-    agent = make_agent(ev.agent, settings)
+    agent = agent if agent is not None else make_agent(ev.agent, settings)
     preloaded = None
     if ev.episodes_file is not None:
         preloaded = load_episodes(ev.episodes_file, sim, task, scenes if ev.only_scenes else None, ev.episodes)
@@ -125,7 +127,7 @@ def run_evaluation(settings: EvalSettings, *, console: Any = None) -> dict[str, 
                 records = evaluate(
                     ev.agent, episodes, sim, task, configs=settings, workers=ev.workers,
                     on_episode=lambda r: (progress.advance(bar), expected()), env=env if ev.workers <= 1 else None,
-                    observer=recorder,
+                    observer=recorder, agent=agent,
                 )  # fmt: skip
                 seconds = time.perf_counter() - t0
             if recorder is not None:  # --record N / --record-failures (docs/recordings.md)
