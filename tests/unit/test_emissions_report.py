@@ -4,16 +4,22 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from colman.cli.app import main
+from colman.config import A3CConfig, ModelConfig, TaskConfig
+from colman.config.settings import TrainSettings
 from colman.errors import ConfigError, DataError
 from colman.tracking.emissions_report import (
     ICE_CAR_KG_CO2EQ_PER_KM,
     build_report,
+    default_run_name,
     emissions_report,
     experiment_name,
     session_totals,
@@ -91,6 +97,25 @@ def test_agents_that_cannot_see_each_other_are_marked():
 def test_experiment_name_without_sections():
     assert experiment_name({"model": {"encoder": "clip", "text": True}}) == "CLIP-WT"
     assert experiment_name({}) == ""
+
+
+def test_a_training_run_is_named_after_its_experiment_and_the_toy_problem_after_itself():
+    settings = TrainSettings(model=ModelConfig(encoder="clip", text=True), task=TaskConfig(scene_type="static"))
+    assert default_run_name(settings) == "CLIP-S-WT"
+    assert default_run_name(settings.replace(train=A3CConfig(problem="toy"))) == "toy"
+
+
+def test_naming_a_run_and_labelling_it_in_a_plot_import_no_torch(tmp_path):
+    run = tmp_path / "r1"
+    run.mkdir()
+    configs = {"model": {"encoder": "clip", "text": False}, "task": {"scene_type": "dynamic"}}
+    (run / "config.json").write_text(json.dumps({"kind": "train", "configs": configs}))
+    code = ("import sys; from pathlib import Path; import colman.tracking.emissions_report; "
+            "print('torch' in sys.modules); from colman.evaluation.plots import run_label; "
+            f"print(run_label(Path({str(run)!r}))); print('torch' in sys.modules)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout  # fmt: skip
+    assert out.splitlines() == ["False", "CLIP-D-WOT (r1)", "False"]
 
 
 def test_session_totals_by_hand():

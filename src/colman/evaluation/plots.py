@@ -23,6 +23,7 @@ from typing import Any
 
 from colman.config.settings import TrainSettings
 from colman.tracking.atomic import atomic_write_bytes
+from colman.tracking.emissions_report import default_run_name
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import read_run_config
 
@@ -47,8 +48,6 @@ COMPANIONS = {"train/success": ("train/success_policy_alone", "all episodes", "p
 
 
 def run_label(run_dir: Path) -> str:
-    from colman.rl.session import default_run_name  # start-up time: rl.session loads torch
-
     try:
         cfg = read_run_config(run_dir)
         if "model" not in cfg.get("configs", {}):  # an eval run: its own name says what it scored

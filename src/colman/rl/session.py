@@ -22,6 +22,7 @@ from colman.rl.loop import Trainer, TrainResult, build_seeded_model
 from colman.rl.strategies.hogwild.capacity import check_worker_count
 from colman.rl.strategies.hogwild.strategy import resolve_workers
 from colman.threads import pin_role
+from colman.tracking.emissions_report import default_run_name
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import NewRun, open_run, read_run_config
 
@@ -32,18 +33,6 @@ RESUME_MAY_CHANGE = {
     "emissions": {"emissions", "country_iso_code", "pue", "measure_secs"},
     "run": {"name", "runs_dir"},
 }
-
-
-def default_run_name(settings: TrainSettings) -> str:
-    """The paper's experiment name (CNN-S, CNN-D, CLIP-S-WOT, CLIP-D-WOT, CLIP-D-WT; other heads suffixed)."""
-    if settings.train.problem == "toy":
-        return "toy"
-    try:
-        from colman.tracking.emissions_report import experiment_name
-
-        return experiment_name({k: v.to_dict() for k, v in settings.items()}) or "train"
-    except ImportError:  # pragma: no cover - the emissions report ships with colman
-        return "train"
 
 
 def _given(cfg: ConfigBase) -> dict[str, Any]:

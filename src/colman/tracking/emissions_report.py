@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from colman.config.settings import TrainSettings
 from colman.errors import ColmanError, ConfigError, DataError
 from colman.tracking.atomic import atomic_write_text
 from colman.tracking.emissions import EMISSIONS_CSV
@@ -73,6 +74,15 @@ def experiment_name(configs: Mapping[str, Mapping[str, Any]]) -> str:
     if (configs.get("sim") or {}).get("visible_agents") is False:
         parts.append("noimplicit")  # Cordial Sync's name for agents that cannot see each other
     return "-".join(parts)
+
+
+def default_run_name(settings: TrainSettings) -> str:
+    """The paper's experiment name (CNN-S, CNN-D, CLIP-S-WOT, CLIP-D-WOT, CLIP-D-WT; other heads suffixed) of a
+    training run's settings, ``train`` when it has none, ``toy`` for the trainer tests' problem: what ``colman
+    train`` names a run without ``--name``, and what ``colman eval --plot`` labels it with."""
+    if settings.train.problem == "toy":
+        return "toy"
+    return experiment_name({k: v.to_dict() for k, v in settings.items()}) or "train"
 
 
 @dataclass(frozen=True)

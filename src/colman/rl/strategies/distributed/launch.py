@@ -42,8 +42,9 @@ import colman.errors as errors
 from colman.config.settings import TrainSettings
 from colman.errors import ColmanError, ConfigError
 from colman.rl.loop import Trainer
-from colman.rl.session import absolute_model_paths, check_resumable, default_run_name, resumed_configs
+from colman.rl.session import absolute_model_paths, check_resumable, resumed_configs
 from colman.threads import threads_for, use_threads
+from colman.tracking.emissions_report import default_run_name
 from colman.tracking.run import open_run, read_run_config
 
 #: SLURM rendezvous port when MASTER_PORT is not set: BASE + job id % RANGE (as train-multinode.sbatch).
