@@ -21,7 +21,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from colman.config.settings import TrainSettings
 from colman.tracking.atomic import atomic_write_bytes
+from colman.tracking.emissions_report import default_run_name
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import read_run_config
 
@@ -46,15 +48,11 @@ COMPANIONS = {"train/success": ("train/success_policy_alone", "all episodes", "p
 
 
 def run_label(run_dir: Path) -> str:
-    from colman.rl.session import default_run_name  # start-up time: rl.session loads torch
-
     try:
         cfg = read_run_config(run_dir)
         if "model" not in cfg.get("configs", {}):  # an eval run: its own name says what it scored
             return run_dir.name
-        from colman.evaluation.checkpoint_agent import configs_of_checkpoint  # start-up time: torch
-
-        name = default_run_name(configs_of_checkpoint({"configs": cfg.get("configs", {})}))
+        name = default_run_name(TrainSettings.from_recorded(cfg.get("configs", {})))
         return f"{name} ({run_dir.name})" if name and name not in run_dir.name else run_dir.name
     except Exception:  # a label is never worth failing a plot for
         return run_dir.name
