@@ -110,12 +110,15 @@ def test_naming_a_run_and_labelling_it_in_a_plot_import_no_torch(tmp_path):
     run.mkdir()
     configs = {"model": {"encoder": "clip", "text": False}, "task": {"scene_type": "dynamic"}}
     (run / "config.json").write_text(json.dumps({"kind": "train", "configs": configs}))
-    code = ("import sys; from pathlib import Path; import colman.tracking.emissions_report; "
-            "print('torch' in sys.modules); from colman.evaluation.plots import run_label; "
-            f"print(run_label(Path({str(run)!r}))); print('torch' in sys.modules)")  # fmt: skip
+    code = (
+        "import sys; from pathlib import Path; import colman.tracking.emissions_report; "
+        "print('torch' in sys.modules); from colman.evaluation.plots import run_label; "
+        f"print(run_label(Path({str(run)!r}))); print('torch' in sys.modules); "
+        "import colman.evaluation.command; print('torch' in sys.modules)"
+    )  # fmt: skip  (eval --compare: no torch)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120,
                          env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout  # fmt: skip
-    assert out.splitlines() == ["False", "CLIP-D-WOT (r1)", "False"]
+    assert out.splitlines() == ["False", "CLIP-D-WOT (r1)", "False", "False"]
 
 
 def test_session_totals_by_hand():

@@ -22,7 +22,6 @@ from colman.config.settings import EvalSettings
 from colman.errors import ConfigError
 from colman.evaluation.compare import compare_runs, compare_table, resolve_run
 from colman.evaluation.plots import plot_figures
-from colman.evaluation.runner import run_evaluation
 
 
 def _options_set(
@@ -61,6 +60,8 @@ def eval_command(
     if compare:
         _compare(settings, runs, plot, given)
         return None
+    from colman.evaluation.runner import run_evaluation  # start-up time: --compare needs neither torch nor the sim
+
     ev = settings.eval
     if not ev.checkpoint:
         if export_policy is not None:
