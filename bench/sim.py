@@ -32,9 +32,9 @@ import numpy as np  # noqa: E402
 
 from _common import Bench  # noqa: E402
 from colman.sim.embedded import EmbeddedController  # noqa: E402
-from colman.sim.embedded.render import Parts, render_naive  # noqa: E402
-from colman.sim.embedded.views import ViewCache  # noqa: E402
-from colman.sim.embedded.world import agent_parts  # noqa: E402
+from colman.sim.embedded.controller.world import agent_parts  # noqa: E402
+from colman.sim.embedded.rendering.render import Parts, render_naive  # noqa: E402
+from colman.sim.embedded.rendering.views import ViewCache  # noqa: E402
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "Pass")  # the FurnLift action set (Pickup moves nothing)
 SCENE = "FloorPlan201"

@@ -178,8 +178,8 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0
 
 def private_views(run: Any) -> Any:
     """``run()`` with every new simulator controller on a cache of its own (no pooling): the pooled cache's baseline."""
-    from colman.sim.embedded import controller
-    from colman.sim.embedded.views import ViewCache
+    from colman.sim.embedded.controller import controller
+    from colman.sim.embedded.rendering.views import ViewCache
 
     pooled = controller.process_views
     controller.process_views = lambda nbytes, owner: (ViewCache(nbytes), lambda: None)

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import Bench  # noqa: E402
 from colman.scenes import SCENE_SETS  # noqa: E402
 from colman.sim.embedded import EmbeddedController  # noqa: E402
-from colman.sim.embedded.visibility import visible_poses, visible_poses_reference  # noqa: E402
+from colman.sim.embedded.controller.visibility import visible_poses, visible_poses_reference  # noqa: E402
 
 PLACEMENTS = 100
 

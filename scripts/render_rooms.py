@@ -18,7 +18,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded.scenes import Scene
+from colman.sim.embedded.rooms.scene import Scene
 from colman.tracking.atomic import atomic_write_bytes
 
 DEFAULT_SCENES = ("FloorPlan201", "FloorPlan205", "FloorPlan212", "FloorPlan226")

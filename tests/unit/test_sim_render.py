@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded.camera import Camera
-from colman.sim.embedded.render import ID_WALL, Parts, render_naive
-from colman.sim.embedded.shading import Work, shade
-from colman.sim.embedded.world import BODY_BASE, CAMERA_HEIGHT, agent_parts
+from colman.sim.embedded.controller.world import BODY_BASE, CAMERA_HEIGHT, agent_parts
+from colman.sim.embedded.rendering.camera import Camera
+from colman.sim.embedded.rendering.render import ID_WALL, Parts, render_naive
+from colman.sim.embedded.rendering.shading import Work, shade
 
 
 def _controller(scene: str = "FloorPlan201", **kw) -> EmbeddedController:

@@ -11,8 +11,8 @@ import gc
 import numpy as np
 
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded.scenes import load_scene
-from colman.sim.embedded.views import process_views
+from colman.sim.embedded.rendering.views import process_views
+from colman.sim.embedded.rooms.scene import load_scene
 
 
 class _Owner:

@@ -9,8 +9,8 @@ import pytest
 
 from colman.scenes import SCENE_SETS
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded import visibility as vis
-from colman.sim.embedded.render import Parts, slab_at
+from colman.sim.embedded.controller import visibility as vis
+from colman.sim.embedded.rendering.render import Parts, slab_at
 
 # 2-3 rooms of each split, L-shaped ones among them (FloorPlan202, 211, 224, 226 have two floor rectangles)
 ROOMS = ("FloorPlan202", "FloorPlan205", "FloorPlan211", "FloorPlan224", "FloorPlan223", "FloorPlan226", "FloorPlan229")
@@ -103,7 +103,7 @@ def test_most_visible_poses_are_proved_without_drawing(monkeypatch):
     assert len(drawn) < 0.25 * found  # the poses drawn are mostly the ones the TV is hidden from
 
 
-# ---- the facts the proof rests on (module docstring of colman.sim.embedded.visibility) --------------------------
+# ---- the facts the proof rests on (module docstring of colman.sim.embedded.controller.visibility) -------------
 VIEWS = ((0.0, 0.0), (0.0, 90.0), (0.0, 30.0), (30.0, 180.0), (-30.0, 270.0), (60.0, 45.0))  # (horizon, yaw)
 
 

@@ -66,8 +66,8 @@ class Event(Protocol):
 
     Optional, not part of the protocol (AI2-THOR's events lack it): ``object_visible(object_id) -> bool``, what
     ``metadata["objects"]`` says of that object's ``visible`` without making the objects list. The embedded
-    simulator's events have it (``colman.sim.embedded.events``); a task asks for it with ``getattr`` and reads the
-    list where it is missing (``colman.tasks.furnlift``).
+    simulator's events have it (``colman.sim.embedded.controller.events``); a task asks for it with ``getattr`` and
+    reads the list where it is missing (``colman.tasks.furnlift``).
     """
 
     metadata: dict[str, Any]

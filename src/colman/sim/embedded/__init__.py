@@ -3,7 +3,7 @@
 ``EmbeddedController`` is the entry point; ``scenes.load_scene`` gives the rooms as data. See docs/simulator.md.
 """
 
-from colman.sim.embedded.controller import EmbeddedController
-from colman.sim.embedded.scenes import SCENE_NAMES, Scene, SceneObject, load_scene
+from colman.sim.embedded.controller.controller import EmbeddedController
+from colman.sim.embedded.rooms.scene import SCENE_NAMES, Scene, SceneObject, load_scene
 
 __all__ = ["SCENE_NAMES", "EmbeddedController", "Scene", "SceneObject", "load_scene"]

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import math
 
-from colman.sim.embedded import furniture as F
 from colman.sim.embedded.geometry import Rect, local_to_world, rects_overlap
-from colman.sim.embedded.layout import RoomBuilder, Wall
-from colman.sim.embedded.scenes import SceneObject
+from colman.sim.embedded.rooms import furniture as F
+from colman.sim.embedded.rooms.layout import RoomBuilder, Wall
+from colman.sim.embedded.rooms.scene import SceneObject
 
 TURNS = (0.0, 90.0, 180.0, 270.0)
 

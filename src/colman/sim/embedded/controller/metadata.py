@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import numpy as np
 
-    from colman.sim.embedded.scenes import SceneObject
-    from colman.sim.embedded.world import ObjectTable
+    from colman.sim.embedded.controller.world import ObjectTable
+    from colman.sim.embedded.rooms.scene import SceneObject
 
 MOVING_TYPES = frozenset({"Television"})  # drawn over the cache: the task removes and places TVs every episode
 

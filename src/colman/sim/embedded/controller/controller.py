@@ -6,7 +6,7 @@ It speaks the subset of ``ai2thor.controller.Controller`` in :mod:`colman.sim.pr
 ``errorMessage`` says why (also for an unknown action or a bad argument, as AI2-THOR does); misuse of the
 constructor raises a :class:`~colman.errors.ConfigError`. Agents live on the ``gridSize`` grid; they block
 each other (unless ``allowAgentsToIntersect``) and see each other's bodies (unless ``makeAgentsVisible`` is
-False). Object actions (remove, place, visible-from, teleport) are in :mod:`colman.sim.embedded.actions`.
+False). Object actions (remove, place, visible-from, teleport) are in :mod:`colman.sim.embedded.controller.actions`.
 """
 
 from __future__ import annotations
@@ -20,16 +20,10 @@ from typing import Any
 import numpy as np
 
 from colman.errors import ConfigError
-from colman.sim.embedded import actions
-from colman.sim.embedded.camera import Camera
-from colman.sim.embedded.events import Event, MultiAgentEvent
-from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE, components, free_cells, free_points, yaw_vectors
-from colman.sim.embedded.metadata import MOVING_TYPES
-from colman.sim.embedded.render import Renderer
-from colman.sim.embedded.rng import StableRandom
-from colman.sim.embedded.scenes import Scene, load_scene
-from colman.sim.embedded.views import ViewCache, process_views
-from colman.sim.embedded.world import (
+from colman.sim.embedded.controller import actions
+from colman.sim.embedded.controller.events import Event, MultiAgentEvent
+from colman.sim.embedded.controller.metadata import MOVING_TYPES
+from colman.sim.embedded.controller.world import (
     AGENT_Y,
     MAX_AGENTS,
     OBJ_BASE,
@@ -38,6 +32,12 @@ from colman.sim.embedded.world import (
     Snapshot,
     make_palette,
 )
+from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE, components, free_cells, free_points, yaw_vectors
+from colman.sim.embedded.rendering.camera import Camera
+from colman.sim.embedded.rendering.render import Renderer
+from colman.sim.embedded.rendering.views import ViewCache, process_views
+from colman.sim.embedded.rng import StableRandom
+from colman.sim.embedded.rooms.scene import Scene, load_scene
 
 #: Constructor / reset settings (AI2-THOR names) and their defaults.
 SETTINGS: dict[str, Any] = {

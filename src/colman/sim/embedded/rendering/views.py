@@ -1,8 +1,9 @@
 """The view cache: static views and agent sprites, one cache per process shared by its controllers.
 
-:class:`~colman.sim.embedded.world.Snapshot` reads and writes it; :class:`~colman.sim.embedded.controller.
-EmbeddedController` takes its share with :func:`process_views`. What a view's key holds, and why sharing changes no
-pixel, is :class:`~colman.sim.embedded.world.ObjectTable`'s ``static_key``.
+:class:`~colman.sim.embedded.controller.world.Snapshot` reads and writes it;
+:class:`~colman.sim.embedded.controller.controller.EmbeddedController` takes its share with :func:`process_views`.
+What a view's key holds, and why sharing changes no pixel, is
+:class:`~colman.sim.embedded.controller.world.ObjectTable`'s ``static_key``.
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ import weakref
 from collections import OrderedDict
 from collections.abc import Callable
 
-from colman.sim.embedded.render import View
-from colman.sim.embedded.sprites import Sprite
+from colman.sim.embedded.rendering.render import View
+from colman.sim.embedded.rendering.sprites import Sprite
 
 #: Bytes of other-agent sprites a cache keeps (84x84: ~190 pixels, ~3 kB a sprite; 20,000 sprites ~60 MB).
 SPRITE_BYTES = 64 * 2**20
@@ -27,10 +28,10 @@ class ViewCache:
     """LRU of static views keyed by (static layout, resolution, pose), bounded in bytes; and agent sprites.
 
     ``agent_sprites`` holds other agents' bodies by the pair of poses (see
-    :meth:`~colman.sim.embedded.world.Snapshot.agent_sprite`); a body does not depend on the room, so they outlive
-    episodes and scenes (``SPRITE_BYTES``; cleared when full). ``tv_sprites`` holds the moving objects' (the TV's)
-    sprites by their content and the exact pose, for contents that come back (a static scene's own TV, episode after
-    episode; see :meth:`content_id`), so a new episode's layers paste them instead of drawing them again
+    :meth:`~colman.sim.embedded.controller.world.Snapshot.agent_sprite`); a body does not depend on the room, so they
+    outlive episodes and scenes (``SPRITE_BYTES``; cleared when full). ``tv_sprites`` holds the moving objects' (the
+    TV's) sprites by their content and the exact pose, for contents that come back (a static scene's own TV, episode
+    after episode; see :meth:`content_id`), so a new episode's layers paste them instead of drawing them again
     (``TV_SPRITE_BYTES``; cleared when full).
     A controller takes its cache from :func:`process_views`.
     """
@@ -134,8 +135,8 @@ def process_views(nbytes: int, owner: object) -> tuple[ViewCache, Callable[[], o
     worker's train and validation environments, render a pose of a room once for all of them, and the budget is the
     sum of their ``cacheMB`` (N environments on the 20 training rooms keep all of their views where N private caches
     would each re-render them). Views are keyed by what their pixels depend on (the ``static_key`` of
-    :class:`~colman.sim.embedded.world.ObjectTable`), so sharing changes no pixel. ``nbytes`` 0 gives a private
-    cache that keeps nothing.
+    :class:`~colman.sim.embedded.controller.world.ObjectTable`), so sharing changes no pixel. ``nbytes`` 0 gives a
+    private cache that keeps nothing.
 
     Returns the cache and the call that gives the share back (run at most once; also when ``owner`` is collected).
     A process made by fork starts with a copy of its parent's views, its own from then on.

@@ -1,6 +1,6 @@
 """Events of the embedded controller: AI2-THOR-shaped, lazy, and frozen at the moment of the step.
 
-An :class:`Event` keeps a :class:`~colman.sim.embedded.world.Snapshot` of the world (object table and agent
+An :class:`Event` keeps a :class:`~colman.sim.embedded.controller.world.Snapshot` of the world (object table and agent
 poses) and computes what is asked for on first access, then caches it: the id buffer and visibility (for
 ``metadata["objects"]``; the rest of the metadata needs no view), the RGB frame, depth, instance masks and 2D boxes. A step whose frame nobody reads costs no
 rendering at all; reading an old event later still shows the world as it was at its step.
@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from colman.sim.embedded.metadata import entries_at
-from colman.sim.embedded.render import View
-from colman.sim.embedded.world import AGENT_Y, CAMERA_HEIGHT, OBJ_BASE, ObjectTable, Snapshot
+from colman.sim.embedded.controller.metadata import entries_at
+from colman.sim.embedded.controller.world import AGENT_Y, CAMERA_HEIGHT, OBJ_BASE, ObjectTable, Snapshot
+from colman.sim.embedded.rendering.render import View
 
 
 def _object_counts(view: View, table: ObjectTable) -> np.ndarray:
@@ -213,7 +213,7 @@ class Event:
 
     @property
     def instance_segmentation_frame(self) -> np.ndarray:
-        """(H, W) int16 buffer ids (see :mod:`colman.sim.embedded.world` for the layout)."""
+        """(H, W) int16 buffer ids (see :mod:`colman.sim.embedded.controller.world` for the layout)."""
         return self._get_view().ids
 
     @property

@@ -1,9 +1,9 @@
 """Procedural living rooms: the room shell (outline, walls, door, windows) and the placement primitives.
 
-:func:`build_scene` is the generator behind :func:`colman.sim.embedded.scenes.load_scene`. It is seeded from
+:func:`build_scene` is the generator behind :func:`colman.sim.embedded.rooms.scene.load_scene`. It is seeded from
 the scene name only, so a name always gives the same room. The furnishing rules (sofa facing the TV, coffee
 table between, armchairs, lamps, plants, shelves, small objects on surfaces) are in
-:mod:`colman.sim.embedded.furnish`; this module provides the room and a :class:`RoomBuilder` that accepts a
+:mod:`colman.sim.embedded.rooms.furnishing`; this module provides the room and a :class:`RoomBuilder` that accepts a
 placement only if it stays inside the floor, clear of other furniture and keep-out zones (the door, the
 space in front of the TV), and leaves every free grid cell connected to every other one.
 """
@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from colman.sim.embedded.furniture import Recipe
 from colman.sim.embedded.geometry import (
     Box,
     Rect,
@@ -29,7 +28,8 @@ from colman.sim.embedded.geometry import (
     union_box,
 )
 from colman.sim.embedded.rng import StableRandom
-from colman.sim.embedded.scenes import WALL_DECOR, Scene, SceneObject, make_object_id
+from colman.sim.embedded.rooms.furniture import Recipe
+from colman.sim.embedded.rooms.scene import WALL_DECOR, Scene, SceneObject, make_object_id
 
 GRID = 0.25  # connectivity is checked on the default FurnLift grid
 
@@ -320,7 +320,7 @@ class RoomBuilder:
 
 def build_scene(name: str) -> Scene:
     """Build the living room ``name`` (a canonical name such as FloorPlan201)."""
-    from colman.sim.embedded.furnish import decorate, furnish  # import cycle: furnish imports layout
+    from colman.sim.embedded.rooms.furnishing import decorate, furnish  # import cycle: furnish imports layout
 
     b = RoomBuilder(name)
     b.add_floor()

@@ -5,9 +5,9 @@ solved analytically for every pixel: the floor/ceiling hit depends only on the r
 union of floor rectangles) only on the column when the camera is level. Then every *part* (a box of an
 object, of the door, or of another agent's body) is slab-tested only inside its projected screen rectangle
 and kept where it is nearer than what is already there (a z-buffer). Ids, depth and colours come out of one
-final pass that finds each pixel's face normal and shades it (:mod:`colman.sim.embedded.shading`).
+final pass that finds each pixel's face normal and shades it (:mod:`colman.sim.embedded.rendering.shading`).
 
-:class:`Renderer` also *composites* (:mod:`colman.sim.embedded.sprites`): it draws a few moving parts (the TV,
+:class:`Renderer` also *composites* (:mod:`colman.sim.embedded.rendering.sprites`): it draws a few moving parts (the TV,
 the other agents) alone as sprites, then pastes them over a cached view of the static parts where they are
 nearer; the result is bit-identical to drawing everything at once.
 :func:`render_naive` is the simple straightforward renderer (every part tested on every pixel, nothing
@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from colman.sim.embedded.camera import NEAR, Camera, Rays
-from colman.sim.embedded.shading import Work, shade
-from colman.sim.embedded.sprites import SpriteDrawing
+from colman.sim.embedded.rendering.camera import NEAR, Camera, Rays
+from colman.sim.embedded.rendering.shading import Work, shade
+from colman.sim.embedded.rendering.sprites import SpriteDrawing
 
 # shell codes in the part buffer (parts are >= 0)
 WALL_Z, WALL_X, CEIL, FLOOR = -4, -3, -2, -1
@@ -144,7 +144,7 @@ class Renderer(SpriteDrawing):
 
         The same float32 operations as :meth:`shell` (a camera offset rounded to float32, times the inverse), one
         pixel per element, so each value equals that pixel of :meth:`shell` bit for bit (the visibility probes of
-        :mod:`colman.sim.embedded.visibility` rely on it; its tests compare against the region render).
+        :mod:`colman.sim.embedded.controller.visibility` rely on it; its tests compare against the region render).
         """
         t_fc = np.where(dy < 0, (0.0 - oy) * iy, (self.wall_height - oy) * iy)
         exits, enters = [], []

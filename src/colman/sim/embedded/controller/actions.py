@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from colman.classes import CLASSES
-from colman.sim.embedded.furniture import SMALL_SIZES
+from colman.sim.embedded.controller.visibility import visible_poses
+from colman.sim.embedded.controller.world import MAX_AGENTS, OBJ_BASE, ObjectTable
 from colman.sim.embedded.geometry import (
     AGENT_RADIUS,
     local_to_world,
@@ -26,12 +27,11 @@ from colman.sim.embedded.geometry import (
     union_box,
 )
 from colman.sim.embedded.rng import StableRandom
-from colman.sim.embedded.scenes import SceneObject, make_object_id
-from colman.sim.embedded.visibility import visible_poses
-from colman.sim.embedded.world import MAX_AGENTS, OBJ_BASE, ObjectTable
+from colman.sim.embedded.rooms.furniture import SMALL_SIZES
+from colman.sim.embedded.rooms.scene import SceneObject, make_object_id
 
 if TYPE_CHECKING:
-    from colman.sim.embedded.controller import EmbeddedController
+    from colman.sim.embedded.controller.controller import EmbeddedController
 
 
 class ActionFailed(Exception):
@@ -204,7 +204,7 @@ def teleport_object(c: EmbeddedController, agent: int, objectId: Any = None, pos
 
 def visible_from(c: EmbeddedController, agent: int, objectId: Any = None, horizons: Any = None) -> list[dict]:
     """Poses (reachable position x rotation in rotateStepDegrees steps x horizon) from which the object is visible
-    (:mod:`colman.sim.embedded.visibility`)."""
+    (:mod:`colman.sim.embedded.controller.visibility`)."""
     i = c.table.index(objectId) if isinstance(objectId, str) else None
     if i is None:
         raise ActionFailed(f"object {objectId!r} is not in the scene")

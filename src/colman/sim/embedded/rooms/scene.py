@@ -3,7 +3,7 @@
 A :class:`Scene` is plain data: the floor outline (one rectangle, or two overlapping ones for an L-shaped
 room), the wall height, structural boxes (the door), and the objects, each a union of axis-aligned boxes
 with an AI2-THOR object type from :data:`colman.classes.CLASSES`. The procedural layout that furnishes a
-room lives in :mod:`colman.sim.embedded.layout`; it is seeded from the scene *name* (SHA-256, never
+room lives in :mod:`colman.sim.embedded.rooms.layout`; it is seeded from the scene *name* (SHA-256, never
 Python's ``hash()``), so the same name gives the same room on every machine and in every process.
 
 Object ids follow AI2-THOR's ``Type|+x.xx|+y.yy|+z.zz`` form (the centre of the object's bounding box when
@@ -205,6 +205,6 @@ def canonical_scene_name(name: str) -> str:
 @functools.lru_cache(maxsize=64)
 def load_scene(name: str) -> Scene:
     """The embedded living room of that name (built on first use, then cached; always the same room)."""
-    from colman.sim.embedded.layout import build_scene  # the generator is only needed here
+    from colman.sim.embedded.rooms.layout import build_scene  # the generator is only needed here
 
     return build_scene(canonical_scene_name(name))

@@ -1,7 +1,7 @@
 """Sprites: the pixels of a few boxes (the TV, another agent's body), drawn alone and pasted with a depth test.
 
 A sprite is slab-tested only inside the projected rectangle of its boxes, all boxes at once, with the same
-float32 products as :meth:`Renderer.draw <colman.sim.embedded.render.Renderer.draw>`, so pasting it over a
+float32 products as :meth:`Renderer.draw <colman.sim.embedded.rendering.render.Renderer.draw>`, so pasting it over a
 cached view gives exactly the picture of drawing everything together. :func:`offsets` are the numbers those
 products see; world.py keys other agents' sprites by them.
 """
@@ -12,14 +12,14 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from colman.sim.embedded.camera import NEAR, Camera, Rays
+from colman.sim.embedded.rendering.camera import NEAR, Camera, Rays
 
 if TYPE_CHECKING:
-    from colman.sim.embedded.render import Palette, Parts, View
+    from colman.sim.embedded.rendering.render import Palette, Parts, View
 
 
 class SpriteDrawing:
-    """The sprite half of :class:`~colman.sim.embedded.render.Renderer` (which provides these attributes)."""
+    """The sprite half of :class:`~colman.sim.embedded.rendering.render.Renderer` (which provides these attributes)."""
 
     cam: Camera
     palette: Palette
@@ -136,7 +136,7 @@ class SpriteDrawing:
             flat_rgb = image.reshape(-1, 3)
             for ff, col in drawn:
                 flat_rgb[ff] = col
-        from colman.sim.embedded.render import View  # the renderer module imports this one
+        from colman.sim.embedded.rendering.render import View  # the renderer module imports this one
 
         return View(ids, depth, image, counts), drawn
 

@@ -4,7 +4,7 @@ Id buffer layout: 0 walls, 1 ceiling, 2 door, then agent bodies, heads and visor
 objects in the order they entered the room (``OBJ_BASE + k``). Objects of the *moving* types (the TV, and
 any object that was created or teleported) are drawn over cached views of everything else, so placing a TV
 for an episode never invalidates the cache; the static views are cached per discrete pose
-(x, z, yaw, horizon) in a byte-bounded LRU, one per process (:mod:`colman.sim.embedded.views`), shared by all
+(x, z, yaw, horizon) in a byte-bounded LRU, one per process (:mod:`colman.sim.embedded.rendering.views`), shared by all
 the scenes and all the controllers of the process.
 """
 
@@ -16,12 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from colman.sim.embedded.camera import Camera
+from colman.sim.embedded.controller.metadata import Entries, StaticEntries, meta_base
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
-from colman.sim.embedded.metadata import Entries, StaticEntries, meta_base
-from colman.sim.embedded.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
-from colman.sim.embedded.scenes import Scene, SceneObject
-from colman.sim.embedded.shading import (
+from colman.sim.embedded.rendering.camera import Camera
+from colman.sim.embedded.rendering.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
+from colman.sim.embedded.rendering.shading import (
     AGENT_COLOURS,
     CLASS_STYLE,
     FLOOR_PATTERNS,
@@ -31,8 +30,9 @@ from colman.sim.embedded.shading import (
     TEXTURES,
     WALL,
 )
-from colman.sim.embedded.sprites import Sprite
-from colman.sim.embedded.views import ViewCache
+from colman.sim.embedded.rendering.sprites import Sprite
+from colman.sim.embedded.rendering.views import ViewCache
+from colman.sim.embedded.rooms.scene import Scene, SceneObject
 
 MAX_AGENTS = 4
 BODY_BASE, HEAD_BASE, VISOR_BASE = 3, 3 + MAX_AGENTS, 3 + 2 * MAX_AGENTS
@@ -269,7 +269,7 @@ class Snapshot:
         A TV sprite depends on the camera, the exact pose (the texture follows the world position) and the
         moving parts' boxes, ids and palette rows, nothing else; a static scene brings the same TV back every
         episode, so its sprites are kept across episodes under that content (:meth:`ViewCache.content_id
-        <colman.sim.embedded.views.ViewCache.content_id>`: only contents met before, which a dynamic
+        <colman.sim.embedded.rendering.views.ViewCache.content_id>`: only contents met before, which a dynamic
         episode's new TV placement is not). A kept sprite is the very one drawing it now would give.
         """
         table, renderer = self.table, self.renderer
@@ -293,7 +293,7 @@ class Snapshot:
         """Agent j's body seen from ``cam``: exactly what a full render draws, cached by what determines it.
 
         A body's pixels depend only on the camera orientation and on its boxes' float32 offsets from the
-        camera (:func:`~colman.sim.embedded.render.offsets`), and its colours on those and the eye height:
+        camera (:func:`~colman.sim.embedded.rendering.render.offsets`), and its colours on those and the eye height:
         bodies are plain (untextured) and the same colour in every room. So the sprite is keyed by the
         offsets' bytes: the same relative pose gives the same key wherever the pair stands (unless float32
         rounds the offsets differently there, in which case it is drawn again), and the frame is always

@@ -33,12 +33,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from colman.sim.embedded.camera import _CORNER_BITS, NEAR, Camera, basis_floats
-from colman.sim.embedded.render import Parts, slab_at
-from colman.sim.embedded.world import CAMERA_HEIGHT
+from colman.sim.embedded.controller.world import CAMERA_HEIGHT
+from colman.sim.embedded.rendering.camera import _CORNER_BITS, NEAR, Camera, basis_floats
+from colman.sim.embedded.rendering.render import Parts, slab_at
 
 if TYPE_CHECKING:
-    from colman.sim.embedded.controller import EmbeddedController
+    from colman.sim.embedded.controller.controller import EmbeddedController
 
 PROBES = 4  # probe rows and columns per object box and pose (up to 16 pixels)
 _FLAT = 1e-6  # metres: a box reaching the near plane by less is taken to cover the whole screen
