@@ -33,7 +33,8 @@ import numpy as np  # noqa: E402
 from _common import Bench  # noqa: E402
 from colman.sim.embedded import EmbeddedController  # noqa: E402
 from colman.sim.embedded.controller.world import agent_parts  # noqa: E402
-from colman.sim.embedded.rendering.render import Parts, render_naive  # noqa: E402
+from colman.sim.embedded.rendering.buffers import Parts  # noqa: E402
+from colman.sim.embedded.rendering.render import render_naive  # noqa: E402
 from colman.sim.embedded.rendering.views import ViewCache  # noqa: E402
 
 ACTIONS = ("MoveAhead", "RotateLeft", "RotateRight", "Pass")  # the FurnLift action set (Pickup moves nothing)

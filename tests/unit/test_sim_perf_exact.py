@@ -15,8 +15,9 @@ import pytest
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.controller.world import BODY_BASE, CAMERA_HEIGHT, agent_parts
 from colman.sim.embedded.geometry import components, free_cells
+from colman.sim.embedded.rendering.buffers import Parts
 from colman.sim.embedded.rendering.camera import Camera
-from colman.sim.embedded.rendering.render import Parts, render_naive
+from colman.sim.embedded.rendering.render import render_naive
 from colman.sim.embedded.rendering.sprites import offsets
 
 MOVES = ("MoveAhead", "RotateLeft", "RotateRight", "Pass")

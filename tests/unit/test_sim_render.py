@@ -7,8 +7,9 @@ import pytest
 
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.controller.world import BODY_BASE, CAMERA_HEIGHT, agent_parts
+from colman.sim.embedded.rendering.buffers import Parts
 from colman.sim.embedded.rendering.camera import Camera
-from colman.sim.embedded.rendering.render import ID_WALL, Parts, render_naive
+from colman.sim.embedded.rendering.render import ID_WALL, render_naive
 from colman.sim.embedded.rendering.shading import Work, shade
 
 

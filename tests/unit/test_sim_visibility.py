@@ -10,7 +10,8 @@ import pytest
 from colman.scenes import SCENE_SETS
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.controller import visibility as vis
-from colman.sim.embedded.rendering.render import Parts, slab_at
+from colman.sim.embedded.rendering.buffers import Parts
+from colman.sim.embedded.rendering.render import slab_at
 
 # 2-3 rooms of each split, L-shaped ones among them (FloorPlan202, 211, 224, 226 have two floor rectangles)
 ROOMS = ("FloorPlan202", "FloorPlan205", "FloorPlan211", "FloorPlan224", "FloorPlan223", "FloorPlan226", "FloorPlan229")

@@ -19,7 +19,7 @@ import numpy as np
 
 from colman.sim.embedded.controller.metadata import entries_at
 from colman.sim.embedded.controller.world import AGENT_Y, CAMERA_HEIGHT, OBJ_BASE, ObjectTable, Snapshot
-from colman.sim.embedded.rendering.render import View
+from colman.sim.embedded.rendering.buffers import View
 
 
 def _object_counts(view: View, table: ObjectTable) -> np.ndarray:

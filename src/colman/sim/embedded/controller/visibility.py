@@ -34,8 +34,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from colman.sim.embedded.controller.world import CAMERA_HEIGHT
+from colman.sim.embedded.rendering.buffers import Parts
 from colman.sim.embedded.rendering.camera import _CORNER_BITS, NEAR, Camera, basis_floats
-from colman.sim.embedded.rendering.render import Parts, slab_at
+from colman.sim.embedded.rendering.render import slab_at
 
 if TYPE_CHECKING:
     from colman.sim.embedded.controller.controller import EmbeddedController

@@ -18,8 +18,9 @@ import numpy as np
 
 from colman.sim.embedded.controller.metadata import Entries, StaticEntries, meta_base
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE
+from colman.sim.embedded.rendering.buffers import Palette, Parts, View
 from colman.sim.embedded.rendering.camera import Camera
-from colman.sim.embedded.rendering.render import ID_CEIL, ID_DOOR, ID_WALL, Palette, Parts, Renderer, View
+from colman.sim.embedded.rendering.render import ID_CEIL, ID_DOOR, ID_WALL, Renderer
 from colman.sim.embedded.rendering.shading import (
     AGENT_COLOURS,
     CLASS_STYLE,
@@ -293,7 +294,7 @@ class Snapshot:
         """Agent j's body seen from ``cam``: exactly what a full render draws, cached by what determines it.
 
         A body's pixels depend only on the camera orientation and on its boxes' float32 offsets from the
-        camera (:func:`~colman.sim.embedded.rendering.render.offsets`), and its colours on those and the eye height:
+        camera (:func:`~colman.sim.embedded.rendering.sprites.offsets`), and its colours on those and the eye height:
         bodies are plain (untextured) and the same colour in every room. So the sprite is keyed by the
         offsets' bytes: the same relative pose gives the same key wherever the pair stands (unless float32
         rounds the offsets differently there, in which case it is drawn again), and the frame is always

@@ -16,11 +16,9 @@ cached) that the benchmark compares against and the tests use as the reference p
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass, field
-
 import numpy as np
 
+from colman.sim.embedded.rendering.buffers import Palette, Parts, View
 from colman.sim.embedded.rendering.camera import NEAR, Camera, Rays
 from colman.sim.embedded.rendering.shading import Work, shade
 from colman.sim.embedded.rendering.sprites import SpriteDrawing
@@ -30,60 +28,6 @@ WALL_Z, WALL_X, CEIL, FLOOR = -4, -3, -2, -1
 ALL = slice(None)
 # ids of the structure in the id buffer
 ID_WALL, ID_CEIL, ID_DOOR = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class Parts:
-    """Boxes to draw: lo/hi corners (P, 3) float32 and the id (P,) each one paints."""
-
-    lo: np.ndarray
-    hi: np.ndarray
-    ids: np.ndarray
-
-    @staticmethod
-    def empty() -> Parts:
-        return Parts(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.int16))
-
-    @staticmethod
-    def concat(items: list[Parts]) -> Parts:
-        items = [p for p in items if len(p.ids)]
-        if not items:
-            return Parts.empty()
-        return Parts(np.concatenate([p.lo for p in items]), np.concatenate([p.hi for p in items]),
-                     np.concatenate([p.ids for p in items]))  # fmt: skip
-
-    def __len__(self) -> int:
-        return len(self.ids)
-
-
-@dataclass(frozen=True)
-class Palette:
-    """Per-id base colours (N, 3) float32 and pattern codes (N,)."""
-
-    base: np.ndarray
-    pattern: np.ndarray
-
-    @functools.cached_property
-    def columns(self) -> np.ndarray:
-        """The base colours by channel, (3, N) contiguous (what :func:`shade` gathers from)."""
-        return np.ascontiguousarray(self.base.T)
-
-
-@dataclass
-class View:
-    """One rendered view: ids (H, W) int16, depth (H, W) float32 metres, rgb (H, W, 3) uint8 (or None)."""
-
-    ids: np.ndarray
-    depth: np.ndarray
-    rgb: np.ndarray | None
-    counts: np.ndarray  # pixels per id
-    memo: dict = field(default_factory=dict)  # things derived from this view (object counts, metadata lists)
-
-    @property
-    def nbytes(self) -> int:
-        return (
-            self.ids.nbytes + self.depth.nbytes + (self.rgb.nbytes if self.rgb is not None else 0) + self.counts.nbytes
-        )
 
 
 class Renderer(SpriteDrawing):

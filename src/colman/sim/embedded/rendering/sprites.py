@@ -8,14 +8,12 @@ products see; world.py keys other agents' sprites by them.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
+from colman.sim.embedded.rendering.buffers import Palette, Parts, View
 from colman.sim.embedded.rendering.camera import NEAR, Camera, Rays
-
-if TYPE_CHECKING:
-    from colman.sim.embedded.rendering.render import Palette, Parts, View
 
 
 class SpriteDrawing:
@@ -136,8 +134,6 @@ class SpriteDrawing:
             flat_rgb = image.reshape(-1, 3)
             for ff, col in drawn:
                 flat_rgb[ff] = col
-        from colman.sim.embedded.rendering.render import View  # the renderer module imports this one
-
         return View(ids, depth, image, counts), drawn
 
 

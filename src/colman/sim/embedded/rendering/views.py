@@ -13,7 +13,7 @@ import weakref
 from collections import OrderedDict
 from collections.abc import Callable
 
-from colman.sim.embedded.rendering.render import View
+from colman.sim.embedded.rendering.buffers import View
 from colman.sim.embedded.rendering.sprites import Sprite
 
 #: Bytes of other-agent sprites a cache keeps (84x84: ~190 pixels, ~3 kB a sprite; 20,000 sprites ~60 MB).
