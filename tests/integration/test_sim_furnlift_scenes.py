@@ -11,7 +11,7 @@ import pytest
 from colman.config import SimConfig
 from colman.sim import make_backend
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded.rooms.scene import SCENE_NAMES
+from colman.sim.embedded.rooms.catalogue import SCENE_NAMES
 from colman.sim.protocol import REQUIRED_ACTIONS, Backend, Event, MultiAgentEvent
 
 ROOT = Path(__file__).resolve().parents[2]

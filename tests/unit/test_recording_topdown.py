@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from colman.evaluation import topdown as td
-from colman.sim.embedded.rooms.scene import load_scene
+from colman.sim.embedded.rooms.catalogue import load_scene
 from colman.sim.rooms import room_geometry
 
 

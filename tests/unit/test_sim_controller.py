@@ -11,7 +11,7 @@ from colman.errors import ColmanError
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.controller.world import BODY_BASE, HEAD_BASE, VISOR_BASE
 from colman.sim.embedded.geometry import AGENT_RADIUS, point_rect_distance, point_segment_distance
-from colman.sim.embedded.rooms.scene import SCENE_NAMES, load_scene
+from colman.sim.embedded.rooms.catalogue import SCENE_NAMES, load_scene
 
 
 def _pose(ev, agent=0):

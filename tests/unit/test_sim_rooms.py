@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from colman.errors import ConfigError
-from colman.sim.embedded.rooms.scene import load_scene
+from colman.sim.embedded.rooms.catalogue import load_scene
 from colman.sim.rooms import agent_rgb, class_rgb, room_geometry, scene_name
 
 

@@ -13,8 +13,8 @@ import pytest
 from colman.classes import CLASSES
 from colman.errors import ColmanError, DataError
 from colman.sim.embedded.geometry import rects_overlap
-from colman.sim.embedded.rooms.layout import build_scene
-from colman.sim.embedded.rooms.scene import SCENE_NAMES, WALL_DECOR, Scene, canonical_scene_name, load_scene
+from colman.sim.embedded.rooms.catalogue import SCENE_NAMES, build_scene, canonical_scene_name, load_scene
+from colman.sim.embedded.rooms.scene import WALL_DECOR, Scene
 
 ALL = [load_scene(n) for n in SCENE_NAMES]
 
@@ -22,7 +22,7 @@ ALL = [load_scene(n) for n in SCENE_NAMES]
 def test_same_name_same_scene_in_a_fresh_process_with_another_hash_seed():
     digest = hashlib.sha256(build_scene("FloorPlan207").to_json().encode()).hexdigest()
     code = (
-        "import hashlib; from colman.sim.embedded.rooms.layout import build_scene; "
+        "import hashlib; from colman.sim.embedded.rooms.catalogue import build_scene; "
         "print(hashlib.sha256(build_scene('FloorPlan207').to_json().encode()).hexdigest())"
     )
     env = {**os.environ, "PYTHONHASHSEED": "12345"}

@@ -12,7 +12,7 @@ import numpy as np
 
 from colman.sim.embedded import EmbeddedController
 from colman.sim.embedded.rendering.views import process_views
-from colman.sim.embedded.rooms.scene import load_scene
+from colman.sim.embedded.rooms.catalogue import load_scene
 
 
 class _Owner:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from colman.sim.embedded.rendering.shading import AGENT_COLOURS, CLASS_STYLE
-from colman.sim.embedded.rooms.scene import canonical_scene_name, load_scene
+from colman.sim.embedded.rooms.catalogue import canonical_scene_name, load_scene
 
 #: The backend whose room geometry colman has (``--backend`` value).
 GEOMETRY_BACKEND = "embedded"

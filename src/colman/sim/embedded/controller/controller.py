@@ -37,7 +37,8 @@ from colman.sim.embedded.rendering.camera import Camera
 from colman.sim.embedded.rendering.render import Renderer
 from colman.sim.embedded.rendering.views import ViewCache, process_views
 from colman.sim.embedded.rng import StableRandom
-from colman.sim.embedded.rooms.scene import Scene, load_scene
+from colman.sim.embedded.rooms.catalogue import load_scene
+from colman.sim.embedded.rooms.scene import Scene
 
 #: Constructor / reset settings (AI2-THOR names) and their defaults.
 SETTINGS: dict[str, Any] = {

@@ -1,11 +1,11 @@
 """Procedural living rooms: the room shell (outline, walls, door, windows) and the placement primitives.
 
-:func:`build_scene` is the generator behind :func:`colman.sim.embedded.rooms.scene.load_scene`. It is seeded from
-the scene name only, so a name always gives the same room. The furnishing rules (sofa facing the TV, coffee
-table between, armchairs, lamps, plants, shelves, small objects on surfaces) are in
-:mod:`colman.sim.embedded.rooms.furnishing`; this module provides the room and a :class:`RoomBuilder` that accepts a
-placement only if it stays inside the floor, clear of other furniture and keep-out zones (the door, the
-space in front of the TV), and leaves every free grid cell connected to every other one.
+:func:`~colman.sim.embedded.rooms.catalogue.build_scene` makes a room with them: it is seeded from the scene
+name only, so a name always gives the same room. The furnishing rules (sofa facing the TV, coffee table
+between, armchairs, lamps, plants, shelves, small objects on surfaces) are in
+:mod:`colman.sim.embedded.rooms.furnishing`; this module provides the room and a :class:`RoomBuilder` that
+accepts a placement only if it stays inside the floor, clear of other furniture and keep-out zones (the door,
+the space in front of the TV), and leaves every free grid cell connected to every other one.
 """
 
 from __future__ import annotations
@@ -316,16 +316,3 @@ class RoomBuilder:
             structure=tuple(self.structure),
             style=self.style(),
         )
-
-
-def build_scene(name: str) -> Scene:
-    """Build the living room ``name`` (a canonical name such as FloorPlan201)."""
-    from colman.sim.embedded.rooms.furnishing import decorate, furnish  # import cycle: furnish imports layout
-
-    b = RoomBuilder(name)
-    b.add_floor()
-    b.add_door()
-    b.add_windows()
-    furnish(b)
-    decorate(b)
-    return b.scene()

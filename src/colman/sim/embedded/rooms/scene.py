@@ -1,10 +1,9 @@
-"""The 30 embedded living rooms FloorPlan201-FloorPlan230: data model, JSON round trip, loading.
+"""A living room as data: :class:`Scene`, its objects (:class:`SceneObject`), and their JSON round trip.
 
 A :class:`Scene` is plain data: the floor outline (one rectangle, or two overlapping ones for an L-shaped
 room), the wall height, structural boxes (the door), and the objects, each a union of axis-aligned boxes
-with an AI2-THOR object type from :data:`colman.classes.CLASSES`. The procedural layout that furnishes a
-room lives in :mod:`colman.sim.embedded.rooms.layout`; it is seeded from the scene *name* (SHA-256, never
-Python's ``hash()``), so the same name gives the same room on every machine and in every process.
+with an AI2-THOR object type from :data:`colman.classes.CLASSES`. The 30 rooms by name, and the procedural
+generator that makes them, are :mod:`colman.sim.embedded.rooms.catalogue`.
 
 Object ids follow AI2-THOR's ``Type|+x.xx|+y.yy|+z.zz`` form (the centre of the object's bounding box when
 the scene was built, two decimals); an object keeps its id when it is moved.
@@ -14,25 +13,19 @@ from __future__ import annotations
 
 import functools
 import json
-import re
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from colman.classes import CLASSES
-from colman.errors import ConfigError, DataError
+from colman.errors import DataError
 from colman.sim.embedded.geometry import Box, Rect, footprint, outline_segments, union_box
-
-#: The embedded scenes, in order (the FurnLift living rooms).
-SCENE_NAMES: tuple[str, ...] = tuple(f"FloorPlan{i}" for i in range(201, 231))
 
 #: Object types whose instances are wall decor: thin, mounted on a wall, never in an agent's way.
 WALL_DECOR = frozenset({"Painting", "Mirror", "Window", "Curtains", "Blinds", "LightSwitch"})
 
 SCENE_FORMAT = "colman-embedded-scene/1"
-
-_NAME_RE = re.compile(r"^floorplan(\d+)(?:_physics)?$", flags=re.IGNORECASE)
 
 
 def make_object_id(object_type: str, center: tuple[float, float, float]) -> str:
@@ -188,23 +181,3 @@ class Scene:
         except json.JSONDecodeError as exc:
             raise DataError(f"embedded scene JSON does not parse ({exc.msg} at line {exc.lineno})") from exc
         return cls.from_dict(data)
-
-
-def canonical_scene_name(name: str) -> str:
-    """``FloorPlan201`` for ``FloorPlan201`` / ``floorplan201`` / ``FloorPlan201_physics``; ConfigError otherwise."""
-    m = _NAME_RE.match(str(name).strip())
-    canon = f"FloorPlan{int(m.group(1))}" if m else None
-    if canon not in SCENE_NAMES:
-        raise ConfigError(
-            f"unknown embedded scene {name!r}; valid scenes are FloorPlan201 ... FloorPlan230 "
-            f"({', '.join(SCENE_NAMES)})"
-        )
-    return canon
-
-
-@functools.lru_cache(maxsize=64)
-def load_scene(name: str) -> Scene:
-    """The embedded living room of that name (built on first use, then cached; always the same room)."""
-    from colman.sim.embedded.rooms.layout import build_scene  # the generator is only needed here
-
-    return build_scene(canonical_scene_name(name))
