@@ -9,7 +9,7 @@ import pytest
 
 from colman.errors import ColmanError
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded.controller.world import BODY_BASE, HEAD_BASE, VISOR_BASE
+from colman.sim.embedded.controller.table import BODY_BASE, HEAD_BASE, VISOR_BASE
 from colman.sim.embedded.geometry import AGENT_RADIUS, point_rect_distance, point_segment_distance
 from colman.sim.embedded.rooms.catalogue import SCENE_NAMES, load_scene
 

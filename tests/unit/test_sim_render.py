@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from colman.sim.embedded import EmbeddedController
-from colman.sim.embedded.controller.world import BODY_BASE, CAMERA_HEIGHT, agent_parts
+from colman.sim.embedded.controller.table import BODY_BASE
+from colman.sim.embedded.controller.world import CAMERA_HEIGHT, agent_parts
 from colman.sim.embedded.rendering.buffers import Parts
 from colman.sim.embedded.rendering.camera import Camera
 from colman.sim.embedded.rendering.render import ID_WALL, render_naive

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from colman.classes import CLASSES
+from colman.sim.embedded.controller.table import MAX_AGENTS, OBJ_BASE, ObjectTable
 from colman.sim.embedded.controller.visibility import visible_poses
-from colman.sim.embedded.controller.world import MAX_AGENTS, OBJ_BASE, ObjectTable
 from colman.sim.embedded.geometry import (
     AGENT_RADIUS,
     local_to_world,

@@ -23,15 +23,8 @@ from colman.errors import ConfigError
 from colman.sim.embedded.controller import actions
 from colman.sim.embedded.controller.events import Event, MultiAgentEvent
 from colman.sim.embedded.controller.metadata import MOVING_TYPES
-from colman.sim.embedded.controller.world import (
-    AGENT_Y,
-    MAX_AGENTS,
-    OBJ_BASE,
-    ObjectTable,
-    Pose,
-    Snapshot,
-    make_palette,
-)
+from colman.sim.embedded.controller.table import MAX_AGENTS, OBJ_BASE, ObjectTable, make_palette
+from colman.sim.embedded.controller.world import AGENT_Y, Pose, Snapshot
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE, components, free_cells, free_points, yaw_vectors
 from colman.sim.embedded.rendering.camera import Camera
 from colman.sim.embedded.rendering.render import Renderer

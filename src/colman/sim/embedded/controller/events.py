@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from colman.sim.embedded.controller.metadata import entries_at
-from colman.sim.embedded.controller.world import AGENT_Y, CAMERA_HEIGHT, OBJ_BASE, ObjectTable, Snapshot
+from colman.sim.embedded.controller.table import OBJ_BASE, ObjectTable, entries_at
+from colman.sim.embedded.controller.world import AGENT_Y, CAMERA_HEIGHT, Snapshot
 from colman.sim.embedded.rendering.buffers import View
 
 
@@ -213,7 +213,7 @@ class Event:
 
     @property
     def instance_segmentation_frame(self) -> np.ndarray:
-        """(H, W) int16 buffer ids (see :mod:`colman.sim.embedded.controller.world` for the layout)."""
+        """(H, W) int16 buffer ids (see :mod:`colman.sim.embedded.controller.table` for the layout)."""
         return self._get_view().ids
 
     @property

@@ -7,7 +7,8 @@ and (when first needed) as visible; a list for an event is a choice between the 
 The objects that do not move are the same in every episode of a scene (an episode removes and places only
 the TV), so their entries live in a :class:`StaticEntries` that the object tables of one static layout share:
 a new episode copies only the moving objects' entries, not the sixty-odd others, at each position it visits.
-Entries are handed out shared: treat them as read-only, as AI2-THOR's own metadata is meant to be.
+Entries are handed out shared: treat them as read-only, as AI2-THOR's own metadata is meant to be. An object
+table's entries at one position are :func:`~colman.sim.embedded.controller.table.entries_at`.
 """
 
 from __future__ import annotations
@@ -16,9 +17,6 @@ import functools
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    import numpy as np
-
-    from colman.sim.embedded.controller.world import ObjectTable
     from colman.sim.embedded.rooms.scene import SceneObject
 
 MOVING_TYPES = frozenset({"Television"})  # drawn over the cache: the task removes and places TVs every episode
@@ -60,66 +58,3 @@ class StaticEntries:
     def __init__(self, objects: tuple[SceneObject, ...]) -> None:
         self.objects = objects  # the static objects, in table order: what tables must have to share this
         self.by_pos: dict[tuple, tuple[list[dict], list[dict | None]]] = {}
-
-
-class Entries:
-    """One table's entries at one position: ``hidden[i]``, ``shown[i]`` (None until made) per table row."""
-
-    __slots__ = ("hidden", "shown", "static_shown")
-
-    def __init__(self, hidden: list[dict], shown: list[dict | None], static_shown: list[dict | None]) -> None:
-        self.hidden = hidden
-        self.shown = shown
-        self.static_shown = static_shown  # the shared list the static rows' visible entries also go to
-
-    def shown_entry(self, table: ObjectTable, i: int) -> dict[str, Any]:
-        """Row i's entry as visible, made (and shared with the static layout, for a static row) if new."""
-        sh = self.shown[i]
-        if sh is None:
-            j = table.static_of[i]
-            sh = self.static_shown[j] if j >= 0 else None
-            if sh is None:
-                sh = {**table.meta_base[i], "visible": True, "distance": self.hidden[i]["distance"]}
-                if j >= 0:
-                    self.static_shown[j] = sh
-            self.shown[i] = sh
-        return sh
-
-
-def entries_at(table: ObjectTable, pos: tuple, dist: np.ndarray) -> Entries:
-    """The entries of ``table``'s objects at ``pos`` = (x, z, visibility distance), ``dist`` by row."""
-    e = table.entries.get(pos)
-    if e is not None:
-        return e
-    template = table.hidden_template()
-    d = dist.tolist()
-    shared = table.static_entries.by_pos.get(pos)
-    if shared is None:
-        hidden_s = []
-        for r in table.static_rows:
-            x = template[r].copy()  # a dict copy beats {**base, ...}
-            x["distance"] = d[r]
-            hidden_s.append(x)
-        shared = (hidden_s, [None] * len(hidden_s))
-        if len(table.static_entries.by_pos) < MAX_POSITIONS:
-            table.static_entries.by_pos[pos] = shared
-    hidden_s, shown_s = shared
-    moving = []
-    for r in table.moving_rows:
-        x = template[r].copy()
-        x["distance"] = d[r]
-        moving.append(x)
-    if table.moving_last:  # the usual layout: the moving objects (the TV) after the others
-        hidden = hidden_s + moving
-        shown = shown_s + [None] * len(moving)
-    else:
-        hidden = [None] * len(template)
-        shown = [None] * len(template)
-        for j, r in enumerate(table.static_rows):
-            hidden[r], shown[r] = hidden_s[j], shown_s[j]
-        for x, r in zip(moving, table.moving_rows, strict=True):
-            hidden[r] = x
-    e = Entries(hidden, shown, shown_s)  # type: ignore[arg-type]
-    if len(table.entries) < MAX_POSITIONS:
-        table.entries[pos] = e
-    return e

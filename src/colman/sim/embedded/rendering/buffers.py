@@ -45,7 +45,7 @@ class Palette:
 
     @functools.cached_property
     def columns(self) -> np.ndarray:
-        """The base colours by channel, (3, N) contiguous (what :func:`~colman.sim.embedded.rendering.shading.shade` gathers from)."""
+        """The base colours by channel, (3, N) contiguous (what ``shading.shade`` gathers from)."""
         return np.ascontiguousarray(self.base.T)
 
 

@@ -3,7 +3,7 @@
 :class:`~colman.sim.embedded.controller.world.Snapshot` reads and writes it;
 :class:`~colman.sim.embedded.controller.controller.EmbeddedController` takes its share with :func:`process_views`.
 What a view's key holds, and why sharing changes no pixel, is
-:class:`~colman.sim.embedded.controller.world.ObjectTable`'s ``static_key``.
+:class:`~colman.sim.embedded.controller.table.ObjectTable`'s ``static_key``.
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def process_views(nbytes: int, owner: object) -> tuple[ViewCache, Callable[[], o
     worker's train and validation environments, render a pose of a room once for all of them, and the budget is the
     sum of their ``cacheMB`` (N environments on the 20 training rooms keep all of their views where N private caches
     would each re-render them). Views are keyed by what their pixels depend on (the ``static_key`` of
-    :class:`~colman.sim.embedded.controller.world.ObjectTable`), so sharing changes no pixel. ``nbytes`` 0 gives a
+    :class:`~colman.sim.embedded.controller.table.ObjectTable`), so sharing changes no pixel. ``nbytes`` 0 gives a
     private cache that keeps nothing.
 
     Returns the cache and the call that gives the share back (run at most once; also when ``owner`` is collected).
