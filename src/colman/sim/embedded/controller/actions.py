@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from colman.classes import CLASSES
+from colman.sim.embedded.controller.state import ControllerState
 from colman.sim.embedded.controller.table import MAX_AGENTS, OBJ_BASE, ObjectTable
 from colman.sim.embedded.controller.visibility import visible_poses
 from colman.sim.embedded.geometry import (
@@ -29,9 +30,6 @@ from colman.sim.embedded.geometry import (
 from colman.sim.embedded.rng import StableRandom
 from colman.sim.embedded.rooms.furniture import SMALL_SIZES
 from colman.sim.embedded.rooms.scene import SceneObject, make_object_id
-
-if TYPE_CHECKING:
-    from colman.sim.embedded.controller.controller import EmbeddedController
 
 
 class ActionFailed(Exception):
@@ -57,11 +55,11 @@ def yaw(name: str, value: Any) -> float:
 
 
 # ---- helpers ------------------------------------------------------------------------------------------------
-def _new_table(c: EmbeddedController, present: list[int], moving: frozenset[int]) -> None:
-    c._set_table(ObjectTable(c.scene, c.registry, present, moving))  # type: ignore[arg-type]
+def _new_table(c: ControllerState, present: list[int], moving: frozenset[int]) -> None:
+    c.set_table(ObjectTable(c.scene, c.registry, present, moving))  # type: ignore[arg-type]
 
 
-def _object_index(c: EmbeddedController, object_id: Any) -> int:
+def _object_index(c: ControllerState, object_id: Any) -> int:
     if not isinstance(object_id, str):
         raise ActionFailed(f"argument objectId must be an object id string, got {object_id!r}")
     i = c.table.index(object_id)
@@ -70,7 +68,7 @@ def _object_index(c: EmbeddedController, object_id: Any) -> int:
     return c.table.present[i]
 
 
-def _template(c: EmbeddedController, object_type: str) -> list[tuple[float, ...]]:
+def _template(c: ControllerState, object_type: str) -> list[tuple[float, ...]]:
     """Local-frame boxes (front +z, on y = 0) of the scene's own object of this type (its last one), or else of the
     first one created since the reset, or else a class box.
 
@@ -90,7 +88,7 @@ def _template(c: EmbeddedController, object_type: str) -> list[tuple[float, ...]
     return [(-w / 2, 0.0, -d / 2, w / 2, h, d / 2)]
 
 
-def _agents_clear(c: EmbeddedController, fp: tuple[float, float, float, float], margin: float) -> bool:
+def _agents_clear(c: ControllerState, fp: tuple[float, float, float, float], margin: float) -> bool:
     for p in c.poses:
         dx = max(fp[0] - p.x, 0.0, p.x - fp[2])
         dz = max(fp[1] - p.z, 0.0, p.z - fp[3])
@@ -100,7 +98,7 @@ def _agents_clear(c: EmbeddedController, fp: tuple[float, float, float, float], 
 
 
 # ---- actions ------------------------------------------------------------------------------------------------
-def disable_type(c: EmbeddedController, agent: int, objectType: Any = None) -> None:
+def disable_type(c: ControllerState, agent: int, objectType: Any = None) -> None:
     if objectType not in CLASSES:
         raise ActionFailed(f"argument objectType must be one of the 50 classes, got {objectType!r}")
     gone = {c.registry[k].object_id for k in c.table.present if c.registry[k].object_type == objectType}
@@ -115,12 +113,12 @@ def disable_type(c: EmbeddedController, agent: int, objectType: Any = None) -> N
         _new_table(c, keep, c.table.moving)
 
 
-def disable_object(c: EmbeddedController, agent: int, objectId: Any = None) -> None:
+def disable_object(c: ControllerState, agent: int, objectId: Any = None) -> None:
     k = _object_index(c, objectId)
     _new_table(c, [j for j in c.table.present if j != k], c.table.moving)
 
 
-def create_on_floor(c: EmbeddedController, agent: int, objectType: Any = None, position: Any = None,
+def create_on_floor(c: ControllerState, agent: int, objectType: Any = None, position: Any = None,
                     rotation: Any = None, seed: Any = None, forceAction: bool = False) -> str:  # fmt: skip
     """Place a new object on the floor; returns its objectId."""
     if objectType not in CLASSES or objectType == "Floor":
@@ -181,7 +179,7 @@ def create_on_floor(c: EmbeddedController, agent: int, objectType: Any = None, p
     return obj.object_id
 
 
-def teleport_object(c: EmbeddedController, agent: int, objectId: Any = None, position: Any = None,
+def teleport_object(c: ControllerState, agent: int, objectId: Any = None, position: Any = None,
                     rotation: Any = None, forceAction: bool = True) -> None:  # fmt: skip
     """Move an object so that its bounding-box centre is at ``position`` (the TV is lifted this way)."""
     k = _object_index(c, objectId)
@@ -202,7 +200,7 @@ def teleport_object(c: EmbeddedController, agent: int, objectId: Any = None, pos
     _new_table(c, list(c.table.present), c.table.moving | {k})
 
 
-def visible_from(c: EmbeddedController, agent: int, objectId: Any = None, horizons: Any = None) -> list[dict]:
+def visible_from(c: ControllerState, agent: int, objectId: Any = None, horizons: Any = None) -> list[dict]:
     """Poses (reachable position x rotation in rotateStepDegrees steps x horizon) from which the object is visible
     (:mod:`colman.sim.embedded.controller.visibility`)."""
     i = c.table.index(objectId) if isinstance(objectId, str) else None

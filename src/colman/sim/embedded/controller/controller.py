@@ -124,7 +124,7 @@ class EmbeddedController:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.registry = list(self.scene.objects)
         moving = frozenset(k for k, o in enumerate(self.registry) if o.object_type in MOVING_TYPES)
-        self._set_table(ObjectTable(self.scene, self.registry, list(range(len(self.registry))), moving))
+        self.set_table(ObjectTable(self.scene, self.registry, list(range(len(self.registry))), moving))
         self.rng = StableRandom(f"{self.scene.name}/episode/{seed}")
         cells = self.reachable_cells()
         picks = self.rng.shuffled(cells)[: self.settings["agentCount"]]
@@ -136,7 +136,8 @@ class EmbeddedController:
         self.infos = [self._info("Initialize", True, "", None) for _ in self.poses]
         return self._emit(0)
 
-    def _set_table(self, table: ObjectTable) -> None:
+    def set_table(self, table: ObjectTable) -> None:
+        """Make ``table`` the objects present (at a reset, and after an object action changed them)."""
         old = getattr(self, "table", None)
         if old is not None:
             table.share_static(old)

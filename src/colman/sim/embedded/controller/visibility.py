@@ -29,23 +29,20 @@ own code) only for the poses it cannot prove:
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from colman.sim.embedded.controller.state import ControllerState
 from colman.sim.embedded.controller.world import CAMERA_HEIGHT
 from colman.sim.embedded.rendering.buffers import Parts
 from colman.sim.embedded.rendering.camera import _CORNER_BITS, NEAR, Camera, basis_floats
 from colman.sim.embedded.rendering.render import slab_at
 
-if TYPE_CHECKING:
-    from colman.sim.embedded.controller.controller import EmbeddedController
-
 PROBES = 4  # probe rows and columns per object box and pose (up to 16 pixels)
 _FLAT = 1e-6  # metres: a box reaching the near plane by less is taken to cover the whole screen
 
 
-def _cells(c: EmbeddedController, fp: tuple[float, ...]) -> list[tuple[float, float]]:
+def _cells(c: ControllerState, fp: tuple[float, ...]) -> list[tuple[float, float]]:
     """Positions (x, z) of the reachable cells within visibilityDistance of the footprint, in the reference's order."""
     g, far, out = c.grid, c.settings["visibilityDistance"], []
     for ci, cj in c.reachable_cells():
@@ -63,7 +60,7 @@ def _near(parts: Parts, x: float, z: float, fp: tuple[float, ...]) -> np.ndarray
     return (lo[:, 0] <= bx1) & (hi[:, 0] >= bx0) & (lo[:, 2] <= bz1) & (hi[:, 2] >= bz0)
 
 
-def _pose_visible(c: EmbeddedController, eye: np.ndarray, yw: float, h: float, mine: np.ndarray, sub: Parts,
+def _pose_visible(c: ControllerState, eye: np.ndarray, yw: float, h: float, mine: np.ndarray, sub: Parts,
                   oid: int) -> bool:  # fmt: skip
     """The reference's test of one pose: the id buffer of the object's screen rectangle shows the object."""
     rects = c.camera.project_boxes(mine[:, :3], mine[:, 3:], eye, yw, h)
@@ -75,7 +72,7 @@ def _pose_visible(c: EmbeddedController, eye: np.ndarray, yw: float, h: float, m
     return bool((c.renderer.region_ids(eye, yw, h, sub, region) == oid).any())
 
 
-def _setup(c: EmbeddedController, i: int, horizons: list[float]) -> tuple:
+def _setup(c: ControllerState, i: int, horizons: list[float]) -> tuple:
     obj = c.table.objects[i]
     step = c.settings["rotateStepDegrees"]
     yaws = [round(k * step, 6) for k in range(int(round(360.0 / step)))]
@@ -89,7 +86,7 @@ def _pose(x: float, z: float, h: float, yw: float) -> dict:
     return {"x": x, "y": 0.9, "z": z, "rotation": yw, "horizon": h}
 
 
-def visible_poses_reference(c: EmbeddedController, i: int, horizons: list[float]) -> list[dict]:
+def visible_poses_reference(c: ControllerState, i: int, horizons: list[float]) -> list[dict]:
     """The plain algorithm (every pose's region drawn): what :func:`visible_poses` must equal."""
     fp, oid, views, mine, everything = _setup(c, i, horizons)
     out = []
@@ -141,7 +138,7 @@ def _near_all(parts: Parts, xs: np.ndarray, zs: np.ndarray, fp: tuple[float, ...
             & (hi[None, :, 2] >= bz0[:, None]))  # fmt: skip
 
 
-def visible_poses(c: EmbeddedController, i: int, horizons: list[float]) -> list[dict]:
+def visible_poses(c: ControllerState, i: int, horizons: list[float]) -> list[dict]:
     """The same list as :func:`visible_poses_reference`, proving most poses on probe pixels (module docstring)."""
     fp, oid, views, mine, everything = _setup(c, i, horizons)
     cells = _cells(c, fp)
@@ -168,7 +165,7 @@ def visible_poses(c: EmbeddedController, i: int, horizons: list[float]) -> list[
     return out
 
 
-def _object_screen(c: EmbeddedController, views: list, mine: np.ndarray, xs: np.ndarray, zs: np.ndarray,
+def _object_screen(c: ControllerState, views: list, mine: np.ndarray, xs: np.ndarray, zs: np.ndarray,
                    tv: np.ndarray | None) -> tuple[np.ndarray, tuple | None]:  # fmt: skip
     """(cells, views) mask of the poses that may have a live object rectangle, and the probes (cell, part index,
     pixel as view * H * W + row * W + col, view) spread over the object boxes' rectangles shrunk by two pixels."""
@@ -200,7 +197,7 @@ def _object_screen(c: EmbeddedController, views: list, mine: np.ndarray, xs: np.
     return live, tuple(np.concatenate([p[j] for p in probes]) for j in range(4))
 
 
-def _proved(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, probes: tuple, others: np.ndarray,
+def _proved(c: ControllerState, views: list, xs: np.ndarray, zs: np.ndarray, probes: tuple, others: np.ndarray,
             parts: Parts) -> np.ndarray:  # fmt: skip
     """(cells, views): the poses some probe proves visible (step 3 of the module docstring); ``others``
     (cells, parts) the near boxes that are not the object's."""
@@ -241,7 +238,7 @@ def _proved(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, 
     return out.reshape(n_cells, V)
 
 
-def _occluders(c: EmbeddedController, views: list, xs: np.ndarray, zs: np.ndarray, others: np.ndarray,
+def _occluders(c: ControllerState, views: list, xs: np.ndarray, zs: np.ndarray, others: np.ndarray,
                box: np.ndarray, lo64: np.ndarray, hi64: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Candidate occluders (pose = cell * views + view, part index), sorted by pose: per pose, the boxes of
     ``others`` (cells, parts) not surely off screen whose rectangle, grown by 2 pixels, meets the pixels
