@@ -3,7 +3,7 @@
 A sprite is slab-tested only inside the projected rectangle of its boxes, all boxes at once, with the same
 float32 products as :meth:`Renderer.draw <colman.sim.embedded.rendering.render.Renderer.draw>`, so pasting it over a
 cached view gives exactly the picture of drawing everything together. :func:`offsets` are the numbers those
-products see; world.py keys other agents' sprites by them.
+products see; controller/world.py keys other agents' sprites by them.
 """
 
 from __future__ import annotations
