@@ -5,9 +5,9 @@ solved analytically for every pixel: the floor/ceiling hit depends only on the r
 union of floor rectangles) only on the column when the camera is level. Then every *part* (a box of an
 object, of the door, or of another agent's body) is slab-tested only inside its projected screen rectangle
 and kept where it is nearer than what is already there (a z-buffer). Ids, depth and colours come out of one
-final pass that finds each pixel's face normal and shades it (:mod:`colman.sim.embedded.shading`).
+final pass that finds each pixel's face normal and shades it (:mod:`colman.sim.embedded.rendering.shading`).
 
-:class:`Renderer` also *composites* (:mod:`colman.sim.embedded.sprites`): it draws a few moving parts (the TV,
+:class:`Renderer` also *composites* (:mod:`colman.sim.embedded.rendering.sprites`): it draws a few moving parts (the TV,
 the other agents) alone as sprites, then pastes them over a cached view of the static parts where they are
 nearer; the result is bit-identical to drawing everything at once.
 :func:`render_naive` is the simple straightforward renderer (every part tested on every pixel, nothing
@@ -16,74 +16,18 @@ cached) that the benchmark compares against and the tests use as the reference p
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from colman.sim.embedded.camera import NEAR, Camera, Rays
-from colman.sim.embedded.shading import Work, shade
-from colman.sim.embedded.sprites import SpriteDrawing
+from colman.sim.embedded.rendering.buffers import Palette, Parts, View
+from colman.sim.embedded.rendering.camera import NEAR, Camera, Rays
+from colman.sim.embedded.rendering.shading import Work, shade
+from colman.sim.embedded.rendering.sprites import SpriteDrawing
 
 # shell codes in the part buffer (parts are >= 0)
 WALL_Z, WALL_X, CEIL, FLOOR = -4, -3, -2, -1
 ALL = slice(None)
 # ids of the structure in the id buffer
 ID_WALL, ID_CEIL, ID_DOOR = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class Parts:
-    """Boxes to draw: lo/hi corners (P, 3) float32 and the id (P,) each one paints."""
-
-    lo: np.ndarray
-    hi: np.ndarray
-    ids: np.ndarray
-
-    @staticmethod
-    def empty() -> Parts:
-        return Parts(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.int16))
-
-    @staticmethod
-    def concat(items: list[Parts]) -> Parts:
-        items = [p for p in items if len(p.ids)]
-        if not items:
-            return Parts.empty()
-        return Parts(np.concatenate([p.lo for p in items]), np.concatenate([p.hi for p in items]),
-                     np.concatenate([p.ids for p in items]))  # fmt: skip
-
-    def __len__(self) -> int:
-        return len(self.ids)
-
-
-@dataclass(frozen=True)
-class Palette:
-    """Per-id base colours (N, 3) float32 and pattern codes (N,)."""
-
-    base: np.ndarray
-    pattern: np.ndarray
-
-    @functools.cached_property
-    def columns(self) -> np.ndarray:
-        """The base colours by channel, (3, N) contiguous (what :func:`shade` gathers from)."""
-        return np.ascontiguousarray(self.base.T)
-
-
-@dataclass
-class View:
-    """One rendered view: ids (H, W) int16, depth (H, W) float32 metres, rgb (H, W, 3) uint8 (or None)."""
-
-    ids: np.ndarray
-    depth: np.ndarray
-    rgb: np.ndarray | None
-    counts: np.ndarray  # pixels per id
-    memo: dict = field(default_factory=dict)  # things derived from this view (object counts, metadata lists)
-
-    @property
-    def nbytes(self) -> int:
-        return (
-            self.ids.nbytes + self.depth.nbytes + (self.rgb.nbytes if self.rgb is not None else 0) + self.counts.nbytes
-        )
 
 
 class Renderer(SpriteDrawing):
@@ -144,7 +88,7 @@ class Renderer(SpriteDrawing):
 
         The same float32 operations as :meth:`shell` (a camera offset rounded to float32, times the inverse), one
         pixel per element, so each value equals that pixel of :meth:`shell` bit for bit (the visibility probes of
-        :mod:`colman.sim.embedded.visibility` rely on it; its tests compare against the region render).
+        :mod:`colman.sim.embedded.controller.visibility` rely on it; its tests compare against the region render).
         """
         t_fc = np.where(dy < 0, (0.0 - oy) * iy, (self.wall_height - oy) * iy)
         exits, enters = [], []

@@ -6,7 +6,7 @@ It speaks the subset of ``ai2thor.controller.Controller`` in :mod:`colman.sim.pr
 ``errorMessage`` says why (also for an unknown action or a bad argument, as AI2-THOR does); misuse of the
 constructor raises a :class:`~colman.errors.ConfigError`. Agents live on the ``gridSize`` grid; they block
 each other (unless ``allowAgentsToIntersect``) and see each other's bodies (unless ``makeAgentsVisible`` is
-False). Object actions (remove, place, visible-from, teleport) are in :mod:`colman.sim.embedded.actions`.
+False). Object actions (remove, place, visible-from, teleport) are in :mod:`colman.sim.embedded.controller.actions`.
 """
 
 from __future__ import annotations
@@ -20,24 +20,18 @@ from typing import Any
 import numpy as np
 
 from colman.errors import ConfigError
-from colman.sim.embedded import actions
-from colman.sim.embedded.camera import Camera
-from colman.sim.embedded.events import Event, MultiAgentEvent
+from colman.sim.embedded.controller import actions
+from colman.sim.embedded.controller.events import Event, MultiAgentEvent
+from colman.sim.embedded.controller.metadata import MOVING_TYPES
+from colman.sim.embedded.controller.table import MAX_AGENTS, OBJ_BASE, ObjectTable, make_palette
+from colman.sim.embedded.controller.world import AGENT_Y, Pose, Snapshot
 from colman.sim.embedded.geometry import AGENT_BLOCK_DISTANCE, components, free_cells, free_points, yaw_vectors
-from colman.sim.embedded.metadata import MOVING_TYPES
-from colman.sim.embedded.render import Renderer
+from colman.sim.embedded.rendering.camera import Camera
+from colman.sim.embedded.rendering.render import Renderer
+from colman.sim.embedded.rendering.views import ViewCache, process_views
 from colman.sim.embedded.rng import StableRandom
-from colman.sim.embedded.scenes import Scene, load_scene
-from colman.sim.embedded.views import ViewCache, process_views
-from colman.sim.embedded.world import (
-    AGENT_Y,
-    MAX_AGENTS,
-    OBJ_BASE,
-    ObjectTable,
-    Pose,
-    Snapshot,
-    make_palette,
-)
+from colman.sim.embedded.rooms.catalogue import load_scene
+from colman.sim.embedded.rooms.scene import Scene
 
 #: Constructor / reset settings (AI2-THOR names) and their defaults.
 SETTINGS: dict[str, Any] = {
@@ -130,7 +124,7 @@ class EmbeddedController:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.registry = list(self.scene.objects)
         moving = frozenset(k for k, o in enumerate(self.registry) if o.object_type in MOVING_TYPES)
-        self._set_table(ObjectTable(self.scene, self.registry, list(range(len(self.registry))), moving))
+        self.set_table(ObjectTable(self.scene, self.registry, list(range(len(self.registry))), moving))
         self.rng = StableRandom(f"{self.scene.name}/episode/{seed}")
         cells = self.reachable_cells()
         picks = self.rng.shuffled(cells)[: self.settings["agentCount"]]
@@ -142,7 +136,8 @@ class EmbeddedController:
         self.infos = [self._info("Initialize", True, "", None) for _ in self.poses]
         return self._emit(0)
 
-    def _set_table(self, table: ObjectTable) -> None:
+    def set_table(self, table: ObjectTable) -> None:
+        """Make ``table`` the objects present (at a reset, and after an object action changed them)."""
         old = getattr(self, "table", None)
         if old is not None:
             table.share_static(old)
