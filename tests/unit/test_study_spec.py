@@ -74,6 +74,11 @@ def test_a_trainer_colman_does_not_have_is_refused(tmp_path):
         ('[eval]\ntargets = ["seen", "seen"]\n', "each once"),
         ("[eval]\ntargets = []\n", "or left out"),
         ('[eval]\ntargets = "seen"\n', "[eval].targets"),
+        ("seeds = []\n", "[study].seeds must be a list of distinct seeds"),
+        ("seeds = [1, 1]\n", "distinct"),
+        ("seeds = [-1]\n", "integers >= 0"),
+        ('seeds = "1"\n', "[study].seeds"),
+        ('seeds = [1]\n[[run]]\nname = "a-s1"\n', "trains in runs/a-s1, the name of another step or run"),
     ],
 )
 def test_bad_specs_name_the_problem(tmp_path, extra, words):
@@ -112,3 +117,23 @@ def test_a_runs_clip_checkpoint_argument_counts_in_the_config_check(tmp_path):
     check_run_config("text", data, [f"--clip-checkpoint={tmp_path / 'clip_best.pt'}"])
     with pytest.raises(ConfigError, match="needs CLIP weights for its text tower"):
         check_run_config("text", data, [])
+
+
+def test_seeds_make_one_training_run_per_run_and_seed(tmp_path):
+    _spec(tmp_path, "seeds = [1, 2]\n")
+    text = (tmp_path / "study.toml").read_text() + '[[run]]\nname = "b"\n'
+    (tmp_path / "study.toml").write_text(text)
+    spec = load_spec(tmp_path)
+    assert spec.seeds == (1, 2)
+    assert [(u.name, u.run.name, u.seed) for u in spec.units()] == [
+        ("a-s1", "a", 1), ("a-s2", "a", 2), ("b-s1", "b", 1), ("b-s2", "b", 2)]  # fmt: skip
+    assert [u.name for u in spec.units("a")] == ["a-s1", "a-s2"]  # --only a run: all its seeds
+    assert [u.name for u in spec.units("b-s2")] == ["b-s2"]  # --only one seed's run
+    assert spec.units("c") == []
+    assert run_config(spec, "a", 2)["run"]["seed"] == 2 and run_config(spec, "a", 2)["train"]["lr"] == 0.002
+    assert "run" not in run_config(spec, "a")  # no seed given: the config's own
+
+
+def test_a_study_without_seeds_keeps_one_run_per_entry_under_its_name(tmp_path):
+    spec = load_spec(_spec(tmp_path))
+    assert spec.seeds == () and [(u.name, u.seed) for u in spec.units()] == [("a", None)]

@@ -93,3 +93,52 @@ def test_fisher_exact_matches_hand_computed_hypergeometric_sums():
     assert stats.fisher_exact(0, 4, 0, 6) == 1.0 and stats.fisher_exact(0, 0, 1, 3) == 1.0  # nothing to test
     with pytest.raises(ValueError):
         stats.fisher_exact(3, 2, 0, 1)
+
+
+def _t_tail_by_integration(t: float, df: int, steps: int = 20_000) -> float:
+    """2 P(T >= t) by the midpoint rule on Student's t density over [t, inf), mapped onto [0, 1) by x = t + v / (1 -
+    v) (a computation independent of the incomplete beta function the module uses)."""
+    const = math.gamma((df + 1) / 2) / (math.sqrt(df * math.pi) * math.gamma(df / 2))
+    h, area = 1.0 / steps, 0.0
+    for i in range(steps):
+        v = (i + 0.5) * h
+        x = t + v / (1 - v)
+        area += const * (1 + x * x / df) ** (-(df + 1) / 2) / (1 - v) ** 2 * h
+    return 2 * area
+
+
+def test_t_distribution_against_tables_and_its_density():
+    # the two-sided 95% critical values of Student's t printed in every statistics table
+    for df, critical in ((1, 12.706), (2, 4.303), (3, 3.182), (4, 2.776), (10, 2.228), (30, 2.042)):
+        assert stats.t_quantile(df) == pytest.approx(critical, abs=5e-4)
+    assert stats.t_quantile(100_000) == pytest.approx(1.960, abs=5e-4)  # the normal's 1.96 in the limit
+    for t, df in ((1.0, 3), (2.5, 4), (3.674, 4), (0.3, 7)):
+        assert stats.t_two_sided_p(t, df) == pytest.approx(_t_tail_by_integration(t, df), rel=1e-4, abs=1e-6)
+    assert stats.t_two_sided_p(0.0, 5) == pytest.approx(1.0)
+    assert stats.incomplete_beta(2.0, 3.0, 0.4) == pytest.approx(0.5248)  # 1 - sum_{k<2} C(4,k) .4^k .6^(4-k)
+
+
+def test_seed_interval_is_t_over_sample_sd():
+    mean, half = stats.seed_interval([0.5, 0.6, 0.7])
+    assert mean == pytest.approx(0.6)
+    assert half == pytest.approx(4.302653 * 0.1 / math.sqrt(3), rel=1e-6)  # s = 0.1 (n - 1 in the sd), t_2
+    mean, half = stats.seed_interval([0.4])
+    assert mean == 0.4 and math.isnan(half)  # one seed: no spread known
+    assert all(math.isnan(x) for x in stats.seed_interval([]))
+
+
+def test_welch_t_test_matches_a_hand_computed_case():
+    got = stats.welch_t_test([1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
+    # means 2 and 5, sample variances 1 and 1: se = sqrt(1/3 + 1/3); df = (2/3)^2 / (2 (1/3)^2 / 2) = 4
+    assert got["diff"] == pytest.approx(-3.0)
+    assert got["t"] == pytest.approx(-3.0 / math.sqrt(2 / 3))
+    assert got["df"] == pytest.approx(4.0)
+    assert got["p"] == pytest.approx(0.0213116, rel=1e-4)  # 2 P(T_4 >= 3.6742)
+    assert got["ci"] == pytest.approx([-3.0 - 2.776445 * math.sqrt(2 / 3), -3.0 + 2.776445 * math.sqrt(2 / 3)])
+    # unequal variances and sizes: Welch-Satterthwaite degrees of freedom below na + nb - 2
+    got = stats.welch_t_test([0.1, 0.9, 0.5, 0.3], [0.4, 0.45])
+    va, vb = (sum((x - 0.45) ** 2 for x in [0.1, 0.9, 0.5, 0.3]) / 3) / 4, (2 * 0.025**2) / 2
+    assert got["df"] == pytest.approx((va + vb) ** 2 / (va**2 / 3 + vb**2 / 1))
+    assert got["df"] < 4
+    assert math.isnan(stats.welch_t_test([0.5], [0.2, 0.3])["p"])  # one seed: no test
+    assert stats.welch_t_test([0.5, 0.5], [0.5, 0.5])["p"] == 1.0  # no spread, no difference

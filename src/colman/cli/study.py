@@ -35,7 +35,12 @@ def _load(spec_dir: Path, out: Path | None):  # type: ignore[no-untyped-def]
 def run(
     spec_dir: Path = _SPEC,
     out: Path | None = _OUT,
-    only: str | None = typer.Option(None, "--only", metavar="RUN", help="Train and score only this run."),
+    only: str | None = typer.Option(
+        None,
+        "--only",
+        metavar="RUN",
+        help="Train and score only this run (all its seeds), or one seed's run (RUN-sSEED).",
+    ),
     in_process: bool = typer.Option(
         False, "--in-process", help="Run each colman command in this process, not as a subprocess (tests, debugging)."
     ),

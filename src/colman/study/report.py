@@ -22,6 +22,7 @@ from colman.errors import ColmanError
 from colman.evaluation.compare import run_rows
 from colman.evaluation.plots import plot_figures
 from colman.study import paper, stats
+from colman.study import report_seeds as seeds
 from colman.study.report_targets import slot_key, target_split_comparisons, targets_markdown
 from colman.study.spec import StudySpec
 from colman.study.state import baseline_name, eval_name, final_checkpoint, plan, slot_label, target_splits
@@ -179,26 +180,35 @@ def build(spec: StudySpec, out: Path) -> dict[str, Any]:
     slots = [(split, t) for split in spec.eval.splits for t in target_splits(spec)]
     data["slots"] = [{"key": slot_key(*sl), "split": sl[0], "targets": sl[1]} for sl in slots]
     records: dict[str, dict[str, dict]] = {slot_key(*sl): {} for sl in slots}
-    for run in spec.runs:
-        episodes, _ = final_checkpoint(out, run.name)
-        entry: dict[str, Any] = {"name": run.name, "paper": paper.paper_name(run.paper), "episodes": episodes,
-                                 "experiment": _experiment(runs_dir / run.name),
-                                 "train": _train_means(runs_dir / run.name), "eval": {}}  # fmt: skip
+    for unit in spec.units():
+        episodes, _ = final_checkpoint(out, unit.name)
+        entry: dict[str, Any] = {"name": unit.name, "config": unit.run.name, "seed": unit.seed,
+                                 "paper": paper.paper_name(unit.run.paper), "episodes": episodes,
+                                 "experiment": _experiment(runs_dir / unit.name),
+                                 "train": _train_means(runs_dir / unit.name), "eval": {}}  # fmt: skip
         for split, targets in slots:
             key = slot_key(split, targets)
-            ev_dir = runs_dir / eval_name(run.name, split, targets, episodes)
+            ev_dir = runs_dir / eval_name(unit.name, split, targets, episodes)
             entry["eval"][key] = _eval_summary(ev_dir) if episodes >= spec.episodes else None
             if entry["eval"][key] is not None:
-                records[key][run.name] = _records(ev_dir)
+                records[key][unit.name] = _records(ev_dir)
         data["runs"].append(entry)
     for agent in spec.eval.baselines:
         data["baselines"].append({"name": agent, "eval": {slot_key(*sl): _eval_summary(runs_dir / baseline_name(agent, *sl))
                                                           for sl in slots}})  # fmt: skip
+    data["seeds"] = list(spec.seeds)
+    data["configurations"] = seeds.configurations(spec, data["runs"], list(records)) if spec.seeds else []
+    data["seed_comparisons"] = []
     for split, targets in slots:
-        key = slot_key(split, targets)
+        key, label = slot_key(split, targets), slot_label(split, targets)
+        where = {"scene_split": split, "targets": targets}
+        if spec.seeds:
+            data["seed_comparisons"] += [c | where for c in seeds.seed_comparisons(data["configurations"], key, label)]
+            pooled = seeds.pooled_comparisons(data["configurations"], data["runs"], records[key], label, compare)
+            data["comparisons"] += [c | where for c in pooled]
+            continue
         for a, b in combinations([r.name for r in spec.runs if r.name in records[key]], 2):
-            data["comparisons"].append(compare(a, records[key][a], b, records[key][b], slot_label(split, targets))
-                                       | {"scene_split": split, "targets": targets})  # fmt: skip
+            data["comparisons"].append(compare(a, records[key][a], b, records[key][b], label) | where)
     data["target_splits"] = target_split_comparisons(data) if spec.eval.targets else []
     data["figures"] = _figures(spec, out)
     data["emissions_markdown"], data["emissions_note"] = _emissions(out)
@@ -219,7 +229,7 @@ def _commands(log: Path) -> list[dict[str, Any]]:
 
 
 def _figures(spec: StudySpec, out: Path) -> list[str]:
-    dirs = [out / "runs" / r.name for r in spec.runs if (out / "runs" / r.name / "metrics.jsonl").is_file()]
+    dirs = [out / "runs" / u.name for u in spec.units() if (out / "runs" / u.name / "metrics.jsonl").is_file()]
     if not dirs:
         return []
     return [str(p.relative_to(out)) for p in plot_figures(dirs, out / "figures")]
@@ -259,12 +269,14 @@ def to_markdown(d: dict[str, Any]) -> str:
         split, key = sl["split"], sl["key"]
         title = "Table II-style: validation" if split == "val" else "Test split (the paper reports none)"
         which = f" of the {sl['targets']} target classes" if sl["targets"] else ""
-        lines += ["", f"## {title}: fixed {split} episodes{which}, mean ± 95% CI", "", head, rule]
-        for r in d["runs"]:
+        over = " (a configuration: over its seeds; a seed: over its episodes)" if d["seeds"] else ""
+        lines += ["", f"## {title}: fixed {split} episodes{which}, mean ± 95% CI{over}", "", head, rule]
+        for r in d["runs"] if not d["seeds"] else ():
             s = r["eval"].get(key)
             n = f", {s['episodes']} ep" if s else ""
             lines.append(f"| {r['name']} ({r['episodes']} training ep{n}) | {r['experiment'] or '-'} | "
                          + " | ".join(_eval_cell(s, k) for k, _ in paper.METRICS) + " |")  # fmt: skip
+        lines += seeds.table_rows(d, key, _eval_cell) if d["seeds"] else []
         for b in d["baselines"]:
             s = b["eval"].get(key)
             lines.append(f"| *{b['name']} agent (reference)* | - | " + " | ".join(_eval_cell(s, k) for k, _ in paper.METRICS) + " |")  # fmt: skip
@@ -274,8 +286,11 @@ def to_markdown(d: dict[str, Any]) -> str:
                              + " | ".join(_cell(paper.TABLE_II[name][k]) for k, _ in paper.METRICS) + " |")  # fmt: skip
     lines += ["", *targets_markdown(d)[:-1]] if d["targets"] else []  # its own blank line ends it: not two
     lines += ["", "## Which differences are significant", ""]
-    lines += [f"- {c['statement']}" for c in d["comparisons"]] or ["- nothing to compare yet"]
-    lines += ["", f"Tests on the same fixed episodes, two-sided, at {stats.ALPHA}: McNemar's exact test on success, "
+    if d["seeds"]:
+        lines += seeds.significance_lines(d)
+    else:
+        lines += [f"- {c['statement']}" for c in d["comparisons"]] or ["- nothing to compare yet"]
+    lines += [] if d["seeds"] else ["", f"Tests on the same fixed episodes, two-sided, at {stats.ALPHA}: McNemar's exact test on success, "
               "the exact sign test on MD-SPL (ties left out) with a paired bootstrap interval of its mean difference "
               "(2000 resamples, seed 0); CIs are 1.96 sd / sqrt(n), as in the tables. Several pairs are tested: read "
               "a p-value near 0.05 with care.", ""]  # fmt: skip

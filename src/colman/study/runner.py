@@ -38,7 +38,7 @@ from colman.config.core import build_configs, load_config_file
 from colman.errors import ColmanError, ConfigError
 from colman.processes import PARENT_ENV
 from colman.study.report import write_report
-from colman.study.spec import StudySpec, steps_needed
+from colman.study.spec import StudySpec, Unit, steps_needed
 from colman.study.state import baseline_name, eval_name, final_checkpoint, target_splits, time_left
 from colman.tracking.atomic import atomic_write_bytes, atomic_write_text
 from colman.tracking.lock import RUN_LOCK, live_holder
@@ -59,8 +59,9 @@ def merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, dict[str, Any]
     return out
 
 
-def run_config(spec: StudySpec, run_name: str) -> dict[str, dict[str, Any]]:
-    """The config a run trains with: the spec's common file, the run's file over it, and the study's trainer."""
+def run_config(spec: StudySpec, run_name: str, seed: int | None = None) -> dict[str, dict[str, Any]]:
+    """The config a run trains with: the spec's common file, the run's file over it, the study's trainer and
+    (``seed``, one of the study's seeds) its [run] seed."""
     run = next(r for r in spec.runs if r.name == run_name)
     data = load_config_file(spec.common) if spec.common else {}
     if run.config:
@@ -74,6 +75,8 @@ def run_config(spec: StudySpec, run_name: str) -> dict[str, dict[str, Any]]:
         )
     if "episodes" in data.get("train", {}):
         raise ConfigError(f"run {run_name}: [train] episodes is the study's budget; set it as [study] episodes")
+    if seed is not None:
+        data.setdefault("run", {})["seed"] = seed
     return data
 
 
@@ -205,10 +208,9 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
     def call(args: list[str]) -> None:
         _run_command(args, out / "commands.jsonl", echo, in_process)
 
-    if only is not None and only not in {r.name for r in spec.runs}:
-        raise ConfigError(
-            f"--only {only!r} is not a run of the study; its runs: {', '.join(r.name for r in spec.runs)}"
-        )
+    if only is not None and not spec.units(only):
+        names = [r.name for r in spec.runs] + [u.name for u in spec.units() if u.seed is not None]
+        raise ConfigError(f"--only {only!r} is not a run of the study; its runs: {', '.join(names)}")
     outputs = step_outputs(spec, out)
     for r in spec.runs:  # every config problem stops the study before anything runs
         check_run_config(r.name, run_config(spec, r.name), _substitute(r.args, outputs))
@@ -228,11 +230,9 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
             echo(f"moved the unfinished {step.name} aside to {_move_aside(runs_dir / step.name).name}")
         call([*args, *_substitute(step.args, outputs)])
         _write_json(out / "done" / f"{step.name}.json", {"command": args, "output": outputs[step.name]})
-    for run in spec.runs:
-        if only is not None and run.name != only:
-            continue
-        _train(spec, out, run.name, outputs, call, echo)
-        _evaluate(spec, out, run.name, call, echo)
+    for unit in spec.units(only):
+        _train(spec, out, unit, outputs, call, echo)
+        _evaluate(spec, out, unit, call, echo)
     for agent in spec.eval.baselines if only is None else ():
         for split in spec.eval.splits:
             for targets in target_splits(spec):
@@ -244,8 +244,8 @@ def run_study(spec: StudySpec, out: Path, *, echo: Callable[[str], None] = print
 Call = Callable[[list[str]], None]
 
 
-def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call: Call, echo: Call) -> None:
-    runs_dir = out / "runs"
+def _train(spec: StudySpec, out: Path, unit: Unit, outputs: dict[str, str], call: Call, echo: Call) -> None:
+    runs_dir, name = out / "runs", unit.name
     episodes, ckpt = final_checkpoint(out, name)
     if episodes >= spec.episodes:
         return
@@ -253,7 +253,6 @@ def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call:
     if holder is not None:  # another study (or a colman train by hand) on the same folder: leave its run alone
         raise ColmanError(f"run {name} is being trained by another process ({holder.describe()}); let it finish "
                           f"or stop it, then run the study again")  # fmt: skip
-    run = next(r for r in spec.runs if r.name == name)
     cfg_path = out / "configs" / f"{name}.json"
     budget = ["--episodes", str(spec.episodes), "--runs-dir", str(runs_dir)]  # (with its progress bar)
     left = time_left(spec, out)
@@ -268,8 +267,8 @@ def _train(spec: StudySpec, out: Path, name: str, outputs: dict[str, str], call:
         return
     if (runs_dir / name).exists():  # stopped before its first checkpoint: keep it, start again
         echo(f"moved {name} (no checkpoint) aside to {_move_aside(runs_dir / name).name}")
-    _write_json(cfg_path, run_config(spec, name))
-    call(["train", "--config", str(cfg_path), "--name", name, *budget, *_substitute(run.args, outputs)])
+    _write_json(cfg_path, run_config(spec, unit.run.name, unit.seed))
+    call(["train", "--config", str(cfg_path), "--name", name, *budget, *_substitute(unit.run.args, outputs)])
 
 
 def eval_config(spec: StudySpec, run_name: str, split: str, checkpoint: Path | None, agent: str = "checkpoint",
@@ -292,14 +291,14 @@ def eval_config(spec: StudySpec, run_name: str, split: str, checkpoint: Path | N
     return cfg
 
 
-def _evaluate(spec: StudySpec, out: Path, name: str, call: Call, echo: Call) -> None:
-    runs_dir = out / "runs"
+def _evaluate(spec: StudySpec, out: Path, unit: Unit, call: Call, echo: Call) -> None:
+    runs_dir, name = out / "runs", unit.name
     episodes, ckpt = final_checkpoint(out, name)
     if ckpt is None or episodes < spec.episodes:
         raise ColmanError(f"run {name} has no final checkpoint after training; see {runs_dir / name}")
     for split in spec.eval.splits:
         for targets in target_splits(spec):
-            cfg = eval_config(spec, name, split, ckpt, targets=targets)
+            cfg = eval_config(spec, unit.run.name, split, ckpt, targets=targets)
             _eval_command(out, eval_name(name, split, targets, episodes), cfg, call, echo)
 
 

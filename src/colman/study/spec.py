@@ -8,6 +8,8 @@
     trainer = "hogwild"           # [train] trainer of every run (a plain value, passed through)
     episodes = 2000               # training episodes per run (the budget)
     common = "common.toml"        # config file every run starts from (optional)
+    seeds = [1, 2, 3]             # train every run once per seed, as runs/<run>-s<seed> (optional; absent: one
+                                  # run each, runs/<run>, with its config's [run] seed)
 
     [eval]                        # how each final checkpoint is scored
     splits = ["val", "test"]
@@ -66,6 +68,15 @@ class RunSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class Unit:
+    """One training run of a study: a ``[[run]]`` entry with one of the study's seeds."""
+
+    name: str  # its folder in the study's runs/ (``<run>-s<seed>``; the run's name in a study without seeds)
+    run: RunSpec  # the configuration it trains
+    seed: int | None  # its [run] seed; None: the config's own (a study without ``seeds``)
+
+
+@dataclasses.dataclass(frozen=True)
 class EvalSpec:
     splits: tuple[str, ...]  # val and/or test
     episodes: int  # fixed episodes per scene
@@ -87,6 +98,14 @@ class StudySpec:
     eval: EvalSpec
     steps: tuple[StepSpec, ...]
     runs: tuple[RunSpec, ...]
+    seeds: tuple[int, ...] = ()  # each run trained once per seed; (): once, with its config's seed
+
+    def units(self, only: str | None = None) -> list[Unit]:
+        """The training runs in the order they run: each ``[[run]]`` once per seed (``only``: that run's, or the
+        one unit of that name)."""
+        out = [Unit(f"{r.name}-s{s}", r, s) for r in self.runs for s in self.seeds] if self.seeds else [
+            Unit(r.name, r, None) for r in self.runs]  # fmt: skip
+        return [u for u in out if only is None or only in (u.name, u.run.name)]
 
 
 def _table(data: Any, where: str) -> dict[str, Any]:
@@ -157,7 +176,12 @@ def load_spec(folder: str | Path) -> StudySpec:
     where = str(path)
     _keys(data, {"study", "eval", "step", "run"}, where)
     study = _table(data.get("study", {}), f"{where} [study]")
-    _keys(study, {"title", "about", "trainer", "episodes", "common"}, f"{where} [study]")
+    _keys(study, {"title", "about", "trainer", "episodes", "common", "seeds"}, f"{where} [study]")
+    seeds = study.get("seeds", [])
+    if (not isinstance(seeds, list) or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in seeds)
+            or len(set(seeds)) != len(seeds) or ("seeds" in study and not seeds)):  # fmt: skip
+        raise ConfigError(f"{where} [study].seeds must be a list of distinct seeds (integers >= 0), e.g. [1, 2, 3], "
+                          f"or left out to train each run once; got {seeds!r}")  # fmt: skip
     ev = _table(data.get("eval", {}), f"{where} [eval]")
     _keys(ev, {"splits", "episodes", "scenes", "workers", "baselines", "targets"}, f"{where} [eval]")
     splits = ev.get("splits", ["val", "test"])
@@ -199,6 +223,11 @@ def load_spec(folder: str | Path) -> StudySpec:
                             _args(t.get("args"), w)))  # fmt: skip
     if not runs:
         raise ConfigError(f"{where} has no [[run]] entries; a study trains at least one run")
+    for run in runs if seeds else ():  # a seeded run's folders are <run>-s<seed>: no other name may be one of them
+        for seed in seeds:
+            if (unit := f"{run.name}-s{seed}") in seen:
+                raise ConfigError(f"{where}: run {run.name}'s seed {seed} trains in runs/{unit}, the name of another "
+                                  "step or run; rename one of them")  # fmt: skip
     step_names = {s.name for s in steps}
     for item in (*steps, *runs):
         for arg in item.args:
@@ -217,6 +246,7 @@ def load_spec(folder: str | Path) -> StudySpec:
         eval=eval_spec,
         steps=tuple(steps),
         runs=tuple(runs),
+        seeds=tuple(seeds),
     )
 
 
@@ -228,7 +258,7 @@ def steps_needed(spec: StudySpec, only: str | None = None) -> set[str]:
         return {step.name for step in spec.steps}
     args = {step.name: step.args for step in spec.steps}
     named = lambda options: {n for n in args if any("{" + n + "}" in a for a in options)}  # noqa: E731
-    todo = named(next(r.args for r in spec.runs if r.name == only))
+    todo = named(next(u.run.args for u in spec.units(only)))
     needed: set[str] = set()
     while todo:
         name = todo.pop()

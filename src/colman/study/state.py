@@ -1,7 +1,7 @@
 """What a study has done, read from its folder, never from a separate state file that could disagree with it.
 
 - a step: its ``done/<name>.json`` marker, written after its command exited 0;
-- a training run: a checkpoint ``ep<N>.pt`` with N >= the budget is done, one short of it is partial (it resumes); a
+- a training run (a ``[[run]]`` entry, or with ``seeds`` one per seed, ``runs/<run>-s<seed>``): a checkpoint ``ep<N>.pt`` with N >= the budget is done, one short of it is partial (it resumes); a
   run that a live job writes (its run lock names the process, :mod:`colman.tracking.lock`) is running, counted by
   the rows that job has logged; a run folder without a checkpoint and without a live job is to do again;
 - an evaluation: ``results.json`` in ``runs/<run>-<split>-ep<N>`` (N: the scored checkpoint; with ``[eval]
@@ -147,17 +147,17 @@ def plan(spec: StudySpec, out: Path) -> list[Item]:
         started = (out / "runs" / step.name).exists()
         items.append(Item("step", step.name, "done" if done else "partial" if started else "todo",
                           step.command if done else f"{step.command}, not finished" if started else step.command))  # fmt: skip
-    for run in spec.runs:
-        t = training(out, run.name)
+    for unit in spec.units():
+        t = training(out, unit.name)
         episodes = t.checkpointed
-        items.append(_train_item(spec, run.name, t))
+        items.append(_train_item(spec, unit.name, t))
         for split in spec.eval.splits:
             for targets in target_splits(spec):
-                name = eval_name(run.name, split, targets, episodes if episodes >= spec.episodes else None)
+                name = eval_name(unit.name, split, targets, episodes if episodes >= spec.episodes else None)
                 has = (out / "runs" / name / "results.json").is_file()
                 state = "done" if has and episodes >= spec.episodes else "todo"
                 items.append(Item("eval", name, state, f"{slot_label(split, targets)}, {spec.eval.episodes} episodes "
-                                  "per scene", run.name, split, targets))  # fmt: skip
+                                  "per scene", unit.name, split, targets))  # fmt: skip
     for agent in spec.eval.baselines:
         for split in spec.eval.splits:
             for targets in target_splits(spec):
@@ -179,7 +179,7 @@ def _eval_seconds(out: Path) -> float | None:
 def time_left(spec: StudySpec, out: Path) -> str | None:
     """'about 1 h 20 min left: 5400 training episodes at 1.3 episodes/s (...) and 6 evaluations (...)', or None
     while nothing has been measured."""
-    runs = {r.name: training(out, r.name) for r in spec.runs}
+    runs = {u.name: training(out, u.name) for u in spec.units()}
     train = sum(max(spec.episodes - t.episodes, 0) for t in runs.values())
     items = plan(spec, out)
     evals = sum(i.kind == "eval" and i.state != "done" for i in items)
