@@ -56,6 +56,10 @@ CONFIGS = {
     "ppo-e8r10-e2m4": "--trainer batched --threads 1 --envs 8 --rollout 10 --algo ppo --ppo-epochs 2 --ppo-minibatches 4",
 }
 VAL_SCENES = "living-val"
+#: Below this share of its core a run is flagged: the machine's other load slowed it (a trainer with one thread on a
+#: quiet core uses 0.97-1.0; a second process on the same core, even at nice 19 in another session when the kernel
+#: groups scheduling by session, can take half).
+SHARE_WARN = 0.9
 
 
 def _cores() -> list[int]:
@@ -79,6 +83,30 @@ def _colman() -> list[str]:
 
 def _env() -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
+
+
+def _tree_cpu_seconds(pid: int) -> float | None:
+    """CPU seconds (user + system) a process and its descendants have used so far, read from Linux's /proc (its
+    waited-for children included); None where /proc cannot say."""
+    tick = os.sysconf("SC_CLK_TCK")
+    parent: dict[int, int] = {}
+    used: dict[int, float] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue  # gone meanwhile
+        child = int(stat.parent.name)
+        parent[child] = int(fields[1])
+        used[child] = sum(int(fields[i]) for i in (11, 12, 13, 14)) / tick  # utime stime cutime cstime
+    if pid not in used:
+        return None
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        total += used.get(p, 0.0)
+        todo += [c for c, pp in parent.items() if pp == p]
+    return total
 
 
 def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, every: int) -> None:
@@ -106,9 +134,13 @@ def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, ever
         procs.append((p, meta, launched))
         print(f"training {run.name} on core {core} for {minutes:g} min", flush=True)
     deadline = max((t for _, _, t in procs), default=time.time()) + minutes * 60
+    cpu: dict[int, float] = {}  # the last CPU seconds seen per run's process tree (its workers exit with it)
     while procs and time.time() < deadline:
         if all(p.poll() is not None for p, _, _ in procs):
             break
+        for p, _, _ in procs:
+            if (seconds := _tree_cpu_seconds(p.pid)) is not None:
+                cpu[p.pid] = max(cpu.get(p.pid, 0.0), seconds)
         left = deadline - time.time()
         print(f"  {max(0.0, left) / 60:.1f} min left", flush=True)
         time.sleep(min(60.0, max(0.0, left)))
@@ -123,6 +155,11 @@ def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, ever
             p.wait()
         info = json.loads(meta.read_text())
         info.update(done=True, stopped=time.time(), returncode=p.returncode)
+        if p.pid in cpu:  # the share of its core the run had: other load on the machine shows here
+            info["cpu_share"] = cpu[p.pid] / max(1e-9, min(info["stopped"], deadline) - info["launched"])
+            note = "" if info["cpu_share"] >= SHARE_WARN else (
+                ": other load took its core; its minutes do not compare with a quiet run's")  # fmt: skip
+            print(f"  {meta.name.removesuffix('.launch.json')}: {info['cpu_share']:.2f} of a core{note}", flush=True)
         meta.write_text(json.dumps(info))
 
 
@@ -266,9 +303,10 @@ def main() -> int:
             continue
         bench.compare(f"{n}.success_at_{at:g}min", success_at(r, at), base_at, "success")
         mins = level_minutes(r, level)
-        # ratio: the baseline's minutes over this one's (above 1: reaches the level sooner)
+        # ratio: this one's minutes over the baseline's (below 1: reaches the level sooner); speedup: the inverse
         if mins is not None and base_min is not None:
-            bench.compare(f"{n}.minutes_to_{level:.2f}", mins, base_min, "min", speedup=base_min / mins)
+            bench.compare(f"{n}.minutes_to_{level:.2f}", mins, base_min, "min")
+            bench.report(f"{n}.minutes_to_{level:.2f}.speedup", base_min / mins, "x")
         else:
             print(f"bench learn.{n}.minutes_to_{level:.2f}: not reached in {args.minutes:g} min", flush=True)
     print(f"figure {png}; runs and evaluations in {args.out}; saved {bench.save()}")
