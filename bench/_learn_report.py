@@ -2,8 +2,9 @@
 
 A seed's success at a minute (or an episode count) is that of its last scored checkpoint written by then (a step
 function: what a user stopping the run then would have); before its first checkpoint the seed has no value. Across
-seeds: the mean and the 95% half-width 1.96 sd / sqrt(k) (colman.tasks.metrics.mean_ci, as every colman table); with
-one seed, the half-width of its episodes' successes instead.
+seeds: the mean and the 95% half-width over seeds, Student's t with k - 1 degrees of freedom times the sample sd over
+sqrt(k) (colman.study.stats.seed_interval, as a study's report: 4.30 s / sqrt(3) for 3 seeds); with one seed, the
+half-width of its episodes' successes instead (colman.tasks.metrics.mean_ci).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from colman.study.stats import seed_interval
 from colman.tasks.metrics import mean_ci
 
 MARKS = 8  # points of each reported curve
@@ -35,7 +37,7 @@ def _across(by_seed: dict[int, list[dict[str, Any]]], key: str, x: float) -> dic
     if len(values) == 1:
         mean, ci = mean_ci(next(iter(have.values()))["wins"])
     else:
-        mean, ci = mean_ci(values)
+        mean, ci = seed_interval(values)
     return {
         "at": x,
         "mean": mean,
@@ -61,7 +63,7 @@ def aggregate(curves: dict[str, list[dict[str, Any]]], budget: float) -> dict[st
         span = max(budget, max(p["minutes"] for p in points))  # the last checkpoint, written on the stop, counts
         last = {s: pts[-1] for s, pts in by_seed.items()}
         finals = [p["success"] for p in last.values()]
-        final_mean, final_ci = mean_ci(next(iter(last.values()))["wins"]) if len(finals) == 1 else mean_ci(finals)
+        final_mean, final_ci = mean_ci(next(iter(last.values()))["wins"]) if len(finals) == 1 else seed_interval(finals)
         upe = [p["updates"] / p["episodes"] for p in last.values() if p["episodes"]]
         out[name] = {
             "seeds": len(by_seed),
@@ -133,8 +135,8 @@ def figure(report: dict[str, Any], path: Path, title: str) -> Path:
             )
             ax.fill_between(
                 xs,
-                [y - c for y, c in zip(ys, ci, strict=True)],
-                [y + c for y, c in zip(ys, ci, strict=True)],
+                [max(0.0, y - c) for y, c in zip(ys, ci, strict=True)],  # a success rate stays in [0, 1]
+                [min(1.0, y + c) for y, c in zip(ys, ci, strict=True)],
                 color=colour,
                 alpha=0.15,
             )
