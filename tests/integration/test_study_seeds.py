@@ -49,7 +49,9 @@ max_agent_steps = 24
 serial = true
 checkpoint_every = 1
 log_every = 1
-val_every = 0
+val_every = 2
+val_episodes = 1
+val_scenes = "FloorPlan221"
 
 [emissions]
 emissions = false
@@ -131,6 +133,13 @@ def test_a_seeded_study_trains_each_seed_resumes_after_a_kill_and_reports_over_s
     assert "### Across seeds (Welch's t-test on the per-seed means)" in md
     assert "sync vs marginal, val (2 seeds each, mean ± 95% CI over seeds)" in md
     assert "### Per episode, seeds pooled" in md
+    # coordination: SYNC's mixture on the fixed episodes and over its validation rounds; the marginal head has none
+    assert 0.5 <= units["sync-s1"]["eval"]["val"]["mixture_max_weight"]["mean"] <= 1.0
+    assert units["marginal-s1"]["eval"]["val"]["mixture_max_weight"] is None
+    assert 0.0 <= units["marginal-s1"]["eval"]["val"]["expert_joint_agreement"]["mean"] <= 1.0
+    assert "## Coordination: the joint policy on the fixed episodes" in md
+    assert report["coordination_figure"] == "figures/coordination.png" and "figures/coordination.png" in md
+    assert (out / "figures" / "coordination.png").read_bytes()[:4] == b"\x89PNG"
 
     before = (out / "commands.jsonl").read_text()
     assert main(["study", "run", str(spec), "--out", str(out), "--in-process", "--only", "sync"]) == 0

@@ -62,6 +62,7 @@ class CheckpointAgent:
         self.actor: PolicyActor | None = None
 
     def reset(self, env: Any, episode: Any) -> None:
+        self.env = env  # the expert's joint action at each step, for the diagnostics (it plans; it does not act)
         self.agents = list(env.possible_agents)
         names = list(env.action_names)
         pickup = names.index("Pickup") if len(self.agents) == 2 and "Pickup" in names else None
@@ -74,7 +75,8 @@ class CheckpointAgent:
         frames = GoalObservation(
             np.stack([observations[a]["rgb"] for a in self.agents]), infos[self.agents[0]]["target"]
         )
-        actions = self.actor.act(frames)
+        expert = getattr(self.env, "expert_action_indices", None)
+        actions = self.actor.act(frames, expert() if expert is not None and self.actor.pickup is not None else None)
         return {a: int(x) for a, x in zip(self.agents, actions, strict=True)}
 
     def episode_metrics(self) -> dict[str, float]:

@@ -169,6 +169,24 @@ def figure_specs(run_dirs: Sequence[Path]) -> list[tuple[str, list[Path], list[t
     ]
 
 
+#: SYNC's coordination over training, from its validation rounds (docs/study.md): the joint policy's distance from
+#: the product of its marginals, its probability of a lone pickup, and the mixture weights.
+COORDINATION = [("val/dist_to_low_rank", "distance to rank one (validation)"),
+                ("val/invalid_prob_mass", "invalid probability mass (validation)"),
+                ("val/mixture_max_weight", "largest mixture weight (validation)"),
+                ("val/mixture_weight_sd", "mixture weight sd over steps (validation)")]  # fmt: skip
+
+
+def plot_panels(runs: Sequence[str | Path], panels: Sequence[tuple[str, str]], title: str, path: str | Path) -> Path:
+    """One figure of ``panels`` ((metrics key, axis label)) against training episodes for ``runs``, written
+    atomically to ``path`` (as Figures 5-7 are drawn)."""
+    fig = _figure([Path(r) for r in runs], panels, title, 10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    atomic_write_bytes(Path(path), buf.getvalue())
+    return Path(path)
+
+
 def plot_figures(runs: Sequence[str | Path], out_dir: str | Path, *, window: int = 10) -> list[Path]:
     """Write fig5.png, fig6.png and fig7.png (atomically) for the given training runs; returns the paths."""
     out = Path(out_dir)

@@ -4,7 +4,8 @@ Validation during training (:func:`run_episodes`) and ``colman eval`` (the evalu
 random and a checkpoint, through :func:`play_episode`) share it. A policy acts through :class:`PolicyActor`: it
 samples from its joint policy with a generator seeded per episode (deterministic, so two runs of the same
 checkpoint give the same numbers), or greedily, and adds the joint-policy diagnostics (invalid probability mass,
-distance to rank one) as step means to each episode's metrics.
+distance to rank one), SYNC's mixture weights (how far from uniform, how much they move over the steps) and, where
+it is told the expert's joint action, how often it took it, as step means to each episode's metrics.
 """
 
 from __future__ import annotations
@@ -54,13 +55,31 @@ def play_episode(env: EpisodeEnv, actor: Actor, key: Any, *, seed: int = 0) -> d
 
 class JointDiagnostics:
     """The joint-policy diagnostics over one episode: the means over its joint steps of the invalid probability
-    mass (exactly one agent picks up) and of the L1 distance to the product of the marginals."""
+    mass (exactly one agent picks up) and of the L1 distance to the product of the marginals; with SYNC's mixture
+    weights, the mean of their largest (1/K while the reply channel says nothing, towards 1 as it picks one
+    component per step) and their spread over the episode's steps (the sd over steps of each component's weight,
+    averaged over components); with the expert's joint actions, the share of steps whose joint action was the
+    expert's and the share of agent-actions that were."""
 
     def __init__(self, pickup_index: int) -> None:
         self.pickup = pickup_index
         self.invalid = 0.0
         self.low_rank = 0.0
         self.steps = 0
+        self.weights: list[list[float]] = []
+        self.expert_steps = self.joint_agree = 0
+        self.agent_agree = 0.0
+
+    def add_mixture(self, log_alpha: torch.Tensor) -> None:
+        """One step's mixture weights, log space, ``[1, K]`` or ``[K]``."""
+        self.weights.append(log_alpha.detach().double().exp().reshape(-1).tolist())
+
+    def add_expert(self, expert: Sequence[int], taken: Sequence[int]) -> None:
+        """One step's expert joint action beside the joint action taken."""
+        same = [int(e) == int(t) for e, t in zip(expert, taken, strict=True)]
+        self.expert_steps += 1
+        self.joint_agree += all(same)
+        self.agent_agree += sum(same) / len(same)
 
     def add(self, joint_log_probs: torch.Tensor) -> None:
         """One step's joint policy, log space, ``[n, n]``."""
@@ -70,9 +89,17 @@ class JointDiagnostics:
         self.steps += 1
 
     def metrics(self) -> dict[str, float]:
-        if self.steps == 0:
-            return {}
-        return {"invalid_prob_mass": self.invalid / self.steps, "dist_to_low_rank": self.low_rank / self.steps}
+        out: dict[str, float] = {}
+        if self.steps:
+            out |= {"invalid_prob_mass": self.invalid / self.steps, "dist_to_low_rank": self.low_rank / self.steps}
+        if self.weights:
+            w = torch.tensor(self.weights, dtype=torch.float64)  # [steps, K]
+            spread = w.std(dim=0, unbiased=False).mean() if len(self.weights) > 1 else torch.zeros(())
+            out |= {"mixture_max_weight": float(w.max(dim=1).values.mean()), "mixture_weight_sd": float(spread)}
+        if self.expert_steps:
+            out |= {"expert_joint_agreement": self.joint_agree / self.expert_steps,
+                    "expert_agent_agreement": self.agent_agree / self.expert_steps}  # fmt: skip
+        return out
 
 
 class PolicyActor:
@@ -93,12 +120,19 @@ class PolicyActor:
         self.policy.model.eval()
         self.diag = JointDiagnostics(self.pickup) if self.pickup is not None else None
 
-    def act(self, obs: Observation) -> list[int]:
+    def act(self, obs: Observation, expert: Sequence[int] | None = None) -> list[int]:
+        """The joint action for ``obs``; ``expert``: the expert's joint action here, counted in the diagnostics."""
         with torch.no_grad():
             out, self.state = self.policy.forward(obs, self.state)
             if self.diag is not None:
                 self.diag.add(self.policy.joint_log_probs(out))
-            return self.policy.greedy(out) if self.greedy else self.policy.sample(out, self.gen)[0]
+                log_alpha = getattr(out, "log_alpha", None)  # SYNC's mixture (a marginal head's is one weight of 1)
+                if log_alpha is not None and log_alpha.shape[-1] > 1:
+                    self.diag.add_mixture(log_alpha)
+            taken = self.policy.greedy(out) if self.greedy else self.policy.sample(out, self.gen)[0]
+            if self.diag is not None and expert is not None:
+                self.diag.add_expert(expert, taken)
+            return taken
 
     def metrics(self) -> dict[str, float]:
         return self.diag.metrics() if self.diag is not None else {}

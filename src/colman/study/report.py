@@ -22,6 +22,7 @@ from colman.errors import ColmanError
 from colman.evaluation.compare import run_rows
 from colman.evaluation.plots import plot_figures
 from colman.study import paper, stats
+from colman.study import report_coordination as coordination
 from colman.study import report_seeds as seeds
 from colman.study.report_targets import slot_key, target_split_comparisons, targets_markdown
 from colman.study.spec import StudySpec
@@ -52,7 +53,7 @@ def _eval_summary(run_dir: Path) -> dict[str, Any] | None:
         by_target = {
             res["targets"][0]: {"success": (allbin.get("success") or {}).get("mean"), "n": res.get("episodes")}
         }
-    return {k: allbin.get(k) for k, _ in paper.METRICS} | {
+    return {k: allbin.get(k) for k, _ in (*paper.METRICS, *coordination.MEASURES)} | {
         "episodes": res.get("episodes"),
         "targets": res.get("targets"),
         "by_target": by_target,
@@ -211,6 +212,7 @@ def build(spec: StudySpec, out: Path) -> dict[str, Any]:
             data["comparisons"].append(compare(a, records[key][a], b, records[key][b], label) | where)
     data["target_splits"] = target_split_comparisons(data) if spec.eval.targets else []
     data["figures"] = _figures(spec, out)
+    data["coordination_figure"] = coordination.figure(out, [out / "runs" / u.name for u in spec.units()])
     data["emissions_markdown"], data["emissions_note"] = _emissions(out)
     log = out / "commands.jsonl"
     data["commands"] = _commands(log)
@@ -294,6 +296,7 @@ def to_markdown(d: dict[str, Any]) -> str:
               "the exact sign test on MD-SPL (ties left out) with a paired bootstrap interval of its mean difference "
               "(2000 resamples, seed 0); CIs are 1.96 sd / sqrt(n), as in the tables. Several pairs are tested: read "
               "a p-value near 0.05 with care.", ""]  # fmt: skip
+    lines += coordination.markdown(d)
     lines += ["## Table III-style: time and emissions (measured by CodeCarbon)", ""]
     lines += [d["emissions_markdown"].rstrip() or d["emissions_note"], ""]
     if d["emissions_note"] and d["emissions_markdown"]:

@@ -10,7 +10,9 @@
   Tables I/II); reward_per_agent: that sum divided by the number of agents;
 - counters: missed / failed pickups (with causes), failed actions;
 - joint-policy diagnostics for policies that expose a joint distribution: invalid probability mass and the L1
-  distance to the rank-one product of the marginals (computed by :mod:`colman.policies.distributions`);
+  distance to the rank-one product of the marginals (computed by :mod:`colman.policies.distributions`); SYNC's
+  mixture weights (the mean largest weight, their sd over an episode's steps); a checkpoint's agreement with the
+  expert's joint action (per step, and per agent-action) (:class:`colman.rl.episode_loop.JointDiagnostics`);
 - means with a 95% confidence half-width 1.96 sd / sqrt(n) (population sd, as numpy's default in Cordial Sync's
   summary script) and difficulty bins by m: easy <= 10, medium 10 < m <= 17, hard > 17. (That script
   filters medium as 11 < m <= 17 and hard as m > 18, so fractional m in (10, 11] and (17, 18] fell in no bin;
@@ -48,6 +50,10 @@ METRICS: tuple[tuple[str, str, bool], ...] = (
 OPTIONAL_METRICS: tuple[tuple[str, str, bool], ...] = (
     ("invalid_prob_mass", "Invalid mass", False),
     ("dist_to_low_rank", "Dist rank-1", False),
+    ("mixture_max_weight", "Max mix weight", True),
+    ("mixture_weight_sd", "Mix weight sd", True),
+    ("expert_joint_agreement", "Expert joint", True),
+    ("expert_agent_agreement", "Expert agent", True),
 )
 
 
