@@ -57,7 +57,7 @@ def _cell(summary: dict[str, Any] | None, key: str) -> str:
     if not isinstance(v, dict) or v.get("mean") is None:
         return "-"
     ci = v.get("ci")
-    return f"{v['mean']:.3f}" + ("" if ci is None or ci != ci else f" ± {ci:.2g}")
+    return f"{v['mean']:.3g}" + ("" if ci is None or ci != ci else f" ± {ci:.2g}")
 
 
 def markdown(d: dict[str, Any]) -> list[str]:
