@@ -100,6 +100,21 @@ def success_at(report: dict[str, Any], minutes: float) -> float:
     return _mean_at(report, minutes)
 
 
+def interval_at(report: dict[str, Any], minutes: float) -> tuple[float, float]:
+    """(mean, 95% half-width) of the success at ``minutes``: over seeds (Student's t), or with one seed over its
+    scored episodes (1.96 sqrt(p (1 - p) / n), as colman.tasks.metrics.mean_ci gives for 0/1 outcomes)."""
+    by_seed: dict[int, list[dict[str, Any]]] = {}
+    for p in sorted(report["points"], key=lambda p: p["minutes"]):
+        by_seed.setdefault(int(p["seed"]), []).append(p)
+    got = [q for q in (_at(pts, "minutes", minutes) for pts in by_seed.values()) if q is not None]
+    if len(got) != len(by_seed) or not got:
+        return float("nan"), float("nan")
+    if len(got) == 1:
+        p, n = got[0]["success"], got[0]["n"]
+        return p, 1.96 * math.sqrt(p * (1 - p) / n) if n > 1 else float("nan")
+    return seed_interval([q["success"] for q in got])
+
+
 def level_minutes(report: dict[str, Any], level: float) -> float | None:
     """The first minute at which the mean over seeds reaches ``level``, or None if it never does."""
     if not report.get("points") or not math.isfinite(level):

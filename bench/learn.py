@@ -36,10 +36,15 @@ from pathlib import Path
 from typing import Any
 
 from _common import RESULTS, Bench
-from _learn_report import aggregate, figure, level_minutes, success_at
+from _learn_report import aggregate, figure, interval_at, level_minutes, success_at
+from _learn_runs import minutes_at, trained_minutes, tree_cpu_seconds
 
 COMMON = ("--scenes living-train --scene-type dynamic --max-start-steps 6 --max-agent-steps 100 --lr 1e-3 "
           "--warm-episodes 1500 --val-every 0 --no-progress --no-emissions")  # fmt: skip
+#: The full task (``--task full``): the paper's FurnLift as configs/paper/* set it (uniform starts, 500 agent-steps
+#: per episode) with the learning rate and warm start of docs/results.md's full-task run, for hours.
+FULL = "--scenes living-train --scene-type dynamic --lr 1e-3 --warm-episodes 1500 --val-every 0 --no-progress --no-emissions"
+TASKS = {"easy": COMMON, "full": FULL}
 #: Named configurations: the trainers as users run them on 2 cores (one core each here), and recipe candidates.
 CONFIGS = {
     "hogwild": "--trainer hogwild --workers 1",
@@ -85,81 +90,75 @@ def _env() -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"}
 
 
-def _tree_cpu_seconds(pid: int) -> float | None:
-    """CPU seconds (user + system) a process and its descendants have used so far, read from Linux's /proc (its
-    waited-for children included); None where /proc cannot say."""
-    tick = os.sysconf("SC_CLK_TCK")
-    parent: dict[int, int] = {}
-    used: dict[int, float] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue  # gone meanwhile
-        child = int(stat.parent.name)
-        parent[child] = int(fields[1])
-        used[child] = sum(int(fields[i]) for i in (11, 12, 13, 14)) / tick  # utime stime cutime cstime
-    if pid not in used:
-        return None
-    total, todo = 0.0, [pid]
-    while todo:
-        p = todo.pop()
-        total += used.get(p, 0.0)
-        todo += [c for c, pp in parent.items() if pp == p]
-    return total
-
-
-def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, every: int) -> None:
-    """Train up to one job per core at once for ``minutes`` each; a job's run folder that holds ``launch.json`` with
-    ``done`` is skipped (so an interrupted bench continues with the runs it has not finished)."""
+def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, every: int, common: str) -> None:
+    """Train up to one job per core at once until each has trained ``minutes``. A job whose launch.json says
+    ``done`` is skipped; one with a checkpoint and no ``done`` (stopped: by Ctrl-C, a SIGTERM, the end of a
+    sitting) continues with ``colman train --resume`` for the minutes it has left, so a budget of hours can span
+    several sittings (both runs of a pair should be continued together); one without a checkpoint starts again."""
     cores = _cores()
-    procs: list[tuple[subprocess.Popen, Path, float]] = []
+    procs: list[tuple[subprocess.Popen, Path, float]] = []  # (process, launch.json, its deadline)
     for k, (name, args, seed) in enumerate(jobs):
         run = out / "runs" / f"{name}-s{seed}"
         meta = run.parent / f"{run.name}.launch.json"
         if _done(out, name, seed):
             continue
-        if run.exists():  # a run killed before the bench recorded it done: train it again from scratch
+        info = json.loads(meta.read_text()) if meta.is_file() else {}
+        resume = bool(info) and (run / "checkpoints" / "last.pt").is_file()
+        if run.exists() and not resume:  # killed before its first checkpoint: train it again from scratch
             subprocess.call(["rm", "-rf", str(run)])
-        cmd = [*_colman(), "train", *shlex.split(COMMON), *shlex.split(args), "--seed", str(seed),
-               "--episodes", "1000000", "--checkpoint-every", str(every), "--runs-dir", str(run.parent),
-               "--name", run.name]  # fmt: skip
+        tail = ["--episodes", "1000000", "--runs-dir", str(run.parent)]
+        if resume:
+            cmd = [*_colman(), "train", "--resume", run.name, *tail]
+            left = minutes - trained_minutes(run, info["launched"])
+        else:
+            cmd = [*_colman(), "train", *shlex.split(common), *shlex.split(args), "--seed", str(seed),
+                   "--checkpoint-every", str(every), "--name", run.name, *tail]  # fmt: skip
+            info = {"config": name, "args": args, "seed": seed, "launched": time.time(), "cmd": cmd,
+                    "minutes": minutes, "common": common}  # fmt: skip
+            left = minutes
         core = cores[k % len(cores)] if len(cores) > 1 else None
         run.parent.mkdir(parents=True, exist_ok=True)
-        log = open(run.parent / f"{run.name}.log", "w")  # noqa: SIM115 (closed with the process)
-        launched = time.time()
+        log = open(run.parent / f"{run.name}.log", "a")  # noqa: SIM115 (closed with the process)
+        started = time.time()
         p = subprocess.Popen(_pinned(cmd, core), stdout=log, stderr=subprocess.STDOUT, env=_env())
-        meta.write_text(json.dumps({"config": name, "args": args, "seed": seed, "launched": launched, "core": core,
-                                    "cmd": cmd, "minutes": minutes}))  # fmt: skip
-        procs.append((p, meta, launched))
-        print(f"training {run.name} on core {core} for {minutes:g} min", flush=True)
-    deadline = max((t for _, _, t in procs), default=time.time()) + minutes * 60
+        jobs_so_far = info.setdefault("jobs", [])
+        jobs_so_far.append({"started": started, "core": core, "cpu_seconds": 0.0})
+        meta.write_text(json.dumps(info))
+        procs.append((p, meta, started + max(0.0, left) * 60))
+        print(f"{'continuing' if resume else 'training'} {run.name} on core {core} for {max(0.0, left):.1f} min",
+              flush=True)  # fmt: skip
     cpu: dict[int, float] = {}  # the last CPU seconds seen per run's process tree (its workers exit with it)
-    while procs and time.time() < deadline:
-        if all(p.poll() is not None for p, _, _ in procs):
-            break
-        for p, _, _ in procs:
-            if (seconds := _tree_cpu_seconds(p.pid)) is not None:
+    while any(p.poll() is None and time.time() < deadline for p, _, deadline in procs):
+        for p, _, deadline in procs:
+            if p.poll() is None and time.time() >= deadline:
+                p.send_signal(signal.SIGTERM)  # the trainer writes its checkpoint and exits
+            if (seconds := tree_cpu_seconds(p.pid)) is not None:
                 cpu[p.pid] = max(cpu.get(p.pid, 0.0), seconds)
-        left = deadline - time.time()
+        left = max(deadline for _, _, deadline in procs) - time.time()
         print(f"  {max(0.0, left) / 60:.1f} min left", flush=True)
-        time.sleep(min(60.0, max(0.0, left)))
+        live = [deadline for p, _, deadline in procs if p.poll() is None]
+        time.sleep(min(60.0, max(0.5, min(live) - time.time())) if live else 0.5)
     for p, _, _ in procs:
         if p.poll() is None:
-            p.send_signal(signal.SIGTERM)  # the trainer writes its checkpoint and exits
-    for p, meta, _launched in procs:
+            p.send_signal(signal.SIGTERM)
+    for p, meta, deadline in procs:
         try:
             p.wait(timeout=300)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
         info = json.loads(meta.read_text())
-        info.update(done=True, stopped=time.time(), returncode=p.returncode)
-        if p.pid in cpu:  # the share of its core the run had: other load on the machine shows here
-            info["cpu_share"] = cpu[p.pid] / max(1e-9, min(info["stopped"], deadline) - info["launched"])
-            note = "" if info["cpu_share"] >= SHARE_WARN else (
-                ": other load took its core; its minutes do not compare with a quiet run's")  # fmt: skip
-            print(f"  {meta.name.removesuffix('.launch.json')}: {info['cpu_share']:.2f} of a core{note}", flush=True)
+        job = info["jobs"][-1]
+        job.update(stopped=time.time(), returncode=p.returncode, cpu_seconds=cpu.get(p.pid, 0.0))
+        # done when it trained its budget (a job stopped early by a signal or a kill continues next time)
+        run = meta.parent / meta.name.removesuffix(".launch.json")
+        info["done"] = trained_minutes(run, info["launched"]) >= minutes - 0.1
+        measured = [j for j in info["jobs"] if "stopped" in j]  # a job the bench did not see end has no CPU figure
+        info["cpu_share"] = sum(j["cpu_seconds"] for j in measured) / max(
+            1e-9, sum(min(j["stopped"], deadline) - j["started"] for j in measured))  # fmt: skip
+        note = "" if info["cpu_share"] >= SHARE_WARN else (
+            ": other load took its core; its minutes do not compare with a quiet run's")  # fmt: skip
+        print(f"  {meta.name.removesuffix('.launch.json')}: {info['cpu_share']:.2f} of a core{note}", flush=True)
         meta.write_text(json.dumps(info))
 
 
@@ -169,17 +168,24 @@ def _done(out: Path, name: str, seed: int) -> bool:
     return meta.is_file() and bool(json.loads(meta.read_text()).get("done"))
 
 
-def checkpoints(run: Path, launched: float, points: int) -> list[tuple[float, Path]]:
-    """Up to ``points`` periodic checkpoints spread over the run's time, and its last one: (minute, path)."""
+def checkpoints(run: Path, launched: float, points: int, marks: list[float] = ()) -> list[tuple[float, Path]]:
+    """Up to ``points`` periodic checkpoints spread over the run's time, its last one, and the last one written by
+    each minute of ``marks``: (minute, path)."""
     ck = sorted((run / "checkpoints").glob("ep*.pt"))
-    timed = [((p.stat().st_mtime - launched) / 60, p) for p in ck]
+    minutes = minutes_at(run, launched)  # training minutes: a pause between two jobs does not count
+    timed = [(minutes(p.stat().st_mtime), p) for p in ck]
     last = run / "checkpoints" / "last.pt"
     if last.is_file():
-        timed.append(((last.stat().st_mtime - launched) / 60, last))
+        timed.append((minutes(last.stat().st_mtime), last))
     if len(timed) <= points:
         return timed
     step = (len(timed) - 1) / (points - 1)
-    return [timed[round(i * step)] for i in range(points)]
+    chosen = {timed[round(i * step)][1]: timed[round(i * step)] for i in range(points)}
+    for mark in marks:  # what a user stopping the run at that minute would have
+        by_then = [t for t in timed if t[0] <= mark]
+        if by_then:
+            chosen.setdefault(by_then[-1][1], by_then[-1])
+    return sorted(chosen.values(), key=lambda t: t[0])
 
 
 def counters(path: Path) -> dict[str, int]:
@@ -242,7 +248,12 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=20.0, help="wall-clock budget of each run")
     ap.add_argument("--checkpoint-every", type=int, default=250, help="episodes between checkpoints")
     ap.add_argument("--points", type=int, default=8, help="checkpoints scored per run (spread over its time)")
-    ap.add_argument("--eval-episodes", type=int, default=20, help="fixed val episodes per scene (5 scenes)")
+    ap.add_argument("--task", choices=sorted(TASKS), default="easy",
+                    help="easy: the heads study's configuration (COMMON); full: the paper's task (FULL), for hours")  # fmt: skip
+    ap.add_argument("--marks", default="", help="minutes at which to report each success beside the baseline's, "
+                    "e.g. 60,120,240 (the last checkpoint written by each is scored)")  # fmt: skip
+    ap.add_argument("--eval-episodes", type=int, default=0,
+                    help="fixed val episodes per scene, 5 scenes (0: 20 for easy, 40 for full)")  # fmt: skip
     ap.add_argument("--at-minutes", type=float, default=0.0, help="the minute of the success ratio (0: half budget)")
     ap.add_argument("--out", type=Path, default=RESULTS / "learn")
     ap.add_argument("--score-only", action="store_true", help="score and report the runs already in --out")
@@ -260,12 +271,15 @@ def main() -> int:
     if args.baseline not in names:
         names.insert(0, args.baseline)
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    common = TASKS[args.task]
+    marks = [float(m) for m in args.marks.split(",") if m.strip()]
+    episodes = args.eval_episodes or (40 if args.task == "full" else 20)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.score_only:
         for seed in seeds:  # the configurations of one seed share the same seconds, one core each
             jobs = [(n, table[n], seed) for n in names if not _done(args.out, n, seed)]
             for k in range(0, len(jobs), max(1, len(_cores()))):
-                train_pair(jobs[k : k + max(1, len(_cores()))], args.out, args.minutes, args.checkpoint_every)
+                train_pair(jobs[k : k + max(1, len(_cores()))], args.out, args.minutes, args.checkpoint_every, common)
     curves: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
     wanted: list[tuple[str, Path]] = []
     plan: dict[str, tuple[str, int, float, Path]] = {}
@@ -276,18 +290,18 @@ def main() -> int:
             if not meta.is_file():
                 continue
             launched = json.loads(meta.read_text())["launched"]
-            for minute, path in checkpoints(run, launched, args.points):
+            for minute, path in checkpoints(run, launched, args.points, marks):
                 key = f"{run.name}-{path.stem}"
                 wanted.append((key, path))
                 plan[key] = (n, seed, minute, path)
-    scored = score(wanted, args.out, args.eval_episodes)
+    scored = score(wanted, args.out, episodes)
     for key, (n, seed, minute, path) in plan.items():
         curves[n].append({"seed": seed, "minutes": minute, **counters(path), **scored[key]})
     report = aggregate(curves, budget=args.minutes)
-    (args.out / "learn.json").write_text(json.dumps({"common": COMMON, "configs": {n: table[n] for n in names},
+    (args.out / "learn.json").write_text(json.dumps({"common": common, "configs": {n: table[n] for n in names},
                                                      "report": report}, indent=1))  # fmt: skip
     png = figure(
-        report, args.out / "learn.png", title=f"validation success, {len(seeds)} seed(s), {COMMON.split('--val')[0]}"
+        report, args.out / "learn.png", title=f"validation success, {len(seeds)} seed(s), {common.split('--val')[0]}"
     )
     bench = Bench("learn")
     base = report[args.baseline]
@@ -302,6 +316,9 @@ def main() -> int:
         if n == args.baseline:
             continue
         bench.compare(f"{n}.success_at_{at:g}min", success_at(r, at), base_at, "success")
+        for mark in marks:  # with their 95% intervals (over seeds; one seed: over its episodes)
+            (mean, ci), (b_mean, b_ci) = interval_at(r, mark), interval_at(base, mark)
+            bench.compare(f"{n}.success_at_{mark:g}min", mean, b_mean, "success", ci=ci, baseline_ci=b_ci)
         mins = level_minutes(r, level)
         # ratio: this one's minutes over the baseline's (below 1: reaches the level sooner); speedup: the inverse
         if mins is not None and base_min is not None:
