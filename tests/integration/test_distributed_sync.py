@@ -70,7 +70,7 @@ def _rank_main(rank: int, port: int, runs: Path, trace: Path) -> None:
     os.environ.update(RANK=str(rank), WORLD_SIZE="2", LOCAL_RANK=str(rank), MASTER_ADDR="127.0.0.1",
                       MASTER_PORT=str(port), COLMAN_DIST_BACKEND="gloo")  # fmt: skip
     torch.set_num_threads(1)
-    from colman.rl.strategies.distributed.launch import run_distributed
+    from colman.rl.session import run_distributed
 
     def on_update(update: int, model: torch.nn.Module, batch: Batch | None) -> None:
         grads = [torch.zeros(0) if p.grad is None else p.grad.clone() for p in model.parameters()]

@@ -381,9 +381,9 @@ def test_a_goal_conditioned_policy_gets_each_environments_target(tmp_path, monke
 def test_the_options_a_trainer_does_not_read_are_named_when_set():
     """--envs/--samplers/--threads belong to the batched learner, --workers/--serial to the hogwild workers: a value
     set away from its default is named in one line (a config file shared by both trainers stays valid)."""
-    from colman.rl.strategies import unused_options
     from colman.rl.strategies.batched.strategy import Batched
     from colman.rl.strategies.hogwild.strategy import Hogwild
+    from colman.rl.strategy import unused_options
 
     assert unused_options(A3CConfig(), *Hogwild.unused) is None  # the defaults: nothing to say
     assert unused_options(A3CConfig(envs=8, samplers=-1, threads=0), *Hogwild.unused) is None

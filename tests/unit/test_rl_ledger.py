@@ -66,6 +66,30 @@ def test_worker_count_far_above_cpus_or_memory_is_refused():
         check_worker_count(8, model, extra=1, cpus=16, available=5 * per + 1)
 
 
+def test_the_worker_count_check_is_the_hogwild_runs_own(tmp_path):
+    """A batched run ignores --workers (it notes the option as unused): a count no machine could run does not refuse
+    it, while the same count refuses a hogwild run before its run directory is made."""
+    from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig
+    from colman.config.settings import TrainSettings
+    from colman.rl.session import run_training
+
+    def settings(name: str, trainer: str) -> TrainSettings:
+        return TrainSettings.from_configs({
+            "run": RunConfig(name=name, runs_dir=str(tmp_path), seed=1),
+            "model": ModelConfig(),
+            "train": A3CConfig(problem="toy", trainer=trainer, workers=512, envs=2, samplers=0, episodes=4, rollout=6,
+                               checkpoint_every=4, log_every=2, val_every=0),
+            "dagger": DaggerConfig(warm_episodes=2),
+            "emissions": EmissionsConfig(emissions=False),
+        })  # fmt: skip
+
+    result, _ = run_training(settings("b", "batched"), progress=False)
+    assert result.episodes == 4
+    with pytest.raises(ConfigError, match="--workers 512 is too many"):
+        run_training(settings("h", "hogwild"), progress=False)
+    assert not (tmp_path / "h").exists()
+
+
 _PARENT = """
 import multiprocessing as mp, sys, time
 from colman.processes import die_with_parent

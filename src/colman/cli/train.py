@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
         settings = TrainSettings.from_configs(configs)
         if settings.train.distributed:  # one rank of torchrun / srun
             # start-up time: a command loads its library only when it runs
-            from colman.rl.strategies.distributed.launch import run_distributed
+            from colman.rl.session import run_distributed
 
             run_distributed(settings, resume=resume, progress=not no_progress, explicit=given)
             return

@@ -2,8 +2,10 @@
 
 Start here; one line per part, each folder's ``__init__`` says what its files hold:
 
-- the loop, at the top: ``session.py`` (``colman train``: open or resume the run) -> ``loop.py`` (``Trainer``:
-  resume, checkpoints, validation, metrics, TensorBoard, progress, signals), with what it owns beside it:
+- the loop, at the top: ``session.py`` (``colman train`` and one rank of ``--distributed``: one run preparation,
+  open or resume the run) -> ``loop.py`` (``Trainer``: resume, checkpoints, validation, metrics, TensorBoard,
+  progress, signals) -> ``strategy.py`` (the contract between the loop and a strategy: ``Strategy`` and the
+  ``Reporter`` the loop hands it), with what the loop owns beside it:
   ``counters.py`` (the episode ledger, seeds, ``EpisodeLog``), ``checkpoint.py``, ``progress.py``,
   ``episode_loop.py`` (the one episode loop of validation and ``colman eval``), ``adapters.py`` (what the loop
   and the strategies need from an environment and a policy), ``processes.py`` (what child processes share);

@@ -7,8 +7,8 @@ end, each only when something was learned since the last one), the train/*, loss
 ``log_every`` episodes (every episode in exactly one row), val/* rows, the progress bar, and the final result.
 
 The strategy (:mod:`colman.rl.strategies`) decides where the model lives, how it is stepped and which process
-plays which episode; it reports each finished episode to :meth:`Trainer.on_episode` and each validation round to
-:meth:`Trainer.on_val`:
+plays which episode; the loop hands it a reporter (:class:`colman.rl.strategy.Reporter`) for each finished episode,
+each validation round, the validation requests and its notes:
 
 - ``hogwild`` (the default, the paper's A3C): W worker processes share the model and one Adam, batch-1 updates;
 - ``batched`` (``--trainer batched``): N environments in lockstep in this process, one update per rollout;
@@ -32,11 +32,12 @@ from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
 from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import load_checkpoint, restore_model, save_checkpoint, set_rng_states
-from colman.rl.counters import EpisodeFailures, EpisodeLog
+from colman.rl.counters import EpisodeLog
 from colman.rl.episode_loop import mean_metrics, run_episodes
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
 from colman.rl.strategies import make_strategy
+from colman.rl.strategy import Restore
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import Run
 
@@ -85,6 +86,79 @@ def build_seeded_model(settings: TrainSettings, problem: str = "furnlift") -> nn
     return Problem(problem, settings).build_model()
 
 
+def last_checkpoint_of(run: Run | None) -> dict[str, Any] | None:
+    """The checkpoint a resumed run continues from (its ``checkpoints/last.pt``), None for a new run or none yet."""
+    if run is None or not run.resumed:
+        return None
+    last = run.path("checkpoints", "last.pt")
+    return load_checkpoint(last) if last.is_file() else None
+
+
+def resume_from(
+    ck: dict[str, Any] | None, model: nn.Module, optimizer: torch.optim.Optimizer, run: Run | None
+) -> Restore:
+    """The resume of a run from its checkpoint ``ck`` (None: a new run), for the strategy to call where the
+    checkpoint is loaded (distributed: on rank 0): the model, the optimiser and the RNG states become the
+    checkpoint's, the rows a killed job logged after it are rewound; returns (the counters, ``ck``)."""
+
+    def restore() -> tuple[dict[str, Any], dict[str, Any] | None]:
+        start: dict[str, Any] = {"episodes": 0, "agent_steps": 0, "updates": 0}
+        if ck is None or run is None:
+            return start, None
+        restore_model(model, ck)
+        if ck.get("optimizer") is not None:
+            optimizer.load_state_dict(ck["optimizer"])
+        start = {k: int(ck["counters"].get(k, 0)) for k in start}
+        for k in ("next_episode", "pending_episodes"):  # the ledger (checkpoints written before it: none)
+            if k in ck["counters"]:
+                start[k] = ck["counters"][k]
+        set_rng_states(ck["rng"])
+        run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
+        return start, ck
+
+    return restore
+
+
+class _Report:
+    """The loop's :class:`~colman.rl.strategy.Reporter`: what its strategy may tell it."""
+
+    def __init__(self, trainer: Trainer) -> None:
+        self._t = trainer
+
+    @property
+    def done(self) -> int:
+        return self._t.done
+
+    @staticmethod
+    def note(message: str) -> None:
+        print(message, file=sys.stderr)
+
+    def alert(self, message: str) -> None:
+        self._t.progress.note(message)
+
+    def log(self, metrics: dict[str, float], **fields: Any) -> None:
+        if self._t.run is not None:
+            self._t.run.log(self._t.done, metrics, **fields)
+
+    def episode(self, log: EpisodeLog) -> None:
+        self._t.on_episode(log)
+
+    def val(self, report: dict[str, Any]) -> None:
+        self._t.on_val(report)
+
+    def validate(self, at: int | None = None) -> None:
+        self._t.validate_inline(at)
+
+    def replaced(self, message: str) -> None:
+        t = self._t
+        t.replaced += 1
+        t.progress.note(message)
+        self.log({"perf/workers_replaced": float(t.replaced)}, event=message)
+
+    def stopping(self) -> None:
+        self._t.stopping = True
+
+
 class Trainer:
     """One training run inside an open :class:`~colman.tracking.run.Run` (None: a distributed rank other than 0)."""
 
@@ -96,21 +170,26 @@ class Trainer:
         problem: str = "furnlift",
         progress: bool = True,
         model: nn.Module | None = None,
+        checkpoint: dict[str, Any] | None = None,
         group: Any = None,
         on_update: Any = None,
         record: bool = False,
     ) -> None:
         """``model``: the run's model from :func:`build_seeded_model` (built before the run directory was made);
+        ``checkpoint``: the resumed run's last checkpoint, read once by the run's preparation (None: a new run);
         ``group``: the torch.distributed group of a ``--distributed`` run; ``on_update(update, model, batch)``
         and ``record`` (keep each rollout's batch): test hooks of the distributed strategy."""
         self.settings, self.run = settings, run
         self.cfg: Any = settings.train
         self.problem = Problem(problem, settings)
         model = model if model is not None else build_seeded_model(settings, problem)
-        self.strategy = make_strategy(self, group=group, on_update=on_update, record=record)
+        self.done, self.replaced, self.stopping = 0, 0, False
+        self.strategy = make_strategy(settings, self.problem, _Report(self), group=group, on_update=on_update,
+                                      record=record)  # fmt: skip
         self.model, self.optimizer = self.strategy.setup(model)
-        self.last_checkpoint: Path | None = None
-        self.start = start = self.strategy.start(self._resume)  # distributed: rank 0's state on every rank
+        self.last_checkpoint: Path | None = self.last_path if checkpoint is not None and run is not None else None
+        # distributed: rank 0's state on every rank
+        self.start = start = self.strategy.start(resume_from(checkpoint, self.model, self.optimizer, run))
         self.counters = self.strategy.make_counters(start)
         self.n_workers = self.strategy.workers
         self.done = int(start["episodes"])
@@ -119,37 +198,10 @@ class Trainer:
         self.recent_alone: deque[float] = deque(maxlen=100)  # the last 100 episodes without an expert step
         self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
         self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress and run is not None)
-        self.replaced = 0
-        self.failures = EpisodeFailures()
-        self._stopping = False
         self.val_rounds: list[dict[str, Any]] = []
         self._val: dict[str, Any] = {}
         # what the run holds already: a checkpoint of the same counters would hold nothing new
         self._last_snap: dict[str, int] = {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")}
-
-    def _resume(self) -> tuple[dict[str, Any], dict[str, Any] | None]:
-        """The counters to start from and the checkpoint read (None: a new run): the model, the optimiser and the
-        RNG states are the checkpoint's, and the rows a killed job logged after it are rewound."""
-        start: dict[str, Any] = {"episodes": 0, "agent_steps": 0, "updates": 0}
-        run = self.run
-        if run is None or not run.resumed or not self.last_path.is_file():
-            return start, None
-        ck = load_checkpoint(self.last_path)
-        restore_model(self.model, ck)
-        if ck.get("optimizer") is not None:
-            self.optimizer.load_state_dict(ck["optimizer"])
-        start = {k: int(ck["counters"].get(k, 0)) for k in start}
-        for k in ("next_episode", "pending_episodes"):  # the ledger (checkpoints written before it: none)
-            if k in ck["counters"]:
-                start[k] = ck["counters"][k]
-        self.last_checkpoint = self.last_path
-        set_rng_states(ck["rng"])
-        run.rewind(start["episodes"])  # rows a killed job logged after this checkpoint are logged again now
-        return start, ck
-
-    @staticmethod
-    def note(message: str) -> None:
-        print(message, file=sys.stderr)
 
     @property
     def last_path(self) -> Path:
@@ -170,7 +222,7 @@ class Trainer:
             self._log_window()
         alone = sum(self.recent_alone) / len(self.recent_alone) if self.recent_alone else None
         self.progress.update(self.done, self.counters.agent_steps, sum(self.recent) / len(self.recent), alone)
-        if self.done >= self.next_ckpt and not self._stopping:  # (stopping: the final checkpoint holds it all)
+        if self.done >= self.next_ckpt and not self.stopping:  # (stopping: the final checkpoint holds it all)
             self.checkpoint()
             self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
 
@@ -268,7 +320,7 @@ class Trainer:
                     if self.done < self.cfg.episodes:
                         self.strategy.run()
             finally:
-                self._stopping = True
+                self.stopping = True
                 if self._val:
                     self._val["env"].close()
         except (KeyboardInterrupt, TrainingError):  # SIGINT, SIGTERM through open_run: keep what was learned
@@ -307,5 +359,6 @@ class Trainer:
 
 
 def train(settings: TrainSettings, run: Run, *, problem: str = "furnlift", progress: bool = True) -> TrainResult:
-    """Train (or resume, when ``run.resumed``) and return the final counters and checkpoint."""
-    return Trainer(settings, run, problem=problem, progress=progress).train()
+    """Train (or resume, when ``run.resumed``: from its last checkpoint) and return the final counters and
+    checkpoint."""
+    return Trainer(settings, run, problem=problem, progress=progress, checkpoint=last_checkpoint_of(run)).train()

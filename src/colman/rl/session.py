@@ -1,4 +1,5 @@
-"""``colman train`` as one library call: open (or resume) the run, train, report.
+"""``colman train`` as one library call: open (or resume) the run, train, report (:func:`run_training`; one rank
+of ``--distributed``: :func:`run_distributed`), both through one run preparation (:func:`prepare_run`).
 
 Resuming continues the run with the configs it was started with (config.json); only the options that say how
 long and how the run goes (episodes, workers, checkpoint/log/validation intervals, emissions) may change, and
@@ -7,21 +8,23 @@ changing anything that defines the experiment (model, task, learning rates ...) 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from torch import nn
 
 from colman.config.core import ConfigBase, field_default
 from colman.config.settings import TrainSettings
 from colman.errors import ColmanError, ConfigError, StoppedError
 from colman.rl.checkpoint import check_encoder, is_policy_file, load_checkpoint
 from colman.rl.loop import Trainer, TrainResult, build_seeded_model
-from colman.rl.strategies.hogwild.capacity import check_worker_count
-from colman.rl.strategies.hogwild.strategy import resolve_workers
-from colman.threads import pin_role
+from colman.rl.strategies import strategy_class
+from colman.rl.strategies.distributed.launch import choose_backend, detect_launch, process_group
+from colman.threads import pin_role, threads_for, use_threads
 from colman.tracking.logger import read_metrics
 from colman.tracking.run import NewRun, open_run, read_run_config
 
@@ -115,8 +118,9 @@ def refuse_policy_as_clip(settings: TrainSettings) -> None:
             )
 
 
-def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
-    """Refuse, before anything is written, a resume that would not continue the run.
+def check_resumable(run_dir: Any, name: str, episodes: int) -> dict[str, Any] | None:
+    """Refuse, before anything is written, a resume that would not continue the run; returns the checkpoint it
+    continues from (``checkpoints/last.pt``, read here once for the whole command), None when there is none.
 
     Without ``checkpoints/last.pt`` a run starts again from episode 0: fine when it stopped before training
     (a SIGTERM while the model was built: a requeued SLURM job must still start), but a run that has logged
@@ -131,13 +135,38 @@ def check_resumable(run_dir: Any, name: str, episodes: int) -> None:
                 f"run {name} logged training episodes but has no checkpoint to continue from (it was killed "
                 f"before its first --checkpoint-every); start it again under a new --name"
             )
-        return
-    done = int(load_checkpoint(last)["counters"].get("episodes", 0))
+        return None
+    ck = load_checkpoint(last)
+    done = int(ck["counters"].get("episodes", 0))
     if episodes <= done:
         raise ConfigError(
             f"run {name} has trained {done} episodes already (--episodes {episodes}); "
             f"pass --episodes N with N > {done} to train it further"
         )
+    return ck
+
+
+def prepare_run(
+    settings: TrainSettings, resume: str | None, explicit: Mapping[str, set[str]] | None = None
+) -> tuple[TrainSettings, dict[str, Any] | None]:
+    """The configs of the run and the checkpoint it continues from (None: a new run, or none yet), for
+    :func:`run_training` and :func:`run_distributed` alike: a resumed run keeps its stored configs with the
+    changes it may take; a new one is refused a policy checkpoint as CLIP weights and stores absolute paths."""
+    if not resume:
+        refuse_policy_as_clip(settings)
+        return absolute_model_paths(settings), None
+    runs_dir = Path(settings.run.runs_dir)
+    stored = read_run_config(runs_dir / resume)
+    if stored.get("kind") != "train":
+        raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
+    out = resumed_configs(stored["configs"], settings, explicit)
+    out = out.replace(run=out.run.replace(name=resume))
+    if out.train.distributed and not settings.train.distributed:  # (it cannot be changed on resume)
+        raise ConfigError(
+            f"run {resume} was trained with --distributed; resume it the same way, under torchrun or srun: "
+            f"colman train --distributed --resume {resume}"
+        )
+    return out, check_resumable(runs_dir / resume, resume, out.train.episodes)
 
 
 def run_training(
@@ -154,36 +183,20 @@ def run_training(
     pin_role("train")  # the parent (validation, logging); each pool worker pins itself to 1 as well
     runs_dir = settings.run.runs_dir
     console = Console(stderr=True)
-    if resume:
-        stored = read_run_config(Path(runs_dir) / resume)
-        if stored.get("kind") != "train":
-            raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
-        settings = resumed_configs(stored["configs"], settings, explicit)
-        settings = settings.replace(run=settings.run.replace(name=resume))
-        if settings.train.distributed:  # (it cannot be changed on resume)
-            raise ConfigError(
-                f"run {resume} was trained with --distributed; resume it the same way, under torchrun or srun: "
-                f"colman train --distributed --resume {resume}"
-            )
-        check_resumable(Path(runs_dir) / resume, resume, settings.train.episodes)
-    else:
-        refuse_policy_as_clip(settings)
-        settings = absolute_model_paths(settings)
+    settings, checkpoint = prepare_run(settings, resume, explicit)
     problem = settings.train.problem
     model = build_seeded_model(settings, problem)  # a bad model setting stops here: no run directory is made
-    train_cfg = settings.train
-    if not train_cfg.serial:  # a count the machine cannot run is refused here too
-        check_worker_count(resolve_workers(train_cfg.workers), model, extra=1 if train_cfg.val_every else 0)
-    last = Path(runs_dir) / str(resume) / "checkpoints" / "last.pt"
-    if resume and last.is_file():  # a replaced CLIP file is refused before the run is reopened
-        check_encoder(model, load_checkpoint(last))
+    strategy_class(settings).check_capacity(settings, model)  # e.g. a worker count the machine cannot run
+    if checkpoint is not None:  # a replaced CLIP file is refused before the run is reopened
+        check_encoder(model, checkpoint)
     made = NewRun.before(runs_dir, settings.run.name) if not resume else None
     opened: list[str] = []
     try:
         with open_run("train", settings, resume=bool(resume), default_name=default_run_name(settings)) as run:
             opened.append(run.name)
             try:
-                trainer = Trainer(settings, run, problem=problem, progress=progress, model=model)
+                trainer = Trainer(settings, run, problem=problem, progress=progress, model=model,
+                                  checkpoint=checkpoint)  # fmt: skip
             except ColmanError:  # refused at the start (--device cuda without CUDA, ...): nothing to keep
                 if made is not None:
                     made.refused = run.dir
@@ -206,3 +219,57 @@ def run_training(
     finally:
         if made is not None:
             made.remove_if_refused()  # after open_run closed its logs, lock and emissions tracker
+
+
+def run_distributed(
+    settings: TrainSettings,
+    *,
+    resume: str | None = None,
+    progress: bool = True,
+    on_update: Callable[[int, nn.Module, Any], None] | None = None,
+    explicit: Mapping[str, set[str]] | None = None,
+    record: bool = False,
+) -> tuple[TrainResult, str | None]:
+    """``colman train --distributed``: train (or resume) as one rank of the group (the launch:
+    :mod:`colman.rl.strategies.distributed.launch`); returns the TrainResult and, on rank 0, the run directory.
+
+    Every rank calls this with the same command line; rank 0 alone prepares and opens the run and sends its
+    configs to the others. ``on_update(update, model, batch)`` runs on every rank after each update (and with
+    update 0 once the ranks hold rank 0's starting weights); ``batch`` is the rank's rollout
+    (:class:`colman.rl.strategies.batched.loss.Batch`) with ``record``, else None: tests compare the ranks.
+    """
+    use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
+    launch = detect_launch()
+    backend = choose_backend()
+    console = Console(stderr=True)
+    with process_group(launch, backend) as group, contextlib.ExitStack() as stack:
+        box: dict[str, Any] = {}
+
+        def start_run() -> dict[str, dict[str, Any]]:
+            resolved, box["checkpoint"] = prepare_run(settings, resume, explicit)
+            describe = {"distributed": {"world_size": group.world, "backend": backend, "launcher": launch.source}}
+            box["run"] = stack.enter_context(
+                open_run(
+                    "train", resolved, resume=bool(resume), default_name=default_run_name(resolved), describe=describe
+                )  # fmt: skip
+            )
+            return {section: cfg.to_dict() for section, cfg in resolved.items()}
+
+        shared = group.share(start_run if group.rank == 0 else None)
+        mine = TrainSettings.from_configs({s: type(settings[s]).from_dict(d) for s, d in shared.items()})
+        run = box.get("run")
+        trainer = Trainer(mine, run, problem=mine.train.problem, progress=progress, checkpoint=box.get("checkpoint"),
+                          group=group, on_update=on_update, record=record)  # fmt: skip
+        if run is not None:
+            what = f"resuming {run.dir} at episode {trainer.done}" if run.resumed else f"training run {run.dir}"
+            console.print(
+                f"{what} on {group.world} rank(s) ({launch.source}, {backend}, "
+                f"{mine.train.envs} environment(s) per rank)"
+            )
+        result = trainer.train()
+        if run is not None:
+            console.print(
+                f"done: {result.episodes} episodes, {result.agent_steps} agent-steps, {result.updates} updates in "
+                f"{result.seconds:.1f} s on {group.world} rank(s); checkpoint {result.checkpoint}"
+            )
+        return result, str(run.dir) if run is not None else None

@@ -22,15 +22,12 @@ The per-episode losses logged are those of the last pass.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
 from colman.rl.strategies.batched.loss import Batch, batch_loss, ppo_targets
 from colman.rl.strategies.batched.policy import BatchedPolicy, State
-
-if TYPE_CHECKING:
-    from colman.rl.strategies.batched.learner import BatchedLearner
 
 
 @dataclass
@@ -73,9 +70,10 @@ def minibatches(n: int, k: int, generator: torch.Generator) -> list[torch.Tensor
     return [part.sort().values for part in order.chunk(k)]
 
 
-def ppo_update(learner: BatchedLearner, outs: list[Any], b: Batch, rep: Replay) -> None:
+def ppo_update(learner: Any, outs: list[Any], b: Batch, rep: Replay) -> None:
     """``--ppo-epochs`` x ``--ppo-minibatches`` optimiser steps on the rollout ``b`` (``outs``: its collection's
-    forwards; with their graph when there is one minibatch)."""
+    forwards; with their graph when there is one minibatch) of ``learner`` (the
+    :class:`~colman.rl.strategies.batched.learner.BatchedLearner` that collected it: its steps are its ``apply``)."""
     cfg, policy = learner.cfg, learner.policy
     targets = ppo_targets(policy, outs, b, cfg)
     k = steps_per_rollout(cfg, learner.n) // cfg.ppo_epochs

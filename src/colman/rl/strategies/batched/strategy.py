@@ -14,7 +14,6 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from colman.rl.counters import Counters
-from colman.rl.strategies import Strategy, unused_options
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
 from colman.rl.strategies.batched.policy import (
     BatchedPolicy,
@@ -24,6 +23,7 @@ from colman.rl.strategies.batched.policy import (
     resolve_device,
 )
 from colman.rl.strategies.batched.samplers import make_bank, resolve_samplers
+from colman.rl.strategy import StrategyBase, unused_options
 from colman.threads import available_cpus, use_threads
 
 
@@ -32,7 +32,7 @@ def learner_threads(threads: int, samplers: int, cpus: int) -> int:
     return threads if threads > 0 else max(1, cpus - samplers)
 
 
-class Batched(Strategy):
+class Batched(StrategyBase):
     name = "batched"
     unused = (("workers", "serial"), "the hogwild workers", "the batched learner: --envs")
 
@@ -41,46 +41,48 @@ class Batched(Strategy):
             ppo = unused_options(self.cfg, ("ppo_epochs", "ppo_minibatches", "ppo_clip"), "--algo ppo",
                                  "the A3C update: one step per rollout")  # fmt: skip
             if ppo is not None:
-                self.loop.note(ppo)
+                self.report.note(ppo)
         else:
-            self.loop.note(f"--algo ppo (colman's, not the paper's): {self.cfg.ppo_epochs} passes of "
+            self.report.note(f"--algo ppo (colman's, not the paper's): {self.cfg.ppo_epochs} passes of "
                            f"{self.cfg.ppo_minibatches} clipped steps ({self.cfg.ppo_clip:g}) over each rollout")  # fmt: skip
-        self.device = resolve_device(self.cfg.device, note=self.loop.note)
+        self.device = resolve_device(self.cfg.device, note=self.report.note)
         # the console script pins every process to one thread (colman.threads); the batched model gains from more
         cpus = available_cpus()
         samplers = resolve_samplers(self.cfg.samplers, self.cfg.envs, cpus)
         threads = use_threads(learner_threads(self.cfg.threads, samplers, cpus))
-        self.loop.note(f"batched learner on {self.device.type}: {self.cfg.envs} environments, {samplers} sampler "
+        self.report.note(f"batched learner on {self.device.type}: {self.cfg.envs} environments, {samplers} sampler "
                        f"processes, torch threads {threads}")  # fmt: skip
         if (amp := amp_note(self.device, self.cfg.amp)) is not None:
-            self.loop.note(amp)
+            self.report.note(amp)
         model = prepare_model(model, self.device)
         self.workers = self.cfg.envs  # one counter slot per environment
-        return model, make_optimizer(model, self.cfg.lr)
+        self.model, self.optimizer = model, make_optimizer(model, self.cfg.lr)
+        return self.model, self.optimizer
 
     def make_counters(self, start: dict[str, Any]) -> Counters:
-        return Counters(n_slots=ledger_slots(self.cfg.envs, self.cfg.rollout), start=start)
+        self.counters = Counters(n_slots=ledger_slots(self.cfg.envs, self.cfg.rollout), start=start)
+        return self.counters
 
     def make_learner(self, envs: list[Any], counters: Any, **kwargs: Any) -> Any:
-        loop = self.loop
         return BatchedLearner(
-            envs, BatchedPolicy(loop.model, self.device, amp=self.cfg.amp), loop.optimizer, counters, self.cfg,
-            loop.settings.dagger, run_seed=loop.settings.run.seed,
+            envs, BatchedPolicy(self.model, self.device, amp=self.cfg.amp), self.optimizer, counters, self.cfg,
+            self.settings.dagger, run_seed=self.settings.run.seed,
             total_episodes=self.cfg.episodes, **kwargs,
         )  # fmt: skip
 
     def run(self) -> None:
-        loop = self.loop
-        size = getattr(loop.model, "input_size", None)
+        report = self.report
+        size = getattr(self.model, "input_size", None)
         # in this process, or in --samplers sampler processes (rl/strategies/batched/samplers.py)
-        envs = make_bank(loop.problem, self.cfg.envs, self.cfg.samplers, size, mp.get_context("spawn"), note=loop.note)
-        learner = self.make_learner(envs, loop.counters)
+        envs = make_bank(self.problem, self.cfg.envs, self.cfg.samplers, size, mp.get_context("spawn"),
+                         note=report.note)  # fmt: skip
+        learner = self.make_learner(envs, self.counters)
         try:
             while True:
                 more, ended = learner.rollout(count=False)
                 for e in ended:  # after the update that holds their last steps: a checkpoint here includes it
-                    learner.complete(e, loop.on_episode)
-                    loop.validate_inline()
+                    learner.complete(e, report.episode)
+                    report.validate()
                 if not more:
                     break
         finally:

@@ -8,8 +8,9 @@ weights after every update (the strategy: :mod:`colman.rl.strategies.distributed
 :class:`colman.rl.loop.Trainer`). Rank 0 alone opens the run directory, logs, validates and writes checkpoints;
 a resumed run restarts every rank from rank 0's checkpoint.
 
-This module is the launch side: who am I (rank, world size) and where do we meet (rendezvous), read from the
-launcher's environment as habitat-lab's DD-PPO does:
+This module is the launch side (the entry of ``colman train --distributed`` is
+:func:`colman.rl.session.run_distributed`): who am I (rank, world size) and where do we meet (rendezvous), read
+from the launcher's environment as habitat-lab's DD-PPO does:
 
 - torchrun (or anything that sets ``RANK``, ``WORLD_SIZE``, ``MASTER_ADDR``, ``MASTER_PORT``): ``env://``;
 - SLURM's srun: ``SLURM_PROCID``, ``SLURM_NTASKS`` (``SLURM_STEP_NUM_TASKS`` inside a step), ``SLURM_LOCALID``;
@@ -30,21 +31,13 @@ import re
 import socket
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import torch
 import torch.distributed as dist
-from rich.console import Console
-from torch import nn
 
 import colman.errors as errors
-from colman.config.settings import TrainSettings
 from colman.errors import ColmanError, ConfigError
-from colman.rl.loop import Trainer
-from colman.rl.session import absolute_model_paths, check_resumable, default_run_name, resumed_configs
-from colman.threads import threads_for, use_threads
-from colman.tracking.run import open_run, read_run_config
 
 #: SLURM rendezvous port when MASTER_PORT is not set: BASE + job id % RANGE (as train-multinode.sbatch).
 SLURM_PORT_BASE, SLURM_PORT_RANGE = 20000, 20000
@@ -221,76 +214,3 @@ def process_group(launch: Launch, backend: str) -> Iterator[Group]:
         yield Group(launch, backend, device, cpu)
     finally:
         dist.destroy_process_group()
-
-
-def _resolved_configs(
-    settings: TrainSettings, resume: str | None, explicit: Mapping[str, set[str]] | None = None
-) -> TrainSettings:
-    """The configs of the run (a resumed run keeps its stored ones, as ``colman train --resume`` does)."""
-    if not resume:
-        return absolute_model_paths(settings)
-    stored = read_run_config(Path(settings.run.runs_dir) / resume)
-    if stored.get("kind") != "train":
-        raise ConfigError(f"run {resume} is a {stored.get('kind')!r} run, not a training run; check --resume")
-    out = resumed_configs(stored["configs"], settings, explicit)
-    out = out.replace(run=out.run.replace(name=resume))
-    check_resumable(Path(settings.run.runs_dir) / resume, resume, out.train.episodes)
-    return out
-
-
-def run_distributed(
-    settings: TrainSettings,
-    *,
-    resume: str | None = None,
-    progress: bool = True,
-    on_update: Callable[[int, nn.Module, Any], None] | None = None,
-    explicit: Mapping[str, set[str]] | None = None,
-    record: bool = False,
-) -> tuple[Any, str | None]:
-    """Train (or resume) as one rank of the group; returns the TrainResult and, on rank 0, the run directory.
-
-    Every rank calls this with the same command line. ``on_update(update, model, batch)`` runs on every rank
-    after each update (and with update 0 once the ranks hold rank 0's starting weights); ``batch`` is the rank's
-    rollout (:class:`colman.rl.strategies.batched.loss.Batch`) with ``record``, else None: tests compare the ranks.
-    """
-    use_threads(threads_for("rank"))  # its share of the node's CPUs, whatever OMP_NUM_THREADS says
-    launch = detect_launch()
-    backend = choose_backend()
-    console = Console(stderr=True)
-    with process_group(launch, backend) as group, contextlib.ExitStack() as stack:
-        box: dict[str, Any] = {}
-
-        def start_run() -> dict[str, dict[str, Any]]:
-            resolved = _resolved_configs(settings, resume, explicit)
-            box["run"] = stack.enter_context(
-                open_run(
-                    "train",
-                    resolved,
-                    resume=bool(resume),
-                    default_name=default_run_name(resolved),
-                    describe={
-                        "distributed": {"world_size": group.world, "backend": backend, "launcher": launch.source}
-                    },
-                )  # fmt: skip
-            )
-            return {section: cfg.to_dict() for section, cfg in resolved.items()}
-
-        shared = group.share(start_run if group.rank == 0 else None)
-        mine = TrainSettings.from_configs({s: type(settings[s]).from_dict(d) for s, d in shared.items()})
-        run = box.get("run")
-        problem = mine.train.problem
-        trainer = Trainer(mine, run, problem=problem, progress=progress, group=group, on_update=on_update,
-                          record=record)  # fmt: skip
-        if run is not None:
-            what = f"resuming {run.dir} at episode {trainer.done}" if run.resumed else f"training run {run.dir}"
-            console.print(
-                f"{what} on {group.world} rank(s) ({launch.source}, {backend}, "
-                f"{mine.train.envs} environment(s) per rank)"
-            )
-        result = trainer.train()
-        if run is not None:
-            console.print(
-                f"done: {result.episodes} episodes, {result.agent_steps} agent-steps, {result.updates} updates in "
-                f"{result.seconds:.1f} s on {group.world} rank(s); checkpoint {result.checkpoint}"
-            )
-        return result, str(run.dir) if run is not None else None

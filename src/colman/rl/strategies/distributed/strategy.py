@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
 
@@ -31,17 +30,18 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from colman.config.settings import TrainSettings
 from colman.rl.checkpoint import load_model_weights, trainable_state_dict
 from colman.rl.counters import Counters, EpisodeLog
 from colman.rl.maths.gradients import clip_grad_inf_norm_
 from colman.rl.problems import Problem
-from colman.rl.strategies import Strategy
 from colman.rl.strategies.batched.learner import ledger_slots
 from colman.rl.strategies.batched.policy import amp_note, make_optimizer, prepare_model, resolve_device
 from colman.rl.strategies.batched.ppo import steps_per_rollout
 from colman.rl.strategies.batched.strategy import Batched
 from colman.rl.strategies.distributed.launch import scene_shard
 from colman.rl.strategies.distributed.sync import GradientAllReduce, RankLedger, stop_flag
+from colman.rl.strategy import Reporter, Restore, StrategyBase
 from colman.scenes import resolve_scenes
 from colman.tracking.run import Interrupted
 
@@ -57,52 +57,55 @@ def _on_cpu(x: Any) -> Any:
     return x
 
 
-class Distributed(Strategy):
+class Distributed(StrategyBase):
     name = "distributed"
     checkpoint_on_error = True
 
-    def __init__(self, loop: Any, *, group: Any, on_update: Any = None, record: bool = False) -> None:
-        super().__init__(loop)
+    def __init__(
+        self, settings: TrainSettings, problem: Problem, report: Reporter, *, group: Any, on_update: Any = None,
+        record: bool = False,
+    ) -> None:  # fmt: skip
+        super().__init__(settings, problem, report)
         if group is None:
             raise ValueError(
                 "the distributed strategy needs the process group (colman.rl.strategies.distributed.launch)"
             )
         self.group, self.on_update, self.record = group, on_update, record
         self.rank, self.world = group.rank, group.world
-        self.batched = Batched(loop)  # the learner's construction and the device rules
+        self.batched = Batched(settings, problem, report)  # the learner's construction and the device rules
         self.updates_since, self.sync_s, self.rollout_s = 0, 0.0, 0.0
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
-        device = resolve_device(self.cfg.device, note=self.loop.note if self.rank == 0 else None)
+        device = resolve_device(self.cfg.device, note=self.report.note if self.rank == 0 else None)
         if device.type == "cuda":  # one GPU per rank on a node
             device = torch.device("cuda", self.group.launch.local_rank % max(torch.cuda.device_count(), 1))
         self.device = self.batched.device = device
         if self.rank == 0 and (amp := amp_note(device, self.cfg.amp)) is not None:
-            self.loop.note(amp)
+            self.report.note(amp)
         model = prepare_model(model, device)
         self.params = [p for p in model.parameters() if p.requires_grad]
         # the collective's buffer lives where the backend reduces: the GPU under NCCL, the CPU under gloo
         self.sync = GradientAllReduce(self.params, self.group.device)
         self.workers = self.world * self.cfg.envs
-        return model, make_optimizer(model, self.cfg.lr)
+        self.model, self.optimizer = model, make_optimizer(model, self.cfg.lr)
+        self.batched.model, self.batched.optimizer = self.model, self.optimizer  # (the learner's construction)
+        return self.model, self.optimizer
 
     # ---- start: every rank from rank 0's state ---------------------------------------------------------------
-    def start(self, resume: Callable[[], tuple[dict[str, Any], dict[str, Any] | None]]) -> dict[str, Any]:
-        loop = self.loop
-
+    def start(self, restore: Restore) -> dict[str, Any]:
         def rank0() -> dict[str, Any]:  # a ColmanError here (a replaced CLIP file ...) is raised on every rank
-            start, ck = resume()
+            start, ck = restore()
             return {
-                "model": _on_cpu(trainable_state_dict(loop.model)),
-                "optimizer": _on_cpu(loop.optimizer.state_dict()),
+                "model": _on_cpu(trainable_state_dict(self.model)),
+                "optimizer": _on_cpu(self.optimizer.state_dict()),
                 "counters": {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")},
                 "ranks": None if ck is None else ck.get("distributed"),
             }
 
         state = self.group.share(rank0 if self.rank == 0 else None)
         if self.rank != 0:
-            load_model_weights(loop.model, state["model"], "rank 0's broadcast")
-            loop.optimizer.load_state_dict(state["optimizer"])
+            load_model_weights(self.model, state["model"], "rank 0's broadcast")
+            self.optimizer.load_state_dict(state["optimizer"])
         c, info = state["counters"], state["ranks"]
         if info is not None and int(info["world_size"]) == self.world:  # same group size: each rank continues
             self.base = int(info["base"])
@@ -123,16 +126,16 @@ class Distributed(Strategy):
 
     def make_counters(self, start: dict[str, Any]) -> Counters:
         """The whole group's counters (episodes, agent-steps, updates), the same on every rank."""
-        return Counters(start={k: start[k] for k in ("episodes", "agent_steps", "updates")})
+        self.counters = Counters(start={k: start[k] for k in ("episodes", "agent_steps", "updates")})
+        return self.counters
 
     def _make_envs(self) -> list[Any]:
-        loop = self.loop
-        settings = loop.settings
-        if loop.problem.name == "furnlift":  # this rank's shard of the training scenes
+        settings = self.settings
+        if self.problem.name == "furnlift":  # this rank's shard of the training scenes
             shard = scene_shard(resolve_scenes(settings.task.scenes), self.rank, self.world)
             settings = settings.replace(task=settings.task.replace(scenes=",".join(shard)))
-        problem = Problem(loop.problem.name, settings)
-        size = getattr(loop.model, "input_size", None)
+        problem = Problem(self.problem.name, settings)
+        size = getattr(self.model, "input_size", None)
         n = self.cfg.envs
         return [problem.make_env("train", self.rank * n + i, size=size) for i in range(n)]
 
@@ -140,7 +143,7 @@ class Distributed(Strategy):
     def _idle_update(self) -> None:
         """A rank without episodes left takes part in the updates with no gradient, and steps as the others do (as
         many times as a rollout steps: ``--algo ppo`` takes several)."""
-        opt = self.loop.optimizer
+        opt = self.optimizer
         for _ in range(steps_per_rollout(self.cfg, self.cfg.envs)):
             opt.zero_grad(set_to_none=True)
             if self.sync(self.params, False):
@@ -150,14 +153,14 @@ class Distributed(Strategy):
                 self.ledger.add_update()
 
     def run(self) -> None:
-        loop = self.loop
-        seed = int(loop.settings.run.seed)
+        report, counters = self.report, self.counters
+        seed = int(self.settings.run.seed)
         torch.manual_seed(seed * 1000 + self.rank)  # rank-own streams (episodes are seeded by their index)
         learner = self.batched.make_learner(
             self._make_envs(), self.ledger, record=self.record, reduce_gradients=self.sync, stream=self.rank
         )
         if self.on_update is not None:
-            self.on_update(0, loop.model, None)
+            self.on_update(0, self.model, None)
         try:
             with stop_flag() as flag:
                 self.sync.flag = flag
@@ -181,10 +184,10 @@ class Distributed(Strategy):
                     parts: list[Any] = [None] * self.world
                     dist.all_gather_object(parts, ([asdict(x) for x in logs], before), group=self.group.cpu)
                     if totals.gradients > 0:
-                        loop.counters.add_update()
+                        counters.add_update()
                         self.updates_since += 1
                         if self.on_update is not None:
-                            self.on_update(loop.counters.updates, loop.model, learner.last if more else None)
+                            self.on_update(counters.updates, self.model, learner.last if more else None)
                     for r, (rows, ledger) in enumerate(parts):
                         self.ledgers[r] = ledger
                         for row in rows:
@@ -192,11 +195,11 @@ class Distributed(Strategy):
                             ledger["pending_episodes"].remove(log.episode)
                             ledger["completed"] += 1
                             self.rank_episodes[r] = ledger["completed"]
-                            loop.counters.complete(log.agent_steps)
-                            loop.on_episode(log)
-                            loop.validate_inline()
+                            counters.complete(log.agent_steps)
+                            report.episode(log)
+                            report.validate()
                     if totals.stop:
-                        raise Interrupted(f"stopped by a signal at episode {loop.done}; checkpoint written")
+                        raise Interrupted(f"stopped by a signal at episode {report.done}; checkpoint written")
                     if totals.working == 0:
                         break
         finally:
@@ -208,13 +211,13 @@ class Distributed(Strategy):
             "world_size": self.world, "base": self.base, "rank_episodes": list(self.rank_episodes),
             "rank_ledgers": list(self.ledgers),
         }  # fmt: skip
-        return self.loop.counters.snapshot(), {"distributed": ranks}
+        return self.counters.snapshot(), {"distributed": ranks}
 
     def perf(self) -> dict[str, float]:
         n = max(self.updates_since, 1)
         out = {
             "perf/ranks": float(self.world),
-            "perf/updates": float(self.loop.counters.updates),
+            "perf/updates": float(self.counters.updates),
             "perf/rollout_ms": 1000.0 * self.rollout_s / n,  # rank 0's rollouts per update
             "perf/sync_ms": 1000.0 * self.sync_s / n,  # the all-reduce, waiting for the slowest rank included
         }
@@ -224,6 +227,6 @@ class Distributed(Strategy):
     def finish(self, checkpoint: Any, *, interrupted: bool) -> None:
         self.group.barrier()  # nobody leaves before rank 0's checkpoint is on disk
         if interrupted and self.rank == 0:
-            self.loop.progress.note(
-                f"stopped by a signal at episode {self.loop.done}: checkpoint {checkpoint} written (--resume)"
+            self.report.alert(
+                f"stopped by a signal at episode {self.report.done}: checkpoint {checkpoint} written (--resume)"
             )

@@ -21,12 +21,14 @@ from typing import Any
 import torch.multiprocessing as mp
 from torch import nn
 
+from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
-from colman.rl.counters import Counters, EpisodeLog
-from colman.rl.strategies import Strategy
+from colman.rl.counters import Counters, EpisodeFailures, EpisodeLog
+from colman.rl.strategies.hogwild.capacity import check_worker_count
 from colman.rl.strategies.hogwild.pool import validation_main, worker_main
 from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters
 from colman.rl.strategies.hogwild.worker import Worker
+from colman.rl.strategy import StrategyBase
 from colman.threads import available_cpus
 
 #: Seconds the workers get to finish their rollout when a run stops, before they are terminated.
@@ -65,19 +67,29 @@ def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S, drain: Any = N
             p.join(timeout=1.0)
 
 
-class Hogwild(Strategy):
+class Hogwild(StrategyBase):
     name = "hogwild"
     unused = (("envs", "samplers", "threads", "ppo_epochs", "ppo_minibatches", "ppo_clip"), "--trainer batched",
               "the hogwild workers: --workers")  # fmt: skip
+
+    @staticmethod
+    def check_capacity(settings: TrainSettings, model: nn.Module) -> None:
+        """A worker count the machine cannot run is refused (the serial mode runs none)."""
+        train = settings.train
+        if not train.serial:
+            check_worker_count(resolve_workers(train.workers), model, extra=1 if train.val_every else 0)
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
         model.share_memory()
         self.workers = 1 if self.cfg.serial else resolve_workers(self.cfg.workers)
         self.ctx = mp.get_context("spawn")
-        return model, SharedAdam(trainable_parameters(model), lr=self.cfg.lr)
+        self.failures = EpisodeFailures()
+        self.model, self.optimizer = model, SharedAdam(trainable_parameters(model), lr=self.cfg.lr)
+        return self.model, self.optimizer
 
     def make_counters(self, start: dict[str, Any]) -> Counters:
-        return Counters(self.ctx, n_slots=self.workers, start=start)
+        self.counters = Counters(self.ctx, n_slots=self.workers, start=start)
+        return self.counters
 
     def run(self) -> None:
         if self.cfg.serial:
@@ -87,12 +99,11 @@ class Hogwild(Strategy):
 
     # ---- serial mode -------------------------------------------------------------------------------------------
     def _run_serial(self) -> None:
-        loop = self.loop
-        size = getattr(loop.model, "input_size", None)
-        env = loop.problem.make_env("train", 0, size=size)
+        problem = self.problem
+        env = problem.make_env("train", 0, size=getattr(self.model, "input_size", None))
         worker = Worker(
-            0, env, loop.problem.policy(loop.problem.build_model()), loop.model, loop.optimizer, loop.counters,
-            self.cfg, loop.settings.dagger, run_seed=loop.settings.run.seed,
+            0, env, problem.policy(problem.build_model()), self.model, self.optimizer, self.counters,
+            self.cfg, self.settings.dagger, run_seed=self.settings.run.seed,
             total_episodes=self.cfg.episodes,
         )  # fmt: skip
         try:
@@ -100,8 +111,8 @@ class Hogwild(Strategy):
                 log = worker.run_episode()
                 if log is None:
                     break
-                loop.on_episode(log)
-                loop.validate_inline()
+                self.report.episode(log)
+                self.report.validate()
         finally:
             env.close()
 
@@ -118,15 +129,13 @@ class Hogwild(Strategy):
         return p
 
     def _spawn_worker(self, rank: int, generation: int, q: Any, stop: Any) -> Any:
-        loop = self.loop
-        args = (rank, generation, loop.problem, loop.model, loop.optimizer, loop.counters, q, stop, os.getpid())
+        args = (rank, generation, self.problem, self.model, self.optimizer, self.counters, q, stop, os.getpid())
         return self._start_process(worker_main, args, f"colman-worker-{rank}")
 
     def _on_worker_exit(self, rank: int, exitcode: int, start_failures: dict[int, int]) -> None:
         """A worker died: take its episode back (it runs again), or stop the run when that cannot help."""
-        loop = self.loop
-        assert loop.run is not None
-        lost = loop.counters.release(rank)
+        report = self.report
+        lost = self.counters.release(rank)
         if lost is None:
             start_failures[rank] = start_failures.get(rank, 0) + 1
             if start_failures[rank] >= 3:  # it dies before its first episode: replacing it again will not help
@@ -136,22 +145,18 @@ class Hogwild(Strategy):
             where = "before its first episode"
         else:
             start_failures[rank] = 0
-            n = loop.failures.record(lost)
-            loop.run.log(loop.done, {"perf/episode_failures": float(n)}, failed_episode=lost, exit_code=exitcode)
-            if loop.failures.exhausted(lost):
+            n = self.failures.record(lost)
+            report.log({"perf/episode_failures": float(n)}, failed_episode=lost, exit_code=exitcode)
+            if self.failures.exhausted(lost):
                 raise TrainingError(
                     f"episode {lost} made its worker die {n} times (last exit code {exitcode}); the run stops (its "
                     f"progress so far is checkpointed): see the errors above, fix the cause and --resume"
                 )
             where = f"in episode {lost} (it runs again)"
-        loop.replaced += 1
-        msg = f"worker {rank} died (exit code {exitcode}) {where}; replaced it"
-        loop.progress.note(msg)
-        loop.run.log(loop.done, {"perf/workers_replaced": float(loop.replaced)}, event=msg)
+        report.replaced(f"worker {rank} died (exit code {exitcode}) {where}; replaced it")
 
     def _run_pool(self) -> None:
-        loop = self.loop
-        assert loop.run is not None
+        report = self.report
         q = self.ctx.Queue()
         stop = self.ctx.Event()
         procs: dict[int, Any] = {}
@@ -164,7 +169,7 @@ class Hogwild(Strategy):
             if self.cfg.val_every:
                 val = self._start_process(
                     validation_main,
-                    (loop.problem, loop.model, loop.counters, q, stop, os.getpid(), loop.done),
+                    (self.problem, self.model, self.counters, q, stop, os.getpid(), report.done),
                     "colman-validation",
                 )
             while True:
@@ -173,12 +178,12 @@ class Hogwild(Strategy):
                 except queue_mod.Empty:
                     kind, payload = None, None
                 if kind == "episode":
-                    loop.on_episode(EpisodeLog(**payload))
+                    report.episode(EpisodeLog(**payload))
                 elif kind == "val":
-                    loop.on_val(payload)
+                    report.val(payload)
                 elif kind == "error":
-                    loop.progress.note(f"worker {payload['worker']} failed:\n{payload['traceback']}")
-                    loop.run.log(loop.done, {"perf/worker_errors": 1.0}, error=payload["traceback"][-2000:])
+                    report.alert(f"worker {payload['worker']} failed:\n{payload['traceback']}")
+                    report.log({"perf/worker_errors": 1.0}, error=payload["traceback"][-2000:])
                 for rank, p in list(procs.items()):
                     if p.exitcode is None or p.exitcode == 0:
                         continue
@@ -195,10 +200,10 @@ class Hogwild(Strategy):
                     except queue_mod.Empty:
                         continue
                     if kind == "val":
-                        loop.on_val(payload)
+                        report.val(payload)
         finally:
             stop.set()
-            loop._stopping = True
+            report.stopping()
             stop_processes([*procs.values(), *([val] if val is not None else [])], drain=lambda: self._drain(q, 0.0))
             self._drain(q)
             q.close()
@@ -214,6 +219,6 @@ class Hogwild(Strategy):
             except Exception:  # a report torn by a terminated process: nothing more can be read
                 return
             if kind == "episode":
-                self.loop.on_episode(EpisodeLog(**payload))
+                self.report.episode(EpisodeLog(**payload))
             elif kind == "val":
-                self.loop.on_val(payload)
+                self.report.val(payload)
