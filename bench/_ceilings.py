@@ -14,7 +14,7 @@ import torch.multiprocessing as mp
 
 from colman.config import ModelConfig
 from colman.policies.registry import build_model
-from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
+from colman.rl.strategies.batched.policy import BatchedPolicy
 
 ROLLOUT = 50
 CEILING_ROLLOUTS = 4
@@ -22,19 +22,20 @@ CEILING_ROLLOUTS = 4
 
 def _ceiling_rollout() -> Any:
     torch.set_num_threads(1)
-    model = FurnLiftPolicy(build_model(ModelConfig(encoder="cnn", head="sync")))
-    frames = np.random.default_rng(0).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
+    model = BatchedPolicy(build_model(ModelConfig(encoder="cnn", head="sync")), torch.device("cpu"))
+    frames = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (1, 2, 84, 84, 3), dtype=np.uint8))
     gen = torch.Generator().manual_seed(0)
 
-    def rollout() -> None:
-        state = model.initial_state()
-        terms = []
+    def rollout() -> None:  # the hogwild worker's: the learner on one environment
+        state = model.initial_state(1)
+        outs, acts, comps = [], [], []
         for _ in range(ROLLOUT):
             out, state = model.forward(frames, state)
-            acts, j = model.sample(out, gen)
-            terms.append(model.log_prob(out, acts, j).sum() + model.values(out).sum() + model.entropy(out).sum())
+            a, j = model.sample(out, gen)
+            outs.append(out), acts.append(a), comps.append(j)
+        lp, ent, val, _ = model.terms(outs, torch.stack(acts), torch.stack(comps), False)
         model.model.zero_grad()
-        torch.stack(terms).sum().backward()
+        (lp.sum() + val.sum() + ent.sum()).backward()
 
     return rollout
 

@@ -11,9 +11,9 @@ import torch
 from colman.config import A3CConfig, DaggerConfig, ModelConfig
 from colman.policies.registry import build_model
 from colman.rl.counters import Counters
-from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
-from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters
-from colman.rl.strategies.hogwild.worker import Worker
+from colman.rl.strategies.batched.learner import BatchedLearner
+from colman.rl.strategies.batched.policy import BatchedPolicy
+from colman.rl.strategies.hogwild.shared_optim import SharedAdam, SharedPush, trainable_parameters
 
 
 class NullEnv:
@@ -48,10 +48,27 @@ def null_env_rate(cap: int) -> float:
     torch.manual_seed(0)
     shared = build_model(ModelConfig())
     opt = SharedAdam(trainable_parameters(shared))
-    w = Worker(0, NullEnv(cap), FurnLiftPolicy(build_model(ModelConfig())), shared, opt, Counters(n_slots=1),
-               A3CConfig(), DaggerConfig(warm_episodes=0), run_seed=1, total_episodes=3)  # fmt: skip
-    w.run_episode()
+    local = build_model(ModelConfig())
+    w = BatchedLearner(
+        [NullEnv(cap)],
+        BatchedPolicy(local, torch.device("cpu")),
+        opt,
+        Counters(n_slots=1),
+        A3CConfig(),
+        DaggerConfig(warm_episodes=0),
+        run_seed=1,
+        total_episodes=3,
+        applier=SharedPush(local, shared),
+        episodic=True,
+        slots=[0],
+    )  # fmt: skip (the hogwild worker, on the null environment)
+
+    def episode() -> None:
+        while not w.rollout()[1]:
+            pass
+
+    episode()
     t0 = time.perf_counter()
-    w.run_episode()
-    w.run_episode()
+    episode()
+    episode()
     return 2 * cap / (time.perf_counter() - t0)

@@ -29,7 +29,7 @@ def _crash_in_episode(worker: Any, env: Any, queue: Any, episode: int, once: str
 
     def crashing_step(actions: Any) -> Any:
         out = step(actions)
-        if worker.episode == episode:
+        if worker.slots[0].episode == episode:
             if once:
                 try:
                     os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
@@ -56,14 +56,15 @@ def faulty_worker_main(faults: dict[str, Any], *args: Any) -> None:
 
         pool._child_setup = slow_setup
     if faults.get("crash_episode") is not None:
-        queue, real = args[6], pool.Worker
+        queue, real = args[6], pool.make_worker
 
-        def crashing_worker(rank: int, env: Any, *rest: Any, **kw: Any) -> Any:
-            worker = real(rank, env, *rest, **kw)
+        def crashing_worker(*a: Any, **kw: Any) -> Any:
+            worker = real(*a, **kw)
+            env = worker.bank.envs[0]  # the worker's one environment, stepped in its process
             _crash_in_episode(worker, env, queue, faults["crash_episode"], faults.get("crash_once"))
             return worker
 
-        pool.Worker = crashing_worker
+        pool.make_worker = crashing_worker
     pool.worker_main(*args)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-import colman.rl.loop
+import colman.rl.episode_loop
 from colman.cli.app import main
 from colman.tracking.logger import read_metrics
 
@@ -26,7 +26,7 @@ def _val_steps(run: Path) -> list[int]:
 
 def test_ctrl_c_during_a_validation_round_runs_it_first_on_resume(tmp_path, monkeypatch, capsys):
     base = _base(tmp_path)
-    real, calls = colman.rl.loop.run_episodes, []
+    real, calls = colman.rl.episode_loop.run_episodes, []
 
     def ctrl_c_in_the_second_round(*args, **kwargs):
         calls.append(kwargs.get("seed"))
@@ -34,11 +34,11 @@ def test_ctrl_c_during_a_validation_round_runs_it_first_on_resume(tmp_path, monk
             raise KeyboardInterrupt  # Ctrl-C while the round at episode 20 plays its episodes
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(colman.rl.loop, "run_episodes", ctrl_c_in_the_second_round)
+    monkeypatch.setattr(colman.rl.episode_loop, "run_episodes", ctrl_c_in_the_second_round)
     assert main([*base, "--serial", "--name", "v", "--episodes", "40"]) == 130
     run = tmp_path / "runs" / "v"
     assert _val_steps(run) == [10]  # the round at 20 was lost with the stop
-    monkeypatch.setattr(colman.rl.loop, "run_episodes", real)
+    monkeypatch.setattr(colman.rl.episode_loop, "run_episodes", real)
     capsys.readouterr()
     assert main([*base, "--serial", "--resume", "v", "--episodes", "40"]) == 0
     assert _val_steps(run) == [10, 20, 30, 40]  # 4 of 4

@@ -135,10 +135,10 @@ def test_gradient_all_reduce_keeps_sums_missing_gradients_and_the_control_number
     a, b = torch.nn.Parameter(torch.zeros(2, 2)), torch.nn.Parameter(torch.zeros(3))
     sync = GradientAllReduce([a, b], device=torch.device("cpu"))
     a.grad, b.grad = torch.full((2, 2), 3.0), None
-    assert sync([a, b], True) is True
+    assert sync.reduce([a, b], True) is True
     assert torch.equal(a.grad, torch.full((2, 2), 3.0)) and b.grad is None  # a group of one: its own gradient
     assert (sync.last.gradients, sync.last.working, sync.last.stop) == (1, 1, False)
     a.grad = None
     sync.working, sync.flag = False, {"stop": True}
-    assert sync([a, b], False) is False  # nobody had a gradient: nobody steps
+    assert sync.reduce([a, b], False) is False  # nobody had a gradient: nobody steps
     assert a.grad is None and (sync.last.working, sync.last.stop) == (0, True)

@@ -1,4 +1,4 @@
-"""The batched learner (--trainer batched): its loss is the hogwild worker's, summed over the batch's segments;
+"""The batched learner (--trainer batched): its loss is the reference's rollout loss, summed over the batch's segments;
 episodes are each run once; device selection; channels-last; the CUDA path where CUDA exists."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import torch
 from colman.config import A3CConfig, DaggerConfig, EmissionsConfig, ModelConfig, RunConfig, SimConfig, TaskConfig
 from colman.config.settings import TrainSettings
 from colman.errors import ConfigError
-from colman.rl.adapters import rollout_terms
 from colman.rl.counters import Counters
+from colman.rl.maths.losses import a3c_step_terms, expert_log_probs
 from colman.rl.problems import Problem
 from colman.rl.problems.toy import ToyLiftEnv, ToySyncModel
 from colman.rl.strategies.batched.learner import BatchedLearner, ledger_slots
@@ -23,7 +23,6 @@ from colman.rl.strategies.batched.policy import (
     resolve_device,
 )
 from colman.rl.strategies.batched.strategy import learner_threads
-from colman.rl.strategies.hogwild.worker import rollout_loss
 from small_furnlift import small_furnlift_settings
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
@@ -32,16 +31,18 @@ pytestmark = pytest.mark.numerics
 CUDA = torch.cuda.is_available()
 
 
-def _hogwild_losses(problem: Problem, learner: BatchedLearner, model: torch.nn.Module) -> tuple[float, int, int]:
-    """Replay the learner's last rollout through the hogwild worker's code, one env and one segment at a time.
+def _rollout_losses(problem: Problem, learner: BatchedLearner, model: torch.nn.Module) -> tuple[float, int, int]:
+    """Replay the learner's last rollout one environment and one segment at a time, each segment's loss written out
+    as Cordial Sync's worker computes a rollout's (A3C averaged over its steps unless it took an expert step, the
+    imitation cross-entropy averaged over the steps with an expert pair).
 
-    Each segment (an env's steps of one episode inside the rollout) is a hogwild rollout: the batch-1 adapter's
-    forward from the segment's start state (the rollout's start state, or zeros at an episode start), the worker's
-    ``rollout_terms`` and ``rollout_loss``. Returns (sum of the segments' losses, segments with expert steps,
-    segments without)."""
+    Each segment (an env's steps of one episode inside the rollout) is replayed alone through a one-environment
+    policy from the segment's start state (the rollout's start state, or zeros at an episode start). Returns (sum of
+    the segments' losses, segments with expert steps, segments without)."""
     b = learner.last
     assert b is not None
-    one = problem.policy(model)
+    one = BatchedPolicy(model, torch.device("cpu"))
+    cfg, dagger = learner.cfg, learner.dagger
     total, with_expert, without = 0.0, 0, 0
     t_max, n = b.segment.shape
     for i in range(n):
@@ -52,37 +53,34 @@ def _hogwild_losses(problem: Problem, learner: BatchedLearner, model: torch.nn.M
                 t += 1
                 continue
             steps = [u for u in range(t, t_max) if int(b.segment[u, i]) == s]
-            if t == 0:
-                state = tuple(x[i : i + 1] for x in b.start_state) if problem.name == "furnlift" else \
-                    tuple(x[i] for x in b.start_state)  # fmt: skip
-            else:
-                state = one.initial_state()
+            state = tuple(x[i : i + 1] for x in b.start_state) if t == 0 else one.initial_state(1)
             outs = []
             for u in steps:
-                out, state = one.forward(b.frames[u][i], state)
+                out, state = one.forward(torch.from_numpy(b.frames[u][i : i + 1]), state, None)
                 outs.append(out)
-            taken = [b.actions[u, i].tolist() for u in steps]
-            comps = [int(b.components[u, i]) for u in steps]
-            imitation = bool(b.has_expert[steps, i].any())
-            lp, ent, val, joint = rollout_terms(one, outs, taken, comps, imitation)
-            done = bool(b.dones[steps[-1], i])
-
-            def bootstrap(done=done, state=state, val=val, i=i) -> torch.Tensor:  # type: ignore[no-untyped-def]
-                if done:
-                    return torch.zeros_like(val[-1])
+            cols = [i]
+            lp, ent, val, joint = one.terms(outs, b.actions[steps][:, cols], b.components[steps][:, cols], True)
+            lp, ent, val = lp[:, 0], ent[:, 0], val[:, 0]
+            if bool(b.dones[steps[-1], i]):
+                boot = torch.zeros_like(val[-1])
+            else:
                 with torch.no_grad():
-                    nxt, _ = one.forward(learner.frames.view[i], state)  # type: ignore[index]
-                    return one.values(nxt)
-
+                    nxt, _ = one.forward(torch.from_numpy(learner.frames.view[i : i + 1]), state, None)  # type: ignore[index]
+                    boot = one.values(nxt)[0]
             took = bool(b.took[steps, i].any())
-            loss = rollout_loss(
-                lp, ent, val, joint, [b.rewards[u, i] for u in steps],
-                [b.experts[u, i].tolist() for u in steps] if imitation else [],
-                [bool(b.has_expert[u, i]) for u in steps] if imitation else [], took, bootstrap,
-                train=learner.cfg, dagger=learner.dagger,
-            )  # fmt: skip
-            if loss.total is not None:
-                total += float(loss.total.detach())
+            loss = torch.zeros(())
+            if not took or dagger.a3c_on_expert_rollouts:
+                terms = a3c_step_terms(lp, ent, val, b.rewards[steps, i], boot, gamma=cfg.gamma,
+                                       gae_lambda=cfg.gae_lambda)  # fmt: skip
+                k = len(steps)
+                loss = loss - terms.policy_gain.sum() / k + cfg.value_coef * terms.half_sq_error.sum() / k
+                loss = loss - cfg.entropy_coef * terms.entropy.sum() / k
+            has = b.has_expert[steps, i]
+            if bool(has.any()):
+                assert joint is not None
+                picked = expert_log_probs(joint[:, 0], b.experts[steps, i])[has]
+                loss = loss + dagger.imitation_coef * -picked.mean()
+            total += float(loss.detach())
             with_expert += took
             without += not took
             t = steps[-1] + 1
@@ -99,7 +97,7 @@ def _learner(problem: Problem, envs: list, model: torch.nn.Module, train: A3CCon
 @pytest.mark.parametrize(
     ("expert_prob", "a3c_on_expert"), [(0.0, False), (0.5, False), (0.5, True)], ids=["rl", "dagger", "a3c-on-expert"]
 )
-def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, a3c_on_expert):
+def test_batched_loss_is_the_sum_of_the_reference_rollout_losses_toy(expert_prob, a3c_on_expert):
     torch.manual_seed(0)
     cfgs = TrainSettings.from_configs({"model": ModelConfig(), "train": A3CConfig(rollout=9), "dagger": DaggerConfig()})
     problem = Problem("toy", cfgs)
@@ -110,7 +108,7 @@ def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, 
     seen_with, seen_without = 0, 0
     for _ in range(3):  # the later rollouts start from carried-over state
         learner.rollout()
-        ref, w, wo = _hogwild_losses(problem, learner, model)
+        ref, w, wo = _rollout_losses(problem, learner, model)
         assert learner.last is not None
         assert learner.last.loss == pytest.approx(ref, rel=1e-5, abs=1e-6)
         seen_with, seen_without = seen_with + w, seen_without + wo
@@ -120,7 +118,7 @@ def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_toy(expert_prob, 
 
 
 @pytest.mark.parametrize("head", ["sync", "central"])
-def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_furnlift(tmp_path, monkeypatch, head):
+def test_batched_loss_is_the_sum_of_the_reference_rollout_losses_furnlift(tmp_path, monkeypatch, head):
     monkeypatch.setenv("COLMAN_CACHE_DIR", str(tmp_path / "cache"))
     cfgs = small_furnlift_settings(head)
     problem = Problem("furnlift", cfgs)
@@ -131,7 +129,7 @@ def test_batched_loss_is_the_sum_of_the_hogwild_rollout_losses_furnlift(tmp_path
     try:
         for _ in range(2):
             learner.rollout()
-            ref, _, _ = _hogwild_losses(problem, learner, model)
+            ref, _, _ = _rollout_losses(problem, learner, model)
             assert learner.last is not None and learner.last.loss == pytest.approx(ref, rel=1e-4, abs=1e-5)
         assert learner.last.dones.any()
     finally:

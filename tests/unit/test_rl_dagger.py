@@ -1,14 +1,13 @@
-"""The DAgger schedule and how a rollout's losses combine."""
+"""The DAgger schedule: the expert's probability, its coin flips and when the imitation loss applies."""
 
 from __future__ import annotations
 
 import random
 
 import pytest
-import torch
 
 from colman.config import DaggerConfig
-from colman.rl.maths.dagger import combine, expert_probability, imitation_active, take_expert
+from colman.rl.maths.dagger import expert_probability, imitation_active, take_expert
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
 pytestmark = pytest.mark.numerics
@@ -40,17 +39,3 @@ def test_imitation_whole_run_or_warm_only():
     assert not imitation_active(50_000, DaggerConfig(imitation_whole_run=False))
     assert imitation_active(10, DaggerConfig(imitation_whole_run=False))
     assert not imitation_active(10, DaggerConfig(imitation_coef=0.0))
-
-
-def test_a3c_only_on_rollouts_without_expert_steps():
-    a3c, imit = torch.tensor(2.0), torch.tensor(0.5)
-    parts = {"policy": torch.tensor(1.5)}
-    free = combine(a3c, parts, imit, took_expert=False, cfg=DaggerConfig(imitation_coef=2.0))
-    assert free.a3c_applied and float(free.total) == pytest.approx(3.0)  # 2 + 2 * 0.5
-    assert free.parts == {"policy": 1.5, "imitation": 0.5, "total": 3.0}
-    forced = combine(a3c, parts, imit, took_expert=True, cfg=DaggerConfig())
-    assert not forced.a3c_applied and float(forced.total) == pytest.approx(0.5)
-    allowed = combine(a3c, parts, imit, took_expert=True, cfg=DaggerConfig(a3c_on_expert_rollouts=True))
-    assert allowed.a3c_applied and float(allowed.total) == pytest.approx(2.5)
-    nothing = combine(a3c, parts, None, took_expert=True, cfg=DaggerConfig())
-    assert nothing.total is None and nothing.parts == {}

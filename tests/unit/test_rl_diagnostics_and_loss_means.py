@@ -67,27 +67,35 @@ def test_resume_honours_an_explicit_option_equal_to_its_default():
 
 
 def test_episode_loss_means_are_over_the_rollouts_each_loss_was_applied_to(monkeypatch):
-    import colman.rl.strategies.hogwild.worker as worker_mod
-    from colman.config import DaggerConfig
+    import colman.rl.strategies.batched.learner as learner_mod
+    from colman.config import DaggerConfig, ModelConfig, RunConfig
+    from colman.config.settings import TrainSettings
     from colman.rl.counters import Counters
+    from colman.rl.problems import Problem
+    from colman.rl.strategies.hogwild.pool import make_worker
     from colman.rl.strategies.hogwild.shared_optim import SharedAdam
 
     seen = []
-    real = worker_mod.combine
+    real = learner_mod.batch_loss
 
     def spy(*args, **kwargs):
-        out = real(*args, **kwargs)
-        seen.append(dict(out.parts))
-        return out
+        total, parts = real(*args, **kwargs)
+        seen.extend(parts.values())  # a hogwild rollout is one segment
+        return total, parts
 
-    monkeypatch.setattr(worker_mod, "combine", spy)
+    monkeypatch.setattr(learner_mod, "batch_loss", spy)
     torch.manual_seed(0)
+    settings = TrainSettings.from_configs({
+        "run": RunConfig(seed=1), "model": ModelConfig(), "train": A3CConfig(rollout=1, episodes=1),
+        "dagger": DaggerConfig(expert_prob=0.5, warm_episodes=1000),
+    })  # fmt: skip
     shared = ToySyncModel()
-    w = worker_mod.Worker(0, ToyLiftEnv(), ToyPolicy(ToySyncModel()), shared, SharedAdam(shared.parameters(), lr=1e-3),
-                          Counters(n_slots=1), A3CConfig(rollout=1), DaggerConfig(expert_prob=0.5, warm_episodes=1000),
-                          run_seed=1, total_episodes=1)  # fmt: skip
-    log = w.run_episode()
-    assert log is not None
+    w = make_worker(0, Problem("toy", settings), shared, SharedAdam(shared.parameters(), lr=1e-3), Counters(n_slots=1))
+    logs: list = []
+    while not logs:
+        more, logs = w.rollout()
+        assert more
+    log = logs[0]
     with_a3c = [p for p in seen if "policy" in p]
     assert 0 < len(with_a3c) < len(seen)  # one-step rollouts: some took the expert's action, some did not
     # the policy loss is the mean over the rollouts it was applied to, not diluted by the expert rollouts

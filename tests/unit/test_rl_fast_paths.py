@@ -1,57 +1,16 @@
-"""The trainer's fast paths give the same numbers as the plain ones: batched rollout terms, the inf-norm clip,
-the fused shared Adam (and a checkpoint of an older optimiser still loads into it)."""
+"""The trainer's fast paths give the same numbers as the plain ones: the inf-norm clip, the fused shared Adam (and
+a checkpoint of an older optimiser still loads into it)."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
-from colman.config import ModelConfig
-from colman.policies.registry import build_model
-from colman.rl.adapters import rollout_terms
 from colman.rl.maths.gradients import clip_grad_inf_norm_
-from colman.rl.problems.furnlift_adapter import FurnLiftPolicy
 from colman.rl.strategies.hogwild.shared_optim import SharedAdam
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
 pytestmark = pytest.mark.numerics
-
-
-class _PerStep:
-    """The same adapter with its batched method hidden: the worker's step-by-step fallback."""
-
-    def __init__(self, policy: FurnLiftPolicy) -> None:
-        self.p = policy
-
-    def __getattr__(self, name):  # type: ignore[no-untyped-def]
-        if name == "rollout_terms":
-            raise AttributeError(name)
-        return getattr(self.p, name)
-
-
-@pytest.mark.parametrize("head", ["sync", "central"])
-def test_batched_rollout_terms_equal_the_per_step_ones(head):
-    torch.manual_seed(0)
-    pol = FurnLiftPolicy(build_model(ModelConfig(head=head)))
-    gen = torch.Generator().manual_seed(1)
-    state, outs, acts, comps = pol.initial_state(), [], [], []
-    for t in range(3):
-        frames = np.random.default_rng(t).integers(0, 256, (2, 84, 84, 3), dtype=np.uint8)
-        out, state = pol.forward(frames, state)
-        a, j = pol.sample(out, gen)
-        outs.append(out), acts.append(a), comps.append(j)
-    fast = rollout_terms(pol, outs, acts, comps, True)
-    slow = rollout_terms(_PerStep(pol), outs, acts, comps, True)  # type: ignore[arg-type]
-    k = 1 if head == "central" else 2
-    assert [tuple(x.shape) for x in fast] == [(3, k), (3, k), (3, k), (3, 5, 5)]
-    for x, y in zip(fast, slow, strict=True):
-        assert torch.equal(x, y)
-    # and the gradients through them agree
-    params = [p for p in pol.model.parameters() if p.requires_grad]
-    g1 = torch.autograd.grad(sum(x.sum() for x in fast), params, retain_graph=True, allow_unused=True)
-    g2 = torch.autograd.grad(sum(x.sum() for x in slow), params, allow_unused=True)
-    assert all((a is None and b is None) or torch.allclose(a, b, atol=1e-6) for a, b in zip(g1, g2, strict=True))
 
 
 @pytest.mark.parametrize("scale", [0.1, 10.0])

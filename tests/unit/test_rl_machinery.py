@@ -12,10 +12,11 @@ from colman.errors import CheckpointError, ConfigError
 from colman.rl.checkpoint import load_checkpoint, save_checkpoint
 from colman.rl.counters import Counters
 from colman.rl.loop import train
-from colman.rl.problems.toy import ToyLiftEnv, ToyPolicy, ToySyncModel
+from colman.rl.problems import Problem
+from colman.rl.problems.toy import ToySyncModel
 from colman.rl.session import resumed_configs
+from colman.rl.strategies.hogwild.pool import make_worker
 from colman.rl.strategies.hogwild.shared_optim import SharedAdam, push_gradients
-from colman.rl.strategies.hogwild.worker import Worker
 from colman.tracking.run import open_run
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
@@ -89,19 +90,49 @@ def test_resume_may_change_length_but_not_the_experiment():
 
 
 def _worker(dagger, rollout=50):
+    """A hogwild worker (the learner on one toy environment) with its own shared model and Adam."""
+    settings = TrainSettings.from_configs(
+        {
+            "run": RunConfig(seed=1),
+            "model": ModelConfig(),
+            "train": A3CConfig(rollout=rollout, episodes=3),
+            "dagger": dagger,
+        }
+    )
     shared = ToySyncModel()
-    opt = SharedAdam(shared.parameters(), lr=1e-3)
-    return Worker(0, ToyLiftEnv(), ToyPolicy(ToySyncModel()), shared, opt, Counters(n_slots=1),
-                  A3CConfig(rollout=rollout), dagger, run_seed=1, total_episodes=3)  # fmt: skip
+    return make_worker(
+        0, Problem("toy", settings), shared, SharedAdam(shared.parameters(), lr=1e-3), Counters(n_slots=1)
+    )
+
+
+def _episode(worker):
+    """Rollouts of ``worker`` until an episode ends: its log."""
+    while True:
+        more, logs = worker.rollout()
+        assert more
+        if logs:
+            return logs[0]
 
 
 def test_a3c_loss_only_without_expert_steps():
-    forced = _worker(DaggerConfig(expert_prob=1.0, warm_episodes=1000)).run_episode()
-    assert forced is not None and "policy" not in forced.losses and forced.losses["imitation"] > 0
+    forced = _episode(_worker(DaggerConfig(expert_prob=1.0, warm_episodes=1000)))
+    assert "policy" not in forced.losses and forced.losses["imitation"] > 0
     assert forced.expert_steps == forced.agent_steps // 2 and forced.metrics["success"] == 1.0  # the expert solves it
-    free = _worker(DaggerConfig(warm_episodes=0)).run_episode()
-    assert free is not None and {"policy", "value", "entropy", "imitation"} <= set(free.losses)
+    free = _episode(_worker(DaggerConfig(warm_episodes=0)))
+    assert {"policy", "value", "entropy", "imitation"} <= set(free.losses)
     assert free.expert_steps == 0
+
+
+def test_a_worker_rollout_ends_with_its_episode_and_no_a3c_leaves_the_critic_alone():
+    """The hogwild worker's rollouts (Cordial Sync's): one update per rollout, the last one cut at the episode's
+    end; a rollout with expert steps has no A3C term, so no gradient reaches the critic (its grads stay None)."""
+    worker = _worker(DaggerConfig(expert_prob=1.0, warm_episodes=1000), rollout=3)
+    more, logs = worker.rollout()
+    assert more and not logs and worker.counters.updates == 1
+    assert all(p.grad is None for p in worker.policy.model.critic.parameters())
+    assert worker.policy.model.actor.weight.grad is not None  # the imitation term's
+    log = _episode(worker)
+    assert worker.counters.updates == -(-log.agent_steps // 2 // 3)  # ceil(joint steps / rollout)
 
 
 def _configs(tmp_path, name, episodes):

@@ -1,4 +1,5 @@
-"""Returns, GAE, the A3C loss, SYNC log-probabilities and the imitation loss against numbers worked out by hand."""
+"""Returns, GAE, the A3C loss terms, SYNC log-probabilities and the imitation log-probabilities against numbers
+worked out by hand."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 import torch
 
 from colman.policies.distributions import PolicyOutput, entropy, joint_log_probs, log_prob
-from colman.rl.maths.losses import a3c_loss, imitation_loss
+from colman.rl.maths.losses import a3c_step_terms, expert_log_probs
 from colman.rl.maths.returns import discounted_returns, gae_advantages
 
 # compares floats of a model, a loss or a rollout (.ci/run runs these under another kernel set too)
@@ -67,33 +68,32 @@ def _rollout():
     return rewards, values, log_probs, entropies
 
 
+def _a3c(log_probs, entropies, values, rewards, bootstrap, *, gamma, entropy_coef, value_coef=0.5):
+    """A rollout's A3C loss (policy, value, entropy) from its step terms as the learner weighs them: 1 / T a step."""
+    terms = a3c_step_terms(log_probs, entropies, values, rewards, bootstrap, gamma=gamma, gae_lambda=1.0)
+    steps = rewards.shape[0]
+    policy = -(terms.policy_gain.sum(-1) / steps).sum()
+    value = (value_coef * terms.half_sq_error.sum(-1) / steps).sum()
+    entropy = (-entropy_coef * terms.entropy.sum(-1) / steps).sum()
+    return policy, value, entropy
+
+
 def test_a3c_loss_by_hand():
     rewards, values, log_probs, entropies = _rollout()
-    loss = a3c_loss(
-        log_probs,
-        entropies,
-        values,
-        rewards,
-        T([2.0, 0.0]),
-        gamma=0.5,
-        gae_lambda=1.0,
-        entropy_coef=0.1,
-        value_coef=0.5,
-    )
+    policy, value, entropy = _a3c(log_probs, entropies, values, rewards, T([2.0, 0.0]), gamma=0.5, entropy_coef=0.1)
     # agent 0: R = [2, 2], adv = [1.5, 1.0]; agent 1: R = [-.5, -1], adv = [-.5, -1]
     # value = 0.5 * 0.5 * (2.25 + 1 + .25 + 1) / 2 = 0.5625 (0.25 adv^2 effective, averaged over 2 steps)
-    assert close(loss.value, 0.5625)
+    assert close(value, 0.5625)
     # policy = -(-1*1.5 - 2*1 + -.5*-.5 + -.25*-1) / 2 = 1.5
-    assert close(loss.policy, 1.5)
+    assert close(policy, 1.5)
     # entropy = -0.1 * (1 + 2 + 3 + 4) / 2 = -0.5
-    assert close(loss.entropy, -0.5)
-    assert close(loss.total, 1.5625)
+    assert close(entropy, -0.5)
+    assert close(policy + value + entropy, 1.5625)
 
 
 def test_a3c_gradients_go_where_they_should():
     rewards, values, log_probs, entropies = _rollout()
-    loss = a3c_loss(log_probs, entropies, values, rewards, T([2.0, 0.0]), gamma=0.5, entropy_coef=0.1)
-    loss.total.backward()
+    sum(_a3c(log_probs, entropies, values, rewards, T([2.0, 0.0]), gamma=0.5, entropy_coef=0.1)).backward()
     # d/dV of 0.25 (R - V)^2 / 2 = -0.25 (R - V); the policy term sends nothing into the critic (GAE detached)
     assert close(values.grad, [[-0.375, 0.125], [-0.25, 0.25]])
     # d/dlogp = -adv / T
@@ -103,7 +103,7 @@ def test_a3c_gradients_go_where_they_should():
 def test_a3c_bootstrap_is_not_trained():
     rewards, values, log_probs, entropies = _rollout()
     boot = T([2.0, 0.0], requires_grad=True)
-    a3c_loss(log_probs, entropies, values, rewards, boot, gamma=0.5).total.backward()
+    sum(_a3c(log_probs, entropies, values, rewards, boot, gamma=0.5, entropy_coef=0.01)).backward()
     assert boot.grad is None
 
 
@@ -150,21 +150,17 @@ def test_sync_marginal_entropy_by_hand():
     assert close(h[1], -sum(p * math.log(p) for p in m2))
 
 
-def test_imitation_loss_by_hand():
+def test_imitation_log_probs_by_hand():
     joint = joint_log_probs(_sync()).repeat(2, 1, 1)  # two steps with the same policy
     experts = T([[2, 0], [0, 0]])
-    # P(0, 0) = .25 * .5 * .2 + .75 * .1 * .6 = .025 + .045 = .07
-    loss = imitation_loss(joint, experts)
-    assert close(loss, -(math.log(0.3275) + math.log(0.07)) / 2)
-    masked = imitation_loss(joint, experts, mask=T([False, True]))
-    assert close(masked, -math.log(0.07))
-    assert float(imitation_loss(joint, experts, mask=T([False, False]))) == 0.0
+    # P(2, 0) = .25 * .25 * .2 + .75 * .7 * .6 = .0125 + .315 = .3275; P(0, 0) = .25 * .5 * .2 + .75 * .1 * .6 = .07
+    assert close(expert_log_probs(joint, experts), [math.log(0.3275), math.log(0.07)])
 
 
 def test_imitation_gradient_raises_the_expert_pair():
     logits = torch.zeros(1, 3, 3, requires_grad=True)
     joint = torch.log_softmax(logits.view(1, -1), -1).view(1, 3, 3)
-    imitation_loss(joint, T([[1, 2]])).backward()
+    (-expert_log_probs(joint, T([[1, 2]])).mean()).backward()
     g = logits.grad[0]
     assert g[1, 2] < 0 and (g.sum().abs() < 1e-6)  # gradient descent raises the expert pair's logit
 

@@ -9,9 +9,11 @@ Start here; one line per part, each folder's ``__init__`` says what its files ho
   ``counters.py`` (the episode ledger, seeds, ``EpisodeLog``), ``checkpoint.py``, ``progress.py``,
   ``episode_loop.py`` (the one episode loop of validation and ``colman eval``), ``adapters.py`` (what the loop
   and the strategies need from an environment and a policy), ``processes.py`` (what child processes share);
-- ``strategies/``: how the model is updated, the loop's plug-in: ``hogwild/`` (the default, the paper's A3C),
-  ``batched/`` (``--trainer batched``: N environments in lockstep, CPU or CUDA), ``distributed/``
-  (``--distributed``: the batched learner on every torch.distributed rank, and its launch);
+- ``strategies/``: how the model is updated, the loop's plug-ins, all three running the one learner of
+  ``strategies/batched/learner.py`` with their own gradient applier: ``hogwild/`` (the default, the paper's A3C:
+  the learner on one environment per worker process, its gradient pushed into the shared Adam), ``batched/``
+  (``--trainer batched``: N environments in lockstep, CPU or CUDA), ``distributed/`` (``--distributed``: the
+  learner on every torch.distributed rank, gradients summed over the ranks, and its launch);
 - ``maths/``: returns and GAE, the A3C and imitation losses, the DAgger schedule, the gradient clip (no
   processes, no environments; the SYNC mixture maths are :mod:`colman.policies.distributions`);
 - ``problems/``: what is trained on, by name: FurnLift (``furnlift_adapter.py``) or the toy test bed

@@ -1,10 +1,12 @@
 """What the trainer needs from an environment and from a policy model, as two small protocols.
 
-The hogwild worker (:mod:`~colman.rl.strategies.hogwild.worker`) talks only to these, so the trainer runs
+The learner (:mod:`~colman.rl.strategies.batched.learner`) and validation talk only to these, so the trainer runs
 unchanged on the FurnLift task (:mod:`~colman.rl.problems.furnlift_adapter`, over colman's models and ParallelEnv)
-and on the toy task used to test the machinery (:mod:`~colman.rl.problems.toy`). :class:`OutputPolicy` is the adapter of every model whose forward returns a
-:class:`~colman.policies.distributions.PolicyOutput` (colman's policies and the toy SYNC model): the sampling,
-log-probabilities and entropies are those of :mod:`colman.policies.distributions`, written once.
+and on the toy task used to test the machinery (:mod:`~colman.rl.problems.toy`). :class:`OutputPolicy` is the
+batch-1 adapter that plays episodes (validation, ``colman eval``) with every model whose forward returns a
+:class:`~colman.policies.distributions.PolicyOutput` (colman's policies and the toy SYNC model); the loss terms of
+a rollout are the learner's (:class:`~colman.rl.strategies.batched.policy.BatchedPolicy`), for any number of
+environments, one included. The sampling and the distributions are :mod:`colman.policies.distributions`'.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from colman.policies.distributions import PolicyOutput, entropy, joint_entropy, joint_log_probs, log_prob, sample
+from colman.policies.distributions import joint_log_probs, sample
 
 
 @dataclass(frozen=True)
@@ -69,15 +71,11 @@ class TrainEnv(Protocol):
 
 
 class PolicyAdapter(Protocol):
-    """A recurrent joint policy for one environment (batch 1) with the quantities the losses use."""
+    """A recurrent joint policy playing one environment (batch 1): validation and evaluation."""
 
     model: nn.Module
 
     def initial_state(self) -> Any: ...
-
-    def detach_state(self, state: Any) -> Any:
-        """The state with its graph cut (truncated BPTT at rollout boundaries)."""
-        ...
 
     def forward(self, frames: Observation, state: Any) -> tuple[Any, Any]:
         """frames [A, H, W, 3] uint8 (or a GoalObservation) -> (output, new state)."""
@@ -91,22 +89,6 @@ class PolicyAdapter(Protocol):
         """Most probable joint action (evaluation)."""
         ...
 
-    def log_prob(self, out: Any, actions: Sequence[int], component: int | None) -> Tensor:
-        """[K]: per-agent log-probability as A3C uses it (SYNC: log alpha_j + log pi_j^i(a_i)); central: K = 1."""
-        ...
-
-    def entropy(self, out: Any) -> Tensor:
-        """[K]: entropy of each agent's marginal policy (central: K = 1, the joint's entropy)."""
-        ...
-
-    def values(self, out: Any) -> Tensor:
-        """[K]: the critic per agent (K = A), or K = 1 for a central model with one critic."""
-        ...
-
-    def agent_rewards(self, rewards: Sequence[float]) -> Tensor:
-        """[K]: the rewards the critics learn (per agent; a central critic gets their sum)."""
-        ...
-
     def joint_log_probs(self, out: Any) -> Tensor:
         """[n, n]: log P_joint over the joint actions of two agents (for the imitation loss)."""
         ...
@@ -114,18 +96,13 @@ class PolicyAdapter(Protocol):
 
 class OutputPolicy:
     """:class:`PolicyAdapter` (batch 1) over a model whose forward returns a
-    :class:`~colman.policies.distributions.PolicyOutput`; the central head has one critic trained on the summed
-    reward and the joint log-probability / entropy (K = 1), as in Cordial Sync."""
+    :class:`~colman.policies.distributions.PolicyOutput`."""
 
     def __init__(self, model: nn.Module) -> None:
         self.model = model
-        self.central = getattr(model, "kind", "") == "central"
 
     def initial_state(self) -> Any:
         return self.model.initial_state(1)
-
-    def detach_state(self, state: Any) -> Any:
-        return tuple(s.detach() for s in state)
 
     def forward(self, frames: Observation, state: Any) -> tuple[Any, Any]:
         x = torch.from_numpy(np.ascontiguousarray(frames_of(frames)))[None]
@@ -142,87 +119,8 @@ class OutputPolicy:
         with torch.no_grad():
             return [int(a) for a in sample(out, greedy=True).actions[0]]
 
-    def log_prob(self, out: Any, actions: Sequence[int], component: int | None) -> Tensor:
-        comp = None if component is None else torch.tensor([component])
-        lp = log_prob(out, torch.tensor([list(actions)]), comp)[0]
-        return lp[:1] if self.central else lp
-
-    def entropy(self, out: Any) -> Tensor:
-        return joint_entropy(out) if self.central else entropy(out)[0]
-
-    def values(self, out: Any) -> Tensor:
-        return out.values[0, :1] if self.central else out.values[0]
-
-    def agent_rewards(self, rewards: Sequence[float]) -> Tensor:
-        r = torch.as_tensor(list(rewards), dtype=torch.float32)
-        return r.sum().unsqueeze(0) if self.central else r
-
     def joint_log_probs(self, out: Any) -> Tensor:
         return joint_log_probs(out)[0]
-
-    def rollout_terms(
-        self, outs: Sequence[Any], actions: Sequence[Sequence[int]], components: Sequence[int | None], joint: bool
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
-        """log_prob, entropy, values ``[T, K]`` and joint log-probs ``[T, n, n]`` of T batch-1 steps at once.
-
-        The same numbers as the per-step methods, from the T outputs concatenated along the batch.
-        """
-
-        def cat(name: str) -> Tensor | None:
-            first = getattr(outs[0], name)
-            return None if first is None else torch.cat([getattr(o, name) for o in outs])
-
-        out = PolicyOutput(
-            outs[0].kind,
-            torch.cat([o.values for o in outs]),
-            (),
-            log_alpha=cat("log_alpha"),
-            log_pi=cat("log_pi"),
-            log_joint=cat("log_joint"),
-            shared_critic=outs[0].shared_critic,
-        )
-        comp = None if components[0] is None else torch.tensor(list(components))
-        lp = log_prob(out, torch.tensor([list(a) for a in actions]), comp)
-        if self.central:
-            lp, ent, val = lp[:, :1], joint_entropy(out)[:, None], out.values[:, :1]
-        else:
-            ent, val = entropy(out), out.values
-        return lp, ent, val, (joint_log_probs(out) if joint else None)
-
-
-def rollout_terms(
-    policy: PolicyAdapter,
-    outs: Sequence[Any],
-    actions: Sequence[Sequence[int]],
-    components: Sequence[int | None],
-    joint: bool,
-) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
-    """A rollout's log-probabilities, entropies, values ``[T, K]`` and (``joint``) joint log-probs ``[T, n, n]``.
-
-    An adapter with a ``rollout_terms`` method computes them over the T steps at once (FurnLift's models: one set
-    of small tensor ops and their backward, instead of one per step); others go step by step.
-    """
-    batched = getattr(policy, "rollout_terms", None)
-    if batched is not None:
-        return batched(outs, actions, components, joint)
-    lp = torch.stack([policy.log_prob(o, a, c) for o, a, c in zip(outs, actions, components, strict=True)])
-    ent = torch.stack([policy.entropy(o) for o in outs])
-    val = torch.stack([policy.values(o) for o in outs])
-    jl = torch.stack([policy.joint_log_probs(o) for o in outs]) if joint else None
-    return lp, ent, val, jl
-
-
-def detach(state: Any) -> Any:
-    """Detach every tensor in a (nested tuple / list / dict) recurrent state."""
-    if torch.is_tensor(state):
-        return state.detach()
-    if isinstance(state, tuple):
-        return tuple(detach(s) for s in state)
-    if isinstance(state, list):
-        return [detach(s) for s in state]
-    if isinstance(state, dict):
-        return {k: detach(v) for k, v in state.items()}
-    return state
 
 
 def copy_weights(dst: nn.Module, src: nn.Module, *, trainable_only: bool = True) -> None:

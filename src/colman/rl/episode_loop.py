@@ -1,6 +1,7 @@
 """The one episode loop: a policy (or any actor) plays fixed episodes without learning.
 
-Validation during training (:func:`run_episodes`) and ``colman eval`` (the evaluator runs every agent, the expert,
+Validation during training (:class:`Validation`, in the training process or the hogwild validation process,
+through :func:`run_episodes`) and ``colman eval`` (the evaluator runs every agent, the expert,
 random and a checkpoint, through :func:`play_episode`) share it. A policy acts through :class:`PolicyActor`: it
 samples from its joint policy with a generator seeded per episode (deterministic, so two runs of the same
 checkpoint give the same numbers), or greedily, and adds the joint-policy diagnostics (invalid probability mass,
@@ -15,7 +16,7 @@ from typing import Any, Protocol
 import torch
 
 from colman.policies.distributions import dist_to_low_rank, invalid_prob_mass
-from colman.rl.adapters import Observation, PolicyAdapter, TrainEnv
+from colman.rl.adapters import Observation, PolicyAdapter, TrainEnv, copy_weights
 
 
 class EpisodeEnv(Protocol):
@@ -143,3 +144,24 @@ def mean_metrics(rows: Sequence[dict[str, float]]) -> dict[str, float]:
                 sums[k] = sums.get(k, 0.0) + float(v)
                 counts[k] = counts.get(k, 0) + 1
     return {k: sums[k] / counts[k] for k in sums}
+
+
+class Validation:
+    """A training run's validation: the ``val_episodes`` fixed val episodes of ``problem`` (a
+    :class:`~colman.rl.problems.Problem`) and a policy of its own, which plays them with the weights of the model a
+    round is given (on the CPU at batch 1, whatever device trains)."""
+
+    def __init__(self, problem: Any, size: int | None) -> None:
+        self.env = problem.make_env("val", 0, size=size)
+        self.keys = problem.eval_keys(self.env, "val", problem.settings.train.val_episodes)
+        self.policy = problem.policy(problem.build_model())
+
+    def round(self, model: torch.nn.Module, at: int, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:
+        """The round of episode ``at`` on ``model``'s weights: ``{"episode", "metrics" (the means), "n"}`` (n below
+        the number of keys: stopped by ``should_stop``)."""
+        copy_weights(self.policy.model, model, trainable_only=False)
+        rows = run_episodes(self.env, self.policy, self.keys, seed=at, should_stop=should_stop)
+        return {"episode": at, "metrics": mean_metrics(rows), "n": len(rows)}
+
+    def close(self) -> None:
+        self.env.close()

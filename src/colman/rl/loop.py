@@ -30,10 +30,9 @@ from torch import nn
 
 from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
-from colman.rl.adapters import copy_weights
 from colman.rl.checkpoint import load_checkpoint, restore_model, save_checkpoint, set_rng_states
 from colman.rl.counters import EpisodeLog
-from colman.rl.episode_loop import mean_metrics, run_episodes
+from colman.rl.episode_loop import Validation, mean_metrics
 from colman.rl.problems import Problem
 from colman.rl.progress import TrainProgress
 from colman.rl.strategies import make_strategy
@@ -199,7 +198,7 @@ class Trainer:
         self.next_ckpt = (self.done // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
         self.progress = TrainProgress(self.cfg.episodes, self.done, enabled=progress and run is not None)
         self.val_rounds: list[dict[str, Any]] = []
-        self._val: dict[str, Any] = {}
+        self._val: Validation | None = None
         # what the run holds already: a checkpoint of the same counters would hold nothing new
         self._last_snap: dict[str, int] = {k: int(start[k]) for k in ("episodes", "agent_steps", "updates")}
 
@@ -260,15 +259,9 @@ class Trainer:
             if self.run is None or not every or self.done % every != 0:
                 return
             at = self.done
-        val = self._val
-        if not val:
-            size = getattr(self.model, "input_size", None)
-            val["env"] = self.problem.make_env("val", 0, size=size)
-            val["keys"] = self.problem.eval_keys(val["env"], "val", self.cfg.val_episodes)
-            val["policy"] = self.problem.policy(self.problem.build_model())
-        copy_weights(val["policy"].model, self.model, trainable_only=False)
-        rows = run_episodes(val["env"], val["policy"], val["keys"], seed=at)
-        self.on_val({"episode": at, "metrics": mean_metrics(rows), "n": len(rows)})
+        if self._val is None:
+            self._val = Validation(self.problem, getattr(self.model, "input_size", None))
+        self.on_val(self._val.round(self.model, at))
 
     def lost_round(self) -> int | None:
         """The validation round a stopped job lost, which the resumed run plays first: the last multiple of
@@ -321,8 +314,8 @@ class Trainer:
                         self.strategy.run()
             finally:
                 self.stopping = True
-                if self._val:
-                    self._val["env"].close()
+                if self._val is not None:
+                    self._val.close()
         except (KeyboardInterrupt, TrainingError):  # SIGINT, SIGTERM through open_run: keep what was learned
             self._log_window()
             ckpt = self.checkpoint()

@@ -1,4 +1,4 @@
-"""DAgger warm start: when to take the expert's action, and how the rollout's losses combine.
+"""DAgger warm start: when to take the expert's action, and when each loss applies.
 
 As in Cordial Sync's code (``rl_multi_agent/agents.py``: ``take_expert_action_prob = 0.9 * (1 - ep / 10000)``):
 
@@ -13,9 +13,6 @@ As in Cordial Sync's code (``rl_multi_agent/agents.py``: ``take_expert_action_pr
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
-
-from torch import Tensor
 
 from colman.config.train import DaggerConfig
 
@@ -37,37 +34,3 @@ def imitation_active(episode: int, cfg: DaggerConfig) -> bool:
     if cfg.imitation_coef <= 0.0:
         return False
     return cfg.imitation_whole_run or expert_probability(episode, cfg) > 0.0
-
-
-@dataclass
-class RolloutLoss:
-    """The loss of one rollout and the parts that went into it (floats are for logging)."""
-
-    total: Tensor | None
-    parts: dict[str, float]
-    a3c_applied: bool
-
-
-def combine(
-    a3c: Tensor | None,
-    a3c_parts: dict[str, Tensor] | None,
-    imitation: Tensor | None,
-    took_expert: bool,
-    cfg: DaggerConfig,
-) -> RolloutLoss:
-    """The rollout's loss: imitation_coef * imitation (when given) + A3C (only if no expert step, unless allowed)."""
-    total: Tensor | None = None
-    parts: dict[str, float] = {}
-    use_a3c = a3c is not None and (not took_expert or cfg.a3c_on_expert_rollouts)
-    if use_a3c:
-        assert a3c is not None
-        total = a3c
-        for k, v in (a3c_parts or {}).items():
-            parts[k] = float(v.detach())
-    if imitation is not None and cfg.imitation_coef > 0.0:
-        term = cfg.imitation_coef * imitation
-        parts["imitation"] = float(imitation.detach())
-        total = term if total is None else total + term
-    if total is not None:
-        parts["total"] = float(total.detach())
-    return RolloutLoss(total=total, parts=parts, a3c_applied=use_a3c)

@@ -132,5 +132,5 @@ class ToySyncModel(nn.Module):
 
 
 class ToyPolicy(OutputPolicy):
-    """:class:`~colman.rl.adapters.PolicyAdapter` over :class:`ToySyncModel`: the SYNC sampling, log-probabilities
-    and entropies of :mod:`colman.policies.distributions`, as for FurnLift's models."""
+    """:class:`~colman.rl.adapters.PolicyAdapter` over :class:`ToySyncModel`: the SYNC sampling of
+    :mod:`colman.policies.distributions`, as for FurnLift's models."""

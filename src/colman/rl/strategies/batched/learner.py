@@ -3,16 +3,21 @@ per rollout.
 
 One :meth:`BatchedLearner.rollout` reads top to bottom:
 
-1. detach the recurrent state (truncated BPTT, as the hogwild worker does between rollouts); every environment
-   without an episode claims one (seeded by its index, as in the hogwild pool);
+1. detach the recurrent state (truncated BPTT between rollouts); every environment without an episode claims one
+   (seeded by its index); the applier's ``pull`` (hogwild: the shared weights into the worker's copy);
 2. T joint steps (``--rollout``): one forward for all N environments, one sample per environment, the DAgger coin
    flip per environment with its episode's expert probability, each environment steps; an environment whose
    episode ends starts the next one at once (its state row zeroed) and goes on in the same rollout;
 3. the loss (:mod:`colman.rl.strategies.batched.loss`): each environment's rollout cut at episode ends into
-   segments, each segment's loss exactly the hogwild worker's rollout loss, the batch's loss their sum;
-4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one Adam step; or, with ``--algo
-   ppo`` (colman's option), ``--ppo-epochs`` passes of ``--ppo-minibatches`` clipped steps over the rollout
-   (:mod:`colman.rl.strategies.batched.ppo`).
+   segments, each segment's loss the paper's A3C + DAgger rollout loss, the batch's loss their sum;
+4. one backward, the inf-norm clip of the summed gradient (``--grad-clip``), one optimiser step by the learner's
+   applier (:mod:`colman.rl.strategies.batched.appliers`: its own Adam, the hogwild push into the shared Adam, or
+   the ranks' all-reduce first); or, with ``--algo ppo`` (colman's option), ``--ppo-epochs`` passes of
+   ``--ppo-minibatches`` clipped steps over the rollout (:mod:`colman.rl.strategies.batched.ppo`).
+
+An *episodic* learner (the hogwild worker: one environment) runs the paper's A3C rollout: it ends with its
+episode (the next one starts with the next rollout), and its sampling stream is its episode's (seeded by the
+episode's index, as the coin flips are), not the rollout's.
 
 Episode accounting, checkpoints, ``--resume``, validation and metrics are the training loop's
 (:class:`colman.rl.loop.Trainer`); this class only turns episodes into updates.
@@ -22,19 +27,19 @@ from __future__ import annotations
 
 import random
 import signal
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import torch
 
 from colman.config import A3CConfig, DaggerConfig
 from colman.rl.counters import EpisodeLog, episode_seed
 from colman.rl.maths.dagger import expert_probability, imitation_active, take_expert
 from colman.rl.maths.gradients import clip_grad_inf_norm_
-from colman.rl.strategies.batched.loss import Batch, batch_loss
+from colman.rl.strategies.batched.appliers import Applier
+from colman.rl.strategies.batched.loss import Batch, Records, batch_loss
 from colman.rl.strategies.batched.policy import BatchedPolicy, FrameBuffer
 from colman.rl.strategies.batched.ppo import Replay, ppo_update, steps_per_rollout
 from colman.rl.strategies.batched.samplers import LocalEnvs, SamplerDied
@@ -77,23 +82,6 @@ class _Slot:
     rng: random.Random = field(default_factory=random.Random)
 
 
-class _Rollout:
-    """The per-step records of the rollout in progress, ``[T, N, ...]``."""
-
-    def __init__(self, t_max: int, n: int, a: int) -> None:
-        self.actions = torch.zeros(t_max, n, a, dtype=torch.long)
-        self.components = torch.zeros(t_max, n, dtype=torch.long)
-        self.experts = torch.zeros(t_max, n, a, dtype=torch.long)
-        self.has_expert = torch.zeros(t_max, n, dtype=torch.bool)
-        self.took = torch.zeros(t_max, n, dtype=torch.bool)
-        self.dones = torch.zeros(t_max, n, dtype=torch.bool)
-        self.segment = torch.full((t_max, n), -1, dtype=torch.long)
-        self.zeroed = torch.zeros(t_max, n, dtype=torch.bool)  # state rows zeroed after the step (a replay's resets)
-        self.raw_rewards = np.zeros((t_max, n, a), dtype=np.float32)
-        self.seg_of = [-1] * n  # each environment's current segment
-        self.seg_episode: list[int] = []
-
-
 class BatchedLearner:
     """N environments and one model; :meth:`rollout` runs T joint steps and one update."""
 
@@ -109,13 +97,16 @@ class BatchedLearner:
         run_seed: int,
         total_episodes: int,
         record: bool = False,
-        reduce_gradients: Callable[[list[torch.nn.Parameter], bool], bool] | None = None,
+        applier: Applier | None = None,
         stream: int = 0,
+        episodic: bool = False,
+        slots: Sequence[int] | None = None,
     ) -> None:
-        """``reduce_gradients(params, has_gradient)`` (a distributed rank's all-reduce) runs between the backward
-        and the clip of every rollout, and says whether any rank had a gradient; ``stream`` (the rank) gives each
-        rank its own sampling stream."""
-        self.reduce_gradients, self.stream = reduce_gradients, stream
+        """``applier``: what the gradient of each rollout does (:mod:`~colman.rl.strategies.batched.appliers`; by
+        default the learner's ``optimizer`` steps ``policy``'s model); ``stream`` (the rank) gives each rank its own
+        sampling stream; ``episodic``: the hogwild worker's rollouts (see above); ``slots``: the counters' slots the
+        episodes are claimed in (default: ``ledger_slots`` of them from 0; the hogwild worker: its rank)."""
+        self.applier, self.stream, self.episodic = applier if applier is not None else Applier(), stream, episodic
         # the environments: a list (stepped in this process) or an environment bank (rl/strategies/batched/samplers.py)
         self.bank = (
             envs
@@ -126,14 +117,16 @@ class BatchedLearner:
         # an episode holds a ledger slot from its claim until it is counted complete after the update, and an
         # environment can end up to T episodes in one rollout: N * (T + 1) slots (see ledger_slots)
         self.n = self.bank.n
-        self.free = list(range(ledger_slots(self.n, train.rollout)))[::-1]
+        if episodic and self.n != 1:
+            raise ValueError("an episodic learner (the hogwild worker) has one environment")
+        self.free = list(slots if slots is not None else range(ledger_slots(self.n, train.rollout)))[::-1]
         self.cfg, self.dagger, self.run_seed, self.total = train, dagger, run_seed, total_episodes
         self.n_agents = self.bank.n_agents
         self.slots = [_Slot() for _ in range(self.n)]
         self.frames = FrameBuffer(self.bank, policy.device)
         self.goals = self.bank.goals  # each environment's target class (goal-conditioned models)
         self._fresh: set[int] = set()  # environments whose episode started over: their state row is zeroed
-        self._roll: _Rollout | None = None  # the rollout in progress (what a re-run episode's steps are struck from)
+        self._roll: Records | None = None  # the rollout in progress (what a re-run episode's steps are struck from)
         self.state = policy.initial_state(self.n)
         self.gen = torch.Generator()
         self.params = [p for p in policy.model.parameters() if p.requires_grad]
@@ -160,6 +153,8 @@ class BatchedLearner:
         slot.ledger_slot = ledger
         seed = episode_seed(self.run_seed, e)
         slot.rng.seed(seed)
+        if self.episodic:  # the episode's sampling stream (the hogwild worker's)
+            self.gen.manual_seed(seed)
         slot.episode, slot.steps, slot.expert_steps = e, 0, 0
         self._loss_sums[e], self._loss_n[e] = {}, {}
         self._reset_env(i)
@@ -241,15 +236,16 @@ class BatchedLearner:
                 self._start(i)
         if all(s.episode is None for s in self.slots):
             return False, []
-        # each rollout's sampling stream, by the rollout's index (A3C: the update count; PPO steps several times)
-        index = self.counters.updates // steps_per_rollout(self.cfg, self.n)
-        self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + index) + (self.stream << 32))
+        self.applier.pull()
+        if not self.episodic:  # each rollout's sampling stream, by its index (A3C: the update count; PPO: several)
+            index = self.counters.updates // steps_per_rollout(self.cfg, self.n)
+            self.gen.manual_seed(episode_seed(self.run_seed, 1_000_000_007 + index) + (self.stream << 32))
         self.policy.model.train()
         n, a, t_max = self.n, self.n_agents, self.cfg.rollout
         state = self._zero_fresh(self.policy.detach_state(self.state))
         start_state = state
         outs, frames_seen = [], []
-        r = self._roll = _Rollout(t_max, n, a)
+        r = self._roll = Records(t_max, n, a)
         replay = Replay([], [], r.zeroed) if self.ppo else None
         for t in range(t_max):
             x = self.frames.tensor()
@@ -300,17 +296,25 @@ class BatchedLearner:
                     r.dones[t, i] = True
                     self._end(i, info)
                     r.seg_of[i] = -1
-                    self._start(i)
+                    if not self.episodic:  # (episodic: the next episode starts with the next rollout)
+                        self._start(i)
             r.actions[t], r.components[t] = act, comp
             if bool(r.dones[t].any()):
                 state = self.policy.reset_state(state, r.dones[t])
             r.zeroed[t] = r.dones[t]
             state = self._zero_fresh(state, r.zeroed[t])
+            if self.episodic and bool(r.dones[t].any()):
+                r.trim(t + 1)
+                break
         self.state, self._roll = state, None
+        steps = len(outs)
         with torch.no_grad():
-            nxt, _ = self.policy.forward(self.frames.tensor(), state, self.goals)
-            bootstrap = self.policy.values(nxt).float().cpu()
-        rewards = torch.stack([self.policy.agent_rewards(r.raw_rewards[t]) for t in range(t_max)])
+            if all(s.episode is None for s in self.slots):  # no episode goes on: nothing bootstraps
+                bootstrap = torch.zeros_like(self.policy.values(outs[-1]), device="cpu").float()
+            else:
+                nxt, _ = self.policy.forward(self.frames.tensor(), state, self.goals)
+                bootstrap = self.policy.values(nxt).float().cpu()
+        rewards = torch.stack([self.policy.agent_rewards(r.raw_rewards[t]) for t in range(steps)])
         batch = Batch(
             frames_seen, start_state, r.actions, r.components, rewards, r.dones, r.experts, r.has_expert, r.took,
             r.segment, r.seg_episode, bootstrap,
@@ -341,7 +345,7 @@ class BatchedLearner:
     # ---- loss and update -----------------------------------------------------------------------------------------
     def loss(self, outs: list[Any], b: Batch) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:
         """The batch's loss (the sum of its segments' hogwild rollout losses) and each segment's logged parts."""
-        return batch_loss(self.policy, outs, b, self.cfg, self.dagger)
+        return batch_loss(self.policy, outs, b, self.cfg, self.dagger, leave_out_a3c=self.episodic)
 
     def _update(self, outs: list[Any], b: Batch) -> None:
         total, seg_parts = self.loss(outs, b)
@@ -358,21 +362,21 @@ class BatchedLearner:
                 n[k] = n.get(k, 0) + 1
 
     def apply(self, total: torch.Tensor | None, b: Batch) -> None:
-        """One optimiser step on ``total``: backward, the ranks' sum (distributed), the clip, Adam."""
+        """One optimiser step on ``total``: backward, the applier's reduce (distributed: the ranks' sum), the clip,
+        the applier's step."""
         has_gradient = total is not None and total.requires_grad
-        if has_gradient or self.reduce_gradients is not None:
-            self.optimizer.zero_grad(set_to_none=True)
+        if has_gradient or self.applier.collective:
+            self.policy.model.zero_grad(set_to_none=True)
         if has_gradient:
             assert total is not None
             b.loss = float(total.detach())
             total.backward()
-        if self.reduce_gradients is not None:  # every rank, with a gradient or not: the ranks' sum
-            has_gradient = self.reduce_gradients(self.params, has_gradient)
+        has_gradient = self.applier.reduce(self.params, has_gradient)  # every rank, with a gradient or not
         if not has_gradient:
             return
         if self.cfg.grad_clip > 0:
             clip_grad_inf_norm_(self.params, self.cfg.grad_clip)
-        self.optimizer.step()
+        self.applier.step(self.optimizer)
         self.counters.add_update()
 
     def close(self) -> None:

@@ -1,11 +1,11 @@
-"""The batched learner's loss: one rollout of N environments, ``[T, N]``, as the sum of hogwild rollout losses.
+"""The learner's loss: one rollout of N environments, ``[T, N]``, as the sum of the paper's per-rollout losses.
 
-Each environment's rollout is cut at episode ends into *segments*; a segment's loss is exactly the hogwild
-worker's rollout loss (:func:`colman.rl.strategies.hogwild.worker.rollout_loss`: A3C with n-step/GAE returns,
-entropy and value, only on segments without expert steps; the imitation loss on every step that has an expert
-pair), and the batch's loss is their sum, computed at once over ``[T, N]`` with per-step weights (1 / the
-segment's length, 0 where the A3C term does not apply) from the same pure functions
-(:mod:`colman.rl.maths.losses`). The rollout that records a :class:`Batch` is
+Each environment's rollout is cut at episode ends into *segments*; a segment's loss is the A3C + DAgger loss of a
+rollout as Cordial Sync's worker computes it (:mod:`colman.rl.maths.losses`: A3C with n-step/GAE returns, entropy
+and value, averaged over the segment's steps, only on segments without expert steps; the imitation loss averaged
+over the steps that have an expert pair), and the batch's loss is their sum, computed at once over ``[T, N]``
+with per-step weights (1 / the segment's length, 0 where the A3C term does not apply). The hogwild worker's
+rollout is one segment (:mod:`colman.rl.strategies.hogwild.pool`). The rollout that records a :class:`Batch` is
 :meth:`colman.rl.strategies.batched.learner.BatchedLearner.rollout`.
 """
 
@@ -52,6 +52,29 @@ class Batch:
         )  # fmt: skip
 
 
+class Records:
+    """The per-step records of the learner's rollout in progress, ``[T, N, ...]`` (what its :class:`Batch` holds)."""
+
+    def __init__(self, t_max: int, n: int, a: int) -> None:
+        self.actions = torch.zeros(t_max, n, a, dtype=torch.long)
+        self.components = torch.zeros(t_max, n, dtype=torch.long)
+        self.experts = torch.zeros(t_max, n, a, dtype=torch.long)
+        self.has_expert = torch.zeros(t_max, n, dtype=torch.bool)
+        self.took = torch.zeros(t_max, n, dtype=torch.bool)
+        self.dones = torch.zeros(t_max, n, dtype=torch.bool)
+        self.segment = torch.full((t_max, n), -1, dtype=torch.long)
+        self.zeroed = torch.zeros(t_max, n, dtype=torch.bool)  # state rows zeroed after the step (a replay's resets)
+        self.raw_rewards = np.zeros((t_max, n, a), dtype=np.float32)
+        self.seg_of = [-1] * n  # each environment's current segment
+        self.seg_episode: list[int] = []
+
+    def trim(self, steps: int) -> None:
+        """Keep the first ``steps`` steps (an episodic rollout that ended with its episode)."""
+        for name in ("actions", "components", "experts", "has_expert", "took", "dones", "segment", "zeroed"):
+            setattr(self, name, getattr(self, name)[:steps])
+        self.raw_rewards = self.raw_rewards[:steps]
+
+
 @dataclass
 class PPOTargets:
     """What ``--algo ppo`` holds fixed over its passes on a rollout, ``[T, N, K]``: the collection's log-probs of
@@ -82,14 +105,18 @@ def ppo_targets(model: BatchedPolicy, outs: list[Any], b: Batch, train: A3CConfi
 
 def batch_loss(
     model: BatchedPolicy, outs: list[Any], b: Batch, train: A3CConfig, dagger: DaggerConfig,
-    ppo: PPOTargets | None = None,
+    ppo: PPOTargets | None = None, *, leave_out_a3c: bool = False,
 ) -> tuple[torch.Tensor | None, dict[int, dict[str, float]]]:  # fmt: skip
-    """The batch's loss (the sum of its segments' hogwild rollout losses) and each segment's logged parts.
+    """The batch's loss (the sum of its segments' rollout losses) and each segment's logged parts; None when no
+    term applies.
 
     ``outs``: the T forwards of the rollout (with their graph); the parts per segment are detached floats, by
     segment index (a segment whose steps were all struck, its episode running again, is left out). With ``ppo``
     (``--algo ppo``) the policy term is PPO's clipped surrogate and the value term regresses the fixed returns;
-    the weights, the entropy and the imitation terms are A3C's."""
+    the weights, the entropy and the imitation terms are A3C's. A segment the A3C loss does not apply to weighs its
+    A3C terms 0; with ``leave_out_a3c`` (the hogwild worker, one segment per rollout) a batch without any segment
+    it applies to has no A3C terms at all, as in the reference's worker: no gradient reaches the critic, where a
+    zero gradient would still step its Adam moments."""
     dev = outs[0].values.device
     valid = b.segment >= 0
     n_seg = len(b.episodes)
@@ -120,18 +147,21 @@ def batch_loss(
     else:
         gain = ppo_policy_gain(lp, ppo.old_log_probs, ppo.advantages, ppo.clip)
         terms = A3CStepTerms(policy_gain=gain, half_sq_error=0.5 * (ppo.returns - val).pow(2), entropy=ent)
-    policy = -terms.policy_gain.sum(-1) * w_a3c
-    value = train.value_coef * terms.half_sq_error.sum(-1) * w_a3c
-    entropy = -train.entropy_coef * terms.entropy.sum(-1) * w_a3c
-    total = policy.sum() + value.sum() + entropy.sum()
-    parts = {"policy": policy, "value": value, "entropy": entropy}
+    total: torch.Tensor | None = None
+    parts: dict[str, torch.Tensor] = {}
+    if not leave_out_a3c or bool(a3c_seg.any()):
+        policy = -terms.policy_gain.sum(-1) * w_a3c
+        value = train.value_coef * terms.half_sq_error.sum(-1) * w_a3c
+        entropy = -train.entropy_coef * terms.entropy.sum(-1) * w_a3c
+        total = policy.sum() + value.sum() + entropy.sum()
+        parts = {"policy": policy, "value": value, "entropy": entropy}
     coef = dagger.imitation_coef
     if use_joint and coef > 0.0:
         assert jl is not None
         t, n = b.segment.shape
         picked = expert_log_probs(jl.reshape(t * n, *jl.shape[2:]), b.experts.reshape(t * n, -1).to(dev))
         imitation = -picked.view(t, n) * w_imit
-        total = total + coef * imitation.sum()
+        total = coef * imitation.sum() if total is None else total + coef * imitation.sum()
         parts["imitation"] = imitation
     sums = {k: per_seg(v.detach().cpu()).tolist() for k, v in parts.items()}
     out: dict[int, dict[str, float]] = {}

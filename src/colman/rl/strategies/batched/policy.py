@@ -176,7 +176,7 @@ class BatchedPolicy:
         """log-probabilities, entropies, values ``[T, N, K]`` and (``joint``) joint log-probs ``[T, N, n, n]``.
 
         ``actions [T, N, A]``, ``components [T, N]``: what was taken (expert steps hold the expert's actions, as in
-        the hogwild worker). The T outputs are concatenated along the batch (t-major), so this is one set of ops.
+        Cordial Sync's worker). The T outputs are concatenated along the batch (t-major), so this is one set of ops.
         """
         t, n = actions.shape[:2]
 

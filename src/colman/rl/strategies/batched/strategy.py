@@ -2,8 +2,8 @@
 
 The learner (:class:`~colman.rl.strategies.batched.learner.BatchedLearner`) turns episodes into updates; this
 strategy places the model on ``--device`` and hands each ended episode to the loop once the update that holds its last steps is
-applied (:meth:`BatchedLearner.complete`, with Ctrl-C and SIGTERM held: a checkpoint written on the interrupt
-counts exactly the logged episodes). Validation runs inline, in this process.
+applied (:func:`play`; :meth:`BatchedLearner.complete`, with Ctrl-C and SIGTERM held: a checkpoint written on the
+interrupt counts exactly the logged episodes). Validation runs inline, in this process.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from colman.rl.strategies.batched.policy import (
     resolve_device,
 )
 from colman.rl.strategies.batched.samplers import make_bank, resolve_samplers
-from colman.rl.strategy import StrategyBase, unused_options
+from colman.rl.strategy import Reporter, StrategyBase, unused_options
 from colman.threads import available_cpus, use_threads
 
 
@@ -76,14 +76,19 @@ class Batched(StrategyBase):
         # in this process, or in --samplers sampler processes (rl/strategies/batched/samplers.py)
         envs = make_bank(self.problem, self.cfg.envs, self.cfg.samplers, size, mp.get_context("spawn"),
                          note=report.note)  # fmt: skip
-        learner = self.make_learner(envs, self.counters)
-        try:
-            while True:
-                more, ended = learner.rollout(count=False)
-                for e in ended:  # after the update that holds their last steps: a checkpoint here includes it
-                    learner.complete(e, report.episode)
-                    report.validate()
-                if not more:
-                    break
-        finally:
-            learner.close()
+        play(self.make_learner(envs, self.counters), report)
+
+
+def play(learner: BatchedLearner, report: Reporter) -> None:
+    """Rollouts of ``learner`` in this process until no episode is left, each ended episode reported (and a
+    validation round requested) once the update that holds its last steps is applied; closes the learner."""
+    try:
+        while True:
+            more, ended = learner.rollout(count=False)
+            for e in ended:  # after the update that holds their last steps: a checkpoint here includes it
+                learner.complete(e, report.episode)
+                report.validate()
+            if not more:
+                break
+    finally:
+        learner.close()

@@ -146,7 +146,7 @@ class Distributed(StrategyBase):
         opt = self.optimizer
         for _ in range(steps_per_rollout(self.cfg, self.cfg.envs)):
             opt.zero_grad(set_to_none=True)
-            if self.sync(self.params, False):
+            if self.sync.reduce(self.params, False):
                 if self.cfg.grad_clip > 0:
                     clip_grad_inf_norm_(self.params, self.cfg.grad_clip)
                 opt.step()
@@ -157,7 +157,7 @@ class Distributed(StrategyBase):
         seed = int(self.settings.run.seed)
         torch.manual_seed(seed * 1000 + self.rank)  # rank-own streams (episodes are seeded by their index)
         learner = self.batched.make_learner(
-            self._make_envs(), self.ledger, record=self.record, reduce_gradients=self.sync, stream=self.rank
+            self._make_envs(), self.ledger, record=self.record, applier=self.sync, stream=self.rank
         )
         if self.on_update is not None:
             self.on_update(0, self.model, None)

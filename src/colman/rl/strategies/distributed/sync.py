@@ -24,6 +24,7 @@ import torch.distributed as dist
 from torch import nn
 
 from colman.rl.counters import Counters
+from colman.rl.strategies.batched.appliers import Applier
 
 
 class RankLedger:
@@ -89,9 +90,9 @@ class UpdateTotals:
     seconds: float  # the all-reduce, waiting for the slowest rank included
 
 
-class GradientAllReduce:
-    """``reduce_gradients`` of :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on a rank: the ranks'
-    gradient sum.
+class GradientAllReduce(Applier):
+    """The applier of :class:`~colman.rl.strategies.batched.learner.BatchedLearner` on a rank: the ranks' gradient
+    sum before the clip and the step.
 
     The batched loss is the sum of its segments' losses, so the sum over the ranks of their gradients is the
     gradient of the loss of the concatenated batch (all ranks' environments). A parameter that got no gradient
@@ -108,7 +109,9 @@ class GradientAllReduce:
         self.flag: dict[str, bool] = {"stop": False}
         self.last = UpdateTotals(0, 0, False, 0.0)
 
-    def __call__(self, params: list[nn.Parameter], has_gradient: bool) -> bool:
+    collective = True
+
+    def reduce(self, params: list[nn.Parameter], has_gradient: bool) -> bool:
         buf, off = self.buf, 0
         buf.zero_()
         for i, (p, k) in enumerate(zip(self.params, self.numels, strict=True)):

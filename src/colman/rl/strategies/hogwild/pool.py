@@ -1,4 +1,5 @@
-"""Process entry points of the hogwild pool: training workers and the validation process.
+"""The hogwild worker (:func:`make_worker`) and the process entry points of the pool: training workers and the
+validation process.
 
 Both are started with ``torch.multiprocessing`` (spawn), get the shared model (and the shared Adam) by handle,
 use one thread each, ignore SIGINT (the main process coordinates the stop) and die with the main process
@@ -17,11 +18,29 @@ from typing import Any
 import torch
 
 from colman.processes import die_with_parent
-from colman.rl.adapters import copy_weights
 from colman.rl.counters import Counters
-from colman.rl.episode_loop import mean_metrics, run_episodes
+from colman.rl.episode_loop import Validation
 from colman.rl.problems import Problem
-from colman.rl.strategies.hogwild.worker import Worker
+from colman.rl.strategies.batched.learner import BatchedLearner
+from colman.rl.strategies.batched.policy import BatchedPolicy
+from colman.rl.strategies.hogwild.shared_optim import SharedPush
+
+
+def make_worker(
+    rank: int, problem: Problem, shared_model: torch.nn.Module, optimizer: torch.optim.Optimizer, counters: Counters
+) -> BatchedLearner:
+    """Worker ``rank`` of a hogwild run (A3C as Cordial Sync runs it): the learner on one environment of its own
+    and a local copy of the model, episodic rollouts (each ends with its episode, the sampling stream is the
+    episode's), its gradient pushed into the shared model and stepped by the shared Adam after each
+    (:class:`~colman.rl.strategies.hogwild.shared_optim.SharedPush`); its episodes are claimed in slot ``rank``."""
+    settings = problem.settings
+    local = problem.build_model()
+    env = problem.make_env("train", rank, size=getattr(local, "input_size", None))
+    return BatchedLearner(
+        [env], BatchedPolicy(local, torch.device("cpu")), optimizer, counters, settings.train, settings.dagger,
+        run_seed=settings.run.seed, total_episodes=settings.train.episodes, applier=SharedPush(local, shared_model),
+        episodic=True, slots=[rank],
+    )  # fmt: skip
 
 
 def _child_setup(parent_pid: int) -> None:
@@ -46,27 +65,20 @@ def worker_main(
 ) -> None:
     """A training worker: rollouts until no episode is left or the stop event is set (it dies with its parent)."""
     _child_setup(parent_pid)
-    train, dagger = problem.settings.train, problem.settings.dagger
-    seed = problem.settings.run.seed
-    torch.manual_seed(seed * 1000 + rank + 7 * generation)
-    local = problem.policy(problem.build_model())
-    env = problem.make_env("train", rank, size=getattr(local.model, "input_size", None))
+    torch.manual_seed(problem.settings.run.seed * 1000 + rank + 7 * generation)
+    worker = make_worker(rank, problem, shared_model, optimizer, counters)
     try:
-        worker = Worker(
-            rank, env, local, shared_model, optimizer, counters, train, dagger,
-            run_seed=seed, total_episodes=train.episodes,
-        )  # fmt: skip
         while not stop.is_set():
-            more, log = worker.rollout()
+            more, logs = worker.rollout()
             if not more:
                 break
-            if log is not None:
+            for log in logs:
                 queue.put(("episode", asdict(log)))
     except Exception:
         queue.put(("error", {"worker": rank, "traceback": traceback.format_exc()}))
         raise
     finally:
-        env.close()
+        worker.close()
 
 
 def validation_main(
@@ -82,22 +94,21 @@ def validation_main(
     _child_setup(parent_pid)
     train = problem.settings.train
     every, total = train.val_every, train.episodes
-    local = problem.policy(problem.build_model())
-    env = problem.make_env("val", 0, size=getattr(local.model, "input_size", None))
+    val = None
     try:
-        keys = problem.eval_keys(env, "val", train.val_episodes)
+        val = Validation(problem, getattr(shared_model, "input_size", None))
         target = (start_episode // every + 1) * every
         while target <= total and not stop.is_set():
             if counters.completed < target:
                 time.sleep(0.2)
                 continue
-            copy_weights(local.model, shared_model, trainable_only=False)
-            rows = run_episodes(env, local, keys, seed=target, should_stop=stop.is_set)
-            if len(rows) == len(keys):
-                queue.put(("val", {"episode": target, "metrics": mean_metrics(rows), "n": len(rows)}))
+            report = val.round(shared_model, target, should_stop=stop.is_set)
+            if report["n"] == len(val.keys):
+                queue.put(("val", report))
             target += every
     except Exception:
         queue.put(("error", {"worker": "validation", "traceback": traceback.format_exc()}))
         raise
     finally:
-        env.close()
+        if val is not None:
+            val.close()

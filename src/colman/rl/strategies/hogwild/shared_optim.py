@@ -18,6 +18,9 @@ from collections.abc import Iterable
 import torch
 from torch import nn
 
+from colman.rl.adapters import copy_weights
+from colman.rl.strategies.batched.appliers import Applier
+
 
 class SharedAdam(torch.optim.Adam):
     """``torch.optim.Adam`` with eagerly created state tensors moved to shared memory."""
@@ -97,3 +100,20 @@ def push_gradients(local: nn.Module, shared: nn.Module) -> None:
         if not sp.requires_grad:
             continue
         sp.grad = None if lp.grad is None else lp.grad
+
+
+class SharedPush(Applier):
+    """The hogwild worker's applier (Cordial Sync's A3C): its local copy ``local`` of the shared model pulls the
+    shared weights before each rollout (the frozen parts once, here), and after the backward and the clip of the
+    local gradient the gradient is pushed into ``shared`` and the shared Adam steps."""
+
+    def __init__(self, local: nn.Module, shared: nn.Module) -> None:
+        self.local, self.shared = local, shared
+        copy_weights(local, shared, trainable_only=False)
+
+    def pull(self) -> None:
+        copy_weights(self.local, self.shared)
+
+    def step(self, optimizer: torch.optim.Optimizer) -> None:
+        push_gradients(self.local, self.shared)
+        optimizer.step()

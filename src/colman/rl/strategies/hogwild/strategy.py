@@ -1,13 +1,14 @@
 """The hogwild strategy (``--trainer hogwild``, the default): the paper's A3C, unchanged in its maths.
 
 The main process owns the shared model and the shared Adam (both in shared memory) and the counters. It starts W
-worker processes (:func:`~colman.rl.strategies.hogwild.pool.worker_main`, each running a
-:class:`~colman.rl.strategies.hogwild.worker.Worker`: one environment, batch-1 rollouts, a push of its gradient into the shared Adam after each) and one validation
-process, then reads their reports from a queue and hands them to the loop. A worker that dies is replaced
-(logged): its episode goes back to the ledger (:mod:`colman.rl.counters`) and runs again, and an episode that has
-lost its worker 3 times stops the run (:class:`~colman.errors.TrainingError`). A stop (the end, Ctrl-C, SIGTERM,
-an error) gives the workers a moment to finish their rollout, then terminates them: a run stops within seconds at
-any moment. Serial mode (``--serial``) runs the same Worker in this process, with validation inline.
+worker processes (:func:`~colman.rl.strategies.hogwild.pool.worker_main`, each running the learner of
+:mod:`colman.rl.strategies.batched.learner` on one environment, :func:`~colman.rl.strategies.hogwild.pool.make_worker`:
+episodic rollouts, a push of its gradient into the shared Adam after each) and one validation process, then reads
+their reports from a queue and hands them to the loop. A worker that dies is replaced (logged): its episode goes
+back to the ledger (:mod:`colman.rl.counters`) and runs again, and an episode that has lost its worker 3 times
+stops the run (:class:`~colman.errors.TrainingError`). A stop (the end, Ctrl-C, SIGTERM, an error) gives the workers
+a moment to finish their rollout, then terminates them: a run stops within seconds at any moment. Serial mode
+(``--serial``) runs the same worker in this process, with validation inline.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from torch import nn
 from colman.config.settings import TrainSettings
 from colman.errors import TrainingError
 from colman.rl.counters import Counters, EpisodeFailures, EpisodeLog
+from colman.rl.strategies.batched.strategy import play
 from colman.rl.strategies.hogwild.capacity import check_worker_count
-from colman.rl.strategies.hogwild.pool import validation_main, worker_main
+from colman.rl.strategies.hogwild.pool import make_worker, validation_main, worker_main
 from colman.rl.strategies.hogwild.shared_optim import SharedAdam, trainable_parameters
-from colman.rl.strategies.hogwild.worker import Worker
 from colman.rl.strategy import StrategyBase
 from colman.threads import available_cpus
 
@@ -99,22 +100,7 @@ class Hogwild(StrategyBase):
 
     # ---- serial mode -------------------------------------------------------------------------------------------
     def _run_serial(self) -> None:
-        problem = self.problem
-        env = problem.make_env("train", 0, size=getattr(self.model, "input_size", None))
-        worker = Worker(
-            0, env, problem.policy(problem.build_model()), self.model, self.optimizer, self.counters,
-            self.cfg, self.settings.dagger, run_seed=self.settings.run.seed,
-            total_episodes=self.cfg.episodes,
-        )  # fmt: skip
-        try:
-            while True:
-                log = worker.run_episode()
-                if log is None:
-                    break
-                self.report.episode(log)
-                self.report.validate()
-        finally:
-            env.close()
+        play(make_worker(0, self.problem, self.model, self.optimizer, self.counters), self.report)
 
     # ---- the pool ----------------------------------------------------------------------------------------------
     def _start_process(self, target: Any, args: tuple[Any, ...], name: str) -> Any:
