@@ -15,6 +15,7 @@ import pytest
 
 from colman.cli.app import main
 from colman.study.runner import final_checkpoint
+from study_folder import write_study
 
 BUDGET = 6
 
@@ -61,13 +62,16 @@ emissions = false
 
 
 def _study(tmp_path: Path) -> Path:
-    d = tmp_path / "tiny"
-    d.mkdir()
-    (d / "study.toml").write_text(SPEC)
-    (d / "common.toml").write_text(COMMON)
-    (d / "sync.toml").write_text('[model]\nhead = "sync"\ngoal_embedding = "learned"\n')
-    (d / "marginal.toml").write_text('[model]\nhead = "marginal"\n')
-    return d
+    return write_study(
+        tmp_path,
+        "tiny",
+        {
+            "study.toml": SPEC,
+            "common.toml": COMMON,
+            "sync.toml": '[model]\nhead = "sync"\ngoal_embedding = "learned"\n',
+            "marginal.toml": '[model]\nhead = "marginal"\n',
+        },
+    )
 
 
 def _files(folder: Path) -> dict[str, tuple[int, int]]:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from colman.cli.app import main
 from colman.study.runner import final_checkpoint
+from study_folder import write_study
 
 BUDGET = 4
 UNITS = ("sync-s1", "sync-s2", "marginal-s1", "marginal-s2")
@@ -59,13 +60,16 @@ emissions = false
 
 
 def _study(tmp_path: Path) -> Path:
-    d = tmp_path / "seeds"
-    d.mkdir()
-    (d / "study.toml").write_text(SPEC)
-    (d / "common.toml").write_text(COMMON)
-    (d / "sync.toml").write_text('[model]\nhead = "sync"\n')
-    (d / "marginal.toml").write_text('[model]\nhead = "marginal"\n')
-    return d
+    return write_study(
+        tmp_path,
+        "seeds",
+        {
+            "study.toml": SPEC,
+            "common.toml": COMMON,
+            "sync.toml": '[model]\nhead = "sync"\n',
+            "marginal.toml": '[model]\nhead = "marginal"\n',
+        },
+    )
 
 
 def _episodes(run_dir: Path) -> list[tuple[str, int]]:
