@@ -2,7 +2,8 @@
 
 :func:`run_episode` plays one episode through the one episode loop of :mod:`colman.rl.episode_loop` (validation
 uses it too); :func:`evaluate` maps it over episodes (``workers=1`` runs in this process, the serial mode; more
-workers split the list into chunks, one simulator per process, and return the records in the list's order); :func:`run_evaluation` is ``colman eval``: fixed episodes, run directory, tables.
+workers split the list into chunks, one simulator per process, and return the records in the list's order).
+``colman eval`` itself (fixed episodes, run directory, tables) is :func:`colman.evaluation.runner.run_evaluation`.
 """
 
 from __future__ import annotations
