@@ -1,7 +1,7 @@
 """bench/learn.py's view of its training runs: how long each has trained, and what share of its core it had.
 
-A run may be trained in several jobs (stopped, then continued with ``--resume`` in a later sitting of the
-machine): its training minutes at a wall-clock time are the time since its first launch less the pauses between
+A run may be trained in several jobs (stopped, then continued with ``--resume`` later, perhaps days later): its
+training minutes at a wall-clock time are the time since its first launch less the pauses between
 its jobs, read from its ``metrics.jsonl`` (each job starts with a ``start`` or ``resume`` row) and its checkpoint
 files (a job's last sign of life is its last row or the last checkpoint it wrote).
 """

@@ -92,9 +92,10 @@ def _env() -> dict[str, str]:
 
 def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, every: int, common: str) -> None:
     """Train up to one job per core at once until each has trained ``minutes``. A job whose launch.json says
-    ``done`` is skipped; one with a checkpoint and no ``done`` (stopped: by Ctrl-C, a SIGTERM, the end of a
-    sitting) continues with ``colman train --resume`` for the minutes it has left, so a budget of hours can span
-    several sittings (both runs of a pair should be continued together); one without a checkpoint starts again."""
+    ``done`` is skipped; one with a checkpoint and no ``done`` (stopped: by Ctrl-C, a SIGTERM, the machine going
+    away) continues with ``colman train --resume`` for the minutes it has left, so a budget of hours can span
+    several stops and restarts (both runs of a pair should be continued together); one without a checkpoint
+    starts again."""
     cores = _cores()
     procs: list[tuple[subprocess.Popen, Path, float]] = []  # (process, launch.json, its deadline)
     for k, (name, args, seed) in enumerate(jobs):

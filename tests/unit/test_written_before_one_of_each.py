@@ -164,8 +164,16 @@ def test_an_old_toy_run_continues_with_colman_train_resume(tmp_path) -> None:
 MODEL_FLOATS = frozenset({"invalid_prob_mass", "dist_to_low_rank"})
 
 
+#: Diagnostics recorded since the fixture was written (SYNC's mixture weights, the agreement with the expert): new
+#: keys beside the recorded ones, which must all be there with the same values.
+ADDED_SINCE = {"mixture_max_weight", "mixture_weight_sd", "expert_joint_agreement", "expert_agent_agreement"}
+
+
 def _same_scores(got: list[dict], want: list[dict]) -> None:
-    assert [sorted(r) for r in got] == [sorted(r) for r in want]
+    assert [sorted(k for k in r if k not in ADDED_SINCE or k in w) for r, w in zip(got, want, strict=True)] == [
+        sorted(r) for r in want
+    ]
+    got = [{k: v for k, v in g.items() if k in w} for g, w in zip(got, want, strict=True)]
     for g, w in zip(got, want, strict=True):
         assert {k: v for k, v in g.items() if k not in MODEL_FLOATS} == {
             k: v for k, v in w.items() if k not in MODEL_FLOATS
