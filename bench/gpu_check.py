@@ -78,7 +78,7 @@ class Sizes:
     rows: tuple[int, int]  # counted rollouts per run: at least, at most (then its time share decides)
     ceiling_rollouts: int
     task: dict[str, Any] = field(default_factory=dict)  # over the paper's [task]
-    rollout: int | None = None  # --rollout (None: the batched learner's default)
+    rollout: int | None = None  # --rollout (None: 50, the reference's)
 
 
 SIZES = {
@@ -111,9 +111,11 @@ def model_config(case: Case, device: str) -> ModelConfig:
 
 def settings(case: Case, device: str, runs: Path, name: str) -> TrainSettings:
     paper, sizes = load_config_file(PAPER / f"{case.experiment}.toml"), SIZES[device]
-    rollout = {"rollout": sizes.rollout} if sizes.rollout else {}
-    train = A3CConfig(episodes=100_000, trainer="batched", envs=case.envs, samplers=case.samplers, device=device,
-                      amp=case.amp, log_every=10_000, val_every=0, checkpoint_every=1_000_000, **rollout)  # fmt: skip
+    # the A3C update with the reference's 50-step rollouts (unless the size says less): the throughput figures
+    # this check has always reported; the default PPO recipe's learning per hour is bench/learn.py's measure
+    train = A3CConfig(episodes=100_000, trainer="batched", algo="a3c", rollout=sizes.rollout or 50, envs=case.envs,
+                      samplers=case.samplers, device=device, amp=case.amp, log_every=10_000, val_every=0,
+                      checkpoint_every=1_000_000)  # fmt: skip
     return TrainSettings.from_configs(
         {
             "run": RunConfig(name=name, runs_dir=str(runs), seed=1),

@@ -48,16 +48,20 @@ TASKS = {"easy": COMMON, "full": FULL}
 #: Named configurations: the trainers as users run them on 2 cores (one core each here), and recipe candidates.
 CONFIGS = {
     "hogwild": "--trainer hogwild --workers 1",
+    # --trainer batched as it runs by default (now the PPO recipe ppo-e8r10-e2m4 below)
     "batched": "--trainer batched --threads 1",
-    "batched-e16": "--trainer batched --threads 1 --envs 16",
-    "batched-e4r10": "--trainer batched --threads 1 --envs 4 --rollout 10",
-    "batched-e8r10": "--trainer batched --threads 1 --envs 8 --rollout 10",
-    "batched-e2r5": "--trainer batched --threads 1 --envs 2 --rollout 5",
-    "batched-e4r10-lr3e-3": "--trainer batched --threads 1 --envs 4 --rollout 10 --lr 3e-3",
+    # the A3C update (the batched learner's default before the PPO recipe became it)
+    "batched-a3c": "--trainer batched --threads 1 --algo a3c --rollout 50",
+    "batched-e16": "--trainer batched --threads 1 --algo a3c --rollout 50 --envs 16",
+    "batched-e4r10": "--trainer batched --threads 1 --algo a3c --envs 4 --rollout 10",
+    "batched-e8r10": "--trainer batched --threads 1 --algo a3c --envs 8 --rollout 10",
+    "batched-e2r5": "--trainer batched --threads 1 --algo a3c --envs 2 --rollout 5",
+    "batched-e4r10-lr3e-3": "--trainer batched --threads 1 --algo a3c --envs 4 --rollout 10 --lr 3e-3",
     # --algo ppo: passes (e) x minibatches (m) optimiser steps per rollout
     "ppo-e4r10-m2": "--trainer batched --threads 1 --envs 4 --rollout 10 --algo ppo --ppo-epochs 1 --ppo-minibatches 2",
     "ppo-e4r10-e2m2": "--trainer batched --threads 1 --envs 4 --rollout 10 --algo ppo --ppo-epochs 2 --ppo-minibatches 2",
     "ppo-e4r10-e4m2": "--trainer batched --threads 1 --envs 4 --rollout 10 --algo ppo --ppo-epochs 4 --ppo-minibatches 2",
+    # --trainer batched's default (colman.config.train.BATCHED_RECIPE), spelt out
     "ppo-e8r10-e2m4": "--trainer batched --threads 1 --envs 8 --rollout 10 --algo ppo --ppo-epochs 2 --ppo-minibatches 4",
 }
 VAL_SCENES = "living-val"
@@ -101,9 +105,12 @@ def train_pair(jobs: list[tuple[str, str, int]], out: Path, minutes: float, ever
     for k, (name, args, seed) in enumerate(jobs):
         run = out / "runs" / f"{name}-s{seed}"
         meta = run.parent / f"{run.name}.launch.json"
+        info = json.loads(meta.read_text()) if meta.is_file() else {}
+        if info and (info.get("args"), info.get("common")) != (args, common):
+            raise SystemExit(f"error: {run} was trained with other options ({info.get('args')!r}) than "
+                             f"{name!r} has now ({args!r}); give another --out or remove that run")  # fmt: skip
         if _done(out, name, seed):
             continue
-        info = json.loads(meta.read_text()) if meta.is_file() else {}
         resume = bool(info) and (run / "checkpoints" / "last.pt").is_file()
         if run.exists() and not resume:  # killed before its first checkpoint: train it again from scratch
             subprocess.call(["rm", "-rf", str(run)])

@@ -154,6 +154,8 @@ def trained_rate_batched(n: int, root: Path, samplers: int = 0, threads: int = 0
             "train": A3CConfig(
                 episodes=EPISODES,
                 trainer="batched",
+                algo="a3c",  # the learner's own pace: one A3C step per 50-step rollout, as the figures before the
+                rollout=50,  # recipe became the default (its updates per episode are bench/learn.py's measure)
                 envs=n,
                 samplers=samplers,
                 threads=threads,

@@ -4,7 +4,8 @@
   success rate and the imitation loss falls;
 - FurnLift, easy configuration of the real task (one static scene, starts within 3 joint steps of a valid goal pair,
   ``--max-start-steps 3``, 20 joint steps per episode), CNN+SYNC, hogwild pool of 2 workers and the batched learner
-  (``--trainer batched``, also with ``--amp`` where the CPU has bfloat16 instructions) with the same assertions,
+  (``--trainer batched`` as it runs by default, also with ``--amp`` where the CPU has bfloat16 instructions, and
+  with the reference's A3C update, ``--algo a3c``) with the same assertions,
   ~3 minutes each: the policy
   evaluated alone (no expert) on 40 fixed episodes of the same configuration goes from ~0 untrained to a clear
   success rate, and the imitation loss falls. Margins from measured runs in docs/train.md.
@@ -61,10 +62,15 @@ def _success(trainer: Trainer, env, keys) -> dict[str, float]:  # type: ignore[n
     return mean_metrics(run_episodes(env, policy, keys, seed=7))
 
 
-#: how each trainer runs the easy configuration: the hogwild pool of 2 workers (the paper's A3C), and the batched
-#: learner with 4 environments and 5-joint-step rollouts (episodes here are 5-20 joint steps: short rollouts keep
-#: the number of updates near the hogwild pool's ~1 per episode)
-TRAINERS = {"hogwild": {"workers": 2}, "batched": {"trainer": "batched", "envs": 4, "rollout": 5, "device": "cpu"}}
+#: how each trainer runs the easy configuration: the hogwild pool of 2 workers (the paper's A3C), the batched
+#: learner as it runs by default (8 environments, 10-joint-step rollouts, the PPO recipe), and the batched learner
+#: with the reference's A3C update on 4 environments and 5-joint-step rollouts (episodes here are 5-20 joint steps:
+#: short rollouts keep the number of updates near the hogwild pool's ~1 per episode)
+TRAINERS = {
+    "hogwild": {"workers": 2},
+    "batched": {"trainer": "batched", "device": "cpu"},
+    "batched-a3c": {"trainer": "batched", "algo": "a3c", "envs": 4, "rollout": 5, "device": "cpu"},
+}
 #: and the batched learner with ``--amp`` (bfloat16 forward), where this CPU runs bfloat16 in hardware
 TRAINERS["batched-amp"] = {**TRAINERS["batched"], "amp": True}
 

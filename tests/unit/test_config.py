@@ -16,6 +16,25 @@ def test_defaults_follow_the_reference_code():
     assert sim.grid_size == 0.25 and sim.visibility_distance == 1.25 and sim.fov == 90.0 and sim.horizon == 0.0
     assert task.max_agent_steps == 500 and task.min_pickup_distance == 8 and task.action_set == "code"
     assert a3c.rollout == 50 and a3c.gamma == 0.99 and a3c.lr == 1e-4 and a3c.grad_clip == 3.0
+    assert a3c.trainer == "hogwild" and a3c.algo == "a3c"
+
+
+def test_each_trainer_has_its_own_default_update():
+    """--rollout, --algo and --ppo-minibatches left to the trainer: the reference's A3C over 50-step rollouts for
+    hogwild and --distributed, the PPO recipe for --trainer batched; what was derived is not taken as given."""
+    batched = A3CConfig(trainer="batched")
+    assert (batched.rollout, batched.algo, batched.ppo_epochs, batched.ppo_minibatches, batched.envs) == (
+        10, "ppo", 2, 4, 8)  # fmt: skip
+    assert batched.derived_fields() == {"rollout", "algo", "ppo_minibatches"}
+    assert A3CConfig(trainer="batched", envs=2).ppo_minibatches == 2  # at most --envs
+    distributed = A3CConfig(trainer="batched", distributed=True)
+    assert (distributed.rollout, distributed.algo) == (50, "a3c")
+    assert distributed.derived_fields() == {"rollout", "algo"}
+    chosen = A3CConfig(trainer="batched", algo="a3c", rollout=20)
+    assert (chosen.rollout, chosen.algo, chosen.ppo_minibatches) == (20, "a3c", 0) and not chosen.derived_fields()
+    # a recorded config is what ran: built again from it, the values are the same and now given
+    again = A3CConfig.from_dict(batched.to_dict())
+    assert again == batched and not again.derived_fields()
 
 
 def test_every_field_is_documented():

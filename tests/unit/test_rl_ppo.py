@@ -55,7 +55,10 @@ def test_one_pass_of_one_step_takes_the_a3c_step_toy():
     ppo_model, start = copy.deepcopy(a3c_model), copy.deepcopy(a3c_model)
     a3c = _toy_learner(a3c_model, A3CConfig(rollout=9, gae_lambda=0.9), 3)
     ppo = _toy_learner(
-        ppo_model, A3CConfig(rollout=9, gae_lambda=0.9, trainer="batched", algo="ppo", ppo_epochs=1), 3, record=True
+        ppo_model,
+        A3CConfig(rollout=9, gae_lambda=0.9, trainer="batched", algo="ppo", ppo_epochs=1, ppo_minibatches=1),
+        3,
+        record=True,
     )
     for _ in range(3):  # later rollouts start from carried-over state, through resets
         a3c.rollout()
@@ -100,7 +103,8 @@ def _furnlift_pair(tmp_path, monkeypatch, head: str, make_opt, **ppo) -> tuple[l
 @pytest.mark.parametrize("head", ["sync", "central"])
 def test_one_pass_of_one_step_takes_the_a3c_step_furnlift(tmp_path, monkeypatch, head):
     """The CNN + TBONE model over FurnLift episodes that end inside the rollout (the replay's resets)."""
-    models, _ = _furnlift_pair(tmp_path, monkeypatch, head, lambda m: make_optimizer(m, 1e-3), ppo_epochs=1)
+    models, _ = _furnlift_pair(tmp_path, monkeypatch, head, lambda m: make_optimizer(m, 1e-3), ppo_epochs=1,
+                               ppo_minibatches=1)  # fmt: skip
     for (name, p), q in zip(models[0].named_parameters(), models[1].parameters(), strict=True):
         torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-5, msg=name)
 
@@ -209,7 +213,7 @@ def test_ppo_is_refused_where_it_does_not_apply():
 
 
 def test_ppo_options_without_algo_ppo_are_named(tmp_path, capsys):
-    assert _toy_run(tmp_path, "a3c", "--trainer", "batched", "--envs", "2", "--ppo-epochs", "3") == 0
+    assert _toy_run(tmp_path, "a3c", "--trainer", "batched", "--algo", "a3c", "--envs", "2", "--ppo-epochs", "3") == 0
     out = capsys.readouterr()
     assert "--ppo-epochs 3: an option of --algo ppo, which this run does not use" in out.out + out.err
 

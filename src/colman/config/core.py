@@ -170,6 +170,17 @@ class ConfigBase:
     def validate(self) -> None:
         """Cross-field checks; override in subclasses and raise ConfigError."""
 
+    def derived_fields(self) -> frozenset[str]:
+        """Fields left at an "auto" default that :meth:`validate` replaced by what it means for this config (the
+        other fields decide it): their values are not the user's, though they differ from the class default."""
+        return getattr(self, "_derived", frozenset())
+
+    def _derive(self, **values: Any) -> None:
+        """Set fields from their "auto" defaults (in :meth:`validate`), remembering which (:meth:`derived_fields`)."""
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_derived", self.derived_fields() | set(values))
+
     # ---- construction -------------------------------------------------------------------------
     @classmethod
     def from_dict(cls: type[T], data: Mapping[str, Any] | None = None, **overrides: Any) -> T:

@@ -8,6 +8,11 @@ from colman.config.core import ConfigBase, option
 from colman.errors import ConfigError
 from colman.scenes import resolve_scenes
 
+#: what ``--trainer batched`` runs when --rollout, --algo and --ppo-minibatches are left at 0 / auto (with the
+#: defaults --envs 8 and --ppo-epochs 2): the recipe that reached hogwild's 20-minute validation success soonest on
+#: the same cores in bench/learn.py (docs/train.md, "Learning per hour")
+BATCHED_RECIPE = {"rollout": 10, "algo": "ppo", "ppo_minibatches": 4}
+
 
 @dataclass(frozen=True)
 class A3CConfig(ConfigBase):
@@ -23,7 +28,11 @@ class A3CConfig(ConfigBase):
     )
     serial: bool = option(False, "Run one worker in this process (same code; for tests and debugging).")
     rollout: int = option(
-        50, "Joint steps per rollout; gradients are truncated at rollout boundaries.", min=1, max=1000
+        0,
+        "Joint steps per rollout; gradients are truncated at rollout boundaries (0: the trainer's default, 50 as "
+        "in the reference for hogwild and --distributed, 10 for --trainer batched).",
+        min=0,
+        max=1000,
     )
     gamma: float = option(0.99, "Discount factor.", min=0.0, max=1.0)
     gae_lambda: float = option(
@@ -67,13 +76,15 @@ class A3CConfig(ConfigBase):
         max=1024,
     )
     algo: str = option(
-        "a3c",
-        "Update rule of --trainer batched: a3c (the reference's, one step per rollout) or ppo (colman's: "
-        "clipped steps, docs/train.md).",
-        choices=("a3c", "ppo"),
+        "auto",
+        "Update rule of --trainer batched and --distributed: a3c (the reference's, one step per rollout), ppo "
+        "(colman's: clipped steps over minibatches, docs/train.md) or auto (ppo for --trainer batched, else a3c).",
+        choices=("auto", "a3c", "ppo"),
     )
     ppo_epochs: int = option(2, "--algo ppo: passes over each rollout.", min=1, max=100)
-    ppo_minibatches: int = option(1, "--algo ppo: steps per pass, each on a share of --envs.", min=1)
+    ppo_minibatches: int = option(
+        0, "--algo ppo: steps per pass, each on a share of --envs (0: 4, at most --envs).", min=0
+    )
     ppo_clip: float = option(0.2, "--algo ppo: clip range of the probability ratio.", min=0.0, max=10.0)
     device: str = option(
         "auto",
@@ -99,6 +110,7 @@ class A3CConfig(ConfigBase):
     )
 
     def validate(self) -> None:
+        self._resolve_trainer_defaults()
         try:
             resolve_scenes(self.val_scenes)
         except ConfigError as e:
@@ -117,6 +129,22 @@ class A3CConfig(ConfigBase):
         if self.algo == "ppo" and self.ppo_minibatches > self.envs:
             raise ConfigError(f"train.ppo_minibatches (--ppo-minibatches {self.ppo_minibatches}) splits the "
                               f"--envs {self.envs} environments: use at most {self.envs}")  # fmt: skip
+
+    def _resolve_trainer_defaults(self) -> None:
+        """Replace the "trainer's default" values (rollout 0, algo auto, ppo_minibatches 0) by what they mean for
+        this run's trainer, so that a recorded config says what ran. --trainer batched's default is the recipe
+        that learned fastest per hour in bench/learn.py (docs/train.md); hogwild and --distributed keep the
+        reference's A3C with 50-step rollouts."""
+        batched = self.trainer == "batched" and not self.distributed
+        derived: dict[str, object] = {}
+        if self.algo == "auto":
+            derived["algo"] = BATCHED_RECIPE["algo"] if batched else "a3c"
+        if self.rollout == 0:
+            derived["rollout"] = BATCHED_RECIPE["rollout"] if batched else 50
+        if derived.get("algo", self.algo) == "ppo" and self.ppo_minibatches == 0:
+            derived["ppo_minibatches"] = min(BATCHED_RECIPE["ppo_minibatches"], self.envs)
+        if derived:
+            self._derive(**derived)
 
 
 @dataclass(frozen=True)

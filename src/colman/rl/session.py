@@ -39,9 +39,13 @@ RESUME_MAY_CHANGE = {
 
 
 def _given(cfg: ConfigBase) -> dict[str, Any]:
-    """Fields whose value differs from the class default (what the user passed, as far as we can tell)."""
+    """Fields whose value differs from the class default (what the user passed, as far as we can tell), less those
+    derived from an "auto" default (``rollout`` 0: the trainer's)."""
     out = {}
+    derived = cfg.derived_fields()
     for f in dataclasses.fields(cfg):
+        if f.name in derived:
+            continue
         default = field_default(f)
         value = getattr(cfg, f.name)
         if value != default and not (isinstance(default, list) and list(value) == default):

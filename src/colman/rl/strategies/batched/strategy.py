@@ -37,6 +37,7 @@ class Batched(StrategyBase):
     unused = (("workers", "serial"), "the hogwild workers", "the batched learner: --envs")
 
     def setup(self, model: nn.Module) -> tuple[nn.Module, Any]:
+        self.device = resolve_device(self.cfg.device, note=self.report.note)  # a missing device first: one line
         if self.cfg.algo == "a3c":
             ppo = unused_options(self.cfg, ("ppo_epochs", "ppo_minibatches", "ppo_clip"), "--algo ppo",
                                  "the A3C update: one step per rollout")  # fmt: skip
@@ -44,8 +45,8 @@ class Batched(StrategyBase):
                 self.report.note(ppo)
         else:
             self.report.note(f"--algo ppo (colman's, not the paper's): {self.cfg.ppo_epochs} passes of "
-                           f"{self.cfg.ppo_minibatches} clipped steps ({self.cfg.ppo_clip:g}) over each rollout")  # fmt: skip
-        self.device = resolve_device(self.cfg.device, note=self.report.note)
+                           f"{self.cfg.ppo_minibatches} clipped steps ({self.cfg.ppo_clip:g}) over each "
+                           f"{self.cfg.rollout}-step rollout; --algo a3c for the reference's update")  # fmt: skip
         # the console script pins every process to one thread (colman.threads); the batched model gains from more
         cpus = available_cpus()
         samplers = resolve_samplers(self.cfg.samplers, self.cfg.envs, cpus)
