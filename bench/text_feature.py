@@ -9,7 +9,11 @@ On frames of the embedded training living rooms (a random walk with the TV place
   path (agent embedding, LSTMCell, read-out, the trainer's Adam) learns away in 175 updates (3 seeds), against the
   image embedding's.
 
+With ``--clip-checkpoint`` (a ``clip_best.pt`` of ``colman finetune-clip``) the fine-tuned CLIP is measured instead,
+``standardised`` too (its statistics are in the checkpoint); bench/results/text_feature-finetuned.json.
+
     python bench/text_feature.py [--frames 240] [--clip colman-clip-s]
+    python bench/text_feature.py --clip-checkpoint studies/encoders/runs/finetune/clip_best.pt
 """
 
 from __future__ import annotations
@@ -55,13 +59,17 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=240, help="distinct frame pairs of the walk")
     ap.add_argument("--clip", default="colman-clip-s", help="a packaged or registered open_clip config")
+    ap.add_argument("--clip-checkpoint", default=None, help="a fine-tuned CLIP (colman finetune-clip's clip_best.pt)")
     args = ap.parse_args()
     import open_clip
 
     open_clip.add_model_config(PACKAGED_CONFIGS)
-    bench = Bench("text_feature")
+    bench = Bench("text_feature-finetuned" if args.clip_checkpoint else "text_feature")
+    clip = {"encoder": "clip", "clip_model": args.clip, "clip_checkpoint": args.clip_checkpoint}
+    kinds = (*KINDS, "standardised") if args.clip_checkpoint else KINDS
+    label = "finetuned" if args.clip_checkpoint else args.clip
     torch.manual_seed(0)
-    size = build_model(ModelConfig(encoder="clip", clip_model=args.clip)).input_size
+    size = build_model(ModelConfig(**clip)).input_size
     frames, tv = walk(size, args.frames)
     print(f"{len(frames)} frame pairs at {size} px, TV visible in {float(tv.float().mean()):.2f} of the frames")
     flat_tv = tv.reshape(-1)
@@ -75,13 +83,13 @@ def main() -> int:
         gain = float(np.mean([probe(feats, flat_tv, steps=175, seed=s)["gain"] for s in range(3)]))
         return scale, gain
 
-    image = measure(encoder="clip", clip_model=args.clip)
-    bench.report(f"{args.clip}.image.scale", image[0], "gate-std")
-    bench.report(f"{args.clip}.image.gain", image[1], "of-log-loss")
-    for kind in KINDS:
-        scale, gain = measure(encoder="clip", clip_model=args.clip, text=True, text_feature=kind)
-        bench.compare(f"{args.clip}.{kind}.scale", scale, image[0], "gate-std")
-        bench.compare(f"{args.clip}.{kind}.gain", gain, image[1], "of-log-loss")
+    image = measure(**clip)
+    bench.report(f"{label}.image.scale", image[0], "gate-std")
+    bench.report(f"{label}.image.gain", image[1], "of-log-loss")
+    for kind in kinds:
+        scale, gain = measure(**clip, text=True, text_feature=kind)
+        bench.compare(f"{label}.{kind}.scale", scale, image[0], "gate-std")
+        bench.compare(f"{label}.{kind}.gain", gain, image[1], "of-log-loss")
     frames, tv = walk(84, args.frames)  # the CNN on its own 84 px frames of the same walk
     flat_tv = tv.reshape(-1)
     cnn = measure(encoder="cnn")
