@@ -29,8 +29,8 @@ class A3CConfig(ConfigBase):
     serial: bool = option(False, "Run one worker in this process (same code; for tests and debugging).")
     rollout: int = option(
         0,
-        "Joint steps per rollout; gradients are truncated at rollout boundaries (0: the trainer's default, 50 as "
-        "in the reference for hogwild and --distributed, 10 for --trainer batched).",
+        "Joint steps per rollout, gradients truncated at its ends (0: 50 as in the reference; 10 for --trainer "
+        "batched).",
         min=0,
         max=1000,
     )
@@ -77,8 +77,8 @@ class A3CConfig(ConfigBase):
     )
     algo: str = option(
         "auto",
-        "Update rule of --trainer batched and --distributed: a3c (the reference's, one step per rollout), ppo "
-        "(colman's: clipped steps over minibatches, docs/train.md) or auto (ppo for --trainer batched, else a3c).",
+        "Update rule: a3c (the reference's), ppo (colman's, docs/train.md) or auto (ppo for --trainer batched, "
+        "else a3c).",
         choices=("auto", "a3c", "ppo"),
     )
     ppo_epochs: int = option(2, "--algo ppo: passes over each rollout.", min=1, max=100)
